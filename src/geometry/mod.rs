@@ -1,0 +1,78 @@
+//! Geometry (DESIGN §3): the triangle mesh, pose normalization, and shape transfer (Eq. 1–2).
+
+use crate::Point;
+
+pub mod mesh;
+pub mod pose;
+pub mod reference;
+pub mod transfer;
+
+pub use mesh::Mesh;
+pub use pose::{Similarity, STABLE_POINTS};
+pub use transfer::ShapeTransfer;
+
+/// Errors of the geometric computations.
+#[derive(Debug, thiserror::Error)]
+pub enum GeometryError {
+    #[error("geometry: {count} points, expected {expected}")]
+    PointCount { count: usize, expected: usize },
+    #[error("geometry: degenerate shape ({0})")]
+    Degenerate(String),
+}
+
+/// An axis-aligned box in pixels, `x0 <= x1`, `y0 <= y1`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BBox {
+    pub x0: f64,
+    pub y0: f64,
+    pub x1: f64,
+    pub y1: f64,
+}
+
+impl BBox {
+    /// The bounding box of a set of points (`None` when empty or not finite).
+    pub fn of(points: &[Point]) -> Option<BBox> {
+        let mut b = BBox { x0: f64::INFINITY, y0: f64::INFINITY, x1: f64::NEG_INFINITY, y1: f64::NEG_INFINITY };
+        for p in points {
+            if !p[0].is_finite() || !p[1].is_finite() {
+                return None;
+            }
+            b.x0 = b.x0.min(p[0]);
+            b.y0 = b.y0.min(p[1]);
+            b.x1 = b.x1.max(p[0]);
+            b.y1 = b.y1.max(p[1]);
+        }
+        (b.x0 <= b.x1).then_some(b)
+    }
+
+    pub fn width(&self) -> f64 {
+        self.x1 - self.x0
+    }
+
+    pub fn height(&self) -> f64 {
+        self.y1 - self.y0
+    }
+
+    pub fn center(&self) -> Point {
+        [(self.x0 + self.x1) / 2.0, (self.y0 + self.y1) / 2.0]
+    }
+
+    /// The box scaled about its centre by `factor`.
+    pub fn grown(&self, factor: f64) -> BBox {
+        let [cx, cy] = self.center();
+        let (hw, hh) = (self.width() * factor / 2.0, self.height() * factor / 2.0);
+        BBox { x0: cx - hw, y0: cy - hh, x1: cx + hw, y1: cy + hh }
+    }
+
+    /// The union of two boxes.
+    pub fn union(&self, o: &BBox) -> BBox {
+        BBox { x0: self.x0.min(o.x0), y0: self.y0.min(o.y0), x1: self.x1.max(o.x1), y1: self.y1.max(o.y1) }
+    }
+}
+
+/// The centroid of a set of points.
+pub fn centroid(points: &[Point]) -> Point {
+    let n = points.len().max(1) as f64;
+    let (sx, sy) = points.iter().fold((0.0, 0.0), |(sx, sy), p| (sx + p[0], sy + p[1]));
+    [sx / n, sy / n]
+}

@@ -1,0 +1,136 @@
+//! Landmarks: the 68-point iBUG scheme that trackers write, the paper's 66-point scheme used inside
+//! `fat`, and readers for the formats users already have (DESIGN §2).
+//!
+//! Every reader converts to the 66-point scheme (the 68 without the inner-mouth corners, 0-based 60 and
+//! 64). In that scheme points 60..=65 outline the inner lips.
+
+use std::path::PathBuf;
+
+use crate::Point;
+
+pub mod formats;
+
+pub use formats::{read_ckplus, read_openface_csv, read_pts, read_shape};
+
+/// Errors of the landmark readers. Messages start with the file and line.
+#[derive(Debug, thiserror::Error)]
+pub enum LandmarkError {
+    #[error("landmarks {path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    /// `line` is 1-based.
+    #[error("landmarks {path} line {line}: {message}")]
+    Parse { path: PathBuf, line: usize, message: String },
+    #[error("landmarks {path}: {count} points, expected 68 or 66")]
+    PointCount { path: PathBuf, count: usize },
+    #[error("landmarks {path}: {message}")]
+    Format { path: PathBuf, message: String },
+}
+
+/// Indices (68-point scheme) that the 66-point scheme drops: the inner-mouth corners.
+pub const DROPPED_68: [usize; 2] = [60, 64];
+
+/// Indices of the inner-lip polygon in the 66-point scheme, in order around the mouth.
+pub const INNER_LIPS_66: [usize; 6] = [60, 61, 62, 63, 64, 65];
+
+/// Converts 68 (iBUG) or 66 (paper) points to the 66-point scheme.
+pub fn to_paper66(points: &[Point]) -> Option<Vec<Point>> {
+    match points.len() {
+        66 => Some(points.to_vec()),
+        68 => Some(
+            points
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !DROPPED_68.contains(i))
+                .map(|(_, p)| *p)
+                .collect(),
+        ),
+        _ => None,
+    }
+}
+
+/// Converts 66 points back to 68 (the inner-mouth corners are taken as the outer-mouth corners'
+/// midpoint with the inner lips', which is how trackers place them on a closed mouth).
+pub fn to_ibug68(points: &[Point]) -> Vec<Point> {
+    assert_eq!(points.len(), 66, "to_ibug68 takes 66 points");
+    let mut out = Vec::with_capacity(68);
+    out.extend_from_slice(&points[..60]);
+    // 68-scheme 60: inner corner left, near outer corner 48 and inner lips 61/67 (66-scheme 60/65).
+    let mid = |a: Point, b: Point| [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
+    out.push(mid(points[48], mid(points[60], points[65])));
+    out.extend_from_slice(&points[60..63]);
+    // 68-scheme 64: inner corner right, near outer corner 54 and inner lips 63/65 (66-scheme 62/63).
+    out.push(mid(points[54], mid(points[62], points[63])));
+    out.extend_from_slice(&points[63..66]);
+    out
+}
+
+/// One row of a per-frame landmark file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LandmarkRow {
+    /// 0-based index of the decoded frame that this row describes (OpenFace's `frame` minus one).
+    pub frame: u64,
+    /// The file's timestamp in seconds, when it has one (informative; frames are matched by number).
+    pub timestamp: Option<f64>,
+    /// The tracker's confidence in 0..=1, when it reports one.
+    pub confidence: Option<f64>,
+    /// The tracker's own success flag (`true` when the file has none).
+    pub success: bool,
+    /// 66 points (converted from 68); may contain NaN when the file does.
+    pub points: Vec<Point>,
+}
+
+/// What a landmark source says about one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FrameLandmarks {
+    /// 66 finite points.
+    Good(Vec<Point>),
+    /// No row for this frame.
+    Missing,
+    /// The tracker said `success = 0`.
+    Failed,
+    /// Confidence below the threshold.
+    LowConfidence(f64),
+    /// A row whose points are NaN or infinite.
+    Invalid,
+}
+
+/// All rows of a per-frame landmark file, indexed by frame.
+#[derive(Debug, Clone)]
+pub struct LandmarkTrack {
+    pub path: PathBuf,
+    /// Rows sorted by frame; at most one per frame (with several faces, the lowest `face_id`).
+    pub rows: Vec<LandmarkRow>,
+}
+
+impl LandmarkTrack {
+    /// Reads a per-frame file (OpenFace 2.x CSV, with or without `face_id`). A single-shape file
+    /// (`.pts`, CK+ `_landmarks.txt`) is read as a one-frame track.
+    pub fn load(path: &std::path::Path) -> Result<Self, LandmarkError> {
+        formats::load_track(path)
+    }
+
+    /// The landmarks for a 0-based frame index, classified with `min_confidence`.
+    pub fn get(&self, frame: u64, min_confidence: f64) -> FrameLandmarks {
+        let Ok(i) = self.rows.binary_search_by_key(&frame, |r| r.frame) else {
+            return FrameLandmarks::Missing;
+        };
+        let row = &self.rows[i];
+        if !row.success {
+            return FrameLandmarks::Failed;
+        }
+        if let Some(c) = row.confidence {
+            if c.is_nan() || c < min_confidence {
+                return FrameLandmarks::LowConfidence(c);
+            }
+        }
+        if row.points.len() != crate::N_POINTS || row.points.iter().any(|p| !p[0].is_finite() || !p[1].is_finite()) {
+            return FrameLandmarks::Invalid;
+        }
+        FrameLandmarks::Good(row.points.clone())
+    }
+
+    /// The largest frame index that has a row, if any.
+    pub fn last_frame(&self) -> Option<u64> {
+        self.rows.last().map(|r| r.frame)
+    }
+}

@@ -1,0 +1,1 @@
+//! The staged thread pipeline.

@@ -1,0 +1,1 @@
+//! Privacy fails closed (DESIGN §8).
