@@ -17,6 +17,7 @@
 //! personalized target file that holds everything the per-frame work needs; [`synth`] renders synthetic
 //! faces for the samples and tests. Only [`video`] touches FFmpeg.
 
+pub mod animate;
 pub mod appearance;
 pub mod composite;
 pub mod frame;

@@ -1,1 +1,415 @@
-//! The target file (`.fatt`).
+//! The target file (`.fatt`): everything the per-frame work needs to put one target person's face into
+//! a video, and nothing of the training set (DESIGN §5, "For a new target t").
+//!
+//! It holds the target's neutral photo (cropped around the face) and its 66 landmarks, the template's
+//! mean shape and size, the mesh, and the personalized predictor B_t, A_t (zero — "direct warp" —
+//! until a trained model is given).
+//!
+//! Layout (all integers little-endian):
+//!
+//! ```text
+//! 0   8  magic  b"FATT\r\n\x1a\n"
+//! 8   4  format version (u32, currently 1)
+//! 12  8  payload length in bytes (u64)
+//! 20  4  CRC-32 of the payload
+//! 24  …  payload: u32 header length, the header as JSON, then the blobs the header lists
+//!        (the photo as PNG, then f32 arrays), back to back
+//! ```
+//!
+//! A wrong magic, an unknown version, a truncated file or a checksum mismatch is a [`TargetError`]
+//! naming the file.
+
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::appearance::Predictor;
+use crate::geometry::{BBox, Mesh};
+use crate::Point;
+
+/// The magic number at the start of every target file.
+pub const MAGIC: &[u8; 8] = b"FATT\r\n\x1a\n";
+/// The format version this build writes and reads.
+pub const VERSION: u32 = 1;
+
+/// Errors of reading, writing and building target files.
+#[derive(Debug, thiserror::Error)]
+pub enum TargetError {
+    #[error("target {path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("target {path}: not a fat target file (bad magic number)")]
+    BadMagic { path: PathBuf },
+    #[error("target {path}: format version {found}, this build reads version {expected}")]
+    Version { path: PathBuf, found: u32, expected: u32 },
+    #[error("target {path}: truncated ({found} bytes, expected {expected})")]
+    Truncated { path: PathBuf, found: u64, expected: u64 },
+    #[error("target {path}: checksum mismatch (the file is corrupt)")]
+    Checksum { path: PathBuf },
+    #[error("target {path}: {message}")]
+    Invalid { path: PathBuf, message: String },
+    #[error("target: {0}")]
+    Build(String),
+}
+
+/// Which appearance model produced the predictor in a target file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    /// No model: the appearance does not change with expression (the paper's "direct warp").
+    Direct,
+    /// The generic regression (one T for all subjects).
+    Generic,
+    /// The personalized bilinear regression (the paper's method).
+    Personal,
+}
+
+/// A target person, ready for per-frame use.
+#[derive(Debug, Clone)]
+pub struct Target {
+    /// A label (the photo's file name by default).
+    pub name: String,
+    /// The neutral photo, cropped around the face.
+    pub photo: image::RgbImage,
+    /// The target's 66 landmarks in `photo` pixels.
+    pub neutral: Vec<Point>,
+    /// The template's mean shape (any frame) and its size in pixels.
+    pub template_shape: Vec<Point>,
+    pub template_size: usize,
+    /// The mesh shared by the source, the target and the template.
+    pub mesh: Mesh,
+    /// Personalized predictors, best first (the first is the default).
+    pub predictors: Vec<(ModelKind, Predictor)>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Header {
+    name: String,
+    neutral: Vec<Point>,
+    template_shape: Vec<Point>,
+    template_size: usize,
+    mesh: Mesh,
+    photo_png_len: u64,
+    predictors: Vec<PredictorHeader>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct PredictorHeader {
+    kind: ModelKind,
+    d: usize,
+    v: usize,
+    k: usize,
+}
+
+/// The default template size in pixels across the face (DESIGN §4: about 100–128).
+pub const DEFAULT_TEMPLATE_SIZE: usize = 112;
+
+impl Target {
+    /// Builds a direct-warp target from a neutral photo and its 66 landmarks, with the built-in
+    /// reference shape as the template. The photo is cropped to the face with a margin.
+    pub fn from_photo(name: &str, photo: &image::RgbImage, landmarks: &[Point]) -> Result<Target, TargetError> {
+        let reference = crate::geometry::reference::neutral_66();
+        let mesh = Mesh::from_shape(&reference).map_err(|e| TargetError::Build(e.to_string()))?;
+        Self::from_photo_with(name, photo, landmarks, reference, DEFAULT_TEMPLATE_SIZE, mesh)
+    }
+
+    /// Builds a direct-warp target on a given template shape and mesh (a trained model's).
+    pub fn from_photo_with(
+        name: &str,
+        photo: &image::RgbImage,
+        landmarks: &[Point],
+        template_shape: Vec<Point>,
+        template_size: usize,
+        mesh: Mesh,
+    ) -> Result<Target, TargetError> {
+        if landmarks.len() != crate::N_POINTS {
+            return Err(TargetError::Build(format!("{} landmarks, expected {}", landmarks.len(), crate::N_POINTS)));
+        }
+        let (w, h) = (photo.width() as f64, photo.height() as f64);
+        let bbox = BBox::of(landmarks).ok_or_else(|| TargetError::Build("landmarks are not finite".into()))?;
+        if bbox.x0 < -0.5 || bbox.y0 < -0.5 || bbox.x1 > w - 0.5 || bbox.y1 > h - 0.5 {
+            return Err(TargetError::Build(format!(
+                "landmarks span x {:.0}..{:.0}, y {:.0}..{:.0}, outside the {}x{} photo (wrong landmark file?)",
+                bbox.x0, bbox.x1, bbox.y0, bbox.y1, w, h
+            )));
+        }
+        if bbox.width() < 24.0 || bbox.height() < 24.0 {
+            return Err(TargetError::Build(format!(
+                "the face is {:.0}x{:.0} px in the photo; at least 24x24 is needed (200+ recommended)",
+                bbox.width(),
+                bbox.height()
+            )));
+        }
+        // Keep a margin around the landmarks: the feathered blend and the mouth never reach past it.
+        let grown = bbox.grown(1.5);
+        let x0 = grown.x0.floor().max(0.0) as u32;
+        let y0 = grown.y0.floor().max(0.0) as u32;
+        let x1 = (grown.x1.ceil() as u32).min(photo.width());
+        let y1 = (grown.y1.ceil() as u32).min(photo.height());
+        let cropped = image::imageops::crop_imm(photo, x0, y0, x1 - x0, y1 - y0).to_image();
+        let neutral = landmarks.iter().map(|p| [p[0] - x0 as f64, p[1] - y0 as f64]).collect();
+        let template = crate::appearance::Template::new(&template_shape, &mesh, template_size);
+        Ok(Target {
+            name: name.to_string(),
+            photo: cropped,
+            neutral,
+            template_shape,
+            template_size,
+            predictors: vec![(ModelKind::Direct, Predictor::zero(template.d(), 2 * crate::N_POINTS))],
+            mesh,
+        })
+    }
+
+    /// The predictor of a kind, if the file has one.
+    pub fn predictor(&self, kind: ModelKind) -> Option<&Predictor> {
+        self.predictors.iter().find(|(k, _)| *k == kind).map(|(_, p)| p)
+    }
+
+    /// The kind of the default (first) predictor.
+    pub fn default_kind(&self) -> ModelKind {
+        self.predictors.first().map(|(k, _)| *k).unwrap_or(ModelKind::Direct)
+    }
+
+    /// Serializes to bytes (the whole file).
+    pub fn to_bytes(&self) -> Result<Vec<u8>, TargetError> {
+        let mut png = Vec::new();
+        image::DynamicImage::ImageRgb8(self.photo.clone())
+            .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .map_err(|e| TargetError::Build(format!("cannot encode the photo: {e}")))?;
+        let header = Header {
+            name: self.name.clone(),
+            neutral: self.neutral.clone(),
+            template_shape: self.template_shape.clone(),
+            template_size: self.template_size,
+            mesh: self.mesh.clone(),
+            photo_png_len: png.len() as u64,
+            predictors: self
+                .predictors
+                .iter()
+                .map(|(kind, p)| PredictorHeader { kind: *kind, d: p.d, v: p.v, k: p.k })
+                .collect(),
+        };
+        let json = serde_json::to_vec(&header).map_err(|e| TargetError::Build(e.to_string()))?;
+        let mut payload = Vec::with_capacity(4 + json.len() + png.len());
+        payload.extend_from_slice(&(json.len() as u32).to_le_bytes());
+        payload.extend_from_slice(&json);
+        payload.extend_from_slice(&png);
+        for (_, p) in &self.predictors {
+            for x in p.b.iter().chain(p.a.iter()) {
+                payload.extend_from_slice(&x.to_le_bytes());
+            }
+        }
+        let mut out = Vec::with_capacity(24 + payload.len());
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&VERSION.to_le_bytes());
+        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+        out.extend_from_slice(&payload);
+        Ok(out)
+    }
+
+    /// Parses a whole file's bytes; `path` only names the file in errors.
+    pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Target, TargetError> {
+        let p = || path.to_path_buf();
+        if bytes.len() < 8 || &bytes[..8] != MAGIC {
+            return Err(TargetError::BadMagic { path: p() });
+        }
+        if bytes.len() < 24 {
+            return Err(TargetError::Truncated { path: p(), found: bytes.len() as u64, expected: 24 });
+        }
+        let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap_or_default());
+        if version != VERSION {
+            return Err(TargetError::Version { path: p(), found: version, expected: VERSION });
+        }
+        let len = u64::from_le_bytes(bytes[12..20].try_into().unwrap_or_default());
+        let crc = u32::from_le_bytes(bytes[20..24].try_into().unwrap_or_default());
+        let expected = 24u64.saturating_add(len);
+        if (bytes.len() as u64) < expected {
+            return Err(TargetError::Truncated { path: p(), found: bytes.len() as u64, expected });
+        }
+        if (bytes.len() as u64) > expected {
+            return Err(TargetError::Invalid {
+                path: p(),
+                message: format!("{} bytes of trailing data", bytes.len() as u64 - expected),
+            });
+        }
+        let payload = &bytes[24..];
+        if crc32fast::hash(payload) != crc {
+            return Err(TargetError::Checksum { path: p() });
+        }
+        let invalid = |message: String| TargetError::Invalid { path: p(), message };
+        let mut cursor = payload;
+        let json_len = take(&mut cursor, 4).map(|b| u32::from_le_bytes(b.try_into().unwrap_or_default()) as usize);
+        let json = json_len.and_then(|n| take(&mut cursor, n)).ok_or_else(|| invalid("header cut short".into()))?;
+        let header: Header = serde_json::from_slice(json).map_err(|e| invalid(format!("header: {e}")))?;
+        let png = take(&mut cursor, header.photo_png_len as usize).ok_or_else(|| invalid("photo cut short".into()))?;
+        let photo = image::load_from_memory_with_format(png, image::ImageFormat::Png)
+            .map_err(|e| invalid(format!("photo: {e}")))?
+            .to_rgb8();
+        let mut predictors = Vec::new();
+        for ph in &header.predictors {
+            let n_b = ph.d.checked_mul(ph.k).ok_or_else(|| invalid("predictor size overflows".into()))?;
+            let n_a = ph.v.checked_mul(ph.k).ok_or_else(|| invalid("predictor size overflows".into()))?;
+            let mut read = |n: usize| -> Result<Vec<f32>, TargetError> {
+                let raw = n
+                    .checked_mul(4)
+                    .and_then(|nb| take(&mut cursor, nb))
+                    .ok_or_else(|| invalid(format!("{:?} predictor cut short", ph.kind)))?;
+                Ok(raw.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+            };
+            let b = read(n_b)?;
+            let a = read(n_a)?;
+            predictors.push((ph.kind, Predictor { d: ph.d, v: ph.v, k: ph.k, b, a }));
+        }
+        if !cursor.is_empty() {
+            return Err(invalid(format!("{} unread bytes in the payload", cursor.len())));
+        }
+        let target = Target {
+            name: header.name,
+            photo,
+            neutral: header.neutral,
+            template_shape: header.template_shape,
+            template_size: header.template_size,
+            mesh: header.mesh,
+            predictors,
+        };
+        target.validate().map_err(invalid)?;
+        Ok(target)
+    }
+
+    /// Checks the internal consistency of a parsed target.
+    fn validate(&self) -> Result<(), String> {
+        let n = crate::N_POINTS;
+        if self.neutral.len() != n || self.template_shape.len() != n {
+            return Err(format!("{} / {} points, expected {n}", self.neutral.len(), self.template_shape.len()));
+        }
+        if self.mesh.triangles.is_empty() || self.mesh.mouth.len() != self.mesh.triangles.len() {
+            return Err("empty or inconsistent mesh".into());
+        }
+        if self.mesh.triangles.iter().flatten().any(|&i| i >= n) {
+            return Err("mesh refers to a landmark that does not exist".into());
+        }
+        if !(16..=1024).contains(&self.template_size) {
+            return Err(format!("template size {} (expected 16..=1024)", self.template_size));
+        }
+        if self.photo.width() < 8 || self.photo.height() < 8 {
+            return Err("photo too small".into());
+        }
+        for (kind, p) in &self.predictors {
+            if p.v != 2 * n || p.b.len() != p.d * p.k || p.a.len() != p.v * p.k {
+                return Err(format!("{kind:?} predictor has inconsistent sizes"));
+            }
+            if p.b.iter().chain(p.a.iter()).any(|x| !x.is_finite()) {
+                return Err(format!("{kind:?} predictor has non-finite values"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the file atomically (a temporary name in the same folder, then a rename).
+    pub fn save(&self, path: &Path) -> Result<(), TargetError> {
+        let bytes = self.to_bytes()?;
+        let io = |source| TargetError::Io { path: path.to_path_buf(), source };
+        let tmp = crate::pipeline::partial_path(path);
+        let mut f = std::fs::File::create(&tmp).map_err(io)?;
+        f.write_all(&bytes).and_then(|_| f.sync_all()).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            io(e)
+        })?;
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+
+    /// Reads and checks a target file.
+    pub fn load(path: &Path) -> Result<Target, TargetError> {
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|mut f| f.read_to_end(&mut bytes))
+            .map_err(|source| TargetError::Io { path: path.to_path_buf(), source })?;
+        Self::from_bytes(&bytes, path)
+    }
+}
+
+fn take<'a>(cursor: &mut &'a [u8], n: usize) -> Option<&'a [u8]> {
+    if cursor.len() < n {
+        return None;
+    }
+    let (head, tail) = cursor.split_at(n);
+    *cursor = tail;
+    Some(head)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> Target {
+        let photo = image::RgbImage::from_fn(40, 30, |x, y| image::Rgb([x as u8 * 5, y as u8 * 7, 99]));
+        let neutral: Vec<Point> = (0..66).map(|i| [5.0 + (i % 11) as f64 * 3.0, 3.0 + (i / 11) as f64 * 4.0]).collect();
+        let mesh = Mesh { triangles: vec![[0, 1, 11], [1, 12, 11]], mouth: vec![false, true] };
+        let b: Vec<f32> = (0..20 * 3).map(|i| i as f32 * 0.5).collect();
+        let a: Vec<f32> = (0..132 * 3).map(|i| -(i as f32)).collect();
+        Target {
+            name: "t".into(),
+            photo,
+            neutral: neutral.clone(),
+            template_shape: neutral,
+            template_size: 64,
+            mesh,
+            predictors: vec![
+                (ModelKind::Personal, Predictor { d: 20, v: 132, k: 3, b, a }),
+                (ModelKind::Direct, Predictor::zero(20, 132)),
+            ],
+        }
+    }
+
+    #[test]
+    fn round_trip_preserves_everything() {
+        let t = sample();
+        let bytes = t.to_bytes().unwrap();
+        let back = Target::from_bytes(&bytes, Path::new("x.fatt")).unwrap();
+        assert_eq!(back.photo, t.photo);
+        assert_eq!(back.neutral, t.neutral);
+        assert_eq!(back.mesh, t.mesh);
+        assert_eq!(back.predictors, t.predictors);
+        assert_eq!(back.default_kind(), ModelKind::Personal);
+    }
+
+    #[test]
+    fn corrupt_truncated_and_foreign_files_are_rejected() {
+        let bytes = sample().to_bytes().unwrap();
+        let path = Path::new("bad.fatt");
+        // Every truncation is an error, never a panic.
+        for cut in [0, 4, 8, 20, 23, 24, 100, bytes.len() - 1] {
+            assert!(Target::from_bytes(&bytes[..cut], path).is_err(), "cut at {cut}");
+        }
+        assert!(matches!(
+            Target::from_bytes(&bytes[..bytes.len() - 1], path),
+            Err(TargetError::Truncated { .. })
+        ));
+        // One flipped bit anywhere in the payload is caught by the checksum.
+        for pos in [24, 30, bytes.len() / 2, bytes.len() - 1] {
+            let mut b = bytes.clone();
+            b[pos] ^= 0x10;
+            assert!(matches!(Target::from_bytes(&b, path), Err(TargetError::Checksum { .. })), "bit at {pos}");
+        }
+        let mut b = bytes.clone();
+        b[0] = b'G';
+        assert!(matches!(Target::from_bytes(&b, path), Err(TargetError::BadMagic { .. })));
+        let mut b = bytes.clone();
+        b[8] = 9;
+        let err = Target::from_bytes(&b, path).unwrap_err();
+        assert!(err.to_string().contains("version 9"), "{err}");
+        assert!(Target::from_bytes(b"hello world, this is not a target", path).is_err());
+    }
+
+    #[test]
+    fn save_and_load_through_the_file_system() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.fatt");
+        sample().save(&path).unwrap();
+        let back = Target::load(&path).unwrap();
+        assert_eq!(back.name, "t");
+        let err = Target::load(&dir.path().join("missing.fatt")).unwrap_err();
+        assert!(err.to_string().contains("missing.fatt"), "{err}");
+    }
+}

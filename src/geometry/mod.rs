@@ -76,3 +76,16 @@ pub fn centroid(points: &[Point]) -> Point {
     let (sx, sy) = points.iter().fold((0.0, 0.0), |(sx, sy), p| (sx + p[0], sy + p[1]));
     [sx / n, sy / n]
 }
+
+/// The RMS distance of the points to their centroid: a face's size.
+pub fn face_scale(points: &[Point]) -> f64 {
+    let c = centroid(points);
+    let n = points.len().max(1) as f64;
+    (points.iter().map(|p| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2)).sum::<f64>() / n).sqrt()
+}
+
+/// The mean distance between corresponding points.
+pub fn mean_displacement(a: &[Point], b: &[Point]) -> f64 {
+    let n = a.len().min(b.len()).max(1) as f64;
+    a.iter().zip(b).map(|(p, q)| (p[0] - q[0]).hypot(p[1] - q[1])).sum::<f64>() / n
+}

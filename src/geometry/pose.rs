@@ -50,3 +50,8 @@ impl Similarity {
         unimplemented!("geometry helper")
     }
 }
+
+/// Stub until the geometry helper's version lands.
+pub fn estimate_neutral(shapes: &[&[Point]]) -> Option<Vec<Point>> {
+    shapes.first().map(|s| s.to_vec())
+}

@@ -18,6 +18,16 @@ impl ShapeTransfer {
         unimplemented!("geometry helper")
     }
 
+    pub fn prepare_source(&self, source_neutral: &[Point]) -> Result<PreparedSource, GeometryError> {
+        let _ = source_neutral;
+        unimplemented!("geometry helper")
+    }
+
+    pub fn transfer_prepared(&self, src: &PreparedSource, source_expr: &[Point], out: &mut Vec<Point>) {
+        let _ = (src, source_expr, out);
+        unimplemented!("geometry helper")
+    }
+
     /// The target's shape performing the deformation `source_neutral → source_expr` (both in the same
     /// pose-normalized frame). The result's centroid is the target neutral's centroid plus the source's
     /// centroid shift scaled by the ratio of face sizes.
@@ -25,4 +35,10 @@ impl ShapeTransfer {
         let _ = (source_neutral, source_expr);
         unimplemented!("geometry helper")
     }
+}
+
+/// A source neutral's precomputed inverses.
+#[derive(Debug, Clone)]
+pub struct PreparedSource {
+    _private: (),
 }

@@ -33,3 +33,13 @@ pub(super) fn load_track(path: &Path) -> Result<LandmarkTrack, LandmarkError> {
     let _ = path;
     unimplemented!("landmarks helper")
 }
+
+pub fn write_openface_csv(path: &Path, rows: &[LandmarkRow]) -> Result<(), LandmarkError> {
+    let _ = (path, rows);
+    unimplemented!()
+}
+
+pub fn write_pts(path: &Path, points: &[Point]) -> Result<(), LandmarkError> {
+    let _ = (path, points);
+    unimplemented!()
+}

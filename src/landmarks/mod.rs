@@ -10,7 +10,7 @@ use crate::Point;
 
 pub mod formats;
 
-pub use formats::{read_ckplus, read_openface_csv, read_pts, read_shape};
+pub use formats::{read_ckplus, read_openface_csv, read_pts, read_shape, write_openface_csv, write_pts};
 
 /// Errors of the landmark readers. Messages start with the file and line.
 #[derive(Debug, thiserror::Error)]

@@ -1,1 +1,657 @@
-//! The staged thread pipeline.
+//! The staged thread pipeline (DESIGN §1): decode → landmarks → shape → appearance → composite →
+//! encode, one thread per stage, joined by bounded crossbeam channels so that a slow stage holds the
+//! others back instead of filling memory.
+//!
+//! End of stream is the sender being dropped. Every stage returns `Result` and is joined; the first
+//! error stops the others (through the shared `quit` flag and the closing channels) and is returned
+//! with its cause. Ctrl-C (the caller sets `quit`) stops the decoder; the frames in flight drain and
+//! the encoder finalizes a playable file. Frames' buffers go back from the encoder to the decoder on a
+//! recycle channel, so the steady state allocates no frame.
+
+pub mod stats;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
+
+use crossbeam_channel::{bounded, Receiver, Sender};
+use serde::Serialize;
+
+use crate::animate::{Animated, Animator};
+use crate::appearance::template::GrayF32;
+use crate::appearance::Template;
+use crate::composite::{CompositeOptions, Compositor, FaceTexture, MouthSource};
+use crate::frame::Yuv420;
+use crate::geometry::BBox;
+use crate::landmarks::{FrameLandmarks, LandmarkTrack};
+use crate::privacy::{Decision, Gate, GateConfig, Rejection};
+use crate::target::{ModelKind, Target};
+use crate::video::{Decoder, Encoder, EncoderSettings, Passthrough, VideoError};
+use crate::Point;
+pub use stats::{LatencyStats, Summary, Timings, STAGES};
+
+/// Errors of a pipeline run.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Video(#[from] VideoError),
+    #[error("{0}")]
+    Config(String),
+    #[error("stage {stage}: {message}")]
+    Stage { stage: &'static str, message: String },
+    #[error("output {path}: {source}")]
+    Output { path: PathBuf, source: std::io::Error },
+}
+
+/// Where the landmarks of each frame come from.
+pub enum LandmarkSource {
+    /// A per-frame file, matched to decoded frames by frame number.
+    Track(LandmarkTrack),
+}
+
+/// Everything a de-identification run needs.
+pub struct DeidentifyConfig {
+    /// Input path, URL or `-` (stdin).
+    pub input: String,
+    pub input_format: Option<String>,
+    /// Output path or `-` (stdout).
+    pub output: String,
+    pub encoder: EncoderSettings,
+    pub landmarks: LandmarkSource,
+    /// Rows with a lower confidence are "no landmarks".
+    pub min_confidence: f64,
+    pub target: Target,
+    /// The appearance model (the target's default when `None`).
+    pub method: Option<ModelKind>,
+    pub composite: CompositeOptions,
+    pub gate: GateConfig,
+    /// The frame (0-based) whose landmarks are the source's neutral; the median shape when `None`.
+    pub neutral_frame: Option<u64>,
+    /// Capacity of each channel between stages.
+    pub channel_capacity: usize,
+    /// Stop after this many frames.
+    pub max_frames: Option<u64>,
+    /// Write a PNG with source | output for a few frames.
+    pub side_by_side: Option<PathBuf>,
+    /// Show a progress bar (on stderr).
+    pub progress: bool,
+    /// Set to stop the run early (Ctrl-C): the output is still finalized.
+    pub quit: Arc<AtomicBool>,
+}
+
+/// What happened to the faces of a run, and how long it took.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    pub frames: u64,
+    pub replaced: u64,
+    pub held: u64,
+    pub obscured: u64,
+    /// Frames whose own landmarks were unusable, by reason.
+    pub rejected: BTreeMap<String, u64>,
+    pub interrupted: bool,
+    pub wall_s: f64,
+    pub fps: f64,
+    pub method: String,
+    /// Time inside each stage.
+    pub stages: BTreeMap<String, Summary>,
+    /// Time waiting in the channel before each stage.
+    pub waits: BTreeMap<String, Summary>,
+    pub end_to_end: Summary,
+    pub output: String,
+}
+
+impl RunReport {
+    /// The one-line summary printed at the end of a run.
+    pub fn summary_line(&self) -> String {
+        let stages: Vec<String> =
+            STAGES.iter().map(|s| format!("{s} {:.2}", self.stages.get(*s).map_or(0.0, |v| v.mean_ms))).collect();
+        format!(
+            "{} frames ({:.1} fps): {} replaced, {} held, {} obscured{}; mean ms per stage: {}",
+            self.frames,
+            self.fps,
+            self.replaced,
+            self.held,
+            self.obscured,
+            if self.interrupted { " (interrupted)" } else { "" },
+            stages.join(", ")
+        )
+    }
+}
+
+/// How a frame's face was handled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaceStatus {
+    Replaced,
+    Held,
+    Obscured,
+}
+
+/// A frame on its way through the pipeline.
+pub struct Frame {
+    pub index: u64,
+    /// Presentation timestamp in the input stream's time base.
+    pub pts: Option<i64>,
+    pub image: Yuv420,
+    pub passthrough: Vec<Passthrough>,
+    /// A copy of the input image, kept only for the frames of the side-by-side sheet.
+    pub original: Option<Yuv420>,
+    pub decision: Option<Decision>,
+    pub status: FaceStatus,
+    pub animated: Animated,
+    pub delta: GrayF32,
+    pub has_delta: bool,
+    pub timings: Timings,
+}
+
+impl Frame {
+    fn source_shape(&self) -> Option<&[Point]> {
+        match &self.decision {
+            Some(Decision::Replace(s)) | Some(Decision::Hold(s, _)) => Some(s),
+            _ => None,
+        }
+    }
+}
+
+/// The name under which an output is written until it is complete: a hidden file in the same folder,
+/// with the same extension (so the container can still be guessed from it).
+pub fn partial_path(path: &Path) -> PathBuf {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "output".into());
+    let (stem, ext) = match name.rfind('.') {
+        Some(i) if i > 0 => (&name[..i], &name[i..]),
+        _ => (name.as_str(), ""),
+    };
+    path.with_file_name(format!(".{stem}.partial-{}{ext}", std::process::id()))
+}
+
+fn stage_err(stage: &'static str) -> impl Fn(String) -> PipelineError {
+    move |message| PipelineError::Stage { stage, message }
+}
+
+/// Chooses the source neutral: the given frame's landmarks, or the median shape of the track.
+fn source_neutral(track: &LandmarkTrack, min_confidence: f64, frame: Option<u64>) -> Result<Vec<Point>, PipelineError> {
+    if let Some(f) = frame {
+        return match track.get(f, min_confidence) {
+            FrameLandmarks::Good(p) => Ok(p),
+            other => Err(PipelineError::Config(format!(
+                "--neutral-frame {f}: that frame has no usable landmarks ({other:?}) in {}",
+                track.path.display()
+            ))),
+        };
+    }
+    let good: Vec<Vec<Point>> = track
+        .rows
+        .iter()
+        .filter_map(|r| match track.get(r.frame, min_confidence) {
+            FrameLandmarks::Good(p) => Some(p),
+            _ => None,
+        })
+        .collect();
+    if good.is_empty() {
+        return Err(PipelineError::Config(format!(
+            "{}: no frame has usable landmarks (success = 1, confidence >= {min_confidence}, finite)",
+            track.path.display()
+        )));
+    }
+    let step = good.len().div_ceil(400);
+    let sample: Vec<&[Point]> = good.iter().step_by(step).map(|v| v.as_slice()).collect();
+    crate::geometry::pose::estimate_neutral(&sample)
+        .ok_or_else(|| PipelineError::Config("cannot estimate the source's neutral face".into()))
+}
+
+fn side_by_side_indices(total: Option<u64>) -> Vec<u64> {
+    match total {
+        Some(n) if n >= 4 => (0..4).map(|i| (n - 1) * (2 * i + 1) / 8).collect(),
+        Some(n) => (0..n).collect(),
+        None => vec![0, 30, 60, 90],
+    }
+}
+
+/// Runs a whole de-identification. The output is written under a temporary name and renamed when
+/// complete (or interrupted and finalized); on error no output file is left.
+pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
+    let to_stdout = config.output == "-";
+    if !to_stdout && config.input != "-" {
+        let same = match (std::fs::canonicalize(&config.input), std::fs::canonicalize(&config.output)) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => false,
+        };
+        if same {
+            return Err(PipelineError::Config(format!(
+                "the output {} is the input: choose another output path (the input is never overwritten)",
+                config.output
+            )));
+        }
+    }
+    let final_path = PathBuf::from(&config.output);
+    let write_path = if to_stdout { "-".to_string() } else { partial_path(&final_path).to_string_lossy().into_owned() };
+
+    let decoder = Decoder::open(&config.input, config.input_format.as_deref())?;
+    let info = decoder.info().clone();
+    let LandmarkSource::Track(track) = config.landmarks;
+    if let Some(last) = track.last_frame() {
+        if let Some(n) = info.frames {
+            if last + 1 < n {
+                tracing::warn!(
+                    "{} has landmarks up to frame {} but the video has {n} frames: the frames after it have no \
+                     landmarks and will be held, then obscured",
+                    track.path.display(),
+                    last + 1
+                );
+            }
+        }
+    }
+    let neutral = source_neutral(&track, config.min_confidence, config.neutral_frame)?;
+    let target = &config.target;
+    let kind = config.method.unwrap_or_else(|| target.default_kind());
+    let predictor = target
+        .predictor(kind)
+        .cloned()
+        .ok_or_else(|| PipelineError::Config(format!("the target file has no {kind:?} model")))?;
+    let template = Template::new(&target.template_shape, &target.mesh, target.template_size);
+    let animator = Animator::new(&target.mesh, &target.neutral, &template, &neutral, predictor)
+        .map_err(|e| PipelineError::Config(format!("source/target geometry: {e}")))?;
+    let texture = FaceTexture::new(&target.photo, &target.neutral, info.color);
+    let mut compositor = Compositor::new(target.mesh.clone(), template.clone(), texture, config.composite.clone());
+    let gate = Gate::new(config.gate.clone(), Some((&target.mesh, &neutral)));
+
+    let encoder = match Encoder::create(&write_path, &decoder, &config.encoder) {
+        Ok(e) => e,
+        Err(e) => {
+            if !to_stdout {
+                let _ = std::fs::remove_file(&write_path);
+            }
+            return Err(e.into());
+        }
+    };
+
+    let cap = config.channel_capacity.max(1);
+    let quit = config.quit.clone();
+    let failed = Arc::new(AtomicBool::new(false));
+    let sbs_indices = if config.side_by_side.is_some() { side_by_side_indices(info.frames) } else { Vec::new() };
+    let progress = if config.progress { Some(progress_bar(info.frames)) } else { None };
+    let started = Instant::now();
+
+    let (tx_dec, rx_lm) = bounded::<Box<Frame>>(cap);
+    let (tx_lm, rx_shape) = bounded::<Box<Frame>>(cap);
+    let (tx_shape, rx_app) = bounded::<Box<Frame>>(cap);
+    let (tx_app, rx_comp) = bounded::<Box<Frame>>(cap);
+    let (tx_comp, rx_enc) = bounded::<Box<Frame>>(cap);
+    let (tx_tail, rx_tail) = bounded::<Vec<Passthrough>>(1);
+    // Frames in flight are bounded by the channels, so this never blocks the encoder.
+    let (tx_recycle, rx_recycle) = bounded::<Box<Frame>>(6 * cap + 8);
+
+    let animator = &animator;
+    let template = &template;
+    let result = std::thread::scope(|s| {
+        let stop = |failed: &AtomicBool, r: Result<(), PipelineError>| {
+            if r.is_err() {
+                failed.store(true, Ordering::SeqCst);
+            }
+            r
+        };
+        let h_dec = {
+            let (quit, failed) = (quit.clone(), failed.clone());
+            let max = config.max_frames;
+            s.spawn(move || {
+                let r = decode_stage(decoder, tx_dec, tx_tail, rx_recycle, &quit, &failed, max, &sbs_indices);
+                stop(&failed, r)
+            })
+        };
+        let h_lm = {
+            let failed = failed.clone();
+            let min_conf = config.min_confidence;
+            s.spawn(move || {
+                let mut gate = gate;
+                let r = map_stage(1, rx_lm, tx_lm, &failed, |f| {
+                    let lm = track.get(f.index, min_conf);
+                    f.decision = Some(gate.decide(lm));
+                    Ok(())
+                });
+                stop(&failed, r)
+            })
+        };
+        let h_shape = {
+            let failed = failed.clone();
+            s.spawn(move || {
+                let r = map_stage(2, rx_shape, tx_shape, &failed, |f| {
+                    let src = f.source_shape().map(|s| s.to_vec());
+                    f.status = match (&f.decision, src) {
+                        (Some(Decision::Replace(_)), Some(src)) | (Some(Decision::Hold(..)), Some(src)) => {
+                            match animator.shape(&src, &mut f.animated) {
+                                Ok(()) if matches!(f.decision, Some(Decision::Replace(_))) => FaceStatus::Replaced,
+                                Ok(()) => FaceStatus::Held,
+                                Err(e) => {
+                                    tracing::debug!("frame {}: {e}; obscured", f.index);
+                                    f.decision = Some(Decision::Obscure(BBox::of(&src).map(|b| b.grown(1.8)), Rejection::Degenerate));
+                                    FaceStatus::Obscured
+                                }
+                            }
+                        }
+                        _ => FaceStatus::Obscured,
+                    };
+                    Ok(())
+                });
+                stop(&failed, r)
+            })
+        };
+        let h_app = {
+            let failed = failed.clone();
+            s.spawn(move || {
+                let (mut scratch, mut values) = (Vec::new(), Vec::new());
+                let r = map_stage(3, rx_app, tx_app, &failed, |f| {
+                    f.has_delta = f.status != FaceStatus::Obscured
+                        && animator.appearance(&f.animated, template, &mut scratch, &mut values, &mut f.delta);
+                    Ok(())
+                });
+                stop(&failed, r)
+            })
+        };
+        let h_comp = {
+            let failed = failed.clone();
+            s.spawn(move || {
+                let r = map_stage(4, rx_comp, tx_comp, &failed, |f| {
+                    composite_frame(&mut compositor, f);
+                    Ok(())
+                });
+                stop(&failed, r)
+            })
+        };
+        let h_enc = {
+            let failed = failed.clone();
+            let progress = progress.clone();
+            s.spawn(move || {
+                let r = encode_stage(encoder, rx_enc, rx_tail, tx_recycle, &failed, progress);
+                if r.is_err() {
+                    failed.store(true, Ordering::SeqCst);
+                }
+                r
+            })
+        };
+        let mut first_err: Option<PipelineError> = None;
+        let mut keep = |r: std::thread::Result<Result<(), PipelineError>>, name: &'static str| match r {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                first_err.get_or_insert(e);
+            }
+            Err(_) => {
+                first_err.get_or_insert(PipelineError::Stage { stage: name, message: "the stage panicked".into() });
+            }
+        };
+        keep(h_dec.join(), "decode");
+        keep(h_lm.join(), "landmarks");
+        keep(h_shape.join(), "shape");
+        keep(h_app.join(), "appearance");
+        keep(h_comp.join(), "composite");
+        let enc = h_enc.join();
+        let enc_out = match enc {
+            Ok(Ok(out)) => Some(out),
+            Ok(Err(e)) => {
+                first_err.get_or_insert(e);
+                None
+            }
+            Err(_) => {
+                first_err.get_or_insert(PipelineError::Stage { stage: "encode", message: "the stage panicked".into() });
+                None
+            }
+        };
+        match first_err {
+            Some(e) => Err(e),
+            None => enc_out.ok_or_else(|| PipelineError::Stage { stage: "encode", message: "no result".into() }),
+        }
+    });
+    if let Some(pb) = &progress {
+        pb.finish_and_clear();
+    }
+    let out = match result {
+        Ok(out) => out,
+        Err(e) => {
+            if !to_stdout {
+                let _ = std::fs::remove_file(&write_path);
+            }
+            return Err(e);
+        }
+    };
+    if !to_stdout {
+        std::fs::rename(&write_path, &final_path)
+            .map_err(|source| PipelineError::Output { path: final_path.clone(), source })?;
+    }
+    if let Some(path) = &config.side_by_side {
+        write_side_by_side(path, &out.pairs, info.color)?;
+    }
+    let wall_s = started.elapsed().as_secs_f64();
+    let mut rejected = BTreeMap::new();
+    for (k, v) in out.rejected {
+        rejected.insert(k, v);
+    }
+    Ok(RunReport {
+        frames: out.frames,
+        replaced: out.counts[0],
+        held: out.counts[1],
+        obscured: out.counts[2],
+        rejected,
+        interrupted: quit.load(Ordering::SeqCst),
+        wall_s,
+        fps: out.frames as f64 / wall_s.max(1e-9),
+        method: format!("{kind:?}").to_lowercase(),
+        stages: out.stats.stages(),
+        waits: out.stats.waits(),
+        end_to_end: out.stats.end_to_end(),
+        output: config.output.clone(),
+    })
+}
+
+fn progress_bar(total: Option<u64>) -> indicatif::ProgressBar {
+    let pb = match total {
+        Some(n) => indicatif::ProgressBar::new(n),
+        None => indicatif::ProgressBar::new_spinner(),
+    };
+    let style = indicatif::ProgressStyle::with_template(
+        "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames, {per_sec}, ETA {eta}",
+    )
+    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+    pb.set_style(style);
+    pb.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+    pb
+}
+
+#[allow(clippy::too_many_arguments)]
+fn decode_stage(
+    mut decoder: Decoder,
+    tx: Sender<Box<Frame>>,
+    tx_tail: Sender<Vec<Passthrough>>,
+    recycle: Receiver<Box<Frame>>,
+    quit: &AtomicBool,
+    failed: &AtomicBool,
+    max_frames: Option<u64>,
+    sbs: &[u64],
+) -> Result<(), PipelineError> {
+    let mut count = 0u64;
+    loop {
+        if quit.load(Ordering::SeqCst) || failed.load(Ordering::SeqCst) || max_frames.is_some_and(|m| count >= m) {
+            break;
+        }
+        let mut shell = recycle.try_recv().ok();
+        let recycled_image = shell.as_mut().map(|f| std::mem::replace(&mut f.image, Yuv420 { width: 0, height: 0, y: vec![], u: vec![], v: vec![] }));
+        let mut timings = Timings::default();
+        timings.start(0);
+        let Some(decoded) = decoder.next_frame(recycled_image)? else { break };
+        let original = sbs.contains(&decoded.index).then(|| decoded.image.clone());
+        let mut frame = match shell {
+            Some(mut f) => {
+                f.index = decoded.index;
+                f.pts = decoded.pts;
+                f.image = decoded.image;
+                f.passthrough = decoded.passthrough;
+                f.original = original;
+                f.decision = None;
+                f.status = FaceStatus::Obscured;
+                f.has_delta = false;
+                f
+            }
+            None => Box::new(Frame {
+                index: decoded.index,
+                pts: decoded.pts,
+                image: decoded.image,
+                passthrough: decoded.passthrough,
+                original,
+                decision: None,
+                status: FaceStatus::Obscured,
+                animated: Animated::default(),
+                delta: GrayF32 { width: 0, height: 0, data: Vec::new() },
+                has_delta: false,
+                timings,
+            }),
+        };
+        frame.timings = timings;
+        frame.timings.end(0);
+        count += 1;
+        if tx.send(frame).is_err() {
+            return Ok(()); // downstream stopped; its error is reported by its own stage
+        }
+    }
+    let _ = tx_tail.send(decoder.take_passthrough());
+    Ok(())
+}
+
+fn map_stage(
+    stage: usize,
+    rx: Receiver<Box<Frame>>,
+    tx: Sender<Box<Frame>>,
+    failed: &AtomicBool,
+    mut work: impl FnMut(&mut Frame) -> Result<(), String>,
+) -> Result<(), PipelineError> {
+    for mut f in rx {
+        if failed.load(Ordering::SeqCst) {
+            break;
+        }
+        f.timings.start(stage);
+        work(&mut f).map_err(stage_err(STAGES[stage]))?;
+        f.timings.end(stage);
+        if tx.send(f).is_err() {
+            break;
+        }
+    }
+    Ok(())
+}
+
+fn composite_frame(compositor: &mut Compositor, f: &mut Frame) {
+    let (w, h) = (f.image.width as f64, f.image.height as f64);
+    let clip = |b: BBox| BBox { x0: b.x0.max(0.0), y0: b.y0.max(0.0), x1: b.x1.min(w), y1: b.y1.min(h) };
+    if f.status != FaceStatus::Obscured {
+        let src = f.source_shape().map(|s| s.to_vec());
+        if let Some(src) = src {
+            let delta = f.has_delta.then_some(&f.delta);
+            let touched = compositor.render(&mut f.image, Some(&src), &f.animated.frame_shape, delta, MouthSource::SameFrame(&src));
+            if touched.is_some() {
+                return;
+            }
+            // The face could not be drawn: fail closed.
+            f.status = FaceStatus::Obscured;
+            crate::composite::obscure(&mut f.image, BBox::of(&src).map(|b| clip(b.grown(1.8))));
+            return;
+        }
+    }
+    f.status = FaceStatus::Obscured;
+    let region = match &f.decision {
+        Some(Decision::Obscure(b, _)) => b.map(clip),
+        _ => None,
+    };
+    crate::composite::obscure(&mut f.image, region);
+}
+
+struct EncodeOutcome {
+    frames: u64,
+    counts: [u64; 3],
+    rejected: BTreeMap<String, u64>,
+    stats: LatencyStats,
+    pairs: Vec<(Yuv420, Yuv420)>,
+}
+
+fn encode_stage(
+    mut encoder: Encoder,
+    rx: Receiver<Box<Frame>>,
+    rx_tail: Receiver<Vec<Passthrough>>,
+    recycle: Sender<Box<Frame>>,
+    failed: &AtomicBool,
+    progress: Option<indicatif::ProgressBar>,
+) -> Result<EncodeOutcome, PipelineError> {
+    let mut out = EncodeOutcome { frames: 0, counts: [0; 3], rejected: BTreeMap::new(), stats: LatencyStats::default(), pairs: Vec::new() };
+    for mut f in rx {
+        if failed.load(Ordering::SeqCst) {
+            return Err(PipelineError::Stage { stage: "encode", message: "stopped by an error upstream".into() });
+        }
+        f.timings.start(5);
+        match f.status {
+            FaceStatus::Replaced => out.counts[0] += 1,
+            FaceStatus::Held => out.counts[1] += 1,
+            FaceStatus::Obscured => out.counts[2] += 1,
+        }
+        if let Some(Decision::Hold(_, r) | Decision::Obscure(_, r)) = &f.decision {
+            *out.rejected.entry(format!("{r:?}").to_lowercase()).or_default() += 1;
+        }
+        if let Some(orig) = f.original.take() {
+            out.pairs.push((orig, f.image.clone()));
+        }
+        let image = std::mem::replace(&mut f.image, Yuv420 { width: 0, height: 0, y: vec![], u: vec![], v: vec![] });
+        let passthrough = std::mem::take(&mut f.passthrough);
+        f.image = encoder.write(image, f.pts, passthrough)?;
+        f.timings.end(5);
+        out.stats.record(&f.timings);
+        out.frames += 1;
+        if let Some(pb) = &progress {
+            pb.inc(1);
+        }
+        let _ = recycle.try_send(f);
+    }
+    if failed.load(Ordering::SeqCst) {
+        return Err(PipelineError::Stage { stage: "encode", message: "stopped by an error upstream".into() });
+    }
+    if let Ok(tail) = rx_tail.try_recv() {
+        encoder.write_passthrough(tail)?;
+    }
+    encoder.finish()?;
+    Ok(out)
+}
+
+/// Writes rows of `source | output` images, each scaled to at most 640 px wide.
+pub fn write_side_by_side(path: &Path, pairs: &[(Yuv420, Yuv420)], spec: crate::frame::ColorSpec) -> Result<(), PipelineError> {
+    if pairs.is_empty() {
+        return Ok(());
+    }
+    let (w0, h0) = (pairs[0].0.width as u32, pairs[0].0.height as u32);
+    let scale = (640.0 / w0 as f64).min(1.0);
+    let (w, h) = (((w0 as f64 * scale) as u32).max(1), ((h0 as f64 * scale) as u32).max(1));
+    let mut sheet = image::RgbImage::from_pixel(2 * w + 8, pairs.len() as u32 * (h + 8), image::Rgb([255, 255, 255]));
+    for (row, (a, b)) in pairs.iter().enumerate() {
+        for (col, img) in [a, b].iter().enumerate() {
+            let rgb = img.to_rgb(spec);
+            let small = image::imageops::resize(&rgb, w, h, image::imageops::FilterType::Triangle);
+            image::imageops::replace(&mut sheet, &small, (col as u32 * (w + 8)) as i64, (row as u32 * (h + 8)) as i64);
+        }
+    }
+    sheet
+        .save(path)
+        .map_err(|e| PipelineError::Output { path: path.to_path_buf(), source: std::io::Error::other(e.to_string()) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partial_path_keeps_folder_and_extension() {
+        let p = partial_path(Path::new("/tmp/x/out.deid.mp4"));
+        assert_eq!(p.parent(), Some(Path::new("/tmp/x")));
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(name.starts_with(".out.deid.partial-") && name.ends_with(".mp4"), "{name}");
+        assert!(partial_path(Path::new("noext")).to_string_lossy().contains(".noext.partial-"));
+    }
+
+    #[test]
+    fn side_by_side_frames_spread_over_the_clip() {
+        assert_eq!(side_by_side_indices(Some(100)), vec![12, 37, 61, 86]);
+        assert_eq!(side_by_side_indices(Some(2)), vec![0, 1]);
+    }
+}

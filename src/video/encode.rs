@@ -36,6 +36,16 @@ impl Default for EncoderSettings {
     }
 }
 
+/// The shape of the frames an encoder is created for, when there is no input to copy it from.
+#[derive(Debug, Clone)]
+pub struct VideoParams {
+    pub width: usize,
+    pub height: usize,
+    pub time_base: super::Rational,
+    pub frame_rate: Option<super::Rational>,
+    pub color: crate::frame::ColorSpec,
+}
+
 /// Statistics of a finished encode.
 #[derive(Debug, Clone, Default)]
 pub struct EncodeStats {
@@ -54,6 +64,12 @@ impl Encoder {
     /// streams' parameters copied from `input` when `settings.copy_audio`.
     pub fn create(path: &str, input: &Decoder, settings: &EncoderSettings) -> Result<Encoder, VideoError> {
         let _ = (path, input, settings);
+        unimplemented!("video helper")
+    }
+
+    /// Creates an output without an input (no streams copied).
+    pub fn create_raw(path: &str, params: &VideoParams, settings: &EncoderSettings) -> Result<Encoder, VideoError> {
+        let _ = (path, params, settings);
         unimplemented!("video helper")
     }
 

@@ -1,0 +1,105 @@
+//! The per-frame work between landmarks and compositing, for one source and one target: pose
+//! normalization, shape transfer, placement at the source's pose, and the predicted appearance change.
+//!
+//! With S_n the source's neutral, S_f a source frame and T_n the target's neutral (photo pixels):
+//!
+//! 1. P_f = the similarity S_n → S_f fitted on the stable points (the head pose of the frame);
+//!    S'_f = P_f⁻¹(S_f) is the frame's expression with the pose removed (DESIGN §3 "Pose").
+//! 2. X̃ = shape transfer of (S_n → S'_f) onto T_n (Eq. 1–2), in the target photo's pixels.
+//! 3. The face is placed in the frame by A (the similarity T_n → S_n over all points) and then P_f:
+//!    frame shape = P_f(A(X̃)).
+//! 4. Δx = N(X̃) − N(T_n) with N the similarity T_n → template shape; y_Δ = B_t (A_tᵀ Δx).
+
+use crate::appearance::template::GrayF32;
+use crate::appearance::{Predictor, Template};
+use crate::geometry::transfer::PreparedSource;
+use crate::geometry::{GeometryError, ShapeTransfer, Similarity, STABLE_POINTS};
+use crate::Point;
+
+/// One frame's geometry.
+#[derive(Debug, Clone, Default)]
+pub struct Animated {
+    /// The target's shape performing the frame's expression, in target photo pixels.
+    pub target_shape: Vec<Point>,
+    /// The same shape placed at the source's pose, in frame pixels.
+    pub frame_shape: Vec<Point>,
+    /// The template-normalized shape change (x0, y0, x1, y1, …).
+    pub dx: Vec<f64>,
+}
+
+/// The precomputed per-(source, target) state.
+pub struct Animator {
+    transfer: ShapeTransfer,
+    prepared: PreparedSource,
+    source_neutral: Vec<Point>,
+    align: Similarity,
+    to_template: Similarity,
+    template_neutral: Vec<Point>,
+    predictor: Predictor,
+}
+
+impl Animator {
+    /// Prepares the transfer from a source whose neutral is `source_neutral` to a target.
+    pub fn new(
+        mesh: &crate::geometry::Mesh,
+        target_neutral: &[Point],
+        template: &Template,
+        source_neutral: &[Point],
+        predictor: Predictor,
+    ) -> Result<Animator, GeometryError> {
+        let transfer = ShapeTransfer::new(mesh, target_neutral)?;
+        let prepared = transfer.prepare_source(source_neutral)?;
+        let align = Similarity::fit(target_neutral, source_neutral, None)
+            .ok_or_else(|| GeometryError::Degenerate("cannot align the target to the source".into()))?;
+        let to_template = Similarity::fit(target_neutral, &template.shape, None)
+            .ok_or_else(|| GeometryError::Degenerate("cannot align the target to the template".into()))?;
+        let template_neutral = to_template.apply_all(target_neutral);
+        Ok(Animator {
+            transfer,
+            prepared,
+            source_neutral: source_neutral.to_vec(),
+            align,
+            to_template,
+            template_neutral,
+            predictor,
+        })
+    }
+
+    /// Whether the appearance model predicts any change (false for direct warp).
+    pub fn has_appearance(&self) -> bool {
+        !self.predictor.is_zero()
+    }
+
+    /// The geometry of one frame from its source landmarks (frame pixels).
+    pub fn shape(&self, source_frame: &[Point], out: &mut Animated) -> Result<(), GeometryError> {
+        let pose = Similarity::fit(&self.source_neutral, source_frame, Some(STABLE_POINTS))
+            .ok_or_else(|| GeometryError::Degenerate("cannot fit the head pose".into()))?;
+        let unpose = pose.inverse();
+        let normalized: Vec<Point> = source_frame.iter().map(|p| unpose.apply(*p)).collect();
+        self.transfer.transfer_prepared(&self.prepared, &normalized, &mut out.target_shape);
+        let place = pose.compose(&self.align);
+        out.frame_shape.clear();
+        out.frame_shape.extend(out.target_shape.iter().map(|p| place.apply(*p)));
+        out.dx.clear();
+        for (p, n) in out.target_shape.iter().zip(&self.template_neutral) {
+            let q = self.to_template.apply(*p);
+            out.dx.push(q[0] - n[0]);
+            out.dx.push(q[1] - n[1]);
+        }
+        Ok(())
+    }
+
+    /// The predicted luminance change as a template image; false (and `out` untouched) for direct warp.
+    pub fn appearance(&self, animated: &Animated, template: &Template, scratch: &mut Vec<f32>, values: &mut Vec<f32>, out: &mut GrayF32) -> bool {
+        if self.predictor.is_zero() {
+            return false;
+        }
+        values.resize(self.predictor.d, 0.0);
+        self.predictor.predict(&animated.dx, scratch, values);
+        if out.width != template.width || out.height != template.height {
+            *out = GrayF32 { width: template.width, height: template.height, data: vec![0.0; template.width * template.height] };
+        }
+        template.to_image(values, out);
+        true
+    }
+}

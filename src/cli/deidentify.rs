@@ -1,0 +1,179 @@
+//! `fat deidentify`: the main job.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use clap::ValueEnum;
+
+use fat::composite::CompositeOptions;
+use fat::landmarks::LandmarkTrack;
+use fat::pipeline::{self, DeidentifyConfig, LandmarkSource};
+use fat::privacy::GateConfig;
+use fat::target::{ModelKind, Target};
+use fat::video::EncoderSettings;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Obscure {
+    /// The last known face box, grown (more the longer the gap lasts).
+    Box,
+    /// The whole frame.
+    Frame,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Method {
+    /// The personalized bilinear regression (needs a target built with --model).
+    Personal,
+    /// The generic regression (needs a target built with --model).
+    Generic,
+    /// No appearance change: the target's photo warped to the transferred shape.
+    Direct,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The input video: a file, a URL, or `-` for stdin.
+    pub input: String,
+    /// Per-frame landmarks of the input (OpenFace 2.x CSV), matched to frames by frame number.
+    #[arg(short, long)]
+    pub landmarks: PathBuf,
+    /// The target file made by `fat target`.
+    #[arg(short, long)]
+    pub target: PathBuf,
+    /// The output video, or `-` for stdout (then --format is needed).
+    #[arg(short, long)]
+    pub output: String,
+    /// Output container (e.g. mp4, matroska, mov); by default from the output's extension.
+    #[arg(short, long)]
+    pub format: Option<String>,
+    /// Force the input format (e.g. matroska for a pipe that FFmpeg cannot probe).
+    #[arg(long)]
+    pub input_format: Option<String>,
+    /// x264 preset.
+    #[arg(long, default_value = "veryfast")]
+    pub preset: String,
+    /// x264 constant rate factor (0 = lossless … 51).
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(0..=51))]
+    pub crf: u32,
+    /// Video encoder (any FFmpeg encoder name).
+    #[arg(long, default_value = "libx264")]
+    pub codec: String,
+    /// Encoder threads (0 = automatic).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Drop the audio instead of copying it.
+    #[arg(long)]
+    pub no_audio: bool,
+    /// Keep the target's own skin colour instead of adapting it to the source's.
+    #[arg(long)]
+    pub no_color_match: bool,
+    /// Draw the target's mouth interior instead of the source's (teeth, tongue).
+    #[arg(long)]
+    pub no_source_mouth: bool,
+    /// Width of the feathered edge as a fraction of the face size.
+    #[arg(long, default_value_t = 0.08)]
+    pub feather: f64,
+    /// Landmark rows with a lower confidence count as missing.
+    #[arg(long, default_value_t = 0.5)]
+    pub min_confidence: f64,
+    /// Frames without usable landmarks that keep the last good face before the face is obscured.
+    #[arg(long, default_value_t = 3)]
+    pub hold_frames: u32,
+    /// What is obscured when the face cannot be replaced.
+    #[arg(long, value_enum, default_value_t = Obscure::Box)]
+    pub obscure: Obscure,
+    /// The frame (1-based, as in the landmark file) showing the source's neutral face; by default the
+    /// median face shape of the whole clip.
+    #[arg(long)]
+    pub neutral_frame: Option<u64>,
+    /// The appearance model (default: the best one the target file has).
+    #[arg(long, value_enum)]
+    pub method: Option<Method>,
+    /// Capacity of each channel between pipeline stages.
+    #[arg(long, default_value_t = 4)]
+    pub channel_capacity: usize,
+    /// Stop after this many frames.
+    #[arg(long)]
+    pub max_frames: Option<u64>,
+    /// Also write a PNG of source | output for a few frames.
+    #[arg(long)]
+    pub side_by_side: Option<PathBuf>,
+    /// Write the run's summary as JSON.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
+    if a.output == "-" && a.format.is_none() {
+        bail!("writing to stdout needs --format (e.g. -f matroska)");
+    }
+    if !(0.0..=0.5).contains(&a.feather) {
+        bail!("invalid --feather {} (expected 0 ..= 0.5)", a.feather);
+    }
+    if !(0.0..=1.0).contains(&a.min_confidence) {
+        bail!("invalid --min-confidence {} (expected 0 ..= 1)", a.min_confidence);
+    }
+    if a.channel_capacity == 0 || a.channel_capacity > 256 {
+        bail!("invalid --channel-capacity {} (expected 1 ..= 256)", a.channel_capacity);
+    }
+    if a.neutral_frame == Some(0) {
+        bail!("invalid --neutral-frame 0 (frames are numbered from 1, as in the landmark file)");
+    }
+    let target = Target::load(&a.target)?;
+    let track = LandmarkTrack::load(&a.landmarks)?;
+    if track.rows.is_empty() {
+        bail!("{}: no landmark rows", a.landmarks.display());
+    }
+    let method = a.method.map(|m| match m {
+        Method::Personal => ModelKind::Personal,
+        Method::Generic => ModelKind::Generic,
+        Method::Direct => ModelKind::Direct,
+    });
+    let config = DeidentifyConfig {
+        input: a.input.clone(),
+        input_format: a.input_format,
+        output: a.output.clone(),
+        encoder: EncoderSettings {
+            codec: a.codec,
+            preset: a.preset,
+            crf: a.crf,
+            threads: a.threads,
+            format: a.format,
+            copy_audio: !a.no_audio,
+            low_latency: false,
+        },
+        landmarks: LandmarkSource::Track(track),
+        min_confidence: a.min_confidence,
+        target,
+        method,
+        composite: CompositeOptions {
+            feather: a.feather,
+            color_match: !a.no_color_match,
+            mouth_from_source: !a.no_source_mouth,
+            ..CompositeOptions::default()
+        },
+        gate: GateConfig {
+            hold_frames: a.hold_frames,
+            obscure_whole_frame: a.obscure == Obscure::Frame,
+            ..GateConfig::default()
+        },
+        neutral_frame: a.neutral_frame.map(|f| f - 1),
+        channel_capacity: a.channel_capacity,
+        max_frames: a.max_frames,
+        side_by_side: a.side_by_side.clone(),
+        progress: !quiet && super::stderr_is_terminal(),
+        quit: super::interrupt_flag(),
+    };
+    let report = pipeline::run(config).with_context(|| format!("de-identifying {}", a.input))?;
+    eprintln!("fat: {}", report.summary_line());
+    if let Some(path) = &a.report {
+        let json = serde_json::to_string_pretty(&report)?;
+        std::fs::write(path, json).with_context(|| format!("writing the report {}", path.display()))?;
+    }
+    if report.interrupted {
+        eprintln!("fat: interrupted: {} holds the frames up to the interruption", a.output);
+        return Ok(ExitCode::from(130));
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,65 @@
+//! `fat synth`: synthetic faces made by the project's own renderer. `--sample DIR` writes the bundled
+//! samples: a short clip of a synthetic person with its per-frame landmarks (OpenFace CSV), and a
+//! neutral photo of another synthetic person with its landmarks (.pts).
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context};
+
+use fat::frame::{ColorSpec, Yuv420};
+use fat::landmarks::{to_paper66, write_openface_csv, write_pts, LandmarkRow};
+use fat::video::{Encoder, EncoderSettings, Rational};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Write the demo samples (clip.mp4, clip.csv, target.png, target.pts) into this folder.
+    #[arg(long)]
+    pub sample: Option<PathBuf>,
+    /// Frames of the sample clip.
+    #[arg(long, default_value_t = 90)]
+    pub frames: usize,
+    /// Size of the sample clip.
+    #[arg(long, default_value_t = 480)]
+    pub width: u32,
+    #[arg(long, default_value_t = 360)]
+    pub height: u32,
+    /// Seed of the random identities and motions.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+}
+
+pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
+    let Some(dir) = a.sample else { bail!("nothing to do: give --sample DIR") };
+    if a.width < 64 || a.height < 64 || a.width % 2 == 1 || a.height % 2 == 1 {
+        bail!("invalid size {}x{} (expected even, at least 64x64)", a.width, a.height);
+    }
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let fps = 25.0;
+    let spec = fat::synth::ClipSpec { width: a.width, height: a.height, frames: a.frames, fps, seed: a.seed };
+    let params = fat::video::encode::VideoParams {
+        width: a.width as usize,
+        height: a.height as usize,
+        time_base: Rational { num: 1, den: 25 },
+        frame_rate: Some(Rational { num: 25, den: 1 }),
+        color: ColorSpec::default(),
+    };
+    let clip_path = dir.join("clip.mp4");
+    let settings = EncoderSettings { crf: 18, copy_audio: false, ..EncoderSettings::default() };
+    let mut encoder = Encoder::create_raw(&clip_path.to_string_lossy(), &params, &settings)?;
+    let mut rows = Vec::new();
+    for (i, (img, lm68)) in fat::synth::clip(&spec).enumerate() {
+        let yuv = Yuv420::from_rgb(&img, params.color);
+        encoder.write(yuv, Some(i as i64), Vec::new())?;
+        let points = to_paper66(&lm68).context("the renderer gave a wrong point count")?;
+        rows.push(LandmarkRow { frame: i as u64, timestamp: Some(i as f64 / fps), confidence: Some(0.98), success: true, points });
+    }
+    encoder.finish()?;
+    write_openface_csv(&dir.join("clip.csv"), &rows)?;
+    let (photo, lm68) = fat::synth::target_photo(a.seed.wrapping_add(1000), 400, 480);
+    photo.save(dir.join("target.png")).context("writing target.png")?;
+    write_pts(&dir.join("target.pts"), &to_paper66(&lm68).context("wrong point count")?)?;
+    if !quiet {
+        eprintln!("fat: wrote {} frames to {} and a target photo to {}", rows.len(), clip_path.display(), dir.join("target.png").display());
+    }
+    Ok(())
+}
