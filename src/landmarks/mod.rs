@@ -10,16 +10,25 @@ use crate::Point;
 
 pub mod formats;
 
-pub use formats::{read_ckplus, read_openface_csv, read_pts, read_shape, write_openface_csv, write_pts};
+pub use formats::{
+    read_ckplus, read_openface_csv, read_pts, read_shape, write_openface_csv, write_pts,
+};
 
 /// Errors of the landmark readers. Messages start with the file and line.
 #[derive(Debug, thiserror::Error)]
 pub enum LandmarkError {
     #[error("landmarks {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     /// `line` is 1-based.
     #[error("landmarks {path} line {line}: {message}")]
-    Parse { path: PathBuf, line: usize, message: String },
+    Parse {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
     #[error("landmarks {path}: {count} points, expected 68 or 66")]
     PointCount { path: PathBuf, count: usize },
     #[error("landmarks {path}: {message}")]
@@ -50,6 +59,10 @@ pub fn to_paper66(points: &[Point]) -> Option<Vec<Point>> {
 
 /// Converts 66 points back to 68 (the inner-mouth corners are taken as the outer-mouth corners'
 /// midpoint with the inner lips', which is how trackers place them on a closed mouth).
+/// `to_paper66(&to_ibug68(p))` gives back `p` exactly.
+///
+/// # Panics
+/// When `points` does not hold 66 points (a caller's bug: every reader returns 66).
 pub fn to_ibug68(points: &[Point]) -> Vec<Point> {
     assert_eq!(points.len(), 66, "to_ibug68 takes 66 points");
     let mut out = Vec::with_capacity(68);
@@ -69,7 +82,8 @@ pub fn to_ibug68(points: &[Point]) -> Vec<Point> {
 pub struct LandmarkRow {
     /// 0-based index of the decoded frame that this row describes (OpenFace's `frame` minus one).
     pub frame: u64,
-    /// The file's timestamp in seconds, when it has one (informative; frames are matched by number).
+    /// The file's timestamp in seconds, when it has one (informative; frames are matched by number;
+    /// a NaN timestamp reads as `None`).
     pub timestamp: Option<f64>,
     /// The tracker's confidence in 0..=1, when it reports one.
     pub confidence: Option<f64>,
@@ -123,7 +137,12 @@ impl LandmarkTrack {
                 return FrameLandmarks::LowConfidence(c);
             }
         }
-        if row.points.len() != crate::N_POINTS || row.points.iter().any(|p| !p[0].is_finite() || !p[1].is_finite()) {
+        if row.points.len() != crate::N_POINTS
+            || row
+                .points
+                .iter()
+                .any(|p| !p[0].is_finite() || !p[1].is_finite())
+        {
             return FrameLandmarks::Invalid;
         }
         FrameLandmarks::Good(row.points.clone())

@@ -1,0 +1,194 @@
+//! The real binary on the bundled samples: the demo's job end to end, pipes, and bad input.
+
+mod common;
+
+use common::*;
+
+fn sample_target(dir: &std::path::Path) -> std::path::PathBuf {
+    make_target(dir, &samples().join("target.png"), &samples().join("target.pts"))
+}
+
+#[test]
+fn deidentifies_the_sample_clip_keeping_frames_and_timestamps() {
+    let dir = tempfile::tempdir().unwrap();
+    let target = sample_target(dir.path());
+    let out = dir.path().join("clip.deid.mp4");
+    let report = dir.path().join("report.json");
+    let sbs = dir.path().join("sbs.png");
+    run_ok(
+        fat()
+            .arg("deidentify")
+            .arg(samples().join("clip.mp4"))
+            .arg("--landmarks")
+            .arg(samples().join("clip.csv"))
+            .arg("--target")
+            .arg(&target)
+            .arg("-o")
+            .arg(&out)
+            .arg("--report")
+            .arg(&report)
+            .arg("--side-by-side")
+            .arg(&sbs),
+    );
+    let input = decode_all(&samples().join("clip.mp4"));
+    let output = decode_all(&out);
+    assert_eq!(output.frames.len(), input.frames.len(), "frame count");
+    let pts_in: Vec<_> = input.frames.iter().map(|f| f.0).collect();
+    let pts_out: Vec<_> = output.frames.iter().map(|f| f.0).collect();
+    // Same time base in mp4 → mp4, so the timestamps compare directly.
+    assert_eq!(input.time_base, output.time_base);
+    assert_eq!(pts_out, pts_in, "timestamps");
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    for key in ["frames", "replaced", "held", "obscured", "stages"] {
+        assert!(json.get(key).is_some(), "report lacks {key}: {json}");
+    }
+    assert_eq!(json["frames"].as_u64(), Some(input.frames.len() as u64));
+    assert_eq!(json["replaced"].as_u64(), Some(input.frames.len() as u64), "every sample frame has landmarks");
+    for stage in ["decode", "landmarks", "shape", "appearance", "composite", "encode"] {
+        for k in ["mean_ms", "p50_ms", "p99_ms"] {
+            assert!(json["stages"][stage][k].is_number(), "report.stages.{stage}.{k}");
+        }
+    }
+    assert!(image::open(&sbs).is_ok(), "side-by-side PNG");
+    // The face changed: the centre of the frame (where the sample face is) differs from the input,
+    // while a corner (background) does not.
+    let (a, b) = (&input.frames[10].1, &output.frames[10].1);
+    let (w, h) = (a.width, a.height);
+    let centre = mean_abs_diff_in(a, b, w * 2 / 5, h * 2 / 5, w * 3 / 5, h * 3 / 5);
+    let corner = mean_abs_diff_in(a, b, 0, 0, w / 10, h / 10);
+    assert!(centre > 3.0 * corner + 2.0, "face region barely changed: centre {centre:.2}, corner {corner:.2}");
+    // Nothing left behind but the outputs.
+    let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert!(names.iter().all(|n| !n.to_string_lossy().contains("partial")), "{names:?}");
+}
+
+#[test]
+fn streams_from_stdin_to_stdout_in_matroska() {
+    let dir = tempfile::tempdir().unwrap();
+    let target = sample_target(dir.path());
+    // First make a matroska copy of the sample (mp4 with the index at the end cannot be read from a pipe).
+    let mkv = dir.path().join("clip.mkv");
+    run_ok(
+        fat()
+            .arg("deidentify")
+            .arg(samples().join("clip.mp4"))
+            .arg("--landmarks")
+            .arg(samples().join("clip.csv"))
+            .arg("--target")
+            .arg(&target)
+            .arg("-o")
+            .arg(&mkv),
+    );
+    let stdin = std::fs::File::open(&mkv).unwrap();
+    let out_path = dir.path().join("piped.mkv");
+    let stdout = std::fs::File::create(&out_path).unwrap();
+    let status = fat()
+        .arg("deidentify")
+        .arg("-")
+        .arg("--landmarks")
+        .arg(samples().join("clip.csv"))
+        .arg("--target")
+        .arg(&target)
+        .args(["-o", "-", "-f", "matroska"])
+        .stdin(stdin)
+        .stdout(stdout)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let a = decode_all(&mkv);
+    let b = decode_all(&out_path);
+    assert_eq!(a.frames.len(), b.frames.len());
+    assert_eq!(a.frames.iter().map(|f| f.0).collect::<Vec<_>>(), b.frames.iter().map(|f| f.0).collect::<Vec<_>>());
+}
+
+#[test]
+fn bad_input_gives_clear_errors_and_leaves_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let target = sample_target(d);
+    let clip = samples().join("clip.mp4");
+    let csv = samples().join("clip.csv");
+    let deid = |input: &std::path::Path, lm: &std::path::Path, t: &std::path::Path, out: &std::path::Path| {
+        let mut c = fat();
+        c.arg("deidentify").arg(input).arg("--landmarks").arg(lm).arg("--target").arg(t).arg("-o").arg(out);
+        c
+    };
+    let out = d.join("out.mp4");
+
+    let e = run_err(&mut deid(&clip, &d.join("nope.csv"), &target, &out));
+    assert!(e.contains("nope.csv"), "{e}");
+
+    // A landmark file with 66 x columns but the wrong row length.
+    let bad_csv = d.join("bad.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    lines[3] = lines[3].rsplitn(3, ", ").nth(2).unwrap().to_string();
+    std::fs::write(&bad_csv, lines.join("\n")).unwrap();
+    let e = run_err(&mut deid(&clip, &bad_csv, &target, &out));
+    assert!(e.contains("line 4"), "{e}");
+
+    // A corrupt target file.
+    let mut bytes = std::fs::read(&target).unwrap();
+    let n = bytes.len();
+    bytes[n / 2] ^= 0xff;
+    let bad_target = d.join("bad.fatt");
+    std::fs::write(&bad_target, &bytes).unwrap();
+    let e = run_err(&mut deid(&clip, &csv, &bad_target, &out));
+    assert!(e.contains("checksum") || e.contains("corrupt"), "{e}");
+
+    // A truncated video.
+    let vid = std::fs::read(&clip).unwrap();
+    let trunc = d.join("trunc.mp4");
+    std::fs::write(&trunc, &vid[..vid.len() / 3]).unwrap();
+    let e = run_err(&mut deid(&trunc, &csv, &target, &d.join("t.mp4")));
+    assert!(e.contains("trunc.mp4"), "{e}");
+
+    // Not a video at all.
+    let e = run_err(&mut deid(&csv, &csv, &target, &d.join("t2.mp4")));
+    assert!(e.contains("clip.csv"), "{e}");
+
+    // The output is the input: refused, input untouched.
+    let copy = d.join("copy.mp4");
+    std::fs::copy(&clip, &copy).unwrap();
+    let e = run_err(&mut deid(&copy, &csv, &target, &copy));
+    assert!(e.contains("is the input"), "{e}");
+    assert_eq!(std::fs::read(&copy).unwrap(), vid, "input modified");
+
+    // An unwritable output.
+    let e = run_err(&mut deid(&clip, &csv, &target, &d.join("no/such/dir/out.mp4")));
+    assert!(e.contains("out.mp4") || e.contains("no/such/dir"), "{e}");
+
+    // stdout without a container format.
+    let e = run_err(fat().arg("deidentify").arg(&clip).arg("-l").arg(&csv).arg("-t").arg(&target).args(["-o", "-"]));
+    assert!(e.contains("--format"), "{e}");
+
+    // Nothing that looks like an output was left behind.
+    for name in ["out.mp4", "t.mp4", "t2.mp4"] {
+        assert!(!d.join(name).exists(), "{name} exists after a failed run");
+    }
+    let partial: Vec<_> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("partial"))
+        .collect();
+    assert!(partial.is_empty(), "{partial:?}");
+}
+
+#[test]
+fn target_rejects_wrong_landmarks() {
+    let dir = tempfile::tempdir().unwrap();
+    let pts = dir.path().join("short.pts");
+    std::fs::write(&pts, "version: 1\nn_points: 3\n{\n1 2\n3 4\n5 6\n}\n").unwrap();
+    let e = run_err(
+        fat()
+            .arg("target")
+            .arg("--image")
+            .arg(samples().join("target.png"))
+            .arg("--landmarks")
+            .arg(&pts)
+            .arg("-o")
+            .arg(dir.path().join("t.fatt")),
+    );
+    assert!(e.contains("short.pts"), "{e}");
+    assert!(!dir.path().join("t.fatt").exists());
+}

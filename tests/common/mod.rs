@@ -1,0 +1,96 @@
+//! Helpers shared by the integration tests: running the real binary, decoding outputs, and finding the
+//! real data in `../shared/data` (tests skip, saying so, when it is absent).
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use fat::frame::Yuv420;
+use fat::video::Decoder;
+
+pub fn fat() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_fat"));
+    c.arg("--quiet");
+    c
+}
+
+pub fn run_ok(cmd: &mut Command) -> Output {
+    let out = cmd.output().expect("running fat");
+    assert!(
+        out.status.success(),
+        "fat failed ({:?}):\nstdout: {}\nstderr: {}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+pub fn run_err(cmd: &mut Command) -> String {
+    let out = cmd.output().expect("running fat");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!out.status.success(), "fat should have failed; stderr: {stderr}");
+    assert_eq!(out.status.code(), Some(1), "a clean error exits 1, not a crash; stderr: {stderr}");
+    assert!(!stderr.contains("panicked"), "fat panicked: {stderr}");
+    stderr
+}
+
+pub fn samples() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("samples")
+}
+
+/// The real data folder, or `None` (after saying so) when it is absent.
+pub fn shared_data(test: &str) -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+    if p.join("obama/s01.mp4").exists() && p.join("london/001_neutral.jpg").exists() {
+        Some(p)
+    } else {
+        eprintln!("{test}: skipped: ../shared/data (real face data) is not present");
+        None
+    }
+}
+
+/// Every frame of a video: (pts, image), and the number of non-video packets and streams.
+pub struct Decoded {
+    pub frames: Vec<(Option<i64>, Yuv420)>,
+    pub audio_streams: usize,
+    pub audio_packets: usize,
+    pub time_base: fat::video::Rational,
+    pub duration_s: Option<f64>,
+}
+
+pub fn decode_all(path: &Path) -> Decoded {
+    let mut d = Decoder::open(&path.to_string_lossy(), None).expect("opening the video");
+    let info = d.info().clone();
+    let mut frames = Vec::new();
+    let mut audio_packets = 0;
+    while let Some(f) = d.next_frame(None).expect("decoding") {
+        audio_packets += f.passthrough.len();
+        frames.push((f.pts, f.image));
+    }
+    audio_packets += d.take_passthrough().len();
+    Decoded { frames, audio_streams: info.audio_streams, audio_packets, time_base: info.time_base, duration_s: info.duration_s }
+}
+
+/// Builds a target file from a photo and its landmarks into `dir`.
+pub fn make_target(dir: &Path, image: &Path, landmarks: &Path) -> PathBuf {
+    let out = dir.join("target.fatt");
+    run_ok(fat().arg("target").arg("--image").arg(image).arg("--landmarks").arg(landmarks).arg("-o").arg(&out));
+    out
+}
+
+/// Mean absolute luma difference of two images inside a box.
+pub fn mean_abs_diff_in(a: &Yuv420, b: &Yuv420, x0: usize, y0: usize, x1: usize, y1: usize) -> f64 {
+    let (x1, y1) = (x1.min(a.width), y1.min(a.height));
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let i = y * a.width + x;
+            sum += (a.y[i] as f64 - b.y[i] as f64).abs();
+            n += 1;
+        }
+    }
+    sum / n.max(1) as f64
+}
