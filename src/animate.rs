@@ -76,7 +76,7 @@ impl Animator {
             .ok_or_else(|| GeometryError::Degenerate("cannot fit the head pose".into()))?;
         let unpose = pose.inverse();
         let normalized: Vec<Point> = source_frame.iter().map(|p| unpose.apply(*p)).collect();
-        self.transfer.transfer_prepared(&self.prepared, &normalized, &mut out.target_shape);
+        self.transfer.transfer_prepared(&self.prepared, &normalized, &mut out.target_shape)?;
         let place = pose.compose(&self.align);
         out.frame_shape.clear();
         out.frame_shape.extend(out.target_shape.iter().map(|p| place.apply(*p)));

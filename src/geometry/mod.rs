@@ -8,8 +8,8 @@ pub mod reference;
 pub mod transfer;
 
 pub use mesh::Mesh;
-pub use pose::{Similarity, STABLE_POINTS};
-pub use transfer::ShapeTransfer;
+pub use pose::{estimate_neutral, Similarity, STABLE_POINTS};
+pub use transfer::{PreparedSource, ShapeTransfer};
 
 /// Errors of the geometric computations.
 #[derive(Debug, thiserror::Error)]
@@ -32,7 +32,12 @@ pub struct BBox {
 impl BBox {
     /// The bounding box of a set of points (`None` when empty or not finite).
     pub fn of(points: &[Point]) -> Option<BBox> {
-        let mut b = BBox { x0: f64::INFINITY, y0: f64::INFINITY, x1: f64::NEG_INFINITY, y1: f64::NEG_INFINITY };
+        let mut b = BBox {
+            x0: f64::INFINITY,
+            y0: f64::INFINITY,
+            x1: f64::NEG_INFINITY,
+            y1: f64::NEG_INFINITY,
+        };
         for p in points {
             if !p[0].is_finite() || !p[1].is_finite() {
                 return None;
@@ -61,31 +66,75 @@ impl BBox {
     pub fn grown(&self, factor: f64) -> BBox {
         let [cx, cy] = self.center();
         let (hw, hh) = (self.width() * factor / 2.0, self.height() * factor / 2.0);
-        BBox { x0: cx - hw, y0: cy - hh, x1: cx + hw, y1: cy + hh }
+        BBox {
+            x0: cx - hw,
+            y0: cy - hh,
+            x1: cx + hw,
+            y1: cy + hh,
+        }
     }
 
     /// The union of two boxes.
     pub fn union(&self, o: &BBox) -> BBox {
-        BBox { x0: self.x0.min(o.x0), y0: self.y0.min(o.y0), x1: self.x1.max(o.x1), y1: self.y1.max(o.y1) }
+        BBox {
+            x0: self.x0.min(o.x0),
+            y0: self.y0.min(o.y0),
+            x1: self.x1.max(o.x1),
+            y1: self.y1.max(o.y1),
+        }
     }
 }
 
 /// The centroid of a set of points.
 pub fn centroid(points: &[Point]) -> Point {
     let n = points.len().max(1) as f64;
-    let (sx, sy) = points.iter().fold((0.0, 0.0), |(sx, sy), p| (sx + p[0], sy + p[1]));
+    let (sx, sy) = points
+        .iter()
+        .fold((0.0, 0.0), |(sx, sy), p| (sx + p[0], sy + p[1]));
     [sx / n, sy / n]
 }
 
-/// The RMS distance of the points to their centroid: a face's size.
-pub fn face_scale(points: &[Point]) -> f64 {
-    let c = centroid(points);
-    let n = points.len().max(1) as f64;
-    (points.iter().map(|p| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2)).sum::<f64>() / n).sqrt()
+/// The size of a face: the RMS distance of its points to their centroid (0 for an empty shape).
+pub fn face_scale(shape: &[Point]) -> f64 {
+    if shape.is_empty() {
+        return 0.0;
+    }
+    let c = centroid(shape);
+    let ss: f64 = shape
+        .iter()
+        .map(|p| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2))
+        .sum();
+    (ss / shape.len() as f64).sqrt()
 }
 
-/// The mean distance between corresponding points.
+/// The mean distance between corresponding points of two shapes (over the shorter one's length; 0
+/// when either is empty). Non-finite points give a non-finite result, which callers treat as a jump.
 pub fn mean_displacement(a: &[Point], b: &[Point]) -> f64 {
-    let n = a.len().min(b.len()).max(1) as f64;
-    a.iter().zip(b).map(|(p, q)| (p[0] - q[0]).hypot(p[1] - q[1])).sum::<f64>() / n
+    let n = a.len().min(b.len());
+    if n == 0 {
+        return 0.0;
+    }
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| (p[0] - q[0]).hypot(p[1] - q[1]))
+        .sum::<f64>()
+        / n as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn face_scale_and_displacement() {
+        // A square of half-side 1: every corner is √2 from the centre.
+        let sq = [[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]];
+        assert!((face_scale(&sq) - 2f64.sqrt()).abs() < 1e-15);
+        let moved: Vec<Point> = sq.iter().map(|p| [p[0] + 3.0, p[1] + 4.0]).collect();
+        assert!((face_scale(&moved) - 2f64.sqrt()).abs() < 1e-14);
+        assert!((mean_displacement(&sq, &moved) - 5.0).abs() < 1e-14);
+        assert_eq!(face_scale(&[]), 0.0);
+        assert_eq!(mean_displacement(&sq, &[]), 0.0);
+        assert!(mean_displacement(&[[f64::NAN, 0.0]], &[[0.0, 0.0]]).is_nan());
+    }
 }

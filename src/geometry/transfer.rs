@@ -1,44 +1,592 @@
 //! Shape transfer (Eq. 1–2): the source's per-triangle deformations applied to the target's neutral
 //! mesh, solved once per target through the (singular) mesh Laplacian.
+//!
+//! For triangle j with corners (v1, v2, v3), V = [v2−v1, v3−v1] (2×2, columns). The source's
+//! deformation is Q_j = V_exp V_neu⁻¹. The target shape X̃ (2×n) minimizes Σ_j ‖X̃ S_j − Q_j V_t,j‖²,
+//! where S_j (n×2) picks the two edge vectors, so X̃ L = R with L = Σ_j S_j S_jᵀ and
+//! R = Σ_j Q_j V_t,j S_jᵀ.
+//!
+//! Choices:
+//! - **Weights: uniform** (w_j = 1), as in the paper's Eq. 1. L then depends only on the mesh.
+//! - **Singular L.** L is a graph Laplacian: the all-ones vector spans its null space (for a connected
+//!   mesh), and R 1 = 0 because S_jᵀ 1 = 0. So X̃₀ = R L⁺ is the minimizer with centroid zero, and the
+//!   solution is X̃ = X̃₀ + c 1ᵀ. L⁺ = (L + 11ᵀ/n)⁻¹ − 11ᵀ/n is computed once per target.
+//! - **Translation.** c = (target neutral's centroid) + ρ · (centroid(source expr) − centroid(source
+//!   neutral)), with ρ = face_scale(target neutral) / face_scale(source neutral): the face moves as much,
+//!   relative to its size, as the source's did.
+//! - **Slivers of the source neutral.** When |det V_neu| < 1e-3 ‖V_neu‖²_F (an angle of about 0.1° for
+//!   a right triangle), V_neu⁻¹ amplifies landmark noise without bound; Q_j is then the regularized
+//!   solution of min ‖Q V_neu − V_exp‖² + λ ‖Q − I‖², λ = 1e-3 ‖V_neu‖²_F, which tends to the identity
+//!   (no deformation) as the triangle degenerates. Elsewhere Q_j is exact.
+//!
+//! Per frame the work is one 2×2 product per triangle, a scatter into R (2×n), and R L⁺ (2×n · n×n).
 
-use crate::Point;
+use nalgebra::DMatrix;
 
-use super::{GeometryError, Mesh};
+use crate::{Point, N_POINTS};
+
+use super::{centroid, face_scale, GeometryError, Mesh};
+
+/// A 2×2 matrix, `m[row][col]`.
+type M2 = [[f64; 2]; 2];
+
+/// Source-neutral triangles with |det V| / ‖V‖²_F below this are regularized (see the module docs).
+const SLIVER_RATIO: f64 = 1e-3;
 
 /// The per-target factorization of Eq. 2 (the Laplacian's pseudo-inverse), reused every frame.
 #[derive(Debug, Clone)]
 pub struct ShapeTransfer {
-    _private: (),
+    triangles: Vec<[usize; 3]>,
+    /// V_t,j of the target neutral (the weights are uniform).
+    target_edges: Vec<M2>,
+    /// L⁺, n×n row-major (symmetric).
+    pinv: Vec<f64>,
+    target_centroid: Point,
+    target_scale: f64,
+    fingerprint: u64,
+}
+
+/// The source neutral's part of Q_j, computed once per source: Q_j = V_exp · `m[j]` + `bias[j]`
+/// (`m` = V_neu⁻¹ and `bias` = 0 except on slivers).
+#[derive(Debug, Clone)]
+pub struct PreparedSource {
+    m: Vec<M2>,
+    bias: Vec<M2>,
+    centroid: Point,
+    scale: f64,
+    /// Which mesh this was prepared for (a hash of its triangles).
+    fingerprint: u64,
+}
+
+impl PreparedSource {
+    /// The number of source-neutral triangles that were regularized as slivers.
+    pub fn slivers(&self) -> usize {
+        self.bias
+            .iter()
+            .filter(|b| b.iter().flatten().any(|&v| v != 0.0))
+            .count()
+    }
+}
+
+fn edges(shape: &[Point], t: &[usize; 3]) -> M2 {
+    let (p1, p2, p3) = (shape[t[0]], shape[t[1]], shape[t[2]]);
+    [
+        [p2[0] - p1[0], p3[0] - p1[0]],
+        [p2[1] - p1[1], p3[1] - p1[1]],
+    ]
+}
+
+fn mul(a: &M2, b: &M2) -> M2 {
+    [
+        [
+            a[0][0] * b[0][0] + a[0][1] * b[1][0],
+            a[0][0] * b[0][1] + a[0][1] * b[1][1],
+        ],
+        [
+            a[1][0] * b[0][0] + a[1][1] * b[1][0],
+            a[1][0] * b[0][1] + a[1][1] * b[1][1],
+        ],
+    ]
+}
+
+fn inverse(a: &M2) -> Option<M2> {
+    let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
+    (det != 0.0 && det.is_finite()).then(|| {
+        [
+            [a[1][1] / det, -a[0][1] / det],
+            [-a[1][0] / det, a[0][0] / det],
+        ]
+    })
+}
+
+fn fingerprint(triangles: &[[usize; 3]]) -> u64 {
+    // FNV-1a: only to catch a PreparedSource used with another mesh, not for security.
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &i in triangles.iter().flatten() {
+        h = (h ^ i as u64).wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+fn check_shape(shape: &[Point], what: &str) -> Result<(), GeometryError> {
+    if shape.len() != N_POINTS {
+        return Err(GeometryError::PointCount {
+            count: shape.len(),
+            expected: N_POINTS,
+        });
+    }
+    match shape
+        .iter()
+        .position(|p| !p[0].is_finite() || !p[1].is_finite())
+    {
+        Some(i) => Err(GeometryError::Degenerate(format!(
+            "{what}: point {i} is not finite ({:?})",
+            shape[i]
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// L = Σ_j S_j S_jᵀ for uniform weights: each of the two edge columns e_b − e_a of S_j adds the
+/// Laplacian of edge (a, b).
+pub(crate) fn laplacian(triangles: &[[usize; 3]], n: usize) -> DMatrix<f64> {
+    let mut l = DMatrix::<f64>::zeros(n, n);
+    for t in triangles {
+        for b in [t[1], t[2]] {
+            let a = t[0];
+            l[(a, a)] += 1.0;
+            l[(b, b)] += 1.0;
+            l[(a, b)] -= 1.0;
+            l[(b, a)] -= 1.0;
+        }
+    }
+    l
 }
 
 impl ShapeTransfer {
     /// Factors the system for a target's neutral shape on a mesh.
     pub fn new(mesh: &Mesh, target_neutral: &[Point]) -> Result<Self, GeometryError> {
-        let _ = (mesh, target_neutral);
-        unimplemented!("geometry helper")
+        check_shape(target_neutral, "target neutral")?;
+        let n = target_neutral.len();
+        if mesh.triangles.is_empty() {
+            return Err(GeometryError::Degenerate(
+                "the mesh has no triangles".into(),
+            ));
+        }
+        if let Some(t) = mesh
+            .triangles
+            .iter()
+            .find(|t| t.iter().any(|&i| i >= n) || t[0] == t[1] || t[1] == t[2] || t[0] == t[2])
+        {
+            return Err(GeometryError::Degenerate(format!(
+                "mesh triangle {t:?} is not three distinct landmarks below {n}"
+            )));
+        }
+        let j = DMatrix::<f64>::from_element(n, n, 1.0 / n as f64);
+        // L + 11ᵀ/n is positive definite exactly when the mesh connects all n landmarks.
+        let inv = (laplacian(&mesh.triangles, n) + &j)
+            .cholesky()
+            .map(|c| c.inverse())
+            .ok_or_else(|| {
+                GeometryError::Degenerate(format!(
+                    "the mesh does not connect all {n} landmarks (its Laplacian has rank < n−1)"
+                ))
+            })?;
+        let pinv = inv - j;
+        let target_scale = face_scale(target_neutral);
+        if target_scale <= 0.0 {
+            return Err(GeometryError::Degenerate(
+                "target neutral: all points coincide".into(),
+            ));
+        }
+        Ok(ShapeTransfer {
+            target_edges: mesh
+                .triangles
+                .iter()
+                .map(|t| edges(target_neutral, t))
+                .collect(),
+            triangles: mesh.triangles.clone(),
+            // nalgebra is column-major; L⁺ is symmetric, so its storage is also row-major.
+            pinv: pinv.as_slice().to_vec(),
+            target_centroid: centroid(target_neutral),
+            target_scale,
+            fingerprint: fingerprint(&mesh.triangles),
+        })
     }
 
-    pub fn prepare_source(&self, source_neutral: &[Point]) -> Result<PreparedSource, GeometryError> {
-        let _ = source_neutral;
-        unimplemented!("geometry helper")
+    /// Precomputes the source neutral's inverses (once per source video).
+    pub fn prepare_source(
+        &self,
+        source_neutral: &[Point],
+    ) -> Result<PreparedSource, GeometryError> {
+        check_shape(source_neutral, "source neutral")?;
+        let scale = face_scale(source_neutral);
+        if scale <= 0.0 {
+            return Err(GeometryError::Degenerate(
+                "source neutral: all points coincide".into(),
+            ));
+        }
+        let (mut m, mut bias) = (
+            Vec::with_capacity(self.triangles.len()),
+            Vec::with_capacity(self.triangles.len()),
+        );
+        for t in &self.triangles {
+            let v = edges(source_neutral, t);
+            let det = v[0][0] * v[1][1] - v[0][1] * v[1][0];
+            let norm2 = v.iter().flatten().map(|x| x * x).sum::<f64>();
+            let exact = if det.abs() >= SLIVER_RATIO * norm2 {
+                inverse(&v)
+            } else {
+                None
+            };
+            match exact {
+                Some(inv) => {
+                    m.push(inv);
+                    bias.push([[0.0; 2]; 2]);
+                }
+                None => {
+                    // Q = (V_exp Vᵀ + λI)(V Vᵀ + λI)⁻¹ = V_exp · Vᵀ G⁻¹ + λ G⁻¹. λ > 0 unless the
+                    // triangle collapsed to a point, which check_shape's finite points allow only when
+                    // three landmarks coincide; then G⁻¹ is taken with λ = scale² instead.
+                    let lambda = if norm2 > 0.0 {
+                        SLIVER_RATIO * norm2
+                    } else {
+                        scale * scale
+                    };
+                    let vt = [[v[0][0], v[1][0]], [v[0][1], v[1][1]]];
+                    let mut g = mul(&v, &vt);
+                    g[0][0] += lambda;
+                    g[1][1] += lambda;
+                    let gi = inverse(&g).ok_or_else(|| {
+                        GeometryError::Degenerate(format!("source neutral: triangle {t:?}"))
+                    })?;
+                    m.push(mul(&vt, &gi));
+                    bias.push([
+                        [lambda * gi[0][0], lambda * gi[0][1]],
+                        [lambda * gi[1][0], lambda * gi[1][1]],
+                    ]);
+                }
+            }
+        }
+        Ok(PreparedSource {
+            m,
+            bias,
+            centroid: centroid(source_neutral),
+            scale,
+            fingerprint: self.fingerprint,
+        })
     }
 
-    pub fn transfer_prepared(&self, src: &PreparedSource, source_expr: &[Point], out: &mut Vec<Point>) {
-        let _ = (src, source_expr, out);
-        unimplemented!("geometry helper")
+    /// The target's shape performing `source_expr` relative to a prepared source neutral (both in the
+    /// same pose-normalized frame), written into `out` (resized to 66 points; no allocation when it
+    /// has the capacity). Errors when `source_expr` is not 66 finite points or `src` was prepared for
+    /// another mesh.
+    pub fn transfer_prepared(
+        &self,
+        src: &PreparedSource,
+        source_expr: &[Point],
+        out: &mut Vec<Point>,
+    ) -> Result<(), GeometryError> {
+        check_shape(source_expr, "source expression")?;
+        if src.fingerprint != self.fingerprint || src.m.len() != self.triangles.len() {
+            return Err(GeometryError::Degenerate(
+                "the prepared source belongs to another mesh".into(),
+            ));
+        }
+        let n = N_POINTS;
+        // R (2×n), column i = r[i].
+        let mut r = [[0.0f64; 2]; N_POINTS];
+        for (j, t) in self.triangles.iter().enumerate() {
+            let mut q = mul(&edges(source_expr, t), &src.m[j]);
+            for (qr, br) in q.iter_mut().zip(&src.bias[j]) {
+                qr[0] += br[0];
+                qr[1] += br[1];
+            }
+            let a = mul(&q, &self.target_edges[j]);
+            // A S_jᵀ: column 0 of A goes to corner 2, column 1 to corner 3, minus both to corner 1.
+            for (row, ar) in a.iter().enumerate() {
+                r[t[1]][row] += ar[0];
+                r[t[2]][row] += ar[1];
+                r[t[0]][row] -= ar[0] + ar[1];
+            }
+        }
+        let ce = centroid(source_expr);
+        let rho = self.target_scale / src.scale;
+        let c = [
+            self.target_centroid[0] + rho * (ce[0] - src.centroid[0]),
+            self.target_centroid[1] + rho * (ce[1] - src.centroid[1]),
+        ];
+        out.clear();
+        out.resize(n, c);
+        for (k, rk) in r.iter().enumerate() {
+            let row = &self.pinv[k * n..(k + 1) * n];
+            for (o, &p) in out.iter_mut().zip(row) {
+                o[0] += rk[0] * p;
+                o[1] += rk[1] * p;
+            }
+        }
+        Ok(())
     }
 
     /// The target's shape performing the deformation `source_neutral → source_expr` (both in the same
     /// pose-normalized frame). The result's centroid is the target neutral's centroid plus the source's
     /// centroid shift scaled by the ratio of face sizes.
-    pub fn transfer(&self, source_neutral: &[Point], source_expr: &[Point]) -> Result<Vec<Point>, GeometryError> {
-        let _ = (source_neutral, source_expr);
-        unimplemented!("geometry helper")
+    pub fn transfer(
+        &self,
+        source_neutral: &[Point],
+        source_expr: &[Point],
+    ) -> Result<Vec<Point>, GeometryError> {
+        let src = self.prepare_source(source_neutral)?;
+        let mut out = Vec::with_capacity(N_POINTS);
+        self.transfer_prepared(&src, source_expr, &mut out)?;
+        Ok(out)
     }
 }
 
-/// A source neutral's precomputed inverses.
-#[derive(Debug, Clone)]
-pub struct PreparedSource {
-    _private: (),
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{mean_displacement, reference::neutral_66, Similarity};
+    use nalgebra::DVector;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn face(scale: f64, dx: f64, dy: f64) -> Vec<Point> {
+        neutral_66()
+            .iter()
+            .map(|p| [p[0] * scale + dx, p[1] * scale + dy])
+            .collect()
+    }
+
+    /// A different person: the reference, anisotropically stretched and jittered.
+    fn other_face(rng: &mut ChaCha8Rng) -> Vec<Point> {
+        neutral_66()
+            .iter()
+            .map(|p| {
+                [
+                    p[0] * 260.0 + 500.0 + rng.gen_range(-3.0..3.0),
+                    p[1] * 320.0 + 300.0 + rng.gen_range(-3.0..3.0),
+                ]
+            })
+            .collect()
+    }
+
+    /// An expression: mouth open, brows up, a little noise everywhere.
+    fn expression(neutral: &[Point], rng: &mut ChaCha8Rng) -> Vec<Point> {
+        let mut e = neutral.to_vec();
+        for p in e.iter_mut() {
+            p[0] += rng.gen_range(-2.0..2.0);
+            p[1] += rng.gen_range(-2.0..2.0);
+        }
+        for i in [56, 57, 58, 63, 64, 65] {
+            e[i][1] += 25.0;
+        }
+        for p in e[17..=26].iter_mut() {
+            p[1] -= 8.0;
+        }
+        e[48][0] -= 6.0;
+        e[54][0] += 6.0;
+        e
+    }
+
+    fn setup(seed: u64) -> (Mesh, ChaCha8Rng) {
+        (
+            Mesh::from_shape(&neutral_66()).unwrap(),
+            ChaCha8Rng::seed_from_u64(seed),
+        )
+    }
+
+    fn max_diff(a: &[Point], b: &[Point]) -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(p, q)| (p[0] - q[0]).abs().max((p[1] - q[1]).abs()))
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn laplacian_has_rank_n_minus_one() {
+        let (mesh, _) = setup(0);
+        let l = laplacian(&mesh.triangles, N_POINTS);
+        let sv = l.clone().svd(false, false).singular_values;
+        let max = sv.max();
+        let rank = sv.iter().filter(|&&s| s > 1e-9 * max).count();
+        assert_eq!(rank, N_POINTS - 1);
+        let ones = DVector::<f64>::from_element(N_POINTS, 1.0);
+        assert!((&l * ones).norm() < 1e-12);
+        // The pseudo-inverse's defining identities: L L⁺ L = L and L⁺ 1 = 0.
+        let st = ShapeTransfer::new(&mesh, &face(200.0, 0.0, 0.0)).unwrap();
+        let pinv = DMatrix::from_row_slice(N_POINTS, N_POINTS, &st.pinv);
+        assert!((&l * &pinv * &l - &l).norm() < 1e-9 * l.norm());
+        assert!((&pinv * DVector::<f64>::from_element(N_POINTS, 1.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn self_transfer_reproduces_the_expression() {
+        let (mesh, mut rng) = setup(1);
+        let neutral = other_face(&mut rng);
+        let st = ShapeTransfer::new(&mesh, &neutral).unwrap();
+        for _ in 0..5 {
+            let expr = expression(&neutral, &mut rng);
+            let out = st.transfer(&neutral, &expr).unwrap();
+            assert!(max_diff(&out, &expr) < 1e-9, "{}", max_diff(&out, &expr));
+        }
+    }
+
+    #[test]
+    fn identity_deformation_gives_the_target_neutral() {
+        let (mesh, mut rng) = setup(2);
+        let source = face(180.0, 320.0, 240.0);
+        let target = other_face(&mut rng);
+        let st = ShapeTransfer::new(&mesh, &target).unwrap();
+        let out = st.transfer(&source, &source).unwrap();
+        assert!(
+            max_diff(&out, &target) < 1e-9,
+            "{}",
+            max_diff(&out, &target)
+        );
+    }
+
+    /// A similarity T(p) = sRp + t applied to the source's expression: the target's result turns and
+    /// scales by sR exactly about its centroid, and its centroid is, by the translation rule,
+    /// c_t + ρ (T(c_e) − c_n).
+    #[test]
+    fn a_similarity_of_the_source_moves_the_target_alike() {
+        let (mesh, mut rng) = setup(3);
+        let source = face(180.0, 320.0, 240.0);
+        let target = other_face(&mut rng);
+        let st = ShapeTransfer::new(&mesh, &target).unwrap();
+        let src = st.prepare_source(&source).unwrap();
+        let expr = expression(&source, &mut rng);
+        let t = Similarity {
+            a: 1.3 * 0.4f64.cos(),
+            b: 1.3 * 0.4f64.sin(),
+            tx: 37.0,
+            ty: -21.0,
+        };
+        let (mut base, mut moved) = (Vec::new(), Vec::new());
+        st.transfer_prepared(&src, &expr, &mut base).unwrap();
+        st.transfer_prepared(&src, &t.apply_all(&expr), &mut moved)
+            .unwrap();
+        let (cb, cm) = (centroid(&base), centroid(&moved));
+        let linear = Similarity {
+            tx: 0.0,
+            ty: 0.0,
+            ..t
+        };
+        for (b, m) in base.iter().zip(&moved) {
+            let want = linear.apply([b[0] - cb[0], b[1] - cb[1]]);
+            assert!((m[0] - cm[0] - want[0]).abs() < 1e-9 && (m[1] - cm[1] - want[1]).abs() < 1e-9);
+        }
+        let (ce, cn, ct) = (
+            t.apply(centroid(&expr)),
+            centroid(&source),
+            centroid(&target),
+        );
+        let rho = face_scale(&target) / face_scale(&source);
+        assert!((cm[0] - (ct[0] + rho * (ce[0] - cn[0]))).abs() < 1e-9);
+        assert!((cm[1] - (ct[1] + rho * (ce[1] - cn[1]))).abs() < 1e-9);
+    }
+
+    /// Against the stacked least-squares system of Eq. 1 (four equations per triangle, two centroid
+    /// rows) solved densely by SVD, with Q_j from nalgebra's inverse.
+    #[test]
+    fn agrees_with_a_dense_least_squares_solve() {
+        let (mesh, mut rng) = setup(4);
+        let source = face(180.0, 320.0, 240.0);
+        let target = other_face(&mut rng);
+        let expr = expression(&source, &mut rng);
+        let st = ShapeTransfer::new(&mesh, &target).unwrap();
+        let out = st.transfer(&source, &expr).unwrap();
+
+        let n = N_POINTS;
+        let nt = mesh.triangles.len();
+        let mut a = DMatrix::<f64>::zeros(4 * nt + 2, 2 * n);
+        let mut b = DVector::<f64>::zeros(4 * nt + 2);
+        let mat = |s: &[Point], t: &[usize; 3]| {
+            nalgebra::Matrix2::new(
+                s[t[1]][0] - s[t[0]][0],
+                s[t[2]][0] - s[t[0]][0],
+                s[t[1]][1] - s[t[0]][1],
+                s[t[2]][1] - s[t[0]][1],
+            )
+        };
+        for (j, t) in mesh.triangles.iter().enumerate() {
+            let q = mat(&expr, t) * mat(&source, t).try_inverse().unwrap();
+            let rhs = q * mat(&target, t);
+            for r in 0..2 {
+                for k in 0..2 {
+                    let row = 4 * j + 2 * r + k;
+                    a[(row, r * n + t[k + 1])] += 1.0;
+                    a[(row, r * n + t[0])] -= 1.0;
+                    b[row] = rhs[(r, k)];
+                }
+            }
+        }
+        let rho = face_scale(&target) / face_scale(&source);
+        let (ce, cn, ct) = (centroid(&expr), centroid(&source), centroid(&target));
+        for r in 0..2 {
+            for i in 0..n {
+                a[(4 * nt + r, r * n + i)] = 1.0 / n as f64;
+            }
+            b[4 * nt + r] = ct[r] + rho * (ce[r] - cn[r]);
+        }
+        let x = a.svd(true, true).solve(&b, 1e-12).unwrap();
+        let dense: Vec<Point> = (0..n).map(|i| [x[i], x[n + i]]).collect();
+        assert!(max_diff(&out, &dense) < 1e-8, "{}", max_diff(&out, &dense));
+        // The transfer did something: the target's mouth opened.
+        assert!(mean_displacement(&out, &target) > 1.0);
+    }
+
+    #[test]
+    fn slivers_are_regularized_toward_no_deformation() {
+        let (mesh, mut rng) = setup(5);
+        let mut source = face(180.0, 320.0, 240.0);
+        // Collapse a triangle of the source neutral onto a line: its Q_j would be unbounded.
+        let t = mesh.triangles[mesh.len() / 2];
+        source[t[2]] = [
+            (source[t[0]][0] + source[t[1]][0]) / 2.0,
+            (source[t[0]][1] + source[t[1]][1]) / 2.0,
+        ];
+        let target = other_face(&mut rng);
+        let st = ShapeTransfer::new(&mesh, &target).unwrap();
+        let src = st.prepare_source(&source).unwrap();
+        assert!(src.slivers() >= 1);
+        let mut out = Vec::new();
+        st.transfer_prepared(&src, &source, &mut out).unwrap();
+        assert!(max_diff(&out, &target) < 1e-9);
+        let expr = expression(&source, &mut rng);
+        st.transfer_prepared(&src, &expr, &mut out).unwrap();
+        assert!(out.iter().all(|p| p[0].is_finite() && p[1].is_finite()));
+        assert!(mean_displacement(&out, &target) < 30.0);
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let (mesh, _) = setup(6);
+        let shape = face(100.0, 0.0, 0.0);
+        assert!(ShapeTransfer::new(&mesh, &shape[..60]).is_err());
+        let broken = Mesh {
+            triangles: vec![[0, 1, 2]],
+            mouth: vec![false],
+        };
+        assert!(matches!(
+            ShapeTransfer::new(&broken, &shape),
+            Err(GeometryError::Degenerate(_))
+        ));
+        let st = ShapeTransfer::new(&mesh, &shape).unwrap();
+        let mut nan = shape.clone();
+        nan[3][0] = f64::NAN;
+        assert!(st.transfer(&shape, &nan).is_err());
+        assert!(st.transfer(&nan, &shape).is_err());
+        let mut out = Vec::new();
+        let src = st.prepare_source(&shape).unwrap();
+        assert!(st.transfer_prepared(&src, &shape[..65], &mut out).is_err());
+        let other = Mesh {
+            triangles: mesh.triangles[1..].to_vec(),
+            mouth: mesh.mouth[1..].to_vec(),
+        };
+        let st2 = ShapeTransfer::new(&other, &shape).unwrap();
+        assert!(st2.transfer_prepared(&src, &shape, &mut out).is_err());
+    }
+
+    /// Not a timed test: prints the per-frame cost for a manual check (`--nocapture`).
+    #[test]
+    fn per_frame_cost() {
+        let (mesh, mut rng) = setup(7);
+        let source = face(180.0, 320.0, 240.0);
+        let st = ShapeTransfer::new(&mesh, &other_face(&mut rng)).unwrap();
+        let src = st.prepare_source(&source).unwrap();
+        let expr = expression(&source, &mut rng);
+        let mut out = Vec::with_capacity(N_POINTS);
+        let frames = 2000;
+        let start = std::time::Instant::now();
+        for _ in 0..frames {
+            st.transfer_prepared(&src, std::hint::black_box(&expr), &mut out)
+                .unwrap();
+        }
+        eprintln!(
+            "transfer_prepared: {:.2} µs per frame",
+            start.elapsed().as_secs_f64() * 1e6 / frames as f64
+        );
+    }
 }
