@@ -39,14 +39,14 @@ fn make_clip(w: u32, h: u32, n: usize) -> Clip {
     let video = dir.path().join("clip.mp4");
     let csv = dir.path().join("clip.csv");
     let spec = fat::synth::ClipSpec { width: w, height: h, frames: n, fps: 30.0, seed: 3 };
-    let params = fat::video::encode::VideoParams {
-        width: w as usize,
-        height: h as usize,
-        time_base: Rational { num: 1, den: 30 },
-        frame_rate: Some(Rational { num: 30, den: 1 }),
-        color: ColorSpec::default(),
-    };
-    let mut enc = Encoder::create_raw(&video.to_string_lossy(), &params, &EncoderSettings::default()).unwrap();
+    let params = fat::video::VideoInfo::for_frames(
+        w as usize,
+        h as usize,
+        Rational { num: 1, den: 30 },
+        Some(Rational { num: 30, den: 1 }),
+        ColorSpec::default(),
+    );
+    let mut enc = Encoder::create_for(&video.to_string_lossy(), &params, &EncoderSettings::default()).unwrap();
     let mut rows = Vec::new();
     let mut frames = Vec::new();
     for (i, (img, lm)) in fat::synth::clip(&spec).enumerate() {

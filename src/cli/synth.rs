@@ -36,16 +36,16 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let fps = 25.0;
     let spec = fat::synth::ClipSpec { width: a.width, height: a.height, frames: a.frames, fps, seed: a.seed };
-    let params = fat::video::encode::VideoParams {
-        width: a.width as usize,
-        height: a.height as usize,
-        time_base: Rational { num: 1, den: 25 },
-        frame_rate: Some(Rational { num: 25, den: 1 }),
-        color: ColorSpec::default(),
-    };
+    let params = fat::video::VideoInfo::for_frames(
+        a.width as usize,
+        a.height as usize,
+        Rational { num: 1, den: 25 },
+        Some(Rational { num: 25, den: 1 }),
+        ColorSpec::default(),
+    );
     let clip_path = dir.join("clip.mp4");
     let settings = EncoderSettings { crf: 18, copy_audio: false, ..EncoderSettings::default() };
-    let mut encoder = Encoder::create_raw(&clip_path.to_string_lossy(), &params, &settings)?;
+    let mut encoder = Encoder::create_for(&clip_path.to_string_lossy(), &params, &settings)?;
     let mut rows = Vec::new();
     for (i, (img, lm68)) in fat::synth::clip(&spec).enumerate() {
         let yuv = Yuv420::from_rgb(&img, params.color);

@@ -146,16 +146,10 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     let mut decoder = Decoder::open(&a.source.to_string_lossy(), None)?;
     let info = decoder.info().clone();
     let mut r = Renderer::new(&target, &neutral, info.color)?;
-    let params = fat::video::encode::VideoParams {
-        width: r.base.width,
-        height: r.base.height,
-        time_base: info.time_base,
-        frame_rate: info.frame_rate,
-        color: info.color,
-    };
+    let params = fat::video::VideoInfo::for_frames(r.base.width, r.base.height, info.time_base, info.frame_rate, info.color);
     let settings = EncoderSettings { preset: a.preset.clone(), crf: a.crf, copy_audio: false, ..EncoderSettings::default() };
     let tmp = fat::pipeline::partial_path(&a.output);
-    let mut encoder = Encoder::create_raw(&tmp.to_string_lossy(), &params, &settings)?;
+    let mut encoder = Encoder::create_for(&tmp.to_string_lossy(), &params, &settings)?;
     let mut out = r.base.clone();
     let mut frames = 0u64;
     let result = (|| -> anyhow::Result<()> {

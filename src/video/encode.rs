@@ -1,7 +1,22 @@
 //! Encoding and muxing: libx264 (by default) into any container, with the passthrough streams copied.
+//!
+//! The encoder's time base is the input stream's, and each frame's pts is passed through unchanged, so
+//! a variable-frame-rate input comes out with the same frames at the same instants. Packets are
+//! rescaled to whatever time base the muxer chose for each stream and written interleaved. One AVFrame
+//! is reused for every frame. [`Encoder::finish`] flushes the encoder and writes the trailer; dropping
+//! an unfinished encoder only logs a warning (the file is then incomplete).
 
-use super::{Decoder, Passthrough, VideoError};
-use crate::frame::Yuv420;
+use std::time::Instant;
+
+use ffmpeg::format::context::{Input, Output};
+use ffmpeg::format::Pixel;
+use ffmpeg::{codec, color, encoder, frame, media, picture, Dictionary, Packet};
+use ffmpeg_next as ffmpeg;
+
+use super::decode::ColorTags;
+use super::ffi;
+use super::{ffmpeg_url, Decoder, Passthrough, VideoError, VideoInfo};
+use crate::frame::{ColorMatrix, ColorRange, ColorSpec, Yuv420};
 
 /// How to encode.
 #[derive(Debug, Clone)]
@@ -36,58 +51,503 @@ impl Default for EncoderSettings {
     }
 }
 
-/// The shape of the frames an encoder is created for, when there is no input to copy it from.
-#[derive(Debug, Clone)]
-pub struct VideoParams {
-    pub width: usize,
-    pub height: usize,
-    pub time_base: super::Rational,
-    pub frame_rate: Option<super::Rational>,
-    pub color: crate::frame::ColorSpec,
-}
-
 /// Statistics of a finished encode.
 #[derive(Debug, Clone, Default)]
 pub struct EncodeStats {
+    /// Video frames sent to the encoder.
     pub frames: u64,
+    /// Video packets written.
     pub packets: u64,
+    /// Bytes of video packets written.
     pub bytes: u64,
+    /// Audio (passthrough) packets written.
+    pub audio_packets: u64,
+    /// Frames whose pts was missing or not increasing and had to be replaced.
+    pub fixed_pts: u64,
 }
+
+/// Statistics of [`transcode_reference`].
+#[derive(Debug, Clone, Default)]
+pub struct TranscodeStats {
+    pub frames: u64,
+    /// Wall-clock time from opening the input to the written trailer.
+    pub seconds: f64,
+    pub fps: f64,
+}
+
+/// mov-family muxers, which must fragment to write to a pipe.
+const MOV_MUXERS: [&str; 8] = ["mov", "mp4", "3gp", "3g2", "psp", "ipod", "ismv", "f4v"];
 
 /// An open output. Dropping it without [`Encoder::finish`] leaves an unfinished file.
 pub struct Encoder {
-    _private: (),
+    path: String,
+    output: Output,
+    encoder: encoder::Video,
+    video_index: usize,
+    encoder_time_base: ffmpeg::Rational,
+    video_time_base: ffmpeg::Rational,
+    /// For each input stream index, its output stream and that stream's time base.
+    audio_out: Vec<Option<(usize, ffmpeg::Rational)>>,
+    width: usize,
+    height: usize,
+    frame: frame::Video,
+    packet: Packet,
+    last_pts: Option<i64>,
+    /// The pts step for a frame without pts: one frame at the input's average rate.
+    step: i64,
+    stats: EncodeStats,
+    finished: bool,
 }
 
 impl Encoder {
     /// Creates the output `path` (`-` is stdout) for frames shaped like `input`'s, with its audio
     /// streams' parameters copied from `input` when `settings.copy_audio`.
-    pub fn create(path: &str, input: &Decoder, settings: &EncoderSettings) -> Result<Encoder, VideoError> {
-        let _ = (path, input, settings);
-        unimplemented!("video helper")
+    pub fn create(
+        path: &str,
+        input: &Decoder,
+        settings: &EncoderSettings,
+    ) -> Result<Encoder, VideoError> {
+        let tags = output_color_tags(input.color_tags(), input.info().color.range);
+        Self::create_inner(path, input.info(), tags, Some(input.input()), settings)
     }
 
-    /// Creates an output without an input (no streams copied).
-    pub fn create_raw(path: &str, params: &VideoParams, settings: &EncoderSettings) -> Result<Encoder, VideoError> {
-        let _ = (path, params, settings);
-        unimplemented!("video helper")
+    /// Creates an output for frames described by `info` that come from no input (synthetic frames):
+    /// no audio, and colour tags stating `info.color` explicitly.
+    pub fn create_for(
+        path: &str,
+        info: &VideoInfo,
+        settings: &EncoderSettings,
+    ) -> Result<Encoder, VideoError> {
+        Self::create_inner(path, info, color_tags_of(info.color), None, settings)
+    }
+
+    fn create_inner(
+        path: &str,
+        info: &VideoInfo,
+        tags: ColorTags,
+        audio_source: Option<&Input>,
+        settings: &EncoderSettings,
+    ) -> Result<Encoder, VideoError> {
+        let open_err = |message: String| VideoError::Open {
+            path: path.to_string(),
+            message,
+        };
+        let enc_err = |message: String| VideoError::Encode {
+            path: path.to_string(),
+            message,
+        };
+        if path == "-" && settings.format.is_none() {
+            return Err(open_err(
+                "stdout needs an explicit container format (e.g. matroska, mp4, mpegts)".into(),
+            ));
+        }
+        let mut output = ffi::open_output(&ffmpeg_url(path, "pipe:1"), settings.format.as_deref())
+            .map_err(open_err)?;
+        if info.width == 0 || info.height == 0 {
+            return Err(enc_err(format!(
+                "invalid frame size {}x{}",
+                info.width, info.height
+            )));
+        }
+        let (width, height) = (info.width, info.height);
+
+        let name = ffi::c_string("encoder", &settings.codec).map_err(enc_err)?;
+        let codec = encoder::find_by_name(name.to_str().unwrap_or_default())
+            .ok_or_else(|| enc_err(format!("unknown encoder {:?}", settings.codec)))?;
+        if codec.medium() != media::Type::Video {
+            return Err(enc_err(format!(
+                "{:?} is not a video encoder",
+                settings.codec
+            )));
+        }
+        let mut enc = codec::Context::new_with_codec(codec)
+            .encoder()
+            .video()
+            .map_err(|e| enc_err(format!("{}: {e}", settings.codec)))?;
+        let time_base: ffmpeg::Rational = info.time_base.into();
+        enc.set_width(width as u32);
+        enc.set_height(height as u32);
+        enc.set_format(Pixel::YUV420P);
+        enc.set_time_base(time_base);
+        enc.set_frame_rate(info.frame_rate.map(ffmpeg::Rational::from));
+        enc.set_color_range(tags.range);
+        enc.set_colorspace(tags.space);
+        enc.set_color_primaries(tags.primaries);
+        enc.set_color_transfer_characteristic(tags.transfer);
+        // Frame threads add a frame of latency per thread; live use wants slices instead.
+        let kind = if settings.low_latency {
+            codec::threading::Type::Slice
+        } else {
+            codec::threading::Type::Frame
+        };
+        enc.set_threading(codec::threading::Config {
+            kind,
+            count: settings.threads,
+            ..Default::default()
+        });
+        if output
+            .format()
+            .flags()
+            .contains(ffmpeg::format::Flags::GLOBAL_HEADER)
+        {
+            enc.set_flags(codec::Flags::GLOBAL_HEADER);
+        }
+        let mut opts = Dictionary::new();
+        opts.set("preset", &settings.preset);
+        opts.set("crf", &settings.crf.to_string());
+        if settings.low_latency {
+            enc.set_max_b_frames(0);
+            opts.set("tune", "zerolatency");
+        }
+        let encoder = enc.open_as_with(codec, opts).map_err(|e| {
+            enc_err(format!(
+                "cannot open {} (preset {:?}, crf {}): {e}",
+                settings.codec, settings.preset, settings.crf
+            ))
+        })?;
+
+        let video_index = {
+            let mut ost = output
+                .add_stream(codec)
+                .map_err(|e| enc_err(format!("cannot add the video stream: {e}")))?;
+            ost.set_parameters(&encoder);
+            ost.set_time_base(time_base);
+            if let Some(rate) = info.frame_rate {
+                ost.set_avg_frame_rate(ffmpeg::Rational::from(rate));
+            }
+            if info.rotation != 0.0 {
+                ffi::set_stream_display_rotation(&mut ost, info.rotation).map_err(enc_err)?;
+            }
+            ost.index()
+        };
+
+        let mut audio_out = vec![None; audio_source.map_or(0, |i| i.nb_streams() as usize)];
+        if let (true, Some(input)) = (settings.copy_audio, audio_source) {
+            for ist in input.streams() {
+                if ist.parameters().medium() != media::Type::Audio {
+                    continue;
+                }
+                let mut ost = output
+                    .add_stream(encoder::find(codec::Id::None))
+                    .map_err(|e| enc_err(format!("cannot add an audio stream: {e}")))?;
+                ost.set_parameters(ist.parameters());
+                ffi::clear_codec_tag(&mut ost);
+                ost.set_time_base(ist.time_base());
+                audio_out[ist.index()] = Some((ost.index(), ist.time_base()));
+            }
+        }
+
+        let mut header_opts = Dictionary::new();
+        if MOV_MUXERS.contains(&output.format().name()) && !ffi::output_is_seekable(&output) {
+            header_opts.set("movflags", "frag_keyframe+empty_moov+default_base_moof");
+        }
+        let muxer = output.format().name().to_string();
+        output.write_header_with(header_opts).map_err(|e| {
+            enc_err(format!(
+                "cannot write the {muxer} header: {e}{}",
+                if settings.copy_audio && info.audio_streams > 0 {
+                    " (the container may not hold the input's audio codec; try without audio copy)"
+                } else {
+                    ""
+                }
+            ))
+        })?;
+        // The muxer may have chosen other time bases than the ones asked for.
+        let stream_tb = |i: usize| output.stream(i).map(|s| s.time_base());
+        let video_time_base = stream_tb(video_index).unwrap_or(time_base);
+        for slot in audio_out.iter_mut().flatten() {
+            slot.1 = stream_tb(slot.0).unwrap_or(slot.1);
+        }
+
+        let step = info
+            .frame_rate
+            .filter(|r| r.num > 0 && r.den > 0)
+            .map(|r| {
+                let inv = ffmpeg::Rational::new(r.den, r.num);
+                ffmpeg::Rescale::rescale(&1i64, inv, time_base).max(1)
+            })
+            .unwrap_or(1);
+        Ok(Encoder {
+            path: path.to_string(),
+            output,
+            encoder,
+            video_index,
+            encoder_time_base: time_base,
+            video_time_base,
+            audio_out,
+            width,
+            height,
+            frame: frame::Video::new(Pixel::YUV420P, width as u32, height as u32),
+            packet: Packet::empty(),
+            last_pts: None,
+            step,
+            stats: EncodeStats::default(),
+            finished: false,
+        })
     }
 
     /// Encodes one frame with its pts in the input stream's time base, then muxes the passthrough
     /// packets. Returns the image for reuse.
-    pub fn write(&mut self, image: Yuv420, pts: Option<i64>, passthrough: Vec<Passthrough>) -> Result<Yuv420, VideoError> {
-        let _ = (image, pts, passthrough);
-        unimplemented!("video helper")
+    ///
+    /// A pts that is missing becomes the previous one plus one frame at the average rate (0 for the
+    /// first frame); one that does not increase becomes the previous one plus 1 tick: the smallest
+    /// change that keeps the encoder's timestamps strictly increasing. Both are counted in
+    /// [`EncodeStats::fixed_pts`].
+    pub fn write(
+        &mut self,
+        image: Yuv420,
+        pts: Option<i64>,
+        passthrough: Vec<Passthrough>,
+    ) -> Result<Yuv420, VideoError> {
+        if image.width != self.width || image.height != self.height {
+            return Err(self.err(format!(
+                "frame {} is {}x{}, expected {}x{}",
+                self.stats.frames, image.width, image.height, self.width, self.height
+            )));
+        }
+        let (cw, ch) = Yuv420::chroma_dims(self.width, self.height);
+        if image.y.len() != self.width * self.height
+            || image.u.len() != cw * ch
+            || image.v.len() != cw * ch
+        {
+            return Err(self.err(format!(
+                "frame {}: plane sizes do not match {}x{}",
+                self.stats.frames, self.width, self.height
+            )));
+        }
+        ffi::frame_make_writable(&mut self.frame).map_err(|m| self.err(m))?;
+        let (w, h) = (self.width, self.height);
+        for (plane, src, pw, ph) in [
+            (0, &image.y, w, h),
+            (1, &image.u, cw, ch),
+            (2, &image.v, cw, ch),
+        ] {
+            let stride = self.frame.stride(plane);
+            let dst = self.frame.data_mut(plane);
+            for (row, line) in src.chunks_exact(pw).take(ph).enumerate() {
+                dst[row * stride..row * stride + pw].copy_from_slice(line);
+            }
+        }
+        let pts = self.next_pts(pts);
+        self.frame.set_pts(Some(pts));
+        self.encoder
+            .send_frame(&self.frame)
+            .map_err(|e| self.err(format!("frame {}: {e}", self.stats.frames)))?;
+        self.stats.frames += 1;
+        self.drain_video()?;
+        self.write_passthrough(passthrough)?;
+        Ok(image)
     }
 
-    /// Muxes passthrough packets that come with no frame (the end of the input).
+    /// Muxes passthrough packets that come with no frame (the end of the input). Packets of streams
+    /// that are not copied are dropped.
     pub fn write_passthrough(&mut self, passthrough: Vec<Passthrough>) -> Result<(), VideoError> {
-        let _ = passthrough;
-        unimplemented!("video helper")
+        for mut p in passthrough {
+            let Some(Some((index, time_base))) = self.audio_out.get(p.stream_index).copied() else {
+                continue;
+            };
+            p.packet
+                .rescale_ts(ffmpeg::Rational::from(p.time_base), time_base);
+            p.packet.set_stream(index);
+            p.packet.set_position(-1);
+            if p.packet.size() == 0 {
+                continue;
+            }
+            p.packet.write_interleaved(&mut self.output).map_err(|e| {
+                self.err(format!(
+                    "writing an audio packet of input stream {}: {e}",
+                    p.stream_index
+                ))
+            })?;
+            self.stats.audio_packets += 1;
+        }
+        Ok(())
+    }
+
+    /// What has been written so far.
+    pub fn stats(&self) -> &EncodeStats {
+        &self.stats
     }
 
     /// Flushes the encoder, writes the trailer and closes the output.
-    pub fn finish(self) -> Result<EncodeStats, VideoError> {
-        unimplemented!("video helper")
+    pub fn finish(mut self) -> Result<EncodeStats, VideoError> {
+        // Whatever happens next, this encoder has been finished explicitly: no warning in Drop.
+        self.finished = true;
+        self.encoder
+            .send_eof()
+            .map_err(|e| self.err(format!("flushing: {e}")))?;
+        self.drain_video()?;
+        self.output
+            .write_trailer()
+            .map_err(|e| self.err(format!("writing the trailer: {e}")))?;
+        Ok(self.stats.clone())
     }
+
+    /// Sends a decoded yuv420p frame (of the output's size) to the encoder as it is: the plain
+    /// transcode path of [`transcode_reference`].
+    fn write_frame(
+        &mut self,
+        frame: &mut frame::Video,
+        pts: Option<i64>,
+    ) -> Result<(), VideoError> {
+        if frame.width() as usize != self.width || frame.height() as usize != self.height {
+            return Err(self.err(format!(
+                "frame {} has another size than the stream",
+                self.stats.frames
+            )));
+        }
+        let pts = self.next_pts(pts);
+        frame.set_pts(Some(pts));
+        // The decoder's picture types would force the input's GOP onto the encoder.
+        frame.set_kind(picture::Type::None);
+        if frame.format() == Pixel::YUVJ420P {
+            frame.set_format(Pixel::YUV420P);
+        }
+        self.encoder
+            .send_frame(frame)
+            .map_err(|e| self.err(format!("frame {}: {e}", self.stats.frames)))?;
+        self.stats.frames += 1;
+        self.drain_video()
+    }
+
+    fn next_pts(&mut self, pts: Option<i64>) -> i64 {
+        let fixed = match (pts, self.last_pts) {
+            (Some(p), None) => p,
+            (Some(p), Some(last)) if p > last => p,
+            (Some(p), Some(last)) => {
+                if self.stats.fixed_pts == 0 {
+                    tracing::warn!(
+                        "video {}: pts {p} after {last} does not increase; using {}",
+                        self.path,
+                        last + 1
+                    );
+                }
+                self.stats.fixed_pts += 1;
+                last + 1
+            }
+            (None, last) => {
+                self.stats.fixed_pts += 1;
+                last.map_or(0, |l| l + self.step)
+            }
+        };
+        self.last_pts = Some(fixed);
+        fixed
+    }
+
+    /// Writes every packet the encoder has ready.
+    fn drain_video(&mut self) -> Result<(), VideoError> {
+        loop {
+            match self.encoder.receive_packet(&mut self.packet) {
+                Ok(()) => {}
+                Err(ffmpeg::Error::Eof)
+                | Err(ffmpeg::Error::Other {
+                    errno: ffmpeg::error::EAGAIN,
+                }) => return Ok(()),
+                Err(e) => return Err(self.err(format!("receiving a packet: {e}"))),
+            }
+            self.packet.set_stream(self.video_index);
+            self.packet
+                .rescale_ts(self.encoder_time_base, self.video_time_base);
+            self.stats.packets += 1;
+            self.stats.bytes += self.packet.size() as u64;
+            self.packet
+                .write_interleaved(&mut self.output)
+                .map_err(|e| VideoError::Encode {
+                    path: self.path.clone(),
+                    message: format!("writing a video packet: {e}"),
+                })?;
+        }
+    }
+
+    fn err(&self, message: String) -> VideoError {
+        VideoError::Encode {
+            path: self.path.clone(),
+            message,
+        }
+    }
+}
+
+impl Drop for Encoder {
+    fn drop(&mut self) {
+        if !self.finished {
+            tracing::warn!(
+                "video {}: encoder dropped without finish() after {} frames; the output is incomplete",
+                self.path,
+                self.stats.frames
+            );
+        }
+    }
+}
+
+/// The input's colour tags, except that an untagged full-range input is tagged full range: the output
+/// is plain yuv420p, which players would otherwise read as limited.
+fn output_color_tags(tags: ColorTags, range: ColorRange) -> ColorTags {
+    let range = match (tags.range, range) {
+        (color::Range::Unspecified, ColorRange::Full) => color::Range::JPEG,
+        (r, _) => r,
+    };
+    ColorTags { range, ..tags }
+}
+
+/// Explicit tags for a colour spec: BT.709 or SMPTE 170M (BT.601) matrix, primaries and transfer.
+fn color_tags_of(spec: ColorSpec) -> ColorTags {
+    let (space, primaries, transfer) = match spec.matrix {
+        ColorMatrix::Bt709 => (
+            color::Space::BT709,
+            color::Primaries::BT709,
+            color::TransferCharacteristic::BT709,
+        ),
+        ColorMatrix::Bt601 => (
+            color::Space::SMPTE170M,
+            color::Primaries::SMPTE170M,
+            color::TransferCharacteristic::SMPTE170M,
+        ),
+    };
+    let range = match spec.range {
+        ColorRange::Limited => color::Range::MPEG,
+        ColorRange::Full => color::Range::JPEG,
+    };
+    ColorTags {
+        range,
+        space,
+        primaries,
+        transfer,
+    }
+}
+
+/// The speed reference: a plain decode + encode of `input` into `output` with `settings`, each decoded
+/// frame going to the encoder as it is (converted only when it is not yuv420p), no face work and no
+/// copy into [`Yuv420`]. Stops after `max_frames` when given.
+pub fn transcode_reference(
+    input: &str,
+    output: &str,
+    settings: &EncoderSettings,
+    max_frames: Option<u64>,
+) -> Result<TranscodeStats, VideoError> {
+    let start = Instant::now();
+    let mut decoder = Decoder::open(input, None)?;
+    let mut encoder = Encoder::create(output, &decoder, settings)?;
+    let mut frames = 0u64;
+    while max_frames.is_none_or(|m| frames < m) && decoder.advance()? {
+        let pts = decoder.decoded_timestamp();
+        let frame = decoder.yuv420p()?;
+        encoder.write_frame(frame, pts)?;
+        encoder.write_passthrough(decoder.take_passthrough())?;
+        decoder.count_frame();
+        frames += 1;
+    }
+    if max_frames.is_none_or(|m| frames < m) {
+        encoder.write_passthrough(decoder.take_passthrough())?;
+    }
+    encoder.finish()?;
+    let seconds = start.elapsed().as_secs_f64();
+    Ok(TranscodeStats {
+        frames,
+        seconds,
+        fps: if seconds > 0.0 {
+            frames as f64 / seconds
+        } else {
+            0.0
+        },
+    })
 }

@@ -8,9 +8,12 @@
 
 pub mod decode;
 pub mod encode;
+mod ffi;
+pub mod probe;
 
 pub use decode::{DecodedFrame, Decoder, Passthrough};
-pub use encode::{Encoder, EncoderSettings};
+pub use encode::{transcode_reference, EncodeStats, Encoder, EncoderSettings, TranscodeStats};
+pub use probe::{probe, ProbeInfo, StreamKind, StreamProbe};
 
 use crate::frame::ColorSpec;
 
@@ -22,7 +25,11 @@ pub enum VideoError {
     #[error("video {path}: no video stream")]
     NoVideo { path: String },
     #[error("video {path}: decoding failed at frame {frame}: {message}")]
-    Decode { path: String, frame: u64, message: String },
+    Decode {
+        path: String,
+        frame: u64,
+        message: String,
+    },
     #[error("video {path}: encoding failed: {message}")]
     Encode { path: String, message: String },
     #[error("video {path}: {message}")]
@@ -44,6 +51,36 @@ impl Rational {
             self.num as f64 / self.den as f64
         }
     }
+
+    /// Whether `a·self == b·other` exactly (the same instant in two time bases).
+    pub fn same_instant(&self, a: i64, other: Rational, b: i64) -> bool {
+        a as i128 * self.num as i128 * other.den as i128
+            == b as i128 * other.num as i128 * self.den as i128
+    }
+}
+
+impl From<ffmpeg_next::Rational> for Rational {
+    fn from(r: ffmpeg_next::Rational) -> Self {
+        Rational {
+            num: r.numerator(),
+            den: r.denominator(),
+        }
+    }
+}
+
+impl From<Rational> for ffmpeg_next::Rational {
+    fn from(r: Rational) -> Self {
+        ffmpeg_next::Rational::new(r.num, r.den)
+    }
+}
+
+/// `-` is the standard stream (stdin for inputs, stdout for outputs).
+fn ffmpeg_url(path: &str, stdio: &str) -> String {
+    if path == "-" {
+        stdio.to_string()
+    } else {
+        path.to_string()
+    }
 }
 
 /// What is known about an input's video stream once it is opened.
@@ -64,4 +101,24 @@ pub struct VideoInfo {
     pub color: ColorSpec,
     /// Display rotation in degrees (from the display matrix side data), kept on output.
     pub rotation: f64,
+}
+
+#[cfg(test)]
+mod tests;
+
+impl VideoInfo {
+    /// The description of frames made by the program itself (no input): for [`Encoder::create_for`].
+    pub fn for_frames(width: usize, height: usize, time_base: Rational, frame_rate: Option<Rational>, color: ColorSpec) -> VideoInfo {
+        VideoInfo {
+            width,
+            height,
+            time_base,
+            frame_rate,
+            duration_s: None,
+            frames: None,
+            audio_streams: 0,
+            color,
+            rotation: 0.0,
+        }
+    }
 }
