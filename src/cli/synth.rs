@@ -24,7 +24,7 @@ pub struct Args {
     #[arg(long, default_value_t = 360)]
     pub height: u32,
     /// Seed of the random identities and motions.
-    #[arg(long, default_value_t = 7)]
+    #[arg(long, default_value_t = 1)]
     pub seed: u64,
 }
 
@@ -55,7 +55,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     }
     encoder.finish()?;
     write_openface_csv(&dir.join("clip.csv"), &rows)?;
-    let (photo, lm68) = fat::synth::target_photo(a.seed.wrapping_add(1000), 400, 480);
+    let (photo, lm68) = fat::synth::target_photo(a.seed, 400, 480);
     photo.save(dir.join("target.png")).context("writing target.png")?;
     write_pts(&dir.join("target.pts"), &to_paper66(&lm68).context("wrong point count")?)?;
     if !quiet {
