@@ -88,7 +88,7 @@ fn per_frame(c: &mut Criterion) {
             b.iter(|| animator.appearance(&animated, &template, &mut s1, &mut s2, &mut delta))
         });
         let texture = FaceTexture::new(&t.photo, &t.neutral, ColorSpec::default());
-        let mut comp = Compositor::new(t.mesh.clone(), template.clone(), texture, CompositeOptions::default());
+        let mut comp = Compositor::new(t.mesh.clone(), template.clone(), texture, CompositeOptions::default()).unwrap();
         let frame = clip.frames[3].0.clone();
         c.bench_function(&format!("composite/{label}"), |b| {
             b.iter_batched_ref(

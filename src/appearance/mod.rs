@@ -1,8 +1,28 @@
 //! Appearance on the common template (DESIGN §4–5): the template and its warp tables, the
-//! personalized predictor y_Δ = B_t (A_tᵀ Δx), and luminance/colour helpers.
+//! personalized predictor y_Δ = B_t (A_tᵀ Δx), and the rasterizer shared with compositing.
 
 pub mod predictor;
+pub(crate) mod raster;
 pub mod template;
+#[cfg(test)]
+pub(crate) mod testutil;
 
 pub use predictor::Predictor;
-pub use template::Template;
+pub use template::{GrayF32, Template};
+
+/// Errors of the template and predictor.
+#[derive(Debug, thiserror::Error)]
+pub enum AppearanceError {
+    #[error("template: size {size} px, expected 8..={max}")]
+    TemplateSize { size: usize, max: usize },
+    #[error("template: {0}")]
+    Shape(String),
+    #[error("template: mesh {0}")]
+    Mesh(String),
+    #[error("predictor: {what} has {got} values, expected {expected}")]
+    PredictorSize {
+        what: &'static str,
+        got: usize,
+        expected: usize,
+    },
+}

@@ -72,7 +72,7 @@ pub struct Args {
     #[arg(long)]
     pub no_source_mouth: bool,
     /// Width of the feathered edge as a fraction of the face size.
-    #[arg(long, default_value_t = 0.08)]
+    #[arg(long, default_value_t = 0.06)]
     pub feather: f64,
     /// Landmark rows with a lower confidence count as missing.
     #[arg(long, default_value_t = 0.5)]

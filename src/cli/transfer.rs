@@ -70,7 +70,7 @@ impl Renderer {
         let animator = Animator::new(&target.mesh, &target.neutral, &template, source_neutral, predictor)?;
         let texture = FaceTexture::new(&target.photo, &target.neutral, spec);
         let options = CompositeOptions { color_match: false, ..CompositeOptions::default() };
-        let compositor = Compositor::new(target.mesh.clone(), template.clone(), texture, options);
+        let compositor = Compositor::new(target.mesh.clone(), template.clone(), texture, options)?;
         // Even dimensions, as 4:2:0 encoders need.
         let (w, h) = (target.photo.width() & !1, target.photo.height() & !1);
         let photo = image::imageops::crop_imm(&target.photo, 0, 0, w, h).to_image();

@@ -253,7 +253,8 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     let animator = Animator::new(&target.mesh, &target.neutral, &template, &neutral, predictor)
         .map_err(|e| PipelineError::Config(format!("source/target geometry: {e}")))?;
     let texture = FaceTexture::new(&target.photo, &target.neutral, info.color);
-    let mut compositor = Compositor::new(target.mesh.clone(), template.clone(), texture, config.composite.clone());
+    let mut compositor = Compositor::new(target.mesh.clone(), template.clone(), texture, config.composite.clone())
+        .map_err(|e| PipelineError::Config(format!("target: {e}")))?;
     let gate = Gate::new(config.gate.clone(), Some((&target.mesh, &neutral)));
 
     let encoder = match Encoder::create(&write_path, &decoder, &config.encoder) {
