@@ -58,7 +58,8 @@ impl Default for CompositeOptions {
     }
 }
 
-/// Mean and standard deviation of Y, Cb, Cr over a face's skin (the non-mouth triangles).
+/// Robust location and spread of Y, Cb, Cr over a face (the non-mouth triangles): `mean` is the median
+/// and `std` the interquartile range over 1.349 (the standard deviation of a normal distribution).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ColorStats {
     pub mean: [f64; 3],
@@ -67,7 +68,7 @@ pub struct ColorStats {
 
 /// Gains of the colour adaptation are kept in this range, so that a bad measurement (a hand over the
 /// face, a dark frame) cannot turn the face into noise or a flat mask.
-pub const GAIN_RANGE: (f64, f64) = (0.5, 2.0);
+pub const GAIN_RANGE: (f64, f64) = (0.8, 1.25);
 
 /// The target's colour texture: its neutral photo in the video's YCbCr, and its landmarks.
 #[derive(Debug, Clone)]
@@ -495,8 +496,11 @@ pub fn face_stats(img: &Yuv420, shape: &[Point], mesh: &Mesh) -> Option<ColorSta
         x1: w as i64,
         y1: h as i64,
     };
-    let mut s = [0.0f64; 3];
-    let mut s2 = [0.0f64; 3];
+    // Robust statistics (median and interquartile range from 256-bin histograms): the face region
+    // holds brows, eyes, nostrils and lips besides skin, and a plain mean/std transfer would let those
+    // features set the skin's gain (a pale, low-contrast target on a high-contrast source came out far
+    // lighter than the source's skin).
+    let mut hist = [[0u32; 256]; 3];
     let mut n = 0usize;
     for (j, t) in mesh.triangles.iter().enumerate() {
         if mesh.mouth.get(j).copied().unwrap_or(false) || t.iter().any(|&i| i >= shape.len()) {
@@ -510,11 +514,9 @@ pub fn face_stats(img: &Yuv420, shape: &[Point], mesh: &Mesh) -> Option<ColorSta
                 let mut x = xs.next_multiple_of(step);
                 while x < xe {
                     let ci = (y / 2) * cw + x / 2;
-                    let v = [img.y[y * w + x] as f64, img.u[ci] as f64, img.v[ci] as f64];
-                    for c in 0..3 {
-                        s[c] += v[c];
-                        s2[c] += v[c] * v[c];
-                    }
+                    hist[0][img.y[y * w + x] as usize] += 1;
+                    hist[1][img.u[ci] as usize] += 1;
+                    hist[2][img.v[ci] as usize] += 1;
                     n += 1;
                     x += step;
                 }
@@ -524,11 +526,23 @@ pub fn face_stats(img: &Yuv420, shape: &[Point], mesh: &Mesh) -> Option<ColorSta
     if n < 16 {
         return None;
     }
-    let nf = n as f64;
-    let mean = s.map(|v| v / nf);
+    let quantile = |h: &[u32; 256], q: f64| -> f64 {
+        // The value below which a fraction q of the samples lie, interpolated within the bin.
+        let target = q * n as f64;
+        let mut acc = 0.0;
+        for (v, &c) in h.iter().enumerate() {
+            let next = acc + c as f64;
+            if next >= target && c > 0 {
+                return v as f64 - 0.5 + (target - acc) / c as f64;
+            }
+            acc = next;
+        }
+        255.0
+    };
     Some(ColorStats {
-        mean,
-        std: std::array::from_fn(|c| (s2[c] / nf - mean[c] * mean[c]).max(0.0).sqrt()),
+        mean: std::array::from_fn(|c| quantile(&hist[c], 0.5)),
+        // IQR / 1.349 is the standard deviation of a normal distribution with that IQR.
+        std: std::array::from_fn(|c| ((quantile(&hist[c], 0.75) - quantile(&hist[c], 0.25)) / 1.349).max(0.5)),
     })
 }
 

@@ -7,7 +7,10 @@
 //! R = Σ_j Q_j V_t,j S_jᵀ.
 //!
 //! Choices:
-//! - **Weights: uniform** (w_j = 1), as in the paper's Eq. 1. L then depends only on the mesh.
+//! - **Weights: uniform** (w_j = 1), as in the paper's Eq. 1, except the mouth-interior triangles,
+//!   which get w_j = 0: a target photographed with its mouth closed has (nearly) zero-area mouth
+//!   triangles, and their terms Q_j V_t,j ≈ 0 would keep its lips shut whatever the source does.
+//!   L then depends only on the mesh.
 //! - **Singular L.** L is a graph Laplacian: the all-ones vector spans its null space (for a connected
 //!   mesh), and R 1 = 0 because S_jᵀ 1 = 0. So X̃₀ = R L⁺ is the minimizer with centroid zero, and the
 //!   solution is X̃ = X̃₀ + c 1ᵀ. L⁺ = (L + 11ᵀ/n)⁻¹ − 11ᵀ/n is computed once per target.
@@ -162,9 +165,19 @@ impl ShapeTransfer {
                 "mesh triangle {t:?} is not three distinct landmarks below {n}"
             )));
         }
+        // The mouth-interior triangles get weight 0: on a target photographed with a closed mouth they
+        // have (almost) no area, so Q_j V_t,j ≈ 0 would hold the lips together and the target could
+        // never open its mouth. Without them the lips follow the jaw and cheeks, as the source's do.
+        let triangles: Vec<[usize; 3]> = mesh
+            .triangles
+            .iter()
+            .zip(mesh.mouth.iter().chain(std::iter::repeat(&false)))
+            .filter(|(_, &m)| !m)
+            .map(|(t, _)| *t)
+            .collect();
         let j = DMatrix::<f64>::from_element(n, n, 1.0 / n as f64);
         // L + 11ᵀ/n is positive definite exactly when the mesh connects all n landmarks.
-        let inv = (laplacian(&mesh.triangles, n) + &j)
+        let inv = (laplacian(&triangles, n) + &j)
             .cholesky()
             .map(|c| c.inverse())
             .ok_or_else(|| {
@@ -180,17 +193,13 @@ impl ShapeTransfer {
             ));
         }
         Ok(ShapeTransfer {
-            target_edges: mesh
-                .triangles
-                .iter()
-                .map(|t| edges(target_neutral, t))
-                .collect(),
-            triangles: mesh.triangles.clone(),
+            target_edges: triangles.iter().map(|t| edges(target_neutral, t)).collect(),
+            fingerprint: fingerprint(&triangles),
+            triangles,
             // nalgebra is column-major; L⁺ is symmetric, so its storage is also row-major.
             pinv: pinv.as_slice().to_vec(),
             target_centroid: centroid(target_neutral),
             target_scale,
-            fingerprint: fingerprint(&mesh.triangles),
         })
     }
 
@@ -386,7 +395,11 @@ mod tests {
     #[test]
     fn laplacian_has_rank_n_minus_one() {
         let (mesh, _) = setup(0);
-        let l = laplacian(&mesh.triangles, N_POINTS);
+        // The system's triangles: the mouth interior has weight 0.
+        let tris: Vec<[usize; 3]> =
+            mesh.triangles.iter().zip(&mesh.mouth).filter(|(_, &m)| !m).map(|(t, _)| *t).collect();
+        assert!(tris.len() < mesh.triangles.len());
+        let l = laplacian(&tris, N_POINTS);
         let sv = l.clone().svd(false, false).singular_values;
         let max = sv.max();
         let rank = sv.iter().filter(|&&s| s > 1e-9 * max).count();
@@ -491,6 +504,9 @@ mod tests {
             )
         };
         for (j, t) in mesh.triangles.iter().enumerate() {
+            if mesh.mouth[j] {
+                continue; // weight 0: its rows stay zero
+            }
             let q = mat(&expr, t) * mat(&source, t).try_inverse().unwrap();
             let rhs = q * mat(&target, t);
             for r in 0..2 {
