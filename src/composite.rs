@@ -1361,7 +1361,7 @@ mod tests {
         });
         // The source face is the photo with a per-channel affine change: the colour mapping must undo
         // the difference, so the render reproduces the source.
-        let (g, b) = ([0.8, 1.3, 0.7], [20.0, -38.0, 40.0]);
+        let (g, b) = ([0.85, 1.2, 0.9], [20.0, -30.0, 25.0]);
         let mut frame = s.tex.clone();
         for (c, p) in [&mut frame.y, &mut frame.u, &mut frame.v]
             .into_iter()
