@@ -23,6 +23,7 @@ pub mod composite;
 pub mod frame;
 pub mod geometry;
 pub mod landmarks;
+pub mod model;
 pub mod pipeline;
 pub mod privacy;
 pub mod synth;

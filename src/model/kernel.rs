@@ -1,0 +1,1 @@
+//! Gaussian kernels on neutral faces (DESIGN §5).

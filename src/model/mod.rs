@@ -1,0 +1,7 @@
+//! The learning side (DESIGN §5): datasets normalized onto the template, the three regressions
+//! (Generic, Per-Spec, Personal), the kernels that personalize them, the model file, and the paper's
+//! evaluation protocol.
+
+pub mod data;
+pub mod kernel;
+pub mod regress;

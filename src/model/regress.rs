@@ -1,0 +1,1 @@
+//! The regressions (DESIGN §5).
