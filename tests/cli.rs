@@ -192,3 +192,138 @@ fn target_rejects_wrong_landmarks() {
     assert!(e.contains("short.pts"), "{e}");
     assert!(!dir.path().join("t.fatt").exists());
 }
+
+#[test]
+fn transfer_animates_the_target_photo() {
+    let dir = tempfile::tempdir().unwrap();
+    let target = sample_target(dir.path());
+    let out = dir.path().join("acting.mp4");
+    run_ok(
+        fat()
+            .arg("transfer")
+            .arg(samples().join("clip.mp4"))
+            .arg("--landmarks")
+            .arg(samples().join("clip.csv"))
+            .arg("--target")
+            .arg(&target)
+            .arg("-o")
+            .arg(&out),
+    );
+    let input = decode_all(&samples().join("clip.mp4"));
+    let output = decode_all(&out);
+    assert_eq!(output.frames.len(), input.frames.len());
+    // The photo moves: frames differ from each other (the sample person talks, smiles, blinks).
+    let (a, b) = (&output.frames[0].1, &output.frames[output.frames.len() / 2].1);
+    let moved = mean_abs_diff_in(a, b, 0, 0, a.width, a.height);
+    assert!(moved > 0.3, "the transferred photo does not move ({moved})");
+
+    // Image mode: one frame of the clip as a still, with the clip's first frame as the neutral.
+    let still = dir.path().join("still.png");
+    let f = &input.frames[40].1;
+    f.to_rgb(fat::frame::ColorSpec::default()).save(&still).unwrap();
+    let track = fat::landmarks::LandmarkTrack::load(&samples().join("clip.csv")).unwrap();
+    let pts = |i: usize| track.rows[i].points.clone();
+    fat::landmarks::write_pts(&dir.path().join("still.pts"), &pts(40)).unwrap();
+    fat::landmarks::write_pts(&dir.path().join("neutral.pts"), &pts(0)).unwrap();
+    let out_png = dir.path().join("out.png");
+    run_ok(
+        fat()
+            .arg("transfer")
+            .arg(&still)
+            .arg("--landmarks")
+            .arg(dir.path().join("still.pts"))
+            .arg("--source-neutral")
+            .arg(dir.path().join("neutral.pts"))
+            .arg("--target")
+            .arg(&target)
+            .arg("-o")
+            .arg(&out_png),
+    );
+    assert!(image::open(&out_png).is_ok());
+    let e = run_err(
+        fat().arg("transfer").arg(&still).arg("-l").arg(dir.path().join("still.pts")).arg("-t").arg(&target).arg("-o").arg(&out_png),
+    );
+    assert!(e.contains("--source-neutral"), "{e}");
+}
+
+/// Ctrl-C drains the frames in flight and finalizes a playable file (exit code 130).
+#[test]
+fn interrupt_finalizes_a_playable_file() {
+    use std::io::Write;
+    let dir = tempfile::tempdir().unwrap();
+    let target = sample_target(dir.path());
+    let mkv = dir.path().join("clip.mkv");
+    run_ok(
+        fat()
+            .arg("deidentify")
+            .arg(samples().join("clip.mp4"))
+            .arg("--landmarks")
+            .arg(samples().join("clip.csv"))
+            .arg("--target")
+            .arg(&target)
+            .arg("-o")
+            .arg(&mkv),
+    );
+    let bytes = std::fs::read(&mkv).unwrap();
+    let out = dir.path().join("interrupted.mp4");
+    let mut child = fat()
+        .arg("deidentify")
+        .arg("-")
+        .arg("--landmarks")
+        .arg(samples().join("clip.csv"))
+        .arg("--target")
+        .arg(&target)
+        .arg("-o")
+        .arg(&out)
+        .stdin(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    // Feed half of the input, let it work, interrupt, then end the input.
+    stdin.write_all(&bytes[..bytes.len() / 2]).unwrap();
+    stdin.flush().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let status = std::process::Command::new("kill").arg("-INT").arg(child.id().to_string()).status().unwrap();
+    assert!(status.success());
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    drop(stdin);
+    let result = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert_eq!(result.status.code(), Some(130), "{stderr}");
+    assert!(stderr.contains("interrupted"), "{stderr}");
+    let decoded = decode_all(&out);
+    assert!(!decoded.frames.is_empty() && decoded.frames.len() < 90, "{} frames", decoded.frames.len());
+}
+
+/// A landmark file shorter than the video: documented behaviour is a warning, then the frames past its
+/// end are held for --hold-frames and obscured after that, never shown.
+#[test]
+fn short_landmark_file_obscures_the_rest() {
+    let dir = tempfile::tempdir().unwrap();
+    let target = sample_target(dir.path());
+    let text = std::fs::read_to_string(samples().join("clip.csv")).unwrap();
+    let short = dir.path().join("short.csv");
+    std::fs::write(&short, text.lines().take(51).collect::<Vec<_>>().join("\n")).unwrap();
+    let report = dir.path().join("r.json");
+    let out = fat()
+        .arg("deidentify")
+        .arg(samples().join("clip.mp4"))
+        .arg("--landmarks")
+        .arg(&short)
+        .arg("--target")
+        .arg(&target)
+        .arg("-o")
+        .arg(dir.path().join("o.mp4"))
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(json["replaced"].as_u64(), Some(50), "{json}");
+    assert_eq!(json["held"].as_u64(), Some(3), "{json}");
+    assert_eq!(json["obscured"].as_u64(), Some(37), "{json}");
+    assert_eq!(json["rejected"]["missing"].as_u64(), Some(40), "{json}");
+}
