@@ -38,7 +38,13 @@ fn make_clip(w: u32, h: u32, n: usize) -> Clip {
     let dir = tempfile::tempdir().unwrap();
     let video = dir.path().join("clip.mp4");
     let csv = dir.path().join("clip.csv");
-    let spec = fat::synth::ClipSpec { width: w, height: h, frames: n, fps: 30.0, seed: 3 };
+    let spec = fat::synth::ClipSpec {
+        width: w,
+        height: h,
+        frames: n,
+        fps: 30.0,
+        seed: 3,
+    };
     let params = fat::video::VideoInfo::for_frames(
         w as usize,
         h as usize,
@@ -46,7 +52,12 @@ fn make_clip(w: u32, h: u32, n: usize) -> Clip {
         Some(Rational { num: 30, den: 1 }),
         ColorSpec::default(),
     );
-    let mut enc = Encoder::create_for(&video.to_string_lossy(), &params, &EncoderSettings::default()).unwrap();
+    let mut enc = Encoder::create_for(
+        &video.to_string_lossy(),
+        &params,
+        &EncoderSettings::default(),
+    )
+    .unwrap();
     let mut rows = Vec::new();
     let mut frames = Vec::new();
     for (i, (img, lm)) in fat::synth::clip(&spec).enumerate() {
@@ -56,7 +67,13 @@ fn make_clip(w: u32, h: u32, n: usize) -> Clip {
             frames.push((yuv.clone(), p.clone()));
         }
         enc.write(yuv, Some(i as i64), Vec::new()).unwrap();
-        rows.push(LandmarkRow { frame: i as u64, timestamp: None, confidence: Some(1.0), success: true, points: p });
+        rows.push(LandmarkRow {
+            frame: i as u64,
+            timestamp: None,
+            confidence: Some(1.0),
+            success: true,
+            points: p,
+        });
     }
     enc.finish().unwrap();
     write_openface_csv(&csv, &rows).unwrap();
@@ -67,8 +84,16 @@ fn make_clip(w: u32, h: u32, n: usize) -> Clip {
     let k = 10;
     let b = (0..d * k).map(|_| rng.gen_range(-0.01..0.01)).collect();
     let a = (0..132 * k).map(|_| rng.gen_range(-0.01..0.01)).collect();
-    target.predictors.insert(0, (ModelKind::Personal, Predictor { d, v: 132, k, b, a }));
-    Clip { _dir: dir, video, csv, frames, target }
+    target
+        .predictors
+        .insert(0, (ModelKind::Personal, Predictor { d, v: 132, k, b, a }));
+    Clip {
+        _dir: dir,
+        video,
+        csv,
+        frames,
+        target,
+    }
 }
 
 fn per_frame(c: &mut Criterion) {
@@ -81,19 +106,39 @@ fn per_frame(c: &mut Criterion) {
         let animator = Animator::new(&t.mesh, &t.neutral, &template, &neutral, predictor).unwrap();
         let mut animated = Animated::default();
         let src = clip.frames[3].1.clone();
-        c.bench_function(&format!("shape_transfer/{label}"), |b| b.iter(|| animator.shape(&src, &mut animated).unwrap()));
+        c.bench_function(&format!("shape_transfer/{label}"), |b| {
+            b.iter(|| animator.shape(&src, &mut animated).unwrap())
+        });
         let (mut s1, mut s2) = (Vec::new(), Vec::new());
-        let mut delta = GrayF32 { width: 0, height: 0, data: Vec::new() };
+        let mut delta = GrayF32 {
+            width: 0,
+            height: 0,
+            data: Vec::new(),
+        };
         c.bench_function(&format!("appearance/{label}"), |b| {
             b.iter(|| animator.appearance(&animated, &template, &mut s1, &mut s2, &mut delta))
         });
         let texture = FaceTexture::new(&t.photo, &t.neutral, ColorSpec::default());
-        let mut comp = Compositor::new(t.mesh.clone(), template.clone(), texture, CompositeOptions::default()).unwrap();
+        let mut comp = Compositor::new(
+            t.mesh.clone(),
+            template.clone(),
+            texture,
+            CompositeOptions::default(),
+        )
+        .unwrap();
         let frame = clip.frames[3].0.clone();
         c.bench_function(&format!("composite/{label}"), |b| {
             b.iter_batched_ref(
                 || frame.clone(),
-                |f| comp.render(f, Some(&src), &animated.frame_shape, Some(&delta), MouthSource::SameFrame(&src)),
+                |f| {
+                    comp.render(
+                        f,
+                        Some(&src),
+                        &animated.frame_shape,
+                        Some(&delta),
+                        MouthSource::SameFrame(&src),
+                    )
+                },
                 BatchSize::LargeInput,
             )
         });
@@ -157,7 +202,10 @@ fn whole_pipeline(c: &mut Criterion) {
         .unwrap();
         ref_fps += r.fps / 3.0;
     }
-    println!("end_to_end_720p: fat {fat_fps:.1} fps, plain transcode {ref_fps:.1} fps, ratio {:.3}", fat_fps / ref_fps);
+    println!(
+        "end_to_end_720p: fat {fat_fps:.1} fps, plain transcode {ref_fps:.1} fps, ratio {:.3}",
+        fat_fps / ref_fps
+    );
 }
 
 criterion_group!(benches, per_frame, whole_pipeline);

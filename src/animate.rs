@@ -49,10 +49,13 @@ impl Animator {
     ) -> Result<Animator, GeometryError> {
         let transfer = ShapeTransfer::new(mesh, target_neutral)?;
         let prepared = transfer.prepare_source(source_neutral)?;
-        let align = Similarity::fit(target_neutral, source_neutral, None)
-            .ok_or_else(|| GeometryError::Degenerate("cannot align the target to the source".into()))?;
-        let to_template = Similarity::fit(target_neutral, &template.shape, None)
-            .ok_or_else(|| GeometryError::Degenerate("cannot align the target to the template".into()))?;
+        let align = Similarity::fit(target_neutral, source_neutral, None).ok_or_else(|| {
+            GeometryError::Degenerate("cannot align the target to the source".into())
+        })?;
+        let to_template =
+            Similarity::fit(target_neutral, &template.shape, None).ok_or_else(|| {
+                GeometryError::Degenerate("cannot align the target to the template".into())
+            })?;
         let template_neutral = to_template.apply_all(target_neutral);
         Ok(Animator {
             transfer,
@@ -76,10 +79,12 @@ impl Animator {
             .ok_or_else(|| GeometryError::Degenerate("cannot fit the head pose".into()))?;
         let unpose = pose.inverse();
         let normalized: Vec<Point> = source_frame.iter().map(|p| unpose.apply(*p)).collect();
-        self.transfer.transfer_prepared(&self.prepared, &normalized, &mut out.target_shape)?;
+        self.transfer
+            .transfer_prepared(&self.prepared, &normalized, &mut out.target_shape)?;
         let place = pose.compose(&self.align);
         out.frame_shape.clear();
-        out.frame_shape.extend(out.target_shape.iter().map(|p| place.apply(*p)));
+        out.frame_shape
+            .extend(out.target_shape.iter().map(|p| place.apply(*p)));
         out.dx.clear();
         for (p, n) in out.target_shape.iter().zip(&self.template_neutral) {
             let q = self.to_template.apply(*p);
@@ -90,14 +95,25 @@ impl Animator {
     }
 
     /// The predicted luminance change as a template image; false (and `out` untouched) for direct warp.
-    pub fn appearance(&self, animated: &Animated, template: &Template, scratch: &mut Vec<f32>, values: &mut Vec<f32>, out: &mut GrayF32) -> bool {
+    pub fn appearance(
+        &self,
+        animated: &Animated,
+        template: &Template,
+        scratch: &mut Vec<f32>,
+        values: &mut Vec<f32>,
+        out: &mut GrayF32,
+    ) -> bool {
         if self.predictor.is_zero() {
             return false;
         }
         values.resize(self.predictor.d, 0.0);
         self.predictor.predict(&animated.dx, scratch, values);
         if out.width != template.width || out.height != template.height {
-            *out = GrayF32 { width: template.width, height: template.height, data: vec![0.0; template.width * template.height] };
+            *out = GrayF32 {
+                width: template.width,
+                height: template.height,
+                data: vec![0.0; template.width * template.height],
+            };
         }
         template.to_image(values, out);
         true

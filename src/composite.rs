@@ -542,7 +542,9 @@ pub fn face_stats(img: &Yuv420, shape: &[Point], mesh: &Mesh) -> Option<ColorSta
     Some(ColorStats {
         mean: std::array::from_fn(|c| quantile(&hist[c], 0.5)),
         // IQR / 1.349 is the standard deviation of a normal distribution with that IQR.
-        std: std::array::from_fn(|c| ((quantile(&hist[c], 0.75) - quantile(&hist[c], 0.25)) / 1.349).max(0.5)),
+        std: std::array::from_fn(|c| {
+            ((quantile(&hist[c], 0.75) - quantile(&hist[c], 0.25)) / 1.349).max(0.5)
+        }),
     })
 }
 

@@ -29,7 +29,10 @@ pub struct ColorSpec {
 
 impl Default for ColorSpec {
     fn default() -> Self {
-        ColorSpec { matrix: ColorMatrix::Bt709, range: ColorRange::Limited }
+        ColorSpec {
+            matrix: ColorMatrix::Bt709,
+            range: ColorRange::Limited,
+        }
     }
 }
 
@@ -60,8 +63,16 @@ impl ColorSpec {
         let (kr, kb) = self.kr_kb();
         let kg = 1.0 - kr - kb;
         let (y, cb, cr) = match self.range {
-            ColorRange::Limited => ((yuv[0] - 16.0) / 219.0, (yuv[1] - 128.0) / 224.0, (yuv[2] - 128.0) / 224.0),
-            ColorRange::Full => (yuv[0] / 255.0, (yuv[1] - 128.0) / 255.0, (yuv[2] - 128.0) / 255.0),
+            ColorRange::Limited => (
+                (yuv[0] - 16.0) / 219.0,
+                (yuv[1] - 128.0) / 224.0,
+                (yuv[2] - 128.0) / 224.0,
+            ),
+            ColorRange::Full => (
+                yuv[0] / 255.0,
+                (yuv[1] - 128.0) / 255.0,
+                (yuv[2] - 128.0) / 255.0,
+            ),
         };
         let r = y + 2.0 * (1.0 - kr) * cr;
         let b = y + 2.0 * (1.0 - kb) * cb;
@@ -84,7 +95,13 @@ impl Yuv420 {
     /// A black (limited range) image.
     pub fn new(width: usize, height: usize) -> Self {
         let (cw, ch) = Self::chroma_dims(width, height);
-        Yuv420 { width, height, y: vec![16; width * height], u: vec![128; cw * ch], v: vec![128; cw * ch] }
+        Yuv420 {
+            width,
+            height,
+            y: vec![16; width * height],
+            u: vec![128; cw * ch],
+            v: vec![128; cw * ch],
+        }
     }
 
     /// The size of the chroma planes for a luma size.
@@ -127,7 +144,11 @@ impl Yuv420 {
         image::RgbImage::from_fn(self.width as u32, self.height as u32, |x, y| {
             let (x, y) = (x as usize, y as usize);
             let ci = (y / 2) * cw + x / 2;
-            let rgb = spec.yuv_to_rgb([self.y[y * self.width + x] as f64, self.u[ci] as f64, self.v[ci] as f64]);
+            let rgb = spec.yuv_to_rgb([
+                self.y[y * self.width + x] as f64,
+                self.u[ci] as f64,
+                self.v[ci] as f64,
+            ]);
             image::Rgb([
                 rgb[0].round().clamp(0.0, 255.0) as u8,
                 rgb[1].round().clamp(0.0, 255.0) as u8,
@@ -146,10 +167,18 @@ mod tests {
         for matrix in [ColorMatrix::Bt601, ColorMatrix::Bt709] {
             for range in [ColorRange::Limited, ColorRange::Full] {
                 let spec = ColorSpec { matrix, range };
-                for rgb in [[0.0, 0.0, 0.0], [255.0, 255.0, 255.0], [200.0, 120.0, 40.0], [3.0, 250.0, 99.0]] {
+                for rgb in [
+                    [0.0, 0.0, 0.0],
+                    [255.0, 255.0, 255.0],
+                    [200.0, 120.0, 40.0],
+                    [3.0, 250.0, 99.0],
+                ] {
                     let back = spec.yuv_to_rgb(spec.rgb_to_yuv(rgb));
                     for c in 0..3 {
-                        assert!((back[c] - rgb[c]).abs() < 1e-9, "{spec:?} {rgb:?} -> {back:?}");
+                        assert!(
+                            (back[c] - rgb[c]).abs() < 1e-9,
+                            "{spec:?} {rgb:?} -> {back:?}"
+                        );
                     }
                 }
             }
@@ -158,7 +187,10 @@ mod tests {
 
     #[test]
     fn white_and_black_hit_the_range_ends() {
-        let spec = ColorSpec { matrix: ColorMatrix::Bt709, range: ColorRange::Limited };
+        let spec = ColorSpec {
+            matrix: ColorMatrix::Bt709,
+            range: ColorRange::Limited,
+        };
         let w = spec.rgb_to_yuv([255.0; 3]);
         let b = spec.rgb_to_yuv([0.0; 3]);
         assert!((w[0] - 235.0).abs() < 1e-9 && (b[0] - 16.0).abs() < 1e-9);

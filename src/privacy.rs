@@ -88,15 +88,25 @@ impl Gate {
     /// A gate; with `mesh` and a `reference` shape on it, shapes whose triangles flip are rejected.
     pub fn new(config: GateConfig, mesh: Option<(&Mesh, &[Point])>) -> Gate {
         let mesh = mesh.map(|(m, reference)| {
-            let signs = m.triangles.iter().map(|t| signed_area(reference, t).signum()).collect();
+            let signs = m
+                .triangles
+                .iter()
+                .map(|t| signed_area(reference, t).signum())
+                .collect();
             (m.clone(), signs)
         });
-        Gate { config, mesh, last_good: None, prev_raw: None, since_good: 0 }
+        Gate {
+            config,
+            mesh,
+            last_good: None,
+            prev_raw: None,
+            since_good: 0,
+        }
     }
 
     fn degenerate(&self, s: &[Point]) -> bool {
         let scale = face_scale(s);
-        if !(scale > 2.0) {
+        if scale.is_nan() || scale <= 2.0 {
             return true;
         }
         if let Some((mesh, signs)) = &self.mesh {
@@ -116,7 +126,8 @@ impl Gate {
     fn jumps(&self, a: &[Point], b: &[Point]) -> bool {
         let (sa, sb) = (face_scale(a), face_scale(b));
         let ratio = sa.max(sb) / sa.min(sb).max(1e-9);
-        ratio > self.config.max_scale_change || mean_displacement(a, b) > self.config.max_jump * sa.max(sb)
+        ratio > self.config.max_scale_change
+            || mean_displacement(a, b) > self.config.max_jump * sa.max(sb)
     }
 
     /// Decides one frame.
@@ -150,9 +161,12 @@ impl Gate {
         }
         self.since_good = self.since_good.saturating_add(1);
         match &self.last_good {
-            Some(last) if self.since_good <= self.config.hold_frames => Decision::Hold(last.clone(), rejection),
+            Some(last) if self.since_good <= self.config.hold_frames => {
+                Decision::Hold(last.clone(), rejection)
+            }
             Some(last) if !self.config.obscure_whole_frame => {
-                let grow = self.config.obscure_grow + self.config.obscure_grow_per_frame * self.since_good as f64;
+                let grow = self.config.obscure_grow
+                    + self.config.obscure_grow_per_frame * self.since_good as f64;
                 Decision::Obscure(BBox::of(last).map(|b| b.grown(grow)), rejection)
             }
             _ => Decision::Obscure(None, rejection),
@@ -174,58 +188,112 @@ mod tests {
         (0..66)
             .map(|i| {
                 let a = i as f64 / 66.0 * std::f64::consts::TAU;
-                [100.0 + dx + scale * a.cos() * (1.0 + 0.1 * (i % 3) as f64), 100.0 + scale * a.sin()]
+                [
+                    100.0 + dx + scale * a.cos() * (1.0 + 0.1 * (i % 3) as f64),
+                    100.0 + scale * a.sin(),
+                ]
             })
             .collect()
     }
 
     #[test]
     fn holds_then_obscures_a_grown_box() {
-        let mut g = Gate::new(GateConfig { hold_frames: 2, ..Default::default() }, None);
-        assert!(matches!(g.decide(FrameLandmarks::Good(face(0.0, 50.0))), Decision::Replace(_)));
-        assert!(matches!(g.decide(FrameLandmarks::Missing), Decision::Hold(_, Rejection::Missing)));
-        assert!(matches!(g.decide(FrameLandmarks::Invalid), Decision::Hold(_, Rejection::Invalid)));
-        let Decision::Obscure(Some(b), Rejection::Failed) = g.decide(FrameLandmarks::Failed) else { panic!() };
+        let mut g = Gate::new(
+            GateConfig {
+                hold_frames: 2,
+                ..Default::default()
+            },
+            None,
+        );
+        assert!(matches!(
+            g.decide(FrameLandmarks::Good(face(0.0, 50.0))),
+            Decision::Replace(_)
+        ));
+        assert!(matches!(
+            g.decide(FrameLandmarks::Missing),
+            Decision::Hold(_, Rejection::Missing)
+        ));
+        assert!(matches!(
+            g.decide(FrameLandmarks::Invalid),
+            Decision::Hold(_, Rejection::Invalid)
+        ));
+        let Decision::Obscure(Some(b), Rejection::Failed) = g.decide(FrameLandmarks::Failed) else {
+            panic!()
+        };
         let face_box = BBox::of(&face(0.0, 50.0)).unwrap();
-        assert!(b.x0 < face_box.x0 && b.x1 > face_box.x1 && b.y0 < face_box.y0 && b.y1 > face_box.y1);
+        assert!(
+            b.x0 < face_box.x0 && b.x1 > face_box.x1 && b.y0 < face_box.y0 && b.y1 > face_box.y1
+        );
         // The box keeps growing while the gap lasts.
-        let Decision::Obscure(Some(b2), _) = g.decide(FrameLandmarks::LowConfidence(0.1)) else { panic!() };
+        let Decision::Obscure(Some(b2), _) = g.decide(FrameLandmarks::LowConfidence(0.1)) else {
+            panic!()
+        };
         assert!(b2.width() > b.width());
-        assert!(matches!(g.decide(FrameLandmarks::Good(face(1.0, 50.0))), Decision::Replace(_)));
+        assert!(matches!(
+            g.decide(FrameLandmarks::Good(face(1.0, 50.0))),
+            Decision::Replace(_)
+        ));
     }
 
     #[test]
     fn without_any_good_frame_the_whole_frame_is_obscured() {
         let mut g = Gate::new(GateConfig::default(), None);
-        assert_eq!(g.decide(FrameLandmarks::Missing), Decision::Obscure(None, Rejection::Missing));
+        assert_eq!(
+            g.decide(FrameLandmarks::Missing),
+            Decision::Obscure(None, Rejection::Missing)
+        );
     }
 
     #[test]
     fn a_single_frame_jump_is_rejected_but_a_persistent_one_accepted() {
         let mut g = Gate::new(GateConfig::default(), None);
         g.decide(FrameLandmarks::Good(face(0.0, 50.0)));
-        assert!(matches!(g.decide(FrameLandmarks::Good(face(80.0, 50.0))), Decision::Hold(_, Rejection::Jump)));
+        assert!(matches!(
+            g.decide(FrameLandmarks::Good(face(80.0, 50.0))),
+            Decision::Hold(_, Rejection::Jump)
+        ));
         // Back to where it was: accepted (close to the last good face).
-        assert!(matches!(g.decide(FrameLandmarks::Good(face(1.0, 50.0))), Decision::Replace(_)));
+        assert!(matches!(
+            g.decide(FrameLandmarks::Good(face(1.0, 50.0))),
+            Decision::Replace(_)
+        ));
         // A cut: the face moves and stays there. The first frame is held, the second accepted.
-        assert!(matches!(g.decide(FrameLandmarks::Good(face(200.0, 50.0))), Decision::Hold(_, Rejection::Jump)));
-        assert!(matches!(g.decide(FrameLandmarks::Good(face(201.0, 50.0))), Decision::Replace(_)));
+        assert!(matches!(
+            g.decide(FrameLandmarks::Good(face(200.0, 50.0))),
+            Decision::Hold(_, Rejection::Jump)
+        ));
+        assert!(matches!(
+            g.decide(FrameLandmarks::Good(face(201.0, 50.0))),
+            Decision::Replace(_)
+        ));
         // A sudden change of size is a jump too.
-        assert!(matches!(g.decide(FrameLandmarks::Good(face(201.0, 90.0))), Decision::Hold(_, Rejection::Jump)));
+        assert!(matches!(
+            g.decide(FrameLandmarks::Good(face(201.0, 90.0))),
+            Decision::Hold(_, Rejection::Jump)
+        ));
     }
 
     #[test]
     fn collapsed_and_flipped_shapes_are_degenerate() {
         let reference = face(0.0, 50.0);
-        let mesh = Mesh { triangles: (0..64).map(|i| [i, i + 1, 65]).collect(), mouth: vec![false; 64] };
+        let mesh = Mesh {
+            triangles: (0..64).map(|i| [i, i + 1, 65]).collect(),
+            mouth: vec![false; 64],
+        };
         let mut g = Gate::new(GateConfig::default(), Some((&mesh, &reference)));
-        assert!(matches!(g.decide(FrameLandmarks::Good(reference.clone())), Decision::Replace(_)));
+        assert!(matches!(
+            g.decide(FrameLandmarks::Good(reference.clone())),
+            Decision::Replace(_)
+        ));
         assert!(matches!(
             g.decide(FrameLandmarks::Good(vec![[5.0, 5.0]; 66])),
             Decision::Hold(_, Rejection::Degenerate)
         ));
         // A mirrored face flips every triangle.
         let mirrored: Vec<Point> = reference.iter().map(|p| [200.0 - p[0], p[1]]).collect();
-        assert!(matches!(g.decide(FrameLandmarks::Good(mirrored)), Decision::Hold(_, Rejection::Degenerate)));
+        assert!(matches!(
+            g.decide(FrameLandmarks::Good(mirrored)),
+            Decision::Hold(_, Rejection::Degenerate)
+        ));
     }
 }

@@ -37,13 +37,24 @@ pub const VERSION: u32 = 1;
 #[derive(Debug, thiserror::Error)]
 pub enum TargetError {
     #[error("target {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("target {path}: not a fat target file (bad magic number)")]
     BadMagic { path: PathBuf },
     #[error("target {path}: format version {found}, this build reads version {expected}")]
-    Version { path: PathBuf, found: u32, expected: u32 },
+    Version {
+        path: PathBuf,
+        found: u32,
+        expected: u32,
+    },
     #[error("target {path}: truncated ({found} bytes, expected {expected})")]
-    Truncated { path: PathBuf, found: u64, expected: u64 },
+    Truncated {
+        path: PathBuf,
+        found: u64,
+        expected: u64,
+    },
     #[error("target {path}: checksum mismatch (the file is corrupt)")]
     Checksum { path: PathBuf },
     #[error("target {path}: {message}")]
@@ -107,10 +118,21 @@ pub const DEFAULT_TEMPLATE_SIZE: usize = 112;
 impl Target {
     /// Builds a direct-warp target from a neutral photo and its 66 landmarks, with the built-in
     /// reference shape as the template. The photo is cropped to the face with a margin.
-    pub fn from_photo(name: &str, photo: &image::RgbImage, landmarks: &[Point]) -> Result<Target, TargetError> {
+    pub fn from_photo(
+        name: &str,
+        photo: &image::RgbImage,
+        landmarks: &[Point],
+    ) -> Result<Target, TargetError> {
         let reference = crate::geometry::reference::neutral_66();
         let mesh = Mesh::from_shape(&reference).map_err(|e| TargetError::Build(e.to_string()))?;
-        Self::from_photo_with(name, photo, landmarks, reference, DEFAULT_TEMPLATE_SIZE, mesh)
+        Self::from_photo_with(
+            name,
+            photo,
+            landmarks,
+            reference,
+            DEFAULT_TEMPLATE_SIZE,
+            mesh,
+        )
     }
 
     /// Builds a direct-warp target on a given template shape and mesh (a trained model's).
@@ -123,10 +145,15 @@ impl Target {
         mesh: Mesh,
     ) -> Result<Target, TargetError> {
         if landmarks.len() != crate::N_POINTS {
-            return Err(TargetError::Build(format!("{} landmarks, expected {}", landmarks.len(), crate::N_POINTS)));
+            return Err(TargetError::Build(format!(
+                "{} landmarks, expected {}",
+                landmarks.len(),
+                crate::N_POINTS
+            )));
         }
         let (w, h) = (photo.width() as f64, photo.height() as f64);
-        let bbox = BBox::of(landmarks).ok_or_else(|| TargetError::Build("landmarks are not finite".into()))?;
+        let bbox = BBox::of(landmarks)
+            .ok_or_else(|| TargetError::Build("landmarks are not finite".into()))?;
         if bbox.x0 < -0.5 || bbox.y0 < -0.5 || bbox.x1 > w - 0.5 || bbox.y1 > h - 0.5 {
             return Err(TargetError::Build(format!(
                 "landmarks span x {:.0}..{:.0}, y {:.0}..{:.0}, outside the {}x{} photo (wrong landmark file?)",
@@ -147,7 +174,10 @@ impl Target {
         let x1 = (grown.x1.ceil() as u32).min(photo.width());
         let y1 = (grown.y1.ceil() as u32).min(photo.height());
         let cropped = image::imageops::crop_imm(photo, x0, y0, x1 - x0, y1 - y0).to_image();
-        let neutral = landmarks.iter().map(|p| [p[0] - x0 as f64, p[1] - y0 as f64]).collect();
+        let neutral = landmarks
+            .iter()
+            .map(|p| [p[0] - x0 as f64, p[1] - y0 as f64])
+            .collect();
         let template = crate::appearance::Template::new(&template_shape, &mesh, template_size);
         Ok(Target {
             name: name.to_string(),
@@ -155,19 +185,28 @@ impl Target {
             neutral,
             template_shape,
             template_size,
-            predictors: vec![(ModelKind::Direct, Predictor::zero(template.d(), 2 * crate::N_POINTS))],
+            predictors: vec![(
+                ModelKind::Direct,
+                Predictor::zero(template.d(), 2 * crate::N_POINTS),
+            )],
             mesh,
         })
     }
 
     /// The predictor of a kind, if the file has one.
     pub fn predictor(&self, kind: ModelKind) -> Option<&Predictor> {
-        self.predictors.iter().find(|(k, _)| *k == kind).map(|(_, p)| p)
+        self.predictors
+            .iter()
+            .find(|(k, _)| *k == kind)
+            .map(|(_, p)| p)
     }
 
     /// The kind of the default (first) predictor.
     pub fn default_kind(&self) -> ModelKind {
-        self.predictors.first().map(|(k, _)| *k).unwrap_or(ModelKind::Direct)
+        self.predictors
+            .first()
+            .map(|(k, _)| *k)
+            .unwrap_or(ModelKind::Direct)
     }
 
     /// Serializes to bytes (the whole file).
@@ -186,7 +225,12 @@ impl Target {
             predictors: self
                 .predictors
                 .iter()
-                .map(|(kind, p)| PredictorHeader { kind: *kind, d: p.d, v: p.v, k: p.k })
+                .map(|(kind, p)| PredictorHeader {
+                    kind: *kind,
+                    d: p.d,
+                    v: p.v,
+                    k: p.k,
+                })
                 .collect(),
         };
         let json = serde_json::to_vec(&header).map_err(|e| TargetError::Build(e.to_string()))?;
@@ -215,17 +259,29 @@ impl Target {
             return Err(TargetError::BadMagic { path: p() });
         }
         if bytes.len() < 24 {
-            return Err(TargetError::Truncated { path: p(), found: bytes.len() as u64, expected: 24 });
+            return Err(TargetError::Truncated {
+                path: p(),
+                found: bytes.len() as u64,
+                expected: 24,
+            });
         }
         let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap_or_default());
         if version != VERSION {
-            return Err(TargetError::Version { path: p(), found: version, expected: VERSION });
+            return Err(TargetError::Version {
+                path: p(),
+                found: version,
+                expected: VERSION,
+            });
         }
         let len = u64::from_le_bytes(bytes[12..20].try_into().unwrap_or_default());
         let crc = u32::from_le_bytes(bytes[20..24].try_into().unwrap_or_default());
         let expected = 24u64.saturating_add(len);
         if (bytes.len() as u64) < expected {
-            return Err(TargetError::Truncated { path: p(), found: bytes.len() as u64, expected });
+            return Err(TargetError::Truncated {
+                path: p(),
+                found: bytes.len() as u64,
+                expected,
+            });
         }
         if (bytes.len() as u64) > expected {
             return Err(TargetError::Invalid {
@@ -239,30 +295,54 @@ impl Target {
         }
         let invalid = |message: String| TargetError::Invalid { path: p(), message };
         let mut cursor = payload;
-        let json_len = take(&mut cursor, 4).map(|b| u32::from_le_bytes(b.try_into().unwrap_or_default()) as usize);
-        let json = json_len.and_then(|n| take(&mut cursor, n)).ok_or_else(|| invalid("header cut short".into()))?;
-        let header: Header = serde_json::from_slice(json).map_err(|e| invalid(format!("header: {e}")))?;
-        let png = take(&mut cursor, header.photo_png_len as usize).ok_or_else(|| invalid("photo cut short".into()))?;
+        let json_len = take(&mut cursor, 4)
+            .map(|b| u32::from_le_bytes(b.try_into().unwrap_or_default()) as usize);
+        let json = json_len
+            .and_then(|n| take(&mut cursor, n))
+            .ok_or_else(|| invalid("header cut short".into()))?;
+        let header: Header =
+            serde_json::from_slice(json).map_err(|e| invalid(format!("header: {e}")))?;
+        let png = take(&mut cursor, header.photo_png_len as usize)
+            .ok_or_else(|| invalid("photo cut short".into()))?;
         let photo = image::load_from_memory_with_format(png, image::ImageFormat::Png)
             .map_err(|e| invalid(format!("photo: {e}")))?
             .to_rgb8();
         let mut predictors = Vec::new();
         for ph in &header.predictors {
-            let n_b = ph.d.checked_mul(ph.k).ok_or_else(|| invalid("predictor size overflows".into()))?;
-            let n_a = ph.v.checked_mul(ph.k).ok_or_else(|| invalid("predictor size overflows".into()))?;
+            let n_b =
+                ph.d.checked_mul(ph.k)
+                    .ok_or_else(|| invalid("predictor size overflows".into()))?;
+            let n_a =
+                ph.v.checked_mul(ph.k)
+                    .ok_or_else(|| invalid("predictor size overflows".into()))?;
             let mut read = |n: usize| -> Result<Vec<f32>, TargetError> {
                 let raw = n
                     .checked_mul(4)
                     .and_then(|nb| take(&mut cursor, nb))
                     .ok_or_else(|| invalid(format!("{:?} predictor cut short", ph.kind)))?;
-                Ok(raw.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+                Ok(raw
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect())
             };
             let b = read(n_b)?;
             let a = read(n_a)?;
-            predictors.push((ph.kind, Predictor { d: ph.d, v: ph.v, k: ph.k, b, a }));
+            predictors.push((
+                ph.kind,
+                Predictor {
+                    d: ph.d,
+                    v: ph.v,
+                    k: ph.k,
+                    b,
+                    a,
+                },
+            ));
         }
         if !cursor.is_empty() {
-            return Err(invalid(format!("{} unread bytes in the payload", cursor.len())));
+            return Err(invalid(format!(
+                "{} unread bytes in the payload",
+                cursor.len()
+            )));
         }
         let target = Target {
             name: header.name,
@@ -281,7 +361,11 @@ impl Target {
     fn validate(&self) -> Result<(), String> {
         let n = crate::N_POINTS;
         if self.neutral.len() != n || self.template_shape.len() != n {
-            return Err(format!("{} / {} points, expected {n}", self.neutral.len(), self.template_shape.len()));
+            return Err(format!(
+                "{} / {} points, expected {n}",
+                self.neutral.len(),
+                self.template_shape.len()
+            ));
         }
         if self.mesh.triangles.is_empty() || self.mesh.mouth.len() != self.mesh.triangles.len() {
             return Err("empty or inconsistent mesh".into());
@@ -290,7 +374,10 @@ impl Target {
             return Err("mesh refers to a landmark that does not exist".into());
         }
         if !(16..=1024).contains(&self.template_size) {
-            return Err(format!("template size {} (expected 16..=1024)", self.template_size));
+            return Err(format!(
+                "template size {} (expected 16..=1024)",
+                self.template_size
+            ));
         }
         if self.photo.width() < 8 || self.photo.height() < 8 {
             return Err("photo too small".into());
@@ -309,13 +396,18 @@ impl Target {
     /// Writes the file atomically (a temporary name in the same folder, then a rename).
     pub fn save(&self, path: &Path) -> Result<(), TargetError> {
         let bytes = self.to_bytes()?;
-        let io = |source| TargetError::Io { path: path.to_path_buf(), source };
+        let io = |source| TargetError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
         let tmp = crate::pipeline::partial_path(path);
         let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(&bytes).and_then(|_| f.sync_all()).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            io(e)
-        })?;
+        f.write_all(&bytes)
+            .and_then(|_| f.sync_all())
+            .map_err(|e| {
+                let _ = std::fs::remove_file(&tmp);
+                io(e)
+            })?;
         std::fs::rename(&tmp, path).map_err(io)
     }
 
@@ -324,7 +416,10 @@ impl Target {
         let mut bytes = Vec::new();
         std::fs::File::open(path)
             .and_then(|mut f| f.read_to_end(&mut bytes))
-            .map_err(|source| TargetError::Io { path: path.to_path_buf(), source })?;
+            .map_err(|source| TargetError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
         Self::from_bytes(&bytes, path)
     }
 }
@@ -343,9 +438,15 @@ mod tests {
     use super::*;
 
     fn sample() -> Target {
-        let photo = image::RgbImage::from_fn(40, 30, |x, y| image::Rgb([x as u8 * 5, y as u8 * 7, 99]));
-        let neutral: Vec<Point> = (0..66).map(|i| [5.0 + (i % 11) as f64 * 3.0, 3.0 + (i / 11) as f64 * 4.0]).collect();
-        let mesh = Mesh { triangles: vec![[0, 1, 11], [1, 12, 11]], mouth: vec![false, true] };
+        let photo =
+            image::RgbImage::from_fn(40, 30, |x, y| image::Rgb([x as u8 * 5, y as u8 * 7, 99]));
+        let neutral: Vec<Point> = (0..66)
+            .map(|i| [5.0 + (i % 11) as f64 * 3.0, 3.0 + (i / 11) as f64 * 4.0])
+            .collect();
+        let mesh = Mesh {
+            triangles: vec![[0, 1, 11], [1, 12, 11]],
+            mouth: vec![false, true],
+        };
         let b: Vec<f32> = (0..20 * 3).map(|i| i as f32 * 0.5).collect();
         let a: Vec<f32> = (0..132 * 3).map(|i| -(i as f32)).collect();
         Target {
@@ -356,7 +457,16 @@ mod tests {
             template_size: 64,
             mesh,
             predictors: vec![
-                (ModelKind::Personal, Predictor { d: 20, v: 132, k: 3, b, a }),
+                (
+                    ModelKind::Personal,
+                    Predictor {
+                        d: 20,
+                        v: 132,
+                        k: 3,
+                        b,
+                        a,
+                    },
+                ),
                 (ModelKind::Direct, Predictor::zero(20, 132)),
             ],
         }
@@ -380,7 +490,10 @@ mod tests {
         let path = Path::new("bad.fatt");
         // Every truncation is an error, never a panic.
         for cut in [0, 4, 8, 20, 23, 24, 100, bytes.len() - 1] {
-            assert!(Target::from_bytes(&bytes[..cut], path).is_err(), "cut at {cut}");
+            assert!(
+                Target::from_bytes(&bytes[..cut], path).is_err(),
+                "cut at {cut}"
+            );
         }
         assert!(matches!(
             Target::from_bytes(&bytes[..bytes.len() - 1], path),
@@ -390,11 +503,20 @@ mod tests {
         for pos in [24, 30, bytes.len() / 2, bytes.len() - 1] {
             let mut b = bytes.clone();
             b[pos] ^= 0x10;
-            assert!(matches!(Target::from_bytes(&b, path), Err(TargetError::Checksum { .. })), "bit at {pos}");
+            assert!(
+                matches!(
+                    Target::from_bytes(&b, path),
+                    Err(TargetError::Checksum { .. })
+                ),
+                "bit at {pos}"
+            );
         }
         let mut b = bytes.clone();
         b[0] = b'G';
-        assert!(matches!(Target::from_bytes(&b, path), Err(TargetError::BadMagic { .. })));
+        assert!(matches!(
+            Target::from_bytes(&b, path),
+            Err(TargetError::BadMagic { .. })
+        ));
         let mut b = bytes.clone();
         b[8] = 9;
         let err = Target::from_bytes(&b, path).unwrap_err();

@@ -5,7 +5,11 @@ mod common;
 use common::*;
 
 fn sample_target(dir: &std::path::Path) -> std::path::PathBuf {
-    make_target(dir, &samples().join("target.png"), &samples().join("target.pts"))
+    make_target(
+        dir,
+        &samples().join("target.png"),
+        &samples().join("target.pts"),
+    )
 }
 
 #[test]
@@ -43,10 +47,24 @@ fn deidentifies_the_sample_clip_keeping_frames_and_timestamps() {
         assert!(json.get(key).is_some(), "report lacks {key}: {json}");
     }
     assert_eq!(json["frames"].as_u64(), Some(input.frames.len() as u64));
-    assert_eq!(json["replaced"].as_u64(), Some(input.frames.len() as u64), "every sample frame has landmarks");
-    for stage in ["decode", "landmarks", "shape", "appearance", "composite", "encode"] {
+    assert_eq!(
+        json["replaced"].as_u64(),
+        Some(input.frames.len() as u64),
+        "every sample frame has landmarks"
+    );
+    for stage in [
+        "decode",
+        "landmarks",
+        "shape",
+        "appearance",
+        "composite",
+        "encode",
+    ] {
         for k in ["mean_ms", "p50_ms", "p99_ms"] {
-            assert!(json["stages"][stage][k].is_number(), "report.stages.{stage}.{k}");
+            assert!(
+                json["stages"][stage][k].is_number(),
+                "report.stages.{stage}.{k}"
+            );
         }
     }
     assert!(image::open(&sbs).is_ok(), "side-by-side PNG");
@@ -56,10 +74,21 @@ fn deidentifies_the_sample_clip_keeping_frames_and_timestamps() {
     let (w, h) = (a.width, a.height);
     let centre = mean_abs_diff_in(a, b, w * 2 / 5, h * 2 / 5, w * 3 / 5, h * 3 / 5);
     let corner = mean_abs_diff_in(a, b, 0, 0, w / 10, h / 10);
-    assert!(centre > 3.0 * corner + 2.0, "face region barely changed: centre {centre:.2}, corner {corner:.2}");
+    assert!(
+        centre > 3.0 * corner + 2.0,
+        "face region barely changed: centre {centre:.2}, corner {corner:.2}"
+    );
     // Nothing left behind but the outputs.
-    let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
-    assert!(names.iter().all(|n| !n.to_string_lossy().contains("partial")), "{names:?}");
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert!(
+        names
+            .iter()
+            .all(|n| !n.to_string_lossy().contains("partial")),
+        "{names:?}"
+    );
 }
 
 #[test]
@@ -98,7 +127,10 @@ fn streams_from_stdin_to_stdout_in_matroska() {
     let a = decode_all(&mkv);
     let b = decode_all(&out_path);
     assert_eq!(a.frames.len(), b.frames.len());
-    assert_eq!(a.frames.iter().map(|f| f.0).collect::<Vec<_>>(), b.frames.iter().map(|f| f.0).collect::<Vec<_>>());
+    assert_eq!(
+        a.frames.iter().map(|f| f.0).collect::<Vec<_>>(),
+        b.frames.iter().map(|f| f.0).collect::<Vec<_>>()
+    );
 }
 
 #[test]
@@ -108,9 +140,19 @@ fn bad_input_gives_clear_errors_and_leaves_no_output() {
     let target = sample_target(d);
     let clip = samples().join("clip.mp4");
     let csv = samples().join("clip.csv");
-    let deid = |input: &std::path::Path, lm: &std::path::Path, t: &std::path::Path, out: &std::path::Path| {
+    let deid = |input: &std::path::Path,
+                lm: &std::path::Path,
+                t: &std::path::Path,
+                out: &std::path::Path| {
         let mut c = fat();
-        c.arg("deidentify").arg(input).arg("--landmarks").arg(lm).arg("--target").arg(t).arg("-o").arg(out);
+        c.arg("deidentify")
+            .arg(input)
+            .arg("--landmarks")
+            .arg(lm)
+            .arg("--target")
+            .arg(t)
+            .arg("-o")
+            .arg(out);
         c
     };
     let out = d.join("out.mp4");
@@ -155,11 +197,25 @@ fn bad_input_gives_clear_errors_and_leaves_no_output() {
     assert_eq!(std::fs::read(&copy).unwrap(), vid, "input modified");
 
     // An unwritable output.
-    let e = run_err(&mut deid(&clip, &csv, &target, &d.join("no/such/dir/out.mp4")));
+    let e = run_err(&mut deid(
+        &clip,
+        &csv,
+        &target,
+        &d.join("no/such/dir/out.mp4"),
+    ));
     assert!(e.contains("out.mp4") || e.contains("no/such/dir"), "{e}");
 
     // stdout without a container format.
-    let e = run_err(fat().arg("deidentify").arg(&clip).arg("-l").arg(&csv).arg("-t").arg(&target).args(["-o", "-"]));
+    let e = run_err(
+        fat()
+            .arg("deidentify")
+            .arg(&clip)
+            .arg("-l")
+            .arg(&csv)
+            .arg("-t")
+            .arg(&target)
+            .args(["-o", "-"]),
+    );
     assert!(e.contains("--format"), "{e}");
 
     // Nothing that looks like an output was left behind.
@@ -213,14 +269,19 @@ fn transfer_animates_the_target_photo() {
     let output = decode_all(&out);
     assert_eq!(output.frames.len(), input.frames.len());
     // The photo moves: frames differ from each other (the sample person talks, smiles, blinks).
-    let (a, b) = (&output.frames[0].1, &output.frames[output.frames.len() / 2].1);
+    let (a, b) = (
+        &output.frames[0].1,
+        &output.frames[output.frames.len() / 2].1,
+    );
     let moved = mean_abs_diff_in(a, b, 0, 0, a.width, a.height);
     assert!(moved > 0.3, "the transferred photo does not move ({moved})");
 
     // Image mode: one frame of the clip as a still, with the clip's first frame as the neutral.
     let still = dir.path().join("still.png");
     let f = &input.frames[40].1;
-    f.to_rgb(fat::frame::ColorSpec::default()).save(&still).unwrap();
+    f.to_rgb(fat::frame::ColorSpec::default())
+        .save(&still)
+        .unwrap();
     let track = fat::landmarks::LandmarkTrack::load(&samples().join("clip.csv")).unwrap();
     let pts = |i: usize| track.rows[i].points.clone();
     fat::landmarks::write_pts(&dir.path().join("still.pts"), &pts(40)).unwrap();
@@ -241,7 +302,15 @@ fn transfer_animates_the_target_photo() {
     );
     assert!(image::open(&out_png).is_ok());
     let e = run_err(
-        fat().arg("transfer").arg(&still).arg("-l").arg(dir.path().join("still.pts")).arg("-t").arg(&target).arg("-o").arg(&out_png),
+        fat()
+            .arg("transfer")
+            .arg(&still)
+            .arg("-l")
+            .arg(dir.path().join("still.pts"))
+            .arg("-t")
+            .arg(&target)
+            .arg("-o")
+            .arg(&out_png),
     );
     assert!(e.contains("--source-neutral"), "{e}");
 }
@@ -284,7 +353,11 @@ fn interrupt_finalizes_a_playable_file() {
     stdin.write_all(&bytes[..bytes.len() / 2]).unwrap();
     stdin.flush().unwrap();
     std::thread::sleep(std::time::Duration::from_millis(1500));
-    let status = std::process::Command::new("kill").arg("-INT").arg(child.id().to_string()).status().unwrap();
+    let status = std::process::Command::new("kill")
+        .arg("-INT")
+        .arg(child.id().to_string())
+        .status()
+        .unwrap();
     assert!(status.success());
     std::thread::sleep(std::time::Duration::from_millis(200));
     drop(stdin);
@@ -293,7 +366,11 @@ fn interrupt_finalizes_a_playable_file() {
     assert_eq!(result.status.code(), Some(130), "{stderr}");
     assert!(stderr.contains("interrupted"), "{stderr}");
     let decoded = decode_all(&out);
-    assert!(!decoded.frames.is_empty() && decoded.frames.len() < 90, "{} frames", decoded.frames.len());
+    assert!(
+        !decoded.frames.is_empty() && decoded.frames.len() < 90,
+        "{} frames",
+        decoded.frames.len()
+    );
 }
 
 /// A landmark file shorter than the video: documented behaviour is a warning, then the frames past its

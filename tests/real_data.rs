@@ -27,21 +27,39 @@ fn deidentify(clip: &Path, csv: &Path, target: &Path, out: &Path, report: &Path)
 
 #[test]
 fn real_clip_keeps_frames_timestamps_duration_and_audio() {
-    let Some(data) = shared_data("real_clip_keeps_frames_timestamps_duration_and_audio") else { return };
+    let Some(data) = shared_data("real_clip_keeps_frames_timestamps_duration_and_audio") else {
+        return;
+    };
     let dir = tempfile::tempdir().unwrap();
-    let target = make_target(dir.path(), &data.join("london/001_neutral.jpg"), &data.join("london/001_neutral.pts"));
+    let target = make_target(
+        dir.path(),
+        &data.join("london/001_neutral.jpg"),
+        &data.join("london/001_neutral.pts"),
+    );
     let clip = data.join("obama/s01.mp4");
     let out = dir.path().join("s01.deid.mp4");
     let report = dir.path().join("r.json");
-    deidentify(&clip, &data.join("obama/s01.openface.csv"), &target, &out, &report);
+    deidentify(
+        &clip,
+        &data.join("obama/s01.openface.csv"),
+        &target,
+        &out,
+        &report,
+    );
     let a = decode_all(&clip);
     let b = decode_all(&out);
     assert_eq!(b.frames.len(), a.frames.len(), "frame count");
     assert_eq!(b.frames.len(), 115);
     let rescale = |pts: Option<i64>, tb: fat::video::Rational| pts.map(|p| p as f64 * tb.as_f64());
     for (i, (fa, fb)) in a.frames.iter().zip(&b.frames).enumerate() {
-        let (ta, tb) = (rescale(fa.0, a.time_base).unwrap(), rescale(fb.0, b.time_base).unwrap());
-        assert!((ta - tb).abs() < 1e-6, "frame {i}: pts {ta} s in, {tb} s out");
+        let (ta, tb) = (
+            rescale(fa.0, a.time_base).unwrap(),
+            rescale(fb.0, b.time_base).unwrap(),
+        );
+        assert!(
+            (ta - tb).abs() < 1e-6,
+            "frame {i}: pts {ta} s in, {tb} s out"
+        );
     }
     assert_eq!(b.audio_streams, a.audio_streams, "audio streams");
     assert_eq!(b.audio_packets, a.audio_packets, "audio packets copied");
@@ -77,9 +95,15 @@ fn ncc(a: &fat::frame::Yuv420, b: &fat::frame::Yuv420, bx: [usize; 4]) -> f64 {
 
 #[test]
 fn injected_landmark_faults_never_show_the_original_face() {
-    let Some(data) = shared_data("injected_landmark_faults_never_show_the_original_face") else { return };
+    let Some(data) = shared_data("injected_landmark_faults_never_show_the_original_face") else {
+        return;
+    };
     let dir = tempfile::tempdir().unwrap();
-    let target = make_target(dir.path(), &data.join("london/014_neutral.jpg"), &data.join("london/014_neutral.pts"));
+    let target = make_target(
+        dir.path(),
+        &data.join("london/014_neutral.jpg"),
+        &data.join("london/014_neutral.pts"),
+    );
     let clip = data.join("obama/s01.mp4");
     let csv_path = data.join("obama/s01.openface.csv");
     let truth = fat::landmarks::LandmarkTrack::load(&csv_path).unwrap();
@@ -121,13 +145,23 @@ fn injected_landmark_faults_never_show_the_original_face() {
     assert_eq!(json["held"].as_u64(), Some(10), "{json}");
     let mut worst = f64::NEG_INFINITY;
     for (i, (fa, fb)) in a.frames.iter().zip(&b.frames).enumerate() {
-        let fat::landmarks::FrameLandmarks::Good(p) = truth.get(i as u64, 0.5) else { panic!("frame {i}") };
+        let fat::landmarks::FrameLandmarks::Good(p) = truth.get(i as u64, 0.5) else {
+            panic!("frame {i}")
+        };
         // The inner face: eyes, nose and mouth (66-scheme 17..=65), where identity lives.
         let bb = fat::geometry::BBox::of(&p[17..]).unwrap();
-        let bx = [bb.x0.max(0.0) as usize, bb.y0.max(0.0) as usize, bb.x1 as usize, bb.y1 as usize];
+        let bx = [
+            bb.x0.max(0.0) as usize,
+            bb.y0.max(0.0) as usize,
+            bb.x1 as usize,
+            bb.y1 as usize,
+        ];
         let c = ncc(&fa.1, &fb.1, bx);
         worst = worst.max(c);
-        assert!(c < 0.75, "frame {i}: the output's inner face correlates {c:.3} with the original");
+        assert!(
+            c < 0.75,
+            "frame {i}: the output's inner face correlates {c:.3} with the original"
+        );
     }
     eprintln!("highest correlation of an output inner face with the original: {worst:.3}");
 }

@@ -112,10 +112,16 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         bail!("invalid --feather {} (expected 0 ..= 0.5)", a.feather);
     }
     if !(0.0..=1.0).contains(&a.min_confidence) {
-        bail!("invalid --min-confidence {} (expected 0 ..= 1)", a.min_confidence);
+        bail!(
+            "invalid --min-confidence {} (expected 0 ..= 1)",
+            a.min_confidence
+        );
     }
     if a.channel_capacity == 0 || a.channel_capacity > 256 {
-        bail!("invalid --channel-capacity {} (expected 1 ..= 256)", a.channel_capacity);
+        bail!(
+            "invalid --channel-capacity {} (expected 1 ..= 256)",
+            a.channel_capacity
+        );
     }
     if a.neutral_frame == Some(0) {
         bail!("invalid --neutral-frame 0 (frames are numbered from 1, as in the landmark file)");
@@ -169,10 +175,14 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
     eprintln!("fat: {}", report.summary_line());
     if let Some(path) = &a.report {
         let json = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, json).with_context(|| format!("writing the report {}", path.display()))?;
+        std::fs::write(path, json)
+            .with_context(|| format!("writing the report {}", path.display()))?;
     }
     if report.interrupted {
-        eprintln!("fat: interrupted: {} holds the frames up to the interruption", a.output);
+        eprintln!(
+            "fat: interrupted: {} holds the frames up to the interruption",
+            a.output
+        );
         return Ok(ExitCode::from(130));
     }
     Ok(ExitCode::SUCCESS)

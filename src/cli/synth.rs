@@ -29,13 +29,25 @@ pub struct Args {
 }
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
-    let Some(dir) = a.sample else { bail!("nothing to do: give --sample DIR") };
+    let Some(dir) = a.sample else {
+        bail!("nothing to do: give --sample DIR")
+    };
     if a.width < 64 || a.height < 64 || a.width % 2 == 1 || a.height % 2 == 1 {
-        bail!("invalid size {}x{} (expected even, at least 64x64)", a.width, a.height);
+        bail!(
+            "invalid size {}x{} (expected even, at least 64x64)",
+            a.width,
+            a.height
+        );
     }
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let fps = 25.0;
-    let spec = fat::synth::ClipSpec { width: a.width, height: a.height, frames: a.frames, fps, seed: a.seed };
+    let spec = fat::synth::ClipSpec {
+        width: a.width,
+        height: a.height,
+        frames: a.frames,
+        fps,
+        seed: a.seed,
+    };
     let params = fat::video::VideoInfo::for_frames(
         a.width as usize,
         a.height as usize,
@@ -44,22 +56,42 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         ColorSpec::default(),
     );
     let clip_path = dir.join("clip.mp4");
-    let settings = EncoderSettings { crf: 18, copy_audio: false, ..EncoderSettings::default() };
+    let settings = EncoderSettings {
+        crf: 18,
+        copy_audio: false,
+        ..EncoderSettings::default()
+    };
     let mut encoder = Encoder::create_for(&clip_path.to_string_lossy(), &params, &settings)?;
     let mut rows = Vec::new();
     for (i, (img, lm68)) in fat::synth::clip(&spec).enumerate() {
         let yuv = Yuv420::from_rgb(&img, params.color);
         encoder.write(yuv, Some(i as i64), Vec::new())?;
         let points = to_paper66(&lm68).context("the renderer gave a wrong point count")?;
-        rows.push(LandmarkRow { frame: i as u64, timestamp: Some(i as f64 / fps), confidence: Some(0.98), success: true, points });
+        rows.push(LandmarkRow {
+            frame: i as u64,
+            timestamp: Some(i as f64 / fps),
+            confidence: Some(0.98),
+            success: true,
+            points,
+        });
     }
     encoder.finish()?;
     write_openface_csv(&dir.join("clip.csv"), &rows)?;
     let (photo, lm68) = fat::synth::target_photo(a.seed, 400, 480);
-    photo.save(dir.join("target.png")).context("writing target.png")?;
-    write_pts(&dir.join("target.pts"), &to_paper66(&lm68).context("wrong point count")?)?;
+    photo
+        .save(dir.join("target.png"))
+        .context("writing target.png")?;
+    write_pts(
+        &dir.join("target.pts"),
+        &to_paper66(&lm68).context("wrong point count")?,
+    )?;
     if !quiet {
-        eprintln!("fat: wrote {} frames to {} and a target photo to {}", rows.len(), clip_path.display(), dir.join("target.png").display());
+        eprintln!(
+            "fat: wrote {} frames to {} and a target photo to {}",
+            rows.len(),
+            clip_path.display(),
+            dir.join("target.png").display()
+        );
     }
     Ok(())
 }

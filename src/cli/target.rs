@@ -28,10 +28,12 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         .with_context(|| format!("reading the photo {}", a.image.display()))?
         .to_rgb8();
     let landmarks = read_shape(&a.landmarks)?;
-    let name = a
-        .name
-        .clone()
-        .unwrap_or_else(|| a.image.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
+    let name = a.name.clone().unwrap_or_else(|| {
+        a.image
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    });
     let target = Target::from_photo(&name, &photo, &landmarks)
         .with_context(|| format!("building a target from {}", a.image.display()))?;
     target.save(&a.output)?;

@@ -48,7 +48,10 @@ pub struct Args {
 
 fn is_image(p: &Path) -> bool {
     matches!(
-        p.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref(),
+        p.extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase())
+            .as_deref(),
         Some("png" | "jpg" | "jpeg" | "bmp" | "tif" | "tiff")
     )
 }
@@ -66,10 +69,22 @@ struct Renderer {
 impl Renderer {
     fn new(target: &Target, source_neutral: &[Point], spec: ColorSpec) -> anyhow::Result<Renderer> {
         let template = Template::new(&target.template_shape, &target.mesh, target.template_size);
-        let predictor = target.predictor(target.default_kind()).cloned().context("the target has no model")?;
-        let animator = Animator::new(&target.mesh, &target.neutral, &template, source_neutral, predictor)?;
+        let predictor = target
+            .predictor(target.default_kind())
+            .cloned()
+            .context("the target has no model")?;
+        let animator = Animator::new(
+            &target.mesh,
+            &target.neutral,
+            &template,
+            source_neutral,
+            predictor,
+        )?;
         let texture = FaceTexture::new(&target.photo, &target.neutral, spec);
-        let options = CompositeOptions { color_match: false, ..CompositeOptions::default() };
+        let options = CompositeOptions {
+            color_match: false,
+            ..CompositeOptions::default()
+        };
         let compositor = Compositor::new(target.mesh.clone(), template.clone(), texture, options)?;
         // Even dimensions, as 4:2:0 encoders need.
         let (w, h) = (target.photo.width() & !1, target.photo.height() & !1);
@@ -80,17 +95,32 @@ impl Renderer {
             compositor,
             base: Yuv420::from_rgb(&photo, spec),
             animated: Animated::default(),
-            delta: GrayF32 { width: 0, height: 0, data: Vec::new() },
+            delta: GrayF32 {
+                width: 0,
+                height: 0,
+                data: Vec::new(),
+            },
             scratch: (Vec::new(), Vec::new()),
         })
     }
 
     /// The target photo performing the expression of `source` (whose image is `source_image`).
-    fn render(&mut self, source_image: &Yuv420, source: Option<&[Point]>, out: &mut Yuv420) -> anyhow::Result<()> {
+    fn render(
+        &mut self,
+        source_image: &Yuv420,
+        source: Option<&[Point]>,
+        out: &mut Yuv420,
+    ) -> anyhow::Result<()> {
         out.clone_from(&self.base);
         let Some(source) = source else { return Ok(()) };
         self.animator.shape(source, &mut self.animated)?;
-        let has_delta = self.animator.appearance(&self.animated, &self.template, &mut self.scratch.0, &mut self.scratch.1, &mut self.delta);
+        let has_delta = self.animator.appearance(
+            &self.animated,
+            &self.template,
+            &mut self.scratch.0,
+            &mut self.scratch.1,
+            &mut self.delta,
+        );
         self.compositor.render(
             out,
             None,
@@ -112,12 +142,16 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
             .context("an image source needs --source-neutral (the landmarks of the same person's neutral face)")?;
         let neutral = read_shape(neutral_path)?;
         let shape = read_shape(&a.landmarks)?;
-        let img = image::open(&a.source).with_context(|| format!("reading {}", a.source.display()))?.to_rgb8();
+        let img = image::open(&a.source)
+            .with_context(|| format!("reading {}", a.source.display()))?
+            .to_rgb8();
         let source = Yuv420::from_rgb(&img, spec);
         let mut r = Renderer::new(&target, &neutral, spec)?;
         let mut out = r.base.clone();
         r.render(&source, Some(&shape), &mut out)?;
-        out.to_rgb(spec).save(&a.output).with_context(|| format!("writing {}", a.output.display()))?;
+        out.to_rgb(spec)
+            .save(&a.output)
+            .with_context(|| format!("writing {}", a.output.display()))?;
         if !quiet {
             eprintln!("fat: wrote {}", a.output.display());
         }
@@ -140,14 +174,26 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
                 })
                 .collect();
             let refs: Vec<&[Point]> = good.iter().map(|v| v.as_slice()).collect();
-            fat::geometry::pose::estimate_neutral(&refs).context("no usable landmarks in the source")?
+            fat::geometry::pose::estimate_neutral(&refs)
+                .context("no usable landmarks in the source")?
         }
     };
     let mut decoder = Decoder::open(&a.source.to_string_lossy(), None)?;
     let info = decoder.info().clone();
     let mut r = Renderer::new(&target, &neutral, info.color)?;
-    let params = fat::video::VideoInfo::for_frames(r.base.width, r.base.height, info.time_base, info.frame_rate, info.color);
-    let settings = EncoderSettings { preset: a.preset.clone(), crf: a.crf, copy_audio: false, ..EncoderSettings::default() };
+    let params = fat::video::VideoInfo::for_frames(
+        r.base.width,
+        r.base.height,
+        info.time_base,
+        info.frame_rate,
+        info.color,
+    );
+    let settings = EncoderSettings {
+        preset: a.preset.clone(),
+        crf: a.crf,
+        copy_audio: false,
+        ..EncoderSettings::default()
+    };
     let tmp = fat::pipeline::partial_path(&a.output);
     let mut encoder = Encoder::create_for(&tmp.to_string_lossy(), &params, &settings)?;
     let mut out = r.base.clone();

@@ -396,8 +396,13 @@ mod tests {
     fn laplacian_has_rank_n_minus_one() {
         let (mesh, _) = setup(0);
         // The system's triangles: the mouth interior has weight 0.
-        let tris: Vec<[usize; 3]> =
-            mesh.triangles.iter().zip(&mesh.mouth).filter(|(_, &m)| !m).map(|(t, _)| *t).collect();
+        let tris: Vec<[usize; 3]> = mesh
+            .triangles
+            .iter()
+            .zip(&mesh.mouth)
+            .filter(|(_, &m)| !m)
+            .map(|(t, _)| *t)
+            .collect();
         assert!(tris.len() < mesh.triangles.len());
         let l = laplacian(&tris, N_POINTS);
         let sv = l.clone().svd(false, false).singular_values;

@@ -40,9 +40,15 @@ pub enum PipelineError {
     #[error("{0}")]
     Config(String),
     #[error("stage {stage}: {message}")]
-    Stage { stage: &'static str, message: String },
+    Stage {
+        stage: &'static str,
+        message: String,
+    },
     #[error("output {path}: {source}")]
-    Output { path: PathBuf, source: std::io::Error },
+    Output {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// Where the landmarks of each frame come from.
@@ -105,8 +111,10 @@ pub struct RunReport {
 impl RunReport {
     /// The one-line summary printed at the end of a run.
     pub fn summary_line(&self) -> String {
-        let stages: Vec<String> =
-            STAGES.iter().map(|s| format!("{s} {:.2}", self.stages.get(*s).map_or(0.0, |v| v.mean_ms))).collect();
+        let stages: Vec<String> = STAGES
+            .iter()
+            .map(|s| format!("{s} {:.2}", self.stages.get(*s).map_or(0.0, |v| v.mean_ms)))
+            .collect();
         format!(
             "{} frames ({:.1} fps): {} replaced, {} held, {} obscured{}; mean ms per stage: {}",
             self.frames,
@@ -114,7 +122,11 @@ impl RunReport {
             self.replaced,
             self.held,
             self.obscured,
-            if self.interrupted { " (interrupted)" } else { "" },
+            if self.interrupted {
+                " (interrupted)"
+            } else {
+                ""
+            },
             stages.join(", ")
         )
     }
@@ -157,7 +169,10 @@ impl Frame {
 /// The name under which an output is written until it is complete: a hidden file in the same folder,
 /// with the same extension (so the container can still be guessed from it).
 pub fn partial_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "output".into());
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "output".into());
     let (stem, ext) = match name.rfind('.') {
         Some(i) if i > 0 => (&name[..i], &name[i..]),
         _ => (name.as_str(), ""),
@@ -170,7 +185,11 @@ fn stage_err(stage: &'static str) -> impl Fn(String) -> PipelineError {
 }
 
 /// Chooses the source neutral: the given frame's landmarks, or the median shape of the track.
-fn source_neutral(track: &LandmarkTrack, min_confidence: f64, frame: Option<u64>) -> Result<Vec<Point>, PipelineError> {
+fn source_neutral(
+    track: &LandmarkTrack,
+    min_confidence: f64,
+    frame: Option<u64>,
+) -> Result<Vec<Point>, PipelineError> {
     if let Some(f) = frame {
         return match track.get(f, min_confidence) {
             FrameLandmarks::Good(p) => Ok(p),
@@ -213,7 +232,10 @@ fn side_by_side_indices(total: Option<u64>) -> Vec<u64> {
 pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     let to_stdout = config.output == "-";
     if !to_stdout && config.input != "-" {
-        let same = match (std::fs::canonicalize(&config.input), std::fs::canonicalize(&config.output)) {
+        let same = match (
+            std::fs::canonicalize(&config.input),
+            std::fs::canonicalize(&config.output),
+        ) {
             (Ok(a), Ok(b)) => a == b,
             _ => false,
         };
@@ -225,7 +247,11 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         }
     }
     let final_path = PathBuf::from(&config.output);
-    let write_path = if to_stdout { "-".to_string() } else { partial_path(&final_path).to_string_lossy().into_owned() };
+    let write_path = if to_stdout {
+        "-".to_string()
+    } else {
+        partial_path(&final_path).to_string_lossy().into_owned()
+    };
 
     let decoder = Decoder::open(&config.input, config.input_format.as_deref())?;
     let info = decoder.info().clone();
@@ -250,11 +276,22 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         .cloned()
         .ok_or_else(|| PipelineError::Config(format!("the target file has no {kind:?} model")))?;
     let template = Template::new(&target.template_shape, &target.mesh, target.template_size);
-    let animator = Animator::new(&target.mesh, &target.neutral, &template, &neutral, predictor)
-        .map_err(|e| PipelineError::Config(format!("source/target geometry: {e}")))?;
+    let animator = Animator::new(
+        &target.mesh,
+        &target.neutral,
+        &template,
+        &neutral,
+        predictor,
+    )
+    .map_err(|e| PipelineError::Config(format!("source/target geometry: {e}")))?;
     let texture = FaceTexture::new(&target.photo, &target.neutral, info.color);
-    let mut compositor = Compositor::new(target.mesh.clone(), template.clone(), texture, config.composite.clone())
-        .map_err(|e| PipelineError::Config(format!("target: {e}")))?;
+    let mut compositor = Compositor::new(
+        target.mesh.clone(),
+        template.clone(),
+        texture,
+        config.composite,
+    )
+    .map_err(|e| PipelineError::Config(format!("target: {e}")))?;
     let gate = Gate::new(config.gate.clone(), Some((&target.mesh, &neutral)));
 
     let encoder = match Encoder::create(&write_path, &decoder, &config.encoder) {
@@ -270,8 +307,16 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     let cap = config.channel_capacity.max(1);
     let quit = config.quit.clone();
     let failed = Arc::new(AtomicBool::new(false));
-    let sbs_indices = if config.side_by_side.is_some() { side_by_side_indices(info.frames) } else { Vec::new() };
-    let progress = if config.progress { Some(progress_bar(info.frames)) } else { None };
+    let sbs_indices = if config.side_by_side.is_some() {
+        side_by_side_indices(info.frames)
+    } else {
+        Vec::new()
+    };
+    let progress = if config.progress {
+        Some(progress_bar(info.frames))
+    } else {
+        None
+    };
     let started = Instant::now();
 
     let (tx_dec, rx_lm) = bounded::<Box<Frame>>(cap);
@@ -296,7 +341,16 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             let (quit, failed) = (quit.clone(), failed.clone());
             let max = config.max_frames;
             s.spawn(move || {
-                let r = decode_stage(decoder, tx_dec, tx_tail, rx_recycle, &quit, &failed, max, &sbs_indices);
+                let r = decode_stage(
+                    decoder,
+                    tx_dec,
+                    tx_tail,
+                    rx_recycle,
+                    &quit,
+                    &failed,
+                    max,
+                    &sbs_indices,
+                );
                 stop(&failed, r)
             })
         };
@@ -319,13 +373,19 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
                 let r = map_stage(2, rx_shape, tx_shape, &failed, |f| {
                     let src = f.source_shape().map(|s| s.to_vec());
                     f.status = match (&f.decision, src) {
-                        (Some(Decision::Replace(_)), Some(src)) | (Some(Decision::Hold(..)), Some(src)) => {
+                        (Some(Decision::Replace(_)), Some(src))
+                        | (Some(Decision::Hold(..)), Some(src)) => {
                             match animator.shape(&src, &mut f.animated) {
-                                Ok(()) if matches!(f.decision, Some(Decision::Replace(_))) => FaceStatus::Replaced,
+                                Ok(()) if matches!(f.decision, Some(Decision::Replace(_))) => {
+                                    FaceStatus::Replaced
+                                }
                                 Ok(()) => FaceStatus::Held,
                                 Err(e) => {
                                     tracing::debug!("frame {}: {e}; obscured", f.index);
-                                    f.decision = Some(Decision::Obscure(BBox::of(&src).map(|b| b.grown(1.8)), Rejection::Degenerate));
+                                    f.decision = Some(Decision::Obscure(
+                                        BBox::of(&src).map(|b| b.grown(1.8)),
+                                        Rejection::Degenerate,
+                                    ));
                                     FaceStatus::Obscured
                                 }
                             }
@@ -343,7 +403,13 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
                 let (mut scratch, mut values) = (Vec::new(), Vec::new());
                 let r = map_stage(3, rx_app, tx_app, &failed, |f| {
                     f.has_delta = f.status != FaceStatus::Obscured
-                        && animator.appearance(&f.animated, template, &mut scratch, &mut values, &mut f.delta);
+                        && animator.appearance(
+                            &f.animated,
+                            template,
+                            &mut scratch,
+                            &mut values,
+                            &mut f.delta,
+                        );
                     Ok(())
                 });
                 stop(&failed, r)
@@ -371,15 +437,19 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             })
         };
         let mut first_err: Option<PipelineError> = None;
-        let mut keep = |r: std::thread::Result<Result<(), PipelineError>>, name: &'static str| match r {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => {
-                first_err.get_or_insert(e);
-            }
-            Err(_) => {
-                first_err.get_or_insert(PipelineError::Stage { stage: name, message: "the stage panicked".into() });
-            }
-        };
+        let mut keep =
+            |r: std::thread::Result<Result<(), PipelineError>>, name: &'static str| match r {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => {
+                    first_err.get_or_insert(e);
+                }
+                Err(_) => {
+                    first_err.get_or_insert(PipelineError::Stage {
+                        stage: name,
+                        message: "the stage panicked".into(),
+                    });
+                }
+            };
         keep(h_dec.join(), "decode");
         keep(h_lm.join(), "landmarks");
         keep(h_shape.join(), "shape");
@@ -393,13 +463,19 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
                 None
             }
             Err(_) => {
-                first_err.get_or_insert(PipelineError::Stage { stage: "encode", message: "the stage panicked".into() });
+                first_err.get_or_insert(PipelineError::Stage {
+                    stage: "encode",
+                    message: "the stage panicked".into(),
+                });
                 None
             }
         };
         match first_err {
             Some(e) => Err(e),
-            None => enc_out.ok_or_else(|| PipelineError::Stage { stage: "encode", message: "no result".into() }),
+            None => enc_out.ok_or_else(|| PipelineError::Stage {
+                stage: "encode",
+                message: "no result".into(),
+            }),
         }
     });
     if let Some(pb) = &progress {
@@ -415,8 +491,10 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         }
     };
     if !to_stdout {
-        std::fs::rename(&write_path, &final_path)
-            .map_err(|source| PipelineError::Output { path: final_path.clone(), source })?;
+        std::fs::rename(&write_path, &final_path).map_err(|source| PipelineError::Output {
+            path: final_path.clone(),
+            source,
+        })?;
     }
     if let Some(path) = &config.side_by_side {
         write_side_by_side(path, &out.pairs, info.color)?;
@@ -470,14 +548,30 @@ fn decode_stage(
 ) -> Result<(), PipelineError> {
     let mut count = 0u64;
     loop {
-        if quit.load(Ordering::SeqCst) || failed.load(Ordering::SeqCst) || max_frames.is_some_and(|m| count >= m) {
+        if quit.load(Ordering::SeqCst)
+            || failed.load(Ordering::SeqCst)
+            || max_frames.is_some_and(|m| count >= m)
+        {
             break;
         }
         let mut shell = recycle.try_recv().ok();
-        let recycled_image = shell.as_mut().map(|f| std::mem::replace(&mut f.image, Yuv420 { width: 0, height: 0, y: vec![], u: vec![], v: vec![] }));
+        let recycled_image = shell.as_mut().map(|f| {
+            std::mem::replace(
+                &mut f.image,
+                Yuv420 {
+                    width: 0,
+                    height: 0,
+                    y: vec![],
+                    u: vec![],
+                    v: vec![],
+                },
+            )
+        });
         let mut timings = Timings::default();
         timings.start(0);
-        let Some(decoded) = decoder.next_frame(recycled_image)? else { break };
+        let Some(decoded) = decoder.next_frame(recycled_image)? else {
+            break;
+        };
         let original = sbs.contains(&decoded.index).then(|| decoded.image.clone());
         let mut frame = match shell {
             Some(mut f) => {
@@ -500,7 +594,11 @@ fn decode_stage(
                 decision: None,
                 status: FaceStatus::Obscured,
                 animated: Animated::default(),
-                delta: GrayF32 { width: 0, height: 0, data: Vec::new() },
+                delta: GrayF32 {
+                    width: 0,
+                    height: 0,
+                    data: Vec::new(),
+                },
                 has_delta: false,
                 timings,
             }),
@@ -539,12 +637,23 @@ fn map_stage(
 
 fn composite_frame(compositor: &mut Compositor, f: &mut Frame) {
     let (w, h) = (f.image.width as f64, f.image.height as f64);
-    let clip = |b: BBox| BBox { x0: b.x0.max(0.0), y0: b.y0.max(0.0), x1: b.x1.min(w), y1: b.y1.min(h) };
+    let clip = |b: BBox| BBox {
+        x0: b.x0.max(0.0),
+        y0: b.y0.max(0.0),
+        x1: b.x1.min(w),
+        y1: b.y1.min(h),
+    };
     if f.status != FaceStatus::Obscured {
         let src = f.source_shape().map(|s| s.to_vec());
         if let Some(src) = src {
             let delta = f.has_delta.then_some(&f.delta);
-            let touched = compositor.render(&mut f.image, Some(&src), &f.animated.frame_shape, delta, MouthSource::SameFrame(&src));
+            let touched = compositor.render(
+                &mut f.image,
+                Some(&src),
+                &f.animated.frame_shape,
+                delta,
+                MouthSource::SameFrame(&src),
+            );
             if touched.is_some() {
                 return;
             }
@@ -578,10 +687,19 @@ fn encode_stage(
     failed: &AtomicBool,
     progress: Option<indicatif::ProgressBar>,
 ) -> Result<EncodeOutcome, PipelineError> {
-    let mut out = EncodeOutcome { frames: 0, counts: [0; 3], rejected: BTreeMap::new(), stats: LatencyStats::default(), pairs: Vec::new() };
+    let mut out = EncodeOutcome {
+        frames: 0,
+        counts: [0; 3],
+        rejected: BTreeMap::new(),
+        stats: LatencyStats::default(),
+        pairs: Vec::new(),
+    };
     for mut f in rx {
         if failed.load(Ordering::SeqCst) {
-            return Err(PipelineError::Stage { stage: "encode", message: "stopped by an error upstream".into() });
+            return Err(PipelineError::Stage {
+                stage: "encode",
+                message: "stopped by an error upstream".into(),
+            });
         }
         f.timings.start(5);
         match f.status {
@@ -590,12 +708,23 @@ fn encode_stage(
             FaceStatus::Obscured => out.counts[2] += 1,
         }
         if let Some(Decision::Hold(_, r) | Decision::Obscure(_, r)) = &f.decision {
-            *out.rejected.entry(format!("{r:?}").to_lowercase()).or_default() += 1;
+            *out.rejected
+                .entry(format!("{r:?}").to_lowercase())
+                .or_default() += 1;
         }
         if let Some(orig) = f.original.take() {
             out.pairs.push((orig, f.image.clone()));
         }
-        let image = std::mem::replace(&mut f.image, Yuv420 { width: 0, height: 0, y: vec![], u: vec![], v: vec![] });
+        let image = std::mem::replace(
+            &mut f.image,
+            Yuv420 {
+                width: 0,
+                height: 0,
+                y: vec![],
+                u: vec![],
+                v: vec![],
+            },
+        );
         let passthrough = std::mem::take(&mut f.passthrough);
         f.image = encoder.write(image, f.pts, passthrough)?;
         f.timings.end(5);
@@ -607,7 +736,10 @@ fn encode_stage(
         let _ = recycle.try_send(f);
     }
     if failed.load(Ordering::SeqCst) {
-        return Err(PipelineError::Stage { stage: "encode", message: "stopped by an error upstream".into() });
+        return Err(PipelineError::Stage {
+            stage: "encode",
+            message: "stopped by an error upstream".into(),
+        });
     }
     if let Ok(tail) = rx_tail.try_recv() {
         encoder.write_passthrough(tail)?;
@@ -617,24 +749,41 @@ fn encode_stage(
 }
 
 /// Writes rows of `source | output` images, each scaled to at most 640 px wide.
-pub fn write_side_by_side(path: &Path, pairs: &[(Yuv420, Yuv420)], spec: crate::frame::ColorSpec) -> Result<(), PipelineError> {
+pub fn write_side_by_side(
+    path: &Path,
+    pairs: &[(Yuv420, Yuv420)],
+    spec: crate::frame::ColorSpec,
+) -> Result<(), PipelineError> {
     if pairs.is_empty() {
         return Ok(());
     }
     let (w0, h0) = (pairs[0].0.width as u32, pairs[0].0.height as u32);
     let scale = (640.0 / w0 as f64).min(1.0);
-    let (w, h) = (((w0 as f64 * scale) as u32).max(1), ((h0 as f64 * scale) as u32).max(1));
-    let mut sheet = image::RgbImage::from_pixel(2 * w + 8, pairs.len() as u32 * (h + 8), image::Rgb([255, 255, 255]));
+    let (w, h) = (
+        ((w0 as f64 * scale) as u32).max(1),
+        ((h0 as f64 * scale) as u32).max(1),
+    );
+    let mut sheet = image::RgbImage::from_pixel(
+        2 * w + 8,
+        pairs.len() as u32 * (h + 8),
+        image::Rgb([255, 255, 255]),
+    );
     for (row, (a, b)) in pairs.iter().enumerate() {
         for (col, img) in [a, b].iter().enumerate() {
             let rgb = img.to_rgb(spec);
             let small = image::imageops::resize(&rgb, w, h, image::imageops::FilterType::Triangle);
-            image::imageops::replace(&mut sheet, &small, (col as u32 * (w + 8)) as i64, (row as u32 * (h + 8)) as i64);
+            image::imageops::replace(
+                &mut sheet,
+                &small,
+                (col as u32 * (w + 8)) as i64,
+                (row as u32 * (h + 8)) as i64,
+            );
         }
     }
-    sheet
-        .save(path)
-        .map_err(|e| PipelineError::Output { path: path.to_path_buf(), source: std::io::Error::other(e.to_string()) })
+    sheet.save(path).map_err(|e| PipelineError::Output {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(e.to_string()),
+    })
 }
 
 #[cfg(test)]
@@ -646,8 +795,13 @@ mod tests {
         let p = partial_path(Path::new("/tmp/x/out.deid.mp4"));
         assert_eq!(p.parent(), Some(Path::new("/tmp/x")));
         let name = p.file_name().unwrap().to_string_lossy().into_owned();
-        assert!(name.starts_with(".out.deid.partial-") && name.ends_with(".mp4"), "{name}");
-        assert!(partial_path(Path::new("noext")).to_string_lossy().contains(".noext.partial-"));
+        assert!(
+            name.starts_with(".out.deid.partial-") && name.ends_with(".mp4"),
+            "{name}"
+        );
+        assert!(partial_path(Path::new("noext"))
+            .to_string_lossy()
+            .contains(".noext.partial-"));
     }
 
     #[test]

@@ -8,7 +8,14 @@ use hdrhistogram::Histogram;
 use serde::Serialize;
 
 /// The stages of the pipeline, in order (DESIGN §1).
-pub const STAGES: [&str; 6] = ["decode", "landmarks", "shape", "appearance", "composite", "encode"];
+pub const STAGES: [&str; 6] = [
+    "decode",
+    "landmarks",
+    "shape",
+    "appearance",
+    "composite",
+    "encode",
+];
 
 /// When a stage took a frame and when it released it.
 #[derive(Debug, Clone, Copy)]
@@ -30,7 +37,10 @@ impl Default for Timings {
 impl Timings {
     pub fn start(&mut self, stage: usize) -> Instant {
         let now = Instant::now();
-        self.0[stage] = Some(StageTiming { took: now, released: now });
+        self.0[stage] = Some(StageTiming {
+            took: now,
+            released: now,
+        });
         now
     }
 
@@ -95,14 +105,23 @@ impl LatencyStats {
             last = Some(st.released);
         }
         if let (Some(a), Some(b)) = (first, last) {
-            let _ = self.end_to_end.record(micros(b.saturating_duration_since(a)));
+            let _ = self
+                .end_to_end
+                .record(micros(b.saturating_duration_since(a)));
         }
     }
 
     fn summary(h: &Histogram<u64>) -> Summary {
         let ms = |v: u64| v as f64 / 1000.0;
         if h.is_empty() {
-            return Summary { mean_ms: 0.0, p50_ms: 0.0, p95_ms: 0.0, p99_ms: 0.0, max_ms: 0.0, count: 0 };
+            return Summary {
+                mean_ms: 0.0,
+                p50_ms: 0.0,
+                p95_ms: 0.0,
+                p99_ms: 0.0,
+                max_ms: 0.0,
+                count: 0,
+            };
         }
         Summary {
             mean_ms: h.mean() / 1000.0,
@@ -116,12 +135,21 @@ impl LatencyStats {
 
     /// Time inside each stage.
     pub fn stages(&self) -> BTreeMap<String, Summary> {
-        STAGES.iter().zip(&self.inside).map(|(n, h)| (n.to_string(), Self::summary(h))).collect()
+        STAGES
+            .iter()
+            .zip(&self.inside)
+            .map(|(n, h)| (n.to_string(), Self::summary(h)))
+            .collect()
     }
 
     /// Time waiting in the channel before each stage.
     pub fn waits(&self) -> BTreeMap<String, Summary> {
-        STAGES.iter().zip(&self.waiting).map(|(n, h)| (n.to_string(), Self::summary(h))).skip(1).collect()
+        STAGES
+            .iter()
+            .zip(&self.waiting)
+            .map(|(n, h)| (n.to_string(), Self::summary(h)))
+            .skip(1)
+            .collect()
     }
 
     pub fn end_to_end(&self) -> Summary {
@@ -142,7 +170,10 @@ mod tests {
         // decode 0..2, landmarks 5..6, shape 6..10, appearance 10..11, composite 12..15, encode 15..20
         let spans = [(0, 2), (5, 6), (6, 10), (10, 11), (12, 15), (15, 20)];
         for (i, (a, b)) in spans.iter().enumerate() {
-            t.0[i] = Some(StageTiming { took: at(*a), released: at(*b) });
+            t.0[i] = Some(StageTiming {
+                took: at(*a),
+                released: at(*b),
+            });
         }
         let mut s = LatencyStats::default();
         s.record(&t);
@@ -152,7 +183,8 @@ mod tests {
         assert!((s.waits()["landmarks"].p50_ms - 3.0).abs() < 0.01);
         assert!((s.end_to_end().p99_ms - 20.0).abs() < 0.05);
         // inside + waiting over all stages is the end-to-end time.
-        let total: f64 = stages.values().map(|v| v.mean_ms).sum::<f64>() + s.waits().values().map(|v| v.mean_ms).sum::<f64>();
+        let total: f64 = stages.values().map(|v| v.mean_ms).sum::<f64>()
+            + s.waits().values().map(|v| v.mean_ms).sum::<f64>();
         assert!((total - 20.0).abs() < 0.05, "{total}");
     }
 }

@@ -108,7 +108,13 @@ mod tests;
 
 impl VideoInfo {
     /// The description of frames made by the program itself (no input): for [`Encoder::create_for`].
-    pub fn for_frames(width: usize, height: usize, time_base: Rational, frame_rate: Option<Rational>, color: ColorSpec) -> VideoInfo {
+    pub fn for_frames(
+        width: usize,
+        height: usize,
+        time_base: Rational,
+        frame_rate: Option<Rational>,
+        color: ColorSpec,
+    ) -> VideoInfo {
         VideoInfo {
             width,
             height,

@@ -30,8 +30,15 @@ pub fn run_ok(cmd: &mut Command) -> Output {
 pub fn run_err(cmd: &mut Command) -> String {
     let out = cmd.output().expect("running fat");
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(!out.status.success(), "fat should have failed; stderr: {stderr}");
-    assert_eq!(out.status.code(), Some(1), "a clean error exits 1, not a crash; stderr: {stderr}");
+    assert!(
+        !out.status.success(),
+        "fat should have failed; stderr: {stderr}"
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "a clean error exits 1, not a crash; stderr: {stderr}"
+    );
     assert!(!stderr.contains("panicked"), "fat panicked: {stderr}");
     stderr
 }
@@ -70,13 +77,28 @@ pub fn decode_all(path: &Path) -> Decoded {
         frames.push((f.pts, f.image));
     }
     audio_packets += d.take_passthrough().len();
-    Decoded { frames, audio_streams: info.audio_streams, audio_packets, time_base: info.time_base, duration_s: info.duration_s }
+    Decoded {
+        frames,
+        audio_streams: info.audio_streams,
+        audio_packets,
+        time_base: info.time_base,
+        duration_s: info.duration_s,
+    }
 }
 
 /// Builds a target file from a photo and its landmarks into `dir`.
 pub fn make_target(dir: &Path, image: &Path, landmarks: &Path) -> PathBuf {
     let out = dir.join("target.fatt");
-    run_ok(fat().arg("target").arg("--image").arg(image).arg("--landmarks").arg(landmarks).arg("-o").arg(&out));
+    run_ok(
+        fat()
+            .arg("target")
+            .arg("--image")
+            .arg(image)
+            .arg("--landmarks")
+            .arg(landmarks)
+            .arg("-o")
+            .arg(&out),
+    );
     out
 }
 
