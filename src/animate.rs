@@ -8,7 +8,8 @@
 //! 2. X̃ = shape transfer of (S_n → S'_f) onto T_n (Eq. 1–2), in the target photo's pixels.
 //! 3. The face is placed in the frame by A (the similarity T_n → S_n over all points) and then P_f:
 //!    frame shape = P_f(A(X̃)).
-//! 4. Δx = N(X̃) − N(T_n) with N the similarity T_n → template shape; y_Δ = B_t (A_tᵀ Δx).
+//! 4. Δx = N'(X̃) − N(T_n) with N, N' the similarities T_n, X̃ → template shape (each fitted on its
+//!    own, as the training data are normalized); y_Δ = B_t (A_tᵀ Δx).
 
 use crate::appearance::template::GrayF32;
 use crate::appearance::{Predictor, Template};
@@ -33,7 +34,7 @@ pub struct Animator {
     prepared: PreparedSource,
     source_neutral: Vec<Point>,
     align: Similarity,
-    to_template: Similarity,
+    template_shape: Vec<Point>,
     template_neutral: Vec<Point>,
     predictor: Predictor,
 }
@@ -62,7 +63,7 @@ impl Animator {
             prepared,
             source_neutral: source_neutral.to_vec(),
             align,
-            to_template,
+            template_shape: template.shape.clone(),
             template_neutral,
             predictor,
         })
@@ -85,9 +86,13 @@ impl Animator {
         out.frame_shape.clear();
         out.frame_shape
             .extend(out.target_shape.iter().map(|p| place.apply(*p)));
+        // Δx as in training (model::data): each shape aligned to the template on its own by a
+        // similarity over all points, minus the aligned neutral.
         out.dx.clear();
+        let align = Similarity::fit(&out.target_shape, &self.template_shape, None)
+            .ok_or_else(|| GeometryError::Degenerate("cannot align the transferred shape".into()))?;
         for (p, n) in out.target_shape.iter().zip(&self.template_neutral) {
-            let q = self.to_template.apply(*p);
+            let q = align.apply(*p);
             out.dx.push(q[0] - n[0]);
             out.dx.push(q[1] - n[1]);
         }

@@ -193,6 +193,34 @@ impl Target {
         })
     }
 
+    /// Builds a target personalized by a trained model: the model's template and mesh, and its
+    /// personal and generic predictors (direct warp stays available).
+    pub fn from_photo_with_model(
+        name: &str,
+        photo: &image::RgbImage,
+        landmarks: &[Point],
+        model: &crate::model::file::Model,
+    ) -> Result<Target, TargetError> {
+        let mut t = Self::from_photo_with(
+            name,
+            photo,
+            landmarks,
+            model.template_shape.clone(),
+            model.template_size,
+            model.mesh.clone(),
+        )?;
+        let luma = crate::model::data::luma_of(&image::DynamicImage::ImageRgb8(t.photo.clone()));
+        let (personal, generic) =
+            model.personalize(&luma, &t.neutral).map_err(|e| TargetError::Build(e.to_string()))?;
+        let direct = t.predictors.remove(0);
+        t.predictors = vec![
+            (ModelKind::Personal, personal.to_predictor()),
+            (ModelKind::Generic, generic.to_predictor()),
+            direct,
+        ];
+        Ok(t)
+    }
+
     /// The predictor of a kind, if the file has one.
     pub fn predictor(&self, kind: ModelKind) -> Option<&Predictor> {
         self.predictors

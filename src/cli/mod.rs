@@ -4,6 +4,7 @@
 mod deidentify;
 mod synth;
 mod target;
+mod train;
 mod transfer;
 
 use std::process::ExitCode;
@@ -34,8 +35,12 @@ pub enum Command {
     Target(target::Args),
     /// Render the target's own photo performing a source's facial actions (the paper's Fig. 5).
     Transfer(transfer::Args),
-    /// Make synthetic faces: the bundled samples (clip, landmarks, target photo).
+    /// Make synthetic faces: the bundled samples, or a CK+-style training set.
     Synth(synth::Args),
+    /// Train the personalized bilinear regression on a dataset.
+    Train(train::TrainArgs),
+    /// Evaluate Direct warp, Copy, Generic, Per-Spec and Personal with the paper's protocol (Table 1).
+    Eval(train::EvalArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -45,6 +50,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Target(a) => target::run(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Transfer(a) => transfer::run(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Synth(a) => synth::run(a, quiet).map(|_| ExitCode::SUCCESS),
+        Command::Train(a) => train::run_train(a, quiet).map(|_| ExitCode::SUCCESS),
+        Command::Eval(a) => train::run_eval(a, quiet).map(|_| ExitCode::SUCCESS),
     }
 }
 

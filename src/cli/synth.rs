@@ -12,6 +12,12 @@ use fat::video::{Encoder, EncoderSettings, Rational};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// Write a synthetic CK+-layout dataset of this many subjects (into --output).
+    #[arg(long)]
+    pub subjects: Option<usize>,
+    /// The dataset folder (with --subjects).
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
     /// Write the demo samples (clip.mp4, clip.csv, target.png, target.pts) into this folder.
     #[arg(long)]
     pub sample: Option<PathBuf>,

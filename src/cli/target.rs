@@ -18,6 +18,9 @@ pub struct Args {
     /// The target file to write (.fatt).
     #[arg(short, long)]
     pub output: PathBuf,
+    /// A trained model (`fat train`): the target gets its personalized B_t, A_t (and the generic model).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// A label stored in the file (default: the photo's file name).
     #[arg(long)]
     pub name: Option<String>,
@@ -34,8 +37,14 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default()
     });
-    let target = Target::from_photo(&name, &photo, &landmarks)
-        .with_context(|| format!("building a target from {}", a.image.display()))?;
+    let target = match &a.model {
+        None => Target::from_photo(&name, &photo, &landmarks),
+        Some(m) => {
+            let model = fat::model::file::Model::load(m)?;
+            Target::from_photo_with_model(&name, &photo, &landmarks, &model)
+        }
+    }
+    .with_context(|| format!("building a target from {}", a.image.display()))?;
     target.save(&a.output)?;
     if !quiet {
         eprintln!(

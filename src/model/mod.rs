@@ -3,5 +3,9 @@
 //! evaluation protocol.
 
 pub mod data;
+pub mod eval;
+pub mod figures;
+pub mod file;
 pub mod kernel;
 pub mod regress;
+pub mod train;

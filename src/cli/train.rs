@@ -1,0 +1,189 @@
+//! `fat train` and `fat eval`: the learning side.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+
+use fat::model::data;
+use fat::model::eval::{evaluate, EvalConfig};
+use fat::model::train::{train, Hyper, Prepared, Search};
+
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    /// The dataset: a CK+ folder (cohn-kanade-images/, Landmarks/) or a manifest CSV (or a folder with
+    /// manifest.csv).
+    pub dataset: PathBuf,
+    /// The model file to write (.fatm).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// The rank k of the regressions (default: chosen by cross-validation among 5 and 10).
+    #[arg(long)]
+    pub rank: Option<usize>,
+    /// The template's size in pixels across the face.
+    #[arg(long, default_value_t = 112)]
+    pub template_size: usize,
+    /// Cross-validation folds over the training subjects.
+    #[arg(long, default_value_t = 3)]
+    pub folds: usize,
+    /// ALS iterations (DESIGN: about 15; more overfit the training subjects).
+    #[arg(long, default_value_t = 15)]
+    pub iterations: usize,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// The dataset (as for `fat train`).
+    pub dataset: PathBuf,
+    /// Random half splits by subject.
+    #[arg(long, default_value_t = 20)]
+    pub repeats: usize,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The rank k (default: chosen by cross-validation).
+    #[arg(long)]
+    pub rank: Option<usize>,
+    #[arg(long, default_value_t = 112)]
+    pub template_size: usize,
+    #[arg(long, default_value_t = 3)]
+    pub folds: usize,
+    #[arg(long, default_value_t = 15)]
+    pub iterations: usize,
+    /// Redo the cross-validation on every split (slower; by default it is done on the first split).
+    #[arg(long)]
+    pub cv_every_split: bool,
+    /// Write the table as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write the figures (Fig. 4 per-image RAE, Fig. 5 grid) into this folder.
+    #[arg(long)]
+    pub figures: Option<PathBuf>,
+}
+
+fn check(template_size: usize, folds: usize, iterations: usize, rank: Option<usize>) -> anyhow::Result<()> {
+    if !(32..=256).contains(&template_size) {
+        bail!("invalid --template-size {template_size} (expected 32 ..= 256)");
+    }
+    if !(2..=20).contains(&folds) {
+        bail!("invalid --folds {folds} (expected 2 ..= 20)");
+    }
+    if !(1..=200).contains(&iterations) {
+        bail!("invalid --iterations {iterations} (expected 1 ..= 200)");
+    }
+    if let Some(k) = rank {
+        if !(1..=50).contains(&k) {
+            bail!("invalid --rank {k} (expected 1 ..= 50)");
+        }
+    }
+    Ok(())
+}
+
+fn load(path: &std::path::Path, template_size: usize, quiet: bool) -> anyhow::Result<data::Dataset> {
+    let t0 = Instant::now();
+    let d = data::load(path, template_size, !quiet && super::stderr_is_terminal())
+        .with_context(|| format!("reading the dataset {}", path.display()))?;
+    let s = &d.summary;
+    eprintln!(
+        "fat: {}: {} subjects, {} sequences, {} images read, {} skipped ({:.1} s); template d = {}",
+        path.display(),
+        s.subjects,
+        s.sequences,
+        s.images,
+        s.skipped.len(),
+        t0.elapsed().as_secs_f64(),
+        d.template.d()
+    );
+    let mut reasons: std::collections::BTreeMap<&str, usize> = Default::default();
+    for (_, why) in &s.skipped {
+        *reasons.entry(why.as_str()).or_default() += 1;
+    }
+    for (why, n) in reasons {
+        eprintln!("fat:   skipped {n}: {why}");
+    }
+    if d.subjects.len() < 4 {
+        bail!("{}: {} usable subjects; at least 4 are needed", path.display(), d.subjects.len());
+    }
+    Ok(d)
+}
+
+fn search(folds: usize, rank: Option<usize>) -> Search {
+    let mut s = Search { folds, ..Search::default() };
+    if let Some(k) = rank {
+        s.ranks = vec![k];
+    }
+    s
+}
+
+pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
+    check(a.template_size, a.folds, a.iterations, a.rank)?;
+    let t0 = Instant::now();
+    let d = load(&a.dataset, a.template_size, quiet)?;
+    let prep = Prepared::new(&d);
+    let base = Hyper { iterations: a.iterations, ..Hyper::default() };
+    let mut log = |m: String| {
+        if !quiet {
+            eprintln!("fat: {m}");
+        }
+    };
+    let mut progress = |it: usize, e: f64| {
+        if !quiet {
+            eprintln!("fat: ALS iteration {it}: E = {e:.6e}");
+        }
+    };
+    let name = a.dataset.to_string_lossy().into_owned();
+    let model = train(&d, &prep, &search(a.folds, a.rank), base, a.seed, &name, &mut log, &mut progress);
+    model.save(&a.output)?;
+    let i = &model.info;
+    eprintln!(
+        "fat: wrote {} ({} subjects, {} images; rank {}, ridge {}, bandwidths shape {} appearance {}) in {:.1} s",
+        a.output.display(),
+        i.subjects,
+        i.images,
+        i.rank,
+        i.ridge_b,
+        i.shape_bandwidth,
+        i.appearance_bandwidth,
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+pub fn run_eval(a: EvalArgs, quiet: bool) -> anyhow::Result<()> {
+    check(a.template_size, a.folds, a.iterations, a.rank)?;
+    if a.repeats == 0 || a.repeats > 1000 {
+        bail!("invalid --repeats {} (expected 1 ..= 1000)", a.repeats);
+    }
+    let t0 = Instant::now();
+    let d = load(&a.dataset, a.template_size, quiet)?;
+    let prep = Prepared::new(&d);
+    let cfg = EvalConfig {
+        repeats: a.repeats,
+        seed: a.seed,
+        search: search(a.folds, a.rank),
+        base: Hyper { iterations: a.iterations, ..Hyper::default() },
+        every_repeat: a.cv_every_split,
+    };
+    let mut log = |m: String| {
+        if !quiet {
+            eprintln!("fat: {m}");
+        }
+    };
+    let result = evaluate(&d, &prep, &cfg, &mut log);
+    println!("{}", result.table());
+    let h = result.hyper;
+    println!(
+        "hyper-parameters (cross-validated): rank {}, ridge {}, bandwidths shape {} appearance {} (× median distance)",
+        h.rank, h.ridge, h.shape_bandwidth, h.appearance_bandwidth
+    );
+    if let Some(p) = &a.json {
+        std::fs::write(p, serde_json::to_string_pretty(&result.to_json())?)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(dir) = &a.figures {
+        fat::model::figures::write(dir, &result, &d).with_context(|| format!("writing figures to {}", dir.display()))?;
+    }
+    eprintln!("fat: evaluated in {:.1} s", t0.elapsed().as_secs_f64());
+    Ok(())
+}

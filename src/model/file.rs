@@ -1,0 +1,274 @@
+//! The model file (`.fatm`): what `fat train` learns and `fat target --model` needs to personalize the
+//! appearance model to a new target from its neutral photo alone (DESIGN §5, "For a new target t").
+//!
+//! It holds T_B and T_A of the personalized regression, the generic regression (B, A), the two
+//! Gaussian kernels with the training subjects' neutral features they are centred on, the template
+//! (mean shape, size, mesh) and a few facts about the training. Layout, as for target files:
+//!
+//! ```text
+//! 0   8  magic  b"FATM\r\n\x1a\n"
+//! 8   4  format version (u32, currently 1)
+//! 12  8  payload length (u64)
+//! 20  4  CRC-32 of the payload
+//! 24  …  u32 header length, the header as JSON, then f32 arrays in the order the header lists
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use crate::appearance::template::GrayF32;
+use crate::appearance::Template;
+use crate::geometry::{Mesh, Similarity};
+use crate::model::kernel::{appearance_feature, shape_feature, GaussianKernel};
+use crate::model::regress::{LowRank, PersonalModel};
+use crate::Point;
+
+pub const MAGIC: &[u8; 8] = b"FATM\r\n\x1a\n";
+pub const VERSION: u32 = 1;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("model {path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("model {path}: not a fat model file (bad magic number)")]
+    BadMagic { path: PathBuf },
+    #[error("model {path}: format version {found}, this build reads version {expected}")]
+    Version { path: PathBuf, found: u32, expected: u32 },
+    #[error("model {path}: truncated ({found} bytes, expected {expected})")]
+    Truncated { path: PathBuf, found: u64, expected: u64 },
+    #[error("model {path}: checksum mismatch (the file is corrupt)")]
+    Checksum { path: PathBuf },
+    #[error("model {path}: {message}")]
+    Invalid { path: PathBuf, message: String },
+    #[error("model: {0}")]
+    Other(String),
+}
+
+/// Facts about the training, kept for the user.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct TrainingInfo {
+    pub dataset: String,
+    pub subjects: usize,
+    pub images: usize,
+    pub rank: usize,
+    pub ridge_b: f64,
+    pub ridge_a: f64,
+    /// Kernel bandwidths as multiples of the median distance between training neutrals (∞ = off).
+    pub shape_bandwidth: f64,
+    pub appearance_bandwidth: f64,
+    pub iterations: usize,
+}
+
+/// A trained appearance model.
+#[derive(Debug, Clone)]
+pub struct Model {
+    pub template_shape: Vec<Point>,
+    pub template_size: usize,
+    pub mesh: Mesh,
+    pub shape_kernel: GaussianKernel,
+    pub appearance_kernel: GaussianKernel,
+    pub personal: PersonalModel,
+    pub generic: LowRank,
+    pub info: TrainingInfo,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Header {
+    template_shape: Vec<Point>,
+    template_size: usize,
+    mesh: Mesh,
+    info: TrainingInfo,
+    shape_sigma: f64,
+    appearance_sigma: f64,
+    /// (rows, cols) of: shape centres (p × fs), appearance centres (p × fa), T_B, T_A, B, A.
+    dims: Vec<(usize, usize)>,
+}
+
+fn sigma_to_json(s: f64) -> f64 {
+    if s.is_finite() {
+        s
+    } else {
+        -1.0
+    }
+}
+
+fn sigma_from_json(s: f64) -> f64 {
+    if s < 0.0 {
+        f64::INFINITY
+    } else {
+        s
+    }
+}
+
+fn push_matrix(out: &mut Vec<u8>, m: &DMatrix<f64>) {
+    for x in m.iter() {
+        out.extend_from_slice(&(*x as f32).to_le_bytes());
+    }
+}
+
+fn centers_matrix(c: &[Vec<f64>]) -> DMatrix<f64> {
+    let cols = c.first().map_or(0, |v| v.len());
+    DMatrix::from_fn(c.len(), cols, |i, j| c[i][j])
+}
+
+impl Model {
+    /// The shape of a face normalized to the template's frame (a similarity on all points), flattened.
+    pub fn normalize_shape(&self, shape: &[Point]) -> Option<Vec<f64>> {
+        let s = Similarity::fit(shape, &self.template().shape, None)?;
+        Some(shape.iter().flat_map(|p| s.apply(*p)).collect())
+    }
+
+    /// The template this model works on.
+    pub fn template(&self) -> Template {
+        Template::new(&self.template_shape, &self.mesh, self.template_size)
+    }
+
+    /// B_t, A_t of the personalized and the generic regression for a target, from its neutral photo's
+    /// luminance (0..=255) and its 66 landmarks in that photo.
+    pub fn personalize(&self, luma: &GrayF32, landmarks: &[Point]) -> Result<(LowRank, LowRank), ModelError> {
+        let template = self.template();
+        let mut app = vec![0.0f32; template.d()];
+        template.warp_from(luma, landmarks, &mut app);
+        let shape = self
+            .normalize_shape(landmarks)
+            .ok_or_else(|| ModelError::Other("the target's landmarks are degenerate".into()))?;
+        let kx = self.shape_kernel.vector(&shape_feature(&shape));
+        let ky = self.appearance_kernel.vector(&appearance_feature(&app, template.width, &template.pixels));
+        Ok((self.personal.personalize(&kx, &ky), self.generic.clone()))
+    }
+
+    pub fn to_bytes(&self) -> Result<Vec<u8>, ModelError> {
+        let mats = [
+            centers_matrix(&self.shape_kernel.centers),
+            centers_matrix(&self.appearance_kernel.centers),
+            self.personal.t_b.clone(),
+            self.personal.t_a.clone(),
+            self.generic.b.clone(),
+            self.generic.a.clone(),
+        ];
+        let header = Header {
+            template_shape: self.template_shape.clone(),
+            template_size: self.template_size,
+            mesh: self.mesh.clone(),
+            info: self.info.clone(),
+            shape_sigma: sigma_to_json(self.shape_kernel.sigma),
+            appearance_sigma: sigma_to_json(self.appearance_kernel.sigma),
+            dims: mats.iter().map(|m| (m.nrows(), m.ncols())).collect(),
+        };
+        let json = serde_json::to_vec(&header).map_err(|e| ModelError::Other(e.to_string()))?;
+        let mut payload = Vec::new();
+        payload.extend_from_slice(&(json.len() as u32).to_le_bytes());
+        payload.extend_from_slice(&json);
+        for m in &mats {
+            push_matrix(&mut payload, m);
+        }
+        let mut out = Vec::with_capacity(24 + payload.len());
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&VERSION.to_le_bytes());
+        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+        out.extend_from_slice(&payload);
+        Ok(out)
+    }
+
+    pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Model, ModelError> {
+        let p = || path.to_path_buf();
+        if bytes.len() < 8 || &bytes[..8] != MAGIC {
+            return Err(ModelError::BadMagic { path: p() });
+        }
+        if bytes.len() < 24 {
+            return Err(ModelError::Truncated { path: p(), found: bytes.len() as u64, expected: 24 });
+        }
+        let u32_at = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+        let version = u32_at(8);
+        if version != VERSION {
+            return Err(ModelError::Version { path: p(), found: version, expected: VERSION });
+        }
+        let len = u64::from_le_bytes(bytes[12..20].try_into().unwrap_or_default());
+        let expected = 24u64.saturating_add(len);
+        if (bytes.len() as u64) != expected {
+            return Err(ModelError::Truncated { path: p(), found: bytes.len() as u64, expected });
+        }
+        let payload = &bytes[24..];
+        if crc32fast::hash(payload) != u32_at(20) {
+            return Err(ModelError::Checksum { path: p() });
+        }
+        let invalid = |message: String| ModelError::Invalid { path: p(), message };
+        let mut cur = payload;
+        let mut take = |n: usize| -> Option<&[u8]> {
+            if cur.len() < n {
+                return None;
+            }
+            let (h, t) = cur.split_at(n);
+            cur = t;
+            Some(h)
+        };
+        let jl = take(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
+        let json = jl.and_then(&mut take).ok_or_else(|| invalid("header cut short".into()))?;
+        let header: Header = serde_json::from_slice(json).map_err(|e| invalid(format!("header: {e}")))?;
+        if header.dims.len() != 6 {
+            return Err(invalid(format!("{} matrices, expected 6", header.dims.len())));
+        }
+        let mut mats = Vec::new();
+        for &(r, c) in &header.dims {
+            let n = r.checked_mul(c).and_then(|n| n.checked_mul(4)).ok_or_else(|| invalid("matrix size overflows".into()))?;
+            let raw = take(n).ok_or_else(|| invalid("matrix data cut short".into()))?;
+            let vals: Vec<f64> = raw.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64).collect();
+            if vals.iter().any(|v| !v.is_finite()) {
+                return Err(invalid("non-finite values".into()));
+            }
+            mats.push(DMatrix::from_vec(r, c, vals));
+        }
+        if !cur.is_empty() {
+            return Err(invalid(format!("{} unread bytes", cur.len())));
+        }
+        let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> { (0..m.nrows()).map(|i| m.row(i).iter().copied().collect()).collect() };
+        let [sc, ac, t_b, t_a, b, a]: [DMatrix<f64>; 6] =
+            mats.try_into().map_err(|_| invalid("matrices".into()))?;
+        let rank = header.info.rank;
+        let p = sc.nrows();
+        if ac.nrows() != p || t_b.ncols() != rank * p || t_a.ncols() != rank * p || t_a.nrows() != 2 * crate::N_POINTS {
+            return Err(invalid("inconsistent matrix sizes".into()));
+        }
+        if header.template_shape.len() != crate::N_POINTS || header.mesh.triangles.iter().flatten().any(|&i| i >= crate::N_POINTS) {
+            return Err(invalid("bad template shape or mesh".into()));
+        }
+        let model = Model {
+            template_shape: header.template_shape,
+            template_size: header.template_size,
+            mesh: header.mesh,
+            shape_kernel: GaussianKernel { centers: rows(&sc), sigma: sigma_from_json(header.shape_sigma) },
+            appearance_kernel: GaussianKernel { centers: rows(&ac), sigma: sigma_from_json(header.appearance_sigma) },
+            personal: PersonalModel { t_b, t_a, rank },
+            generic: LowRank { b, a },
+            info: header.info,
+        };
+        if model.template().d() != model.personal.t_b.nrows() {
+            return Err(invalid(format!(
+                "template has {} pixels but the model {}",
+                model.template().d(),
+                model.personal.t_b.nrows()
+            )));
+        }
+        Ok(model)
+    }
+
+    /// Writes atomically (temporary name, then rename).
+    pub fn save(&self, path: &Path) -> Result<(), ModelError> {
+        let bytes = self.to_bytes()?;
+        let io = |source| ModelError::Io { path: path.to_path_buf(), source };
+        let tmp = crate::pipeline::partial_path(path);
+        if let Err(e) = std::fs::write(&tmp, &bytes) {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(io(e));
+        }
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+
+    pub fn load(path: &Path) -> Result<Model, ModelError> {
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io { path: path.to_path_buf(), source })?;
+        Self::from_bytes(&bytes, path)
+    }
+}

@@ -1,0 +1,246 @@
+//! Training: sufficient statistics per subject, hyper-parameters by cross-validation over training
+//! subjects, and the fit of Generic and Personal (DESIGN §5).
+//!
+//! Cross-validation scores a setting by the squared prediction error on held-out subjects, computed
+//! from their sufficient statistics alone (no pass over images). Its search is staged to stay cheap:
+//! rank and ridge on Generic (a closed form per setting), then the two kernel bandwidths (multiples of
+//! the median distance between training neutrals; ∞ switches a kernel off) on Personal.
+
+use nalgebra::DMatrix;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+
+use crate::model::data::{subject_deltas, Dataset};
+use crate::model::file::{Model, TrainingInfo};
+use crate::model::kernel::{appearance_feature, median_distance, shape_feature, GaussianKernel};
+use crate::model::regress::{personal, reduced_rank, LowRank, PersonalConfig, PersonalModel, SubjectStats};
+
+/// Per-subject quantities computed once for a dataset.
+pub struct Prepared {
+    pub stats: Vec<SubjectStats>,
+    pub shape_features: Vec<Vec<f64>>,
+    pub appearance_features: Vec<Vec<f64>>,
+    /// The mean of trace(G_i)/v over subjects: the scale ridges are given in.
+    pub ridge_unit: f64,
+    pub images: usize,
+}
+
+impl Prepared {
+    pub fn new(data: &Dataset) -> Prepared {
+        let t = &data.template;
+        let mut stats = Vec::with_capacity(data.subjects.len());
+        let mut shape_features = Vec::new();
+        let mut appearance_features = Vec::new();
+        let mut images = 0;
+        for s in &data.subjects {
+            let (x, y) = subject_deltas(s);
+            images += x.ncols();
+            stats.push(SubjectStats::from_deltas(&x, &y));
+            shape_features.push(shape_feature(&s.neutral_shape));
+            appearance_features.push(appearance_feature(&s.neutral_appearance, t.width, &t.pixels));
+        }
+        let v = stats.first().map_or(1, |s| s.g.nrows()).max(1) as f64;
+        let ridge_unit = (stats.iter().map(|s| s.g.trace() / v).sum::<f64>() / stats.len().max(1) as f64).max(1e-12);
+        Prepared { stats, shape_features, appearance_features, ridge_unit, images }
+    }
+}
+
+/// The hyper-parameters of a fit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hyper {
+    pub rank: usize,
+    /// Ridge as a multiple of `Prepared::ridge_unit`.
+    pub ridge: f64,
+    /// Bandwidths as multiples of the median distance between the training neutrals (∞ = off).
+    pub shape_bandwidth: f64,
+    pub appearance_bandwidth: f64,
+    pub iterations: usize,
+}
+
+impl Default for Hyper {
+    fn default() -> Self {
+        Hyper { rank: 10, ridge: 0.1, shape_bandwidth: 2.0, appearance_bandwidth: 2.0, iterations: 15 }
+    }
+}
+
+/// The search space of cross-validation.
+#[derive(Debug, Clone)]
+pub struct Search {
+    pub ranks: Vec<usize>,
+    pub ridges: Vec<f64>,
+    pub bandwidths: Vec<f64>,
+    pub folds: usize,
+}
+
+impl Default for Search {
+    fn default() -> Self {
+        Search {
+            ranks: vec![5, 10],
+            ridges: vec![0.01, 0.1, 1.0],
+            bandwidths: vec![1.0, 2.0, 4.0, f64::INFINITY],
+            folds: 3,
+        }
+    }
+}
+
+/// A fitted model on a set of training subjects.
+pub struct Fit {
+    pub generic: LowRank,
+    pub personal: PersonalModel,
+    pub shape_kernel: GaussianKernel,
+    pub appearance_kernel: GaussianKernel,
+    pub hyper: Hyper,
+}
+
+impl Fit {
+    /// The personalized regressor of a subject from its neutral features.
+    pub fn personalize(&self, shape_feature: &[f64], appearance_feature: &[f64]) -> LowRank {
+        let kx = self.shape_kernel.vector(shape_feature);
+        let ky = self.appearance_kernel.vector(appearance_feature);
+        self.personal.personalize(&kx, &ky)
+    }
+}
+
+fn kernel(features: &[Vec<f64>], idx: &[usize], multiple: f64) -> GaussianKernel {
+    let centers: Vec<Vec<f64>> = idx.iter().map(|&i| features[i].clone()).collect();
+    let sigma = if multiple.is_finite() { (multiple * median_distance(&centers)).max(1e-12) } else { f64::INFINITY };
+    GaussianKernel { centers, sigma }
+}
+
+/// Generic: one reduced-rank regression over the training subjects.
+pub fn fit_generic(prep: &Prepared, idx: &[usize], rank: usize, ridge: f64) -> LowRank {
+    let refs: Vec<&SubjectStats> = idx.iter().map(|&i| &prep.stats[i]).collect();
+    reduced_rank(&SubjectStats::sum(&refs), rank, ridge * prep.ridge_unit * idx.len() as f64)
+}
+
+/// Generic and Personal on the training subjects `idx`.
+pub fn fit(prep: &Prepared, idx: &[usize], hyper: Hyper, progress: &mut dyn FnMut(usize, f64)) -> Fit {
+    let generic = fit_generic(prep, idx, hyper.rank, hyper.ridge);
+    let shape_kernel = kernel(&prep.shape_features, idx, hyper.shape_bandwidth);
+    let appearance_kernel = kernel(&prep.appearance_features, idx, hyper.appearance_bandwidth);
+    let kx: Vec<Vec<f64>> = idx.iter().map(|&i| shape_kernel.vector(&prep.shape_features[i])).collect();
+    let ky: Vec<Vec<f64>> = idx.iter().map(|&i| appearance_kernel.vector(&prep.appearance_features[i])).collect();
+    // The training subjects' statistics, moved into one slice for the ALS (no copy of C_i kept twice
+    // for long: this clones, as ALS takes a slice; the set is bounded by the machine's memory anyway).
+    let stats: Vec<SubjectStats> = idx.iter().map(|&i| prep.stats[i].clone()).collect();
+    let unit = prep.ridge_unit;
+    let cfg = PersonalConfig {
+        rank: hyper.rank,
+        ridge_b: hyper.ridge * unit,
+        ridge_a: hyper.ridge * unit,
+        iterations: hyper.iterations,
+        ..PersonalConfig::default()
+    };
+    let fitted = personal(&stats, &kx, &ky, &generic, &cfg, progress);
+    Fit { generic, personal: fitted.model, shape_kernel, appearance_kernel, hyper }
+}
+
+fn folds(idx: &[usize], k: usize) -> Vec<(Vec<usize>, Vec<usize>)> {
+    let k = k.clamp(2, idx.len().max(2));
+    (0..k)
+        .map(|f| {
+            let (val, train): (Vec<(usize, usize)>, Vec<(usize, usize)>) =
+                idx.iter().copied().enumerate().partition(|(j, _)| j % k == f);
+            (train.into_iter().map(|p| p.1).collect(), val.into_iter().map(|p| p.1).collect())
+        })
+        .filter(|(t, v)| !t.is_empty() && !v.is_empty())
+        .collect()
+}
+
+/// Chooses the hyper-parameters by cross-validation over the training subjects `idx`.
+pub fn cross_validate(prep: &Prepared, idx: &[usize], search: &Search, base: Hyper, seed: u64, log: &mut dyn FnMut(String)) -> Hyper {
+    let mut shuffled = idx.to_vec();
+    shuffled.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
+    let splits = folds(&shuffled, search.folds);
+    if splits.is_empty() {
+        return base;
+    }
+    // Stage 1: rank and ridge on Generic.
+    let mut best = (f64::INFINITY, base);
+    for &rank in &search.ranks {
+        for &ridge in &search.ridges {
+            let err: f64 = splits
+                .iter()
+                .map(|(t, v)| {
+                    let g = fit_generic(prep, t, rank, ridge);
+                    v.iter().map(|&i| g.error(&prep.stats[i])).sum::<f64>()
+                })
+                .sum();
+            if err < best.0 {
+                best = (err, Hyper { rank, ridge, ..base });
+            }
+        }
+    }
+    let mut hyper = best.1;
+    log(format!("cross-validation: rank {}, ridge {} (generic)", hyper.rank, hyper.ridge));
+    // Stage 2: the bandwidths on Personal.
+    let mut best = (f64::INFINITY, hyper);
+    for &bx in &search.bandwidths {
+        for &by in &search.bandwidths {
+            let h = Hyper { shape_bandwidth: bx, appearance_bandwidth: by, ..hyper };
+            let err: f64 = splits
+                .iter()
+                .map(|(t, v)| {
+                    let f = fit(prep, t, h, &mut |_, _| {});
+                    v.iter()
+                        .map(|&i| f.personalize(&prep.shape_features[i], &prep.appearance_features[i]).error(&prep.stats[i]))
+                        .sum::<f64>()
+                })
+                .sum();
+            log(format!("cross-validation: bandwidths shape {bx} appearance {by}: error {err:.4e}"));
+            if err < best.0 {
+                best = (err, h);
+            }
+        }
+    }
+    hyper = best.1;
+    hyper
+}
+
+/// Trains on a whole dataset: cross-validation, then the final fit on all subjects.
+pub fn train(
+    data: &Dataset,
+    prep: &Prepared,
+    search: &Search,
+    base: Hyper,
+    seed: u64,
+    dataset_name: &str,
+    log: &mut dyn FnMut(String),
+    progress: &mut dyn FnMut(usize, f64),
+) -> Model {
+    let idx: Vec<usize> = (0..prep.stats.len()).collect();
+    let hyper = cross_validate(prep, &idx, search, base, seed, log);
+    let f = fit(prep, &idx, hyper, progress);
+    Model {
+        template_shape: data.mean_shape.clone(),
+        template_size: data.template_size,
+        mesh: data.template.mesh.clone(),
+        shape_kernel: f.shape_kernel,
+        appearance_kernel: f.appearance_kernel,
+        personal: f.personal,
+        generic: f.generic,
+        info: TrainingInfo {
+            dataset: dataset_name.to_string(),
+            subjects: idx.len(),
+            images: prep.images,
+            rank: hyper.rank,
+            ridge_b: hyper.ridge,
+            ridge_a: hyper.ridge,
+            shape_bandwidth: hyper.shape_bandwidth,
+            appearance_bandwidth: hyper.appearance_bandwidth,
+            iterations: hyper.iterations,
+        },
+    }
+}
+
+/// Predicted appearance change of a regressor for one shape change.
+pub fn predict(r: &LowRank, dx: &[f64]) -> Vec<f64> {
+    let mut out = vec![0.0; r.b.nrows()];
+    r.predict(dx, &mut out);
+    out
+}
+
+/// X_Δ, Y_Δ columns of a subject as slices (for evaluation).
+pub fn deltas(data: &Dataset, i: usize) -> (DMatrix<f64>, DMatrix<f64>) {
+    subject_deltas(&data.subjects[i])
+}
