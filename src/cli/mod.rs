@@ -1,6 +1,7 @@
 //! Subcommands: one file each. Parsing does no I/O; each `run` validates its arguments into the
 //! library's config and calls the library.
 
+mod bench;
 mod deidentify;
 mod synth;
 mod target;
@@ -37,6 +38,8 @@ pub enum Command {
     Transfer(transfer::Args),
     /// Make synthetic faces: the bundled samples, or a CK+-style training set.
     Synth(synth::Args),
+    /// Measure latency per stage and end to end, and throughput beside a plain transcode.
+    Bench(bench::Args),
     /// Train the personalized bilinear regression on a dataset.
     Train(train::TrainArgs),
     /// Evaluate Direct warp, Copy, Generic, Per-Spec and Personal with the paper's protocol (Table 1).
@@ -50,6 +53,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Target(a) => target::run(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Transfer(a) => transfer::run(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Synth(a) => synth::run(a, quiet).map(|_| ExitCode::SUCCESS),
+        Command::Bench(a) => bench::run(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Train(a) => train::run_train(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Eval(a) => train::run_eval(a, quiet).map(|_| ExitCode::SUCCESS),
     }

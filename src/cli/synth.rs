@@ -38,27 +38,33 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     let Some(dir) = a.sample else {
         bail!("nothing to do: give --sample DIR")
     };
-    if a.width < 64 || a.height < 64 || a.width % 2 == 1 || a.height % 2 == 1 {
+    write_sample(&dir, a.frames, a.width, a.height, a.seed, 25, quiet)?;
+    Ok(())
+}
+
+/// Writes a synthetic clip (`clip.mp4`, `clip.csv`) and target (`target.png`, `target.pts`) into `dir`.
+pub fn write_sample(dir: &std::path::Path, frames: usize, width: u32, height: u32, seed: u64, fps: u32, quiet: bool) -> anyhow::Result<()> {
+    if width < 64 || height < 64 || width % 2 == 1 || height % 2 == 1 {
         bail!(
             "invalid size {}x{} (expected even, at least 64x64)",
-            a.width,
-            a.height
+            width,
+            height
         );
     }
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let fps = 25.0;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let fps = fps as f64;
     let spec = fat::synth::ClipSpec {
-        width: a.width,
-        height: a.height,
-        frames: a.frames,
+        width: width,
+        height: height,
+        frames: frames,
         fps,
-        seed: a.seed,
+        seed: seed,
     };
     let params = fat::video::VideoInfo::for_frames(
-        a.width as usize,
-        a.height as usize,
-        Rational { num: 1, den: 25 },
-        Some(Rational { num: 25, den: 1 }),
+        width as usize,
+        height as usize,
+        Rational { num: 1, den: fps as i32 },
+        Some(Rational { num: fps as i32, den: 1 }),
         ColorSpec::default(),
     );
     let clip_path = dir.join("clip.mp4");
@@ -83,7 +89,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     }
     encoder.finish()?;
     write_openface_csv(&dir.join("clip.csv"), &rows)?;
-    let (photo, lm68) = fat::synth::target_photo(a.seed, 400, 480);
+    let (photo, lm68) = fat::synth::target_photo(seed, 400, 480);
     photo
         .save(dir.join("target.png"))
         .context("writing target.png")?;

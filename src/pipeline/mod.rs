@@ -85,6 +85,8 @@ pub struct DeidentifyConfig {
     pub progress: bool,
     /// Set to stop the run early (Ctrl-C): the output is still finalized.
     pub quit: Arc<AtomicBool>,
+    /// Keep every frame's stage instants in the report (for `fat bench --trace`).
+    pub record_timeline: bool,
 }
 
 /// What happened to the faces of a run, and how long it took.
@@ -106,6 +108,11 @@ pub struct RunReport {
     pub waits: BTreeMap<String, Summary>,
     pub end_to_end: Summary,
     pub output: String,
+    /// Every frame's stage instants (frame index, timings), when asked for; and the run's start.
+    #[serde(skip)]
+    pub timeline: Vec<(u64, Timings)>,
+    #[serde(skip)]
+    pub started: Option<Instant>,
 }
 
 impl RunReport {
@@ -318,6 +325,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         None
     };
     let started = Instant::now();
+    let record_timeline = config.record_timeline;
 
     let (tx_dec, rx_lm) = bounded::<Box<Frame>>(cap);
     let (tx_lm, rx_shape) = bounded::<Box<Frame>>(cap);
@@ -429,7 +437,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             let failed = failed.clone();
             let progress = progress.clone();
             s.spawn(move || {
-                let r = encode_stage(encoder, rx_enc, rx_tail, tx_recycle, &failed, progress);
+                let r = encode_stage(encoder, rx_enc, rx_tail, tx_recycle, &failed, progress, record_timeline);
                 if r.is_err() {
                     failed.store(true, Ordering::SeqCst);
                 }
@@ -518,6 +526,8 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         waits: out.stats.waits(),
         end_to_end: out.stats.end_to_end(),
         output: config.output.clone(),
+        timeline: out.timeline,
+        started: Some(started),
     })
 }
 
@@ -677,6 +687,7 @@ struct EncodeOutcome {
     rejected: BTreeMap<String, u64>,
     stats: LatencyStats,
     pairs: Vec<(Yuv420, Yuv420)>,
+    timeline: Vec<(u64, Timings)>,
 }
 
 fn encode_stage(
@@ -686,6 +697,7 @@ fn encode_stage(
     recycle: Sender<Box<Frame>>,
     failed: &AtomicBool,
     progress: Option<indicatif::ProgressBar>,
+    record_timeline: bool,
 ) -> Result<EncodeOutcome, PipelineError> {
     let mut out = EncodeOutcome {
         frames: 0,
@@ -693,6 +705,7 @@ fn encode_stage(
         rejected: BTreeMap::new(),
         stats: LatencyStats::default(),
         pairs: Vec::new(),
+        timeline: Vec::new(),
     };
     for mut f in rx {
         if failed.load(Ordering::SeqCst) {
@@ -729,6 +742,9 @@ fn encode_stage(
         f.image = encoder.write(image, f.pts, passthrough)?;
         f.timings.end(5);
         out.stats.record(&f.timings);
+        if record_timeline {
+            out.timeline.push((f.index, f.timings));
+        }
         out.frames += 1;
         if let Some(pb) = &progress {
             pb.inc(1);

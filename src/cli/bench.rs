@@ -1,0 +1,162 @@
+//! `fat bench`: latency and throughput of the pipeline on a file (or a synthetic clip), beside a plain
+//! decode + encode of the same input with the same encoder settings, measured in the same run.
+
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use anyhow::{bail, Context};
+use serde_json::json;
+
+use fat::landmarks::LandmarkTrack;
+use fat::pipeline::{self, DeidentifyConfig, LandmarkSource, Summary, STAGES};
+use fat::target::Target;
+use fat::video::EncoderSettings;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The input video; without it a synthetic clip is made (see --resolution, --frames).
+    pub input: Option<String>,
+    /// Per-frame landmarks of the input (required with an input).
+    #[arg(short, long)]
+    pub landmarks: Option<PathBuf>,
+    /// The target file (default with a synthetic clip: a synthetic target).
+    #[arg(short, long)]
+    pub target: Option<PathBuf>,
+    /// Frames to run (default: the whole input, or 150 synthetic frames).
+    #[arg(long)]
+    pub frames: Option<u64>,
+    /// Size of the synthetic clip, WIDTHxHEIGHT.
+    #[arg(long, default_value = "1280x720")]
+    pub resolution: String,
+    /// Encoder threads (0 = automatic).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    #[arg(long, default_value_t = 4)]
+    pub channel_capacity: usize,
+    #[arg(long, default_value = "veryfast")]
+    pub preset: String,
+    #[arg(long, default_value_t = 20)]
+    pub crf: u32,
+    /// Write the figures as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write a Chrome trace (chrome://tracing, Perfetto) of every frame's trip through the stages.
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
+}
+
+fn ms(s: &Summary) -> serde_json::Value {
+    json!({"p50_ms": s.p50_ms, "p95_ms": s.p95_ms, "p99_ms": s.p99_ms, "max_ms": s.max_ms, "mean_ms": s.mean_ms})
+}
+
+pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
+    let dir = tempfile::tempdir().context("creating a temporary folder")?;
+    let (input, landmarks, target) = match &a.input {
+        Some(i) => {
+            let Some(l) = &a.landmarks else { bail!("an input needs --landmarks") };
+            let Some(t) = &a.target else { bail!("an input needs --target") };
+            (i.clone(), l.clone(), Target::load(t)?)
+        }
+        None => {
+            let (w, h) = a
+                .resolution
+                .split_once('x')
+                .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
+                .filter(|(w, h)| *w >= 64 && *h >= 64 && w % 2 == 0 && h % 2 == 0)
+                .with_context(|| format!("invalid --resolution {} (expected e.g. 1280x720, even sizes)", a.resolution))?;
+            let frames = a.frames.unwrap_or(150) as usize;
+            if !quiet {
+                eprintln!("fat: making a synthetic {w}x{h} clip of {frames} frames");
+            }
+            super::synth::write_sample(dir.path(), frames, w, h, 1, 30, true)?;
+            let photo = image::open(dir.path().join("target.png"))?.to_rgb8();
+            let pts = fat::landmarks::read_shape(&dir.path().join("target.pts"))?;
+            let t = match &a.target {
+                Some(t) => Target::load(t)?,
+                None => Target::from_photo("synthetic", &photo, &pts)?,
+            };
+            (dir.path().join("clip.mp4").to_string_lossy().into_owned(), dir.path().join("clip.csv"), t)
+        }
+    };
+    let settings = EncoderSettings { preset: a.preset.clone(), crf: a.crf, threads: a.threads, ..EncoderSettings::default() };
+    let out = dir.path().join("bench_out.mp4");
+    let config = DeidentifyConfig {
+        input: input.clone(),
+        input_format: None,
+        output: out.to_string_lossy().into_owned(),
+        encoder: settings.clone(),
+        landmarks: LandmarkSource::Track(LandmarkTrack::load(&landmarks)?),
+        min_confidence: 0.5,
+        target,
+        method: None,
+        composite: Default::default(),
+        gate: Default::default(),
+        neutral_frame: None,
+        channel_capacity: a.channel_capacity,
+        max_frames: a.frames,
+        side_by_side: None,
+        progress: false,
+        quit: Arc::new(AtomicBool::new(false)),
+        record_timeline: a.trace.is_some(),
+    };
+    let report = pipeline::run(config)?;
+    let reference = fat::video::transcode_reference(&input, &dir.path().join("ref.mp4").to_string_lossy(), &settings, a.frames)?;
+    let ratio = report.fps / reference.fps.max(1e-9);
+    println!("{} frames; fat {:.1} fps, plain transcode {:.1} fps, ratio {:.3}", report.frames, report.fps, reference.fps, ratio);
+    println!("{:<11} {:>24} {:>24}", "stage", "inside p50/p95/p99/max", "waiting p50/p99");
+    for s in STAGES {
+        let i = &report.stages[s];
+        let w = report.waits.get(s);
+        println!(
+            "{:<11} {:>24} {:>24}",
+            s,
+            format!("{:.2}/{:.2}/{:.2}/{:.2}", i.p50_ms, i.p95_ms, i.p99_ms, i.max_ms),
+            w.map_or("—".into(), |w| format!("{:.2}/{:.2}", w.p50_ms, w.p99_ms))
+        );
+    }
+    let e = &report.end_to_end;
+    println!("end to end  {:.2}/{:.2}/{:.2}/{:.2} ms (decode start to encoded)", e.p50_ms, e.p95_ms, e.p99_ms, e.max_ms);
+    if let Some(p) = &a.json {
+        let stages: serde_json::Map<String, serde_json::Value> = STAGES
+            .iter()
+            .map(|s| {
+                let mut v = ms(&report.stages[*s]);
+                if let Some(w) = report.waits.get(*s) {
+                    v["waiting"] = ms(w);
+                }
+                (s.to_string(), v)
+            })
+            .collect();
+        let j = json!({
+            "frames": report.frames,
+            "fps": report.fps,
+            "reference_fps": reference.fps,
+            "ratio": ratio,
+            "end_to_end": ms(&report.end_to_end),
+            "stages": stages,
+        });
+        std::fs::write(p, serde_json::to_string_pretty(&j)?).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(p) = &a.trace {
+        let t0 = report.started.context("no start instant")?;
+        let mut events = Vec::new();
+        for (frame, t) in &report.timeline {
+            for (si, st) in t.0.iter().enumerate() {
+                let Some(st) = st else { continue };
+                events.push(json!({
+                    "name": STAGES[si], "cat": "stage", "ph": "X", "pid": 1, "tid": si + 1,
+                    "ts": st.took.saturating_duration_since(t0).as_secs_f64() * 1e6,
+                    "dur": st.released.saturating_duration_since(st.took).as_secs_f64() * 1e6,
+                    "args": {"frame": frame},
+                }));
+            }
+        }
+        for (si, s) in STAGES.iter().enumerate() {
+            events.push(json!({"name": "thread_name", "ph": "M", "pid": 1, "tid": si + 1, "args": {"name": s}}));
+        }
+        std::fs::write(p, serde_json::to_string(&json!({"traceEvents": events}))?)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
