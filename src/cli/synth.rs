@@ -35,9 +35,27 @@ pub struct Args {
 }
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
-    let Some(dir) = a.sample else {
-        bail!("nothing to do: give --sample DIR")
-    };
+    if let Some(n) = a.subjects {
+        let Some(dir) = a.output else { bail!("--subjects needs -o DIR") };
+        if !(2..=10_000).contains(&n) {
+            bail!("invalid --subjects {n} (expected 2 ..= 10000)");
+        }
+        let t0 = std::time::Instant::now();
+        let s = fat::synth::dataset::write_ck_dataset(&dir, n, a.seed, !quiet && super::stderr_is_terminal())
+            .with_context(|| format!("writing the dataset to {}", dir.display()))?;
+        if !quiet {
+            eprintln!(
+                "fat: wrote {} subjects, {} sequences, {} images (CK+ layout) to {} in {:.1} s",
+                s.subjects,
+                s.sequences,
+                s.images,
+                dir.display(),
+                t0.elapsed().as_secs_f64()
+            );
+        }
+        return Ok(());
+    }
+    let Some(dir) = a.sample else { bail!("nothing to do: give --sample DIR, or --subjects N -o DIR") };
     write_sample(&dir, a.frames, a.width, a.height, a.seed, 25, quiet)?;
     Ok(())
 }

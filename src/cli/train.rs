@@ -24,13 +24,25 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 112)]
     pub template_size: usize,
     /// Cross-validation folds over the training subjects.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 2)]
     pub folds: usize,
     /// ALS iterations (DESIGN: about 15; more overfit the training subjects).
     #[arg(long, default_value_t = 15)]
     pub iterations: usize,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Fix the Generic/Per-Spec ridge (× mean tr(G_i)/v) instead of cross-validating it.
+    #[arg(long)]
+    pub ridge: Option<f64>,
+    /// Fix Personal's factor ridge instead of cross-validating it.
+    #[arg(long)]
+    pub personal_ridge: Option<f64>,
+    /// Fix the shape kernel's bandwidth (× median distance; `inf` switches it off).
+    #[arg(long)]
+    pub shape_bandwidth: Option<f64>,
+    /// Fix the appearance kernel's bandwidth (× median distance; `inf` switches it off).
+    #[arg(long)]
+    pub appearance_bandwidth: Option<f64>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -47,10 +59,22 @@ pub struct EvalArgs {
     pub rank: Option<usize>,
     #[arg(long, default_value_t = 112)]
     pub template_size: usize,
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 2)]
     pub folds: usize,
     #[arg(long, default_value_t = 15)]
     pub iterations: usize,
+    /// Fix the Generic/Per-Spec ridge (× mean tr(G_i)/v) instead of cross-validating it.
+    #[arg(long)]
+    pub ridge: Option<f64>,
+    /// Fix Personal's factor ridge instead of cross-validating it.
+    #[arg(long)]
+    pub personal_ridge: Option<f64>,
+    /// Fix the shape kernel's bandwidth (× median distance; `inf` switches it off).
+    #[arg(long)]
+    pub shape_bandwidth: Option<f64>,
+    /// Fix the appearance kernel's bandwidth (× median distance; `inf` switches it off).
+    #[arg(long)]
+    pub appearance_bandwidth: Option<f64>,
     /// Redo the cross-validation on every split (slower; by default it is done on the first split).
     #[arg(long)]
     pub cv_every_split: bool,
@@ -108,12 +132,38 @@ fn load(path: &std::path::Path, template_size: usize, quiet: bool) -> anyhow::Re
     Ok(d)
 }
 
-fn search(folds: usize, rank: Option<usize>) -> Search {
+fn search(folds: usize, rank: Option<usize>, fixed: [Option<f64>; 4]) -> anyhow::Result<Search> {
     let mut s = Search { folds, ..Search::default() };
     if let Some(k) = rank {
         s.ranks = vec![k];
     }
-    s
+    let [ridge, personal_ridge, bx, by] = fixed;
+    for (name, v) in [("--ridge", ridge), ("--personal-ridge", personal_ridge)] {
+        if let Some(v) = v {
+            if !(v > 0.0 && v.is_finite()) {
+                bail!("invalid {name} {v} (expected a positive number)");
+            }
+        }
+    }
+    for (name, v) in [("--shape-bandwidth", bx), ("--appearance-bandwidth", by)] {
+        if let Some(v) = v {
+            if !(v > 0.0) {
+                bail!("invalid {name} {v} (expected a positive multiple of the median distance, or inf)");
+            }
+        }
+    }
+    if let Some(v) = ridge {
+        s.ridges = vec![v];
+    }
+    if let Some(v) = personal_ridge {
+        s.personal_ridges = vec![v];
+    }
+    let all = s.bandwidths.clone();
+    if let Some(v) = bx {
+        s.bandwidths = vec![v];
+    }
+    s.appearance_bandwidths = Some(by.map_or(all, |v| vec![v]));
+    Ok(s)
 }
 
 pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
@@ -133,7 +183,7 @@ pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
         }
     };
     let name = a.dataset.to_string_lossy().into_owned();
-    let model = train(&d, &prep, &search(a.folds, a.rank), base, a.seed, &name, &mut log, &mut progress);
+    let model = train(&d, &prep, &search(a.folds, a.rank, [a.ridge, a.personal_ridge, a.shape_bandwidth, a.appearance_bandwidth])?, base, a.seed, &name, &mut log, &mut progress);
     model.save(&a.output)?;
     let i = &model.info;
     eprintln!(
@@ -161,7 +211,7 @@ pub fn run_eval(a: EvalArgs, quiet: bool) -> anyhow::Result<()> {
     let cfg = EvalConfig {
         repeats: a.repeats,
         seed: a.seed,
-        search: search(a.folds, a.rank),
+        search: search(a.folds, a.rank, [a.ridge, a.personal_ridge, a.shape_bandwidth, a.appearance_bandwidth])?,
         base: Hyper { iterations: a.iterations, ..Hyper::default() },
         every_repeat: a.cv_every_split,
     };

@@ -2,10 +2,12 @@
 //! (Generic, Per-Spec, Personal), the kernels that personalize them, the model file, and the paper's
 //! evaluation protocol.
 
+pub mod cg;
 pub mod data;
 pub mod eval;
 pub mod figures;
 pub mod file;
 pub mod kernel;
+pub mod personal;
 pub mod regress;
 pub mod train;

@@ -1,1 +1,364 @@
-//! The regressions (DESIGN §5).
+//! The regressions of DESIGN §5 on sufficient statistics: Generic and Per-Spec are both reduced-rank
+//! ridge regressions ([`reduced_rank`]) — Generic on the summed statistics of all training subjects,
+//! Per-Spec on one subject's — and Personal ([`personal`], in `personal.rs`) is the kernel-bilinear
+//! ALS. Everything here works on C = Y_Δ X_Δᵀ, G = X_Δ X_Δᵀ and ‖Y_Δ‖², never on the images.
+//!
+//! # Reduced-rank ridge regression, and the metric it is optimal in
+//! E(T) = ‖Y − T X‖² + λ‖T‖² = ‖Y‖² − 2⟨T, C⟩ + tr(T W Tᵀ) with W = G + λI. The unconstrained
+//! minimizer is T* = C W⁻¹, and completing the square gives E(T) = E(T*) + ‖(T − T*) W^{1/2}‖²_F.
+//! So the best rank-k T is the best rank-k approximation of T* *in the W-weighted Frobenius norm*:
+//! by Eckart–Young on T* W^{1/2} = C W^{-1/2} = U S Vᵀ, T_k = U_k S_k V_kᵀ W^{-1/2}. We get V_k from
+//! the v×v matrix W^{-1/2} CᵀC W^{-1/2} (never a d×v SVD), and return A = W^{-1/2} V_k (so that
+//! Aᵀ W A = I: A's columns are whitened shape coordinates) and B = C A = U_k S_k. This is exact for
+//! the rank-constrained ridge problem, not an approximation.
+
+use nalgebra::{DMatrix, DMatrixView, SymmetricEigen};
+
+pub use super::personal::{personal, PersonalConfig, PersonalFit, PersonalModel};
+
+/// C_i = Y_Δi X_Δiᵀ (d×v), G_i = X_Δi X_Δiᵀ (v×v), yy = ‖Y_Δi‖²_F, n = n_i. Computed once.
+#[derive(Clone, Debug)]
+pub struct SubjectStats {
+    pub c: DMatrix<f64>,
+    pub g: DMatrix<f64>,
+    pub yy: f64,
+    pub n: usize,
+}
+
+impl SubjectStats {
+    /// `x` is v×n (shape changes), `y` d×n (appearance changes), one column per image. Columns
+    /// beyond the shorter of the two are ignored (with a warning): they have no partner.
+    pub fn from_deltas(x: &DMatrix<f64>, y: &DMatrix<f64>) -> SubjectStats {
+        let n = x.ncols().min(y.ncols());
+        if x.ncols() != y.ncols() {
+            tracing::warn!(
+                "subject statistics: {} shape columns but {} appearance columns; using {n}",
+                x.ncols(),
+                y.ncols()
+            );
+        }
+        let x = x.columns(0, n);
+        let y = y.columns(0, n);
+        // Explicit transposes so that both products go through the blocked gemm.
+        let xt = x.transpose();
+        SubjectStats {
+            c: y * &xt,
+            g: x * &xt,
+            yy: y.norm_squared(),
+            n,
+        }
+    }
+
+    /// The statistics of the union of the subjects' images (for Generic over many subjects).
+    /// Subjects whose dimensions differ from the first one's are skipped with a warning.
+    pub fn sum(stats: &[&SubjectStats]) -> SubjectStats {
+        let Some(first) = stats.first() else {
+            return SubjectStats::empty(0, 0);
+        };
+        let mut total = SubjectStats::empty(first.c.nrows(), first.g.nrows());
+        for (i, s) in stats.iter().enumerate() {
+            if s.c.shape() != total.c.shape() || s.g.shape() != total.g.shape() {
+                tracing::warn!(
+                    "subject statistics {i}: C is {:?}, G is {:?}, expected {:?} and {:?}; skipped",
+                    s.c.shape(),
+                    s.g.shape(),
+                    total.c.shape(),
+                    total.g.shape()
+                );
+                continue;
+            }
+            total.c += &s.c;
+            total.g += &s.g;
+            total.yy += s.yy;
+            total.n += s.n;
+        }
+        total
+    }
+
+    /// No images: d×v and v×v zeros.
+    pub fn empty(d: usize, v: usize) -> SubjectStats {
+        SubjectStats {
+            c: DMatrix::zeros(d, v),
+            g: DMatrix::zeros(v, v),
+            yy: 0.0,
+            n: 0,
+        }
+    }
+
+    pub fn d(&self) -> usize {
+        self.c.nrows()
+    }
+
+    pub fn v(&self) -> usize {
+        self.g.nrows()
+    }
+}
+
+/// The natural scale of a ridge for these statistics, tr(G)/v: the mean variance (times n) of one
+/// shape coordinate. Cross-validation grids are best laid out as multiples of it.
+pub fn ridge_scale(s: &SubjectStats) -> f64 {
+    if s.v() == 0 {
+        return 0.0;
+    }
+    s.g.trace() / s.v() as f64
+}
+
+/// y_Δ = B (Aᵀ x_Δ); B d×k, A v×k.
+#[derive(Clone, Debug)]
+pub struct LowRank {
+    pub b: DMatrix<f64>,
+    pub a: DMatrix<f64>,
+}
+
+impl LowRank {
+    /// The regressor that predicts no change (direct warp).
+    pub fn zero(d: usize, v: usize) -> LowRank {
+        LowRank {
+            b: DMatrix::zeros(d, 0),
+            a: DMatrix::zeros(v, 0),
+        }
+    }
+
+    pub fn rank(&self) -> usize {
+        self.b.ncols()
+    }
+
+    /// `dx` has v values, `out` d. Wrong lengths give a zero change rather than a panic.
+    pub fn predict(&self, dx: &[f64], out: &mut [f64]) {
+        out.fill(0.0);
+        if dx.len() != self.a.nrows() || out.len() != self.b.nrows() || !self.consistent() {
+            return;
+        }
+        let dx = DMatrixView::from_slice(dx, dx.len(), 1);
+        let z = self.a.tr_mul(&dx);
+        for (col, &zj) in self.b.column_iter().zip(z.iter()) {
+            for (o, &b) in out.iter_mut().zip(col.iter()) {
+                *o += b * zj;
+            }
+        }
+    }
+
+    /// The squared error Σ ‖Y_Δ − B Aᵀ X_Δ‖² from the statistics alone:
+    /// ‖Y‖² − 2⟨B, C A⟩ + ⟨BᵀB, Aᵀ G A⟩. NaN when the dimensions do not match.
+    pub fn error(&self, s: &SubjectStats) -> f64 {
+        if !self.consistent() || s.d() != self.b.nrows() || s.v() != self.a.nrows() {
+            return f64::NAN;
+        }
+        if self.rank() == 0 {
+            return s.yy;
+        }
+        let ca = &s.c * &self.a;
+        let q = self.a.tr_mul(&(&s.g * &self.a));
+        let n = self.b.tr_mul(&self.b);
+        s.yy - 2.0 * self.b.dot(&ca) + n.dot(&q)
+    }
+
+    /// The per-frame form: f32, column-major.
+    pub fn to_predictor(&self) -> crate::appearance::Predictor {
+        if !self.consistent() || self.rank() == 0 {
+            return crate::appearance::Predictor::zero(self.b.nrows(), self.a.nrows());
+        }
+        crate::appearance::Predictor {
+            d: self.b.nrows(),
+            v: self.a.nrows(),
+            k: self.rank(),
+            b: self.b.iter().map(|&x| x as f32).collect(),
+            a: self.a.iter().map(|&x| x as f32).collect(),
+        }
+    }
+
+    fn consistent(&self) -> bool {
+        self.b.ncols() == self.a.ncols()
+    }
+}
+
+/// W^{-1/2} for a symmetric positive semidefinite W; eigenvalues below a relative 1e-12 count as
+/// zero (a pseudo-inverse), so λ = 0 with a singular G still gives a least-squares answer.
+pub(crate) fn inv_sqrt_psd(w: &DMatrix<f64>) -> DMatrix<f64> {
+    let eig = SymmetricEigen::new(w.clone());
+    let max = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
+    let floor = 1e-12 * max;
+    let mut q = eig.eigenvectors.clone();
+    for (mut col, &l) in q.column_iter_mut().zip(eig.eigenvalues.iter()) {
+        col *= if l > floor && l > 0.0 {
+            1.0 / l.sqrt()
+        } else {
+            0.0
+        };
+    }
+    &q * eig.eigenvectors.transpose()
+}
+
+/// Reduced-rank ridge regression on summed statistics (see the module doc): Generic (all training
+/// subjects) and Per-Spec (one subject). The rank is clamped to min(d, v); rank 0 or empty stats give
+/// the zero regressor. `ridge` is absolute (added to G; see [`ridge_scale`]).
+pub fn reduced_rank(s: &SubjectStats, rank: usize, ridge: f64) -> LowRank {
+    let (d, v) = (s.d(), s.v());
+    let rank = rank.min(d).min(v);
+    if rank == 0 || s.n == 0 || s.c.ncols() != v {
+        return LowRank::zero(d, v);
+    }
+    let mut w = s.g.clone();
+    for i in 0..v {
+        w[(i, i)] += ridge.max(0.0);
+    }
+    let w_is = inv_sqrt_psd(&w);
+    let ct = s.c.transpose();
+    let ctc = &ct * &s.c;
+    let m = &w_is * &ctc * &w_is;
+    let m = (&m + m.transpose()) * 0.5;
+    let eig = SymmetricEigen::new(m);
+    let mut order: Vec<usize> = (0..v).collect();
+    order.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
+    let mut vk = DMatrix::zeros(v, rank);
+    for (col, &i) in order.iter().take(rank).enumerate() {
+        vk.set_column(col, &eig.eigenvectors.column(i));
+    }
+    let a = &w_is * vk;
+    let b = &s.c * &a;
+    LowRank { b, a }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    pub(crate) fn random(rng: &mut ChaCha8Rng, r: usize, c: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |_, _| rng.gen_range(-1.0..1.0))
+    }
+
+    /// A subject whose Y is a rank-3 map of X plus noise.
+    fn subject(rng: &mut ChaCha8Rng, d: usize, v: usize, n: usize) -> (DMatrix<f64>, DMatrix<f64>) {
+        let x = random(rng, v, n);
+        let t = random(rng, d, 3) * random(rng, 3, v);
+        let y = &t * &x + random(rng, d, n) * 0.1;
+        (x, y)
+    }
+
+    #[test]
+    fn error_from_statistics_equals_error_from_raw_data() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let (x, y) = subject(&mut rng, 20, 7, 9);
+        let s = SubjectStats::from_deltas(&x, &y);
+        let lr = LowRank {
+            b: random(&mut rng, 20, 2),
+            a: random(&mut rng, 7, 2),
+        };
+        let raw = (&y - &lr.b * lr.a.transpose() * &x).norm_squared();
+        let from_stats = lr.error(&s);
+        assert!(
+            (raw - from_stats).abs() <= 1e-10 * raw,
+            "{raw} vs {from_stats}"
+        );
+        assert_eq!(LowRank::zero(20, 7).error(&s), s.yy);
+        // Through predict, column by column, too.
+        let mut out = vec![0.0; 20];
+        let mut e = 0.0;
+        for j in 0..9 {
+            let dx: Vec<f64> = x.column(j).iter().cloned().collect();
+            lr.predict(&dx, &mut out);
+            e += out
+                .iter()
+                .zip(y.column(j).iter())
+                .map(|(p, t)| (p - t) * (p - t))
+                .sum::<f64>();
+        }
+        assert!((raw - e).abs() <= 1e-10 * raw);
+    }
+
+    #[test]
+    fn sum_of_statistics_is_statistics_of_the_union() {
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let (x1, y1) = subject(&mut rng, 10, 5, 4);
+        let (x2, y2) = subject(&mut rng, 10, 5, 6);
+        let s = SubjectStats::sum(&[
+            &SubjectStats::from_deltas(&x1, &y1),
+            &SubjectStats::from_deltas(&x2, &y2),
+        ]);
+        let u = SubjectStats::from_deltas(
+            &DMatrix::from_columns(&x1.column_iter().chain(x2.column_iter()).collect::<Vec<_>>()),
+            &DMatrix::from_columns(&y1.column_iter().chain(y2.column_iter()).collect::<Vec<_>>()),
+        );
+        assert_eq!(s.n, 10);
+        assert!((&s.c - &u.c).norm() < 1e-12 && (&s.g - &u.g).norm() < 1e-12);
+        assert!((s.yy - u.yy).abs() < 1e-12);
+    }
+
+    /// Test 4 of the issue. The independent route: T* = C (G + λI)⁻¹ densely, then Eckart–Young in
+    /// the W-metric (module doc) through a full SVD of T* W^{1/2}, with the symmetric square root
+    /// W^{1/2} from an SVD of W — no eigen-decomposition of W^{-1/2} CᵀC W^{-1/2} as in the code.
+    /// Tolerance 1e-8 relative on the predictions on X and on T itself.
+    #[test]
+    fn reduced_rank_matches_dense_ridge_and_weighted_svd() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let (d, v, n, k, lambda) = (15, 8, 6, 2, 0.3);
+        let (x, y) = subject(&mut rng, d, v, n);
+        let s = SubjectStats::from_deltas(&x, &y);
+        let lr = reduced_rank(&s, k, lambda);
+        assert_eq!((lr.b.shape(), lr.a.shape()), ((d, k), (v, k)));
+
+        let w = &x * x.transpose() + DMatrix::identity(v, v) * lambda;
+        let t_full = &y * x.transpose() * w.clone().try_inverse().unwrap();
+        let wsvd = w.clone().svd(true, true);
+        let w_half = wsvd.u.as_ref().unwrap()
+            * DMatrix::from_diagonal(&wsvd.singular_values.map(f64::sqrt))
+            * wsvd.v_t.as_ref().unwrap();
+        let w_half_inv = w_half.clone().try_inverse().unwrap();
+        let svd = (&t_full * &w_half).svd(true, true);
+        let u = svd.u.unwrap();
+        let vt = svd.v_t.unwrap();
+        let mut tk = DMatrix::zeros(d, v);
+        for j in 0..k {
+            tk += u.column(j) * vt.row(j) * svd.singular_values[j];
+        }
+        let tk = tk * w_half_inv;
+        let t_ours = &lr.b * lr.a.transpose();
+        let pred_ours = &t_ours * &x;
+        let pred_dense = &tk * &x;
+        assert!(
+            (&pred_ours - &pred_dense).norm() <= 1e-8 * pred_dense.norm(),
+            "predictions differ by {}",
+            (&pred_ours - &pred_dense).norm()
+        );
+        assert!((&t_ours - &tk).norm() <= 1e-8 * tk.norm());
+        // The objective it minimizes: no rank-k competitor (the Frobenius-truncated T*) does better.
+        let obj = |t: &DMatrix<f64>| (&y - t * &x).norm_squared() + lambda * t.norm_squared();
+        let plain = t_full.clone().svd(true, true);
+        let mut tf = DMatrix::zeros(d, v);
+        for j in 0..k {
+            tf += plain.u.as_ref().unwrap().column(j)
+                * plain.v_t.as_ref().unwrap().row(j)
+                * plain.singular_values[j];
+        }
+        assert!(obj(&t_ours) <= obj(&tf) + 1e-12);
+    }
+
+    #[test]
+    fn degenerate_inputs_give_zero_regressor() {
+        let s = SubjectStats::empty(10, 4);
+        assert_eq!(reduced_rank(&s, 3, 1.0).rank(), 0);
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let (x, y) = subject(&mut rng, 10, 4, 5);
+        let s = SubjectStats::from_deltas(&x, &y);
+        assert_eq!(reduced_rank(&s, 0, 1.0).rank(), 0);
+        assert_eq!(reduced_rank(&s, 99, 1.0).rank(), 4);
+        let mut out = vec![1.0; 10];
+        reduced_rank(&s, 2, 1.0).predict(&[1.0, 2.0], &mut out);
+        assert!(out.iter().all(|&o| o == 0.0));
+        let lr = reduced_rank(&s, 2, 1.0);
+        let p = lr.to_predictor();
+        assert!(p.validate().is_ok() && p.k == 2);
+        // The f32 per-frame predictor agrees with the f64 one.
+        let dx: Vec<f64> = x.column(0).iter().cloned().collect();
+        lr.predict(&dx, &mut out);
+        let mut out32 = vec![0.0f32; 10];
+        p.predict(&dx, &mut Vec::new(), &mut out32);
+        let scale = out.iter().map(|o| o.abs()).fold(0.0, f64::max);
+        assert!(out
+            .iter()
+            .zip(&out32)
+            .all(|(a, &b)| (a - b as f64).abs() <= 1e-5 * scale));
+    }
+}

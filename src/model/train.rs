@@ -49,8 +49,10 @@ impl Prepared {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Hyper {
     pub rank: usize,
-    /// Ridge as a multiple of `Prepared::ridge_unit`.
+    /// Ridge of Generic and Per-Spec (on G), as a multiple of `Prepared::ridge_unit` per subject.
     pub ridge: f64,
+    /// Ridge of Personal's factors (λ_B = λ_A), as a multiple of `Prepared::ridge_unit`.
+    pub personal_ridge: f64,
     /// Bandwidths as multiples of the median distance between the training neutrals (∞ = off).
     pub shape_bandwidth: f64,
     pub appearance_bandwidth: f64,
@@ -59,7 +61,7 @@ pub struct Hyper {
 
 impl Default for Hyper {
     fn default() -> Self {
-        Hyper { rank: 10, ridge: 0.1, shape_bandwidth: 2.0, appearance_bandwidth: 2.0, iterations: 15 }
+        Hyper { rank: 10, ridge: 0.1, personal_ridge: 100.0, shape_bandwidth: 2.0, appearance_bandwidth: 2.0, iterations: 15 }
     }
 }
 
@@ -68,8 +70,17 @@ impl Default for Hyper {
 pub struct Search {
     pub ranks: Vec<usize>,
     pub ridges: Vec<f64>,
+    pub personal_ridges: Vec<f64>,
+    /// Shape-kernel bandwidths (and appearance ones unless `appearance_bandwidths` is given).
     pub bandwidths: Vec<f64>,
+    pub appearance_bandwidths: Option<Vec<f64>>,
     pub folds: usize,
+}
+
+impl Search {
+    fn appearance_bandwidths(&self) -> Vec<f64> {
+        self.appearance_bandwidths.clone().unwrap_or_else(|| self.bandwidths.clone())
+    }
 }
 
 impl Default for Search {
@@ -77,8 +88,10 @@ impl Default for Search {
         Search {
             ranks: vec![5, 10],
             ridges: vec![0.01, 0.1, 1.0],
-            bandwidths: vec![1.0, 2.0, 4.0, f64::INFINITY],
-            folds: 3,
+            personal_ridges: vec![10.0, 100.0, 1000.0],
+            bandwidths: vec![1.0, 2.0, f64::INFINITY],
+            appearance_bandwidths: None,
+            folds: 2,
         }
     }
 }
@@ -126,8 +139,8 @@ pub fn fit(prep: &Prepared, idx: &[usize], hyper: Hyper, progress: &mut dyn FnMu
     let unit = prep.ridge_unit;
     let cfg = PersonalConfig {
         rank: hyper.rank,
-        ridge_b: hyper.ridge * unit,
-        ridge_a: hyper.ridge * unit,
+        ridge_b: hyper.personal_ridge * unit,
+        ridge_a: hyper.personal_ridge * unit,
         iterations: hyper.iterations,
         ..PersonalConfig::default()
     };
@@ -141,7 +154,7 @@ fn folds(idx: &[usize], k: usize) -> Vec<(Vec<usize>, Vec<usize>)> {
         .map(|f| {
             let (val, train): (Vec<(usize, usize)>, Vec<(usize, usize)>) =
                 idx.iter().copied().enumerate().partition(|(j, _)| j % k == f);
-            (train.into_iter().map(|p| p.1).collect(), val.into_iter().map(|p| p.1).collect())
+            (train.into_iter().map(|p| p.1).collect::<Vec<usize>>(), val.into_iter().map(|p| p.1).collect::<Vec<usize>>())
         })
         .filter(|(t, v)| !t.is_empty() && !v.is_empty())
         .collect()
@@ -157,7 +170,13 @@ pub fn cross_validate(prep: &Prepared, idx: &[usize], search: &Search, base: Hyp
     }
     // Stage 1: rank and ridge on Generic.
     let mut best = (f64::INFINITY, base);
+    if search.ranks.len() == 1 && search.ridges.len() == 1 {
+        best.1 = Hyper { rank: search.ranks[0], ridge: search.ridges[0], ..base };
+    }
     for &rank in &search.ranks {
+        if search.ranks.len() == 1 && search.ridges.len() == 1 {
+            break;
+        }
         for &ridge in &search.ridges {
             let err: f64 = splits
                 .iter()
@@ -173,24 +192,50 @@ pub fn cross_validate(prep: &Prepared, idx: &[usize], search: &Search, base: Hyp
     }
     let mut hyper = best.1;
     log(format!("cross-validation: rank {}, ridge {} (generic)", hyper.rank, hyper.ridge));
-    // Stage 2: the bandwidths on Personal.
-    let mut best = (f64::INFINITY, hyper);
-    for &bx in &search.bandwidths {
-        for &by in &search.bandwidths {
-            let h = Hyper { shape_bandwidth: bx, appearance_bandwidth: by, ..hyper };
-            let err: f64 = splits
-                .iter()
-                .map(|(t, v)| {
-                    let f = fit(prep, t, h, &mut |_, _| {});
-                    v.iter()
-                        .map(|&i| f.personalize(&prep.shape_features[i], &prep.appearance_features[i]).error(&prep.stats[i]))
-                        .sum::<f64>()
-                })
-                .sum();
-            log(format!("cross-validation: bandwidths shape {bx} appearance {by}: error {err:.4e}"));
+    // Stage 2: Personal's factor ridge at the middle bandwidths, then stage 3: the bandwidth pair at
+    // that ridge (a staged search: the full grid would cost |ridges|·|bandwidths|² fits per fold).
+    let score = |h: Hyper| -> f64 {
+        splits
+            .iter()
+            .map(|(t, v)| {
+                let f = fit(prep, t, h, &mut |_, _| {});
+                v.iter()
+                    .map(|&i| f.personalize(&prep.shape_features[i], &prep.appearance_features[i]).error(&prep.stats[i]))
+                    .sum::<f64>()
+            })
+            .sum()
+    };
+    let middle = |v: &[f64]| v.iter().copied().find(|x| x.is_finite() && *x >= 2.0).or(v.first().copied()).unwrap_or(2.0);
+    let (bx0, by0) = (middle(&search.bandwidths), middle(&search.appearance_bandwidths()));
+    let mut best = (f64::INFINITY, Hyper { shape_bandwidth: bx0, appearance_bandwidth: by0, ..hyper });
+    if search.personal_ridges.len() > 1 {
+        for &pr in &search.personal_ridges {
+            let h = Hyper { personal_ridge: pr, ..best.1 };
+            let err = score(h);
+            log(format!("cross-validation: factor ridge {pr} (bandwidths {bx0}, {by0}): error {err:.4e}"));
             if err < best.0 {
                 best = (err, h);
             }
+        }
+    } else {
+        best.1.personal_ridge = search.personal_ridges.first().copied().unwrap_or(base.personal_ridge);
+    }
+    let ridge_chosen = best.1;
+    let pairs: Vec<(f64, f64)> = search
+        .bandwidths
+        .iter()
+        .flat_map(|&bx| search.appearance_bandwidths().into_iter().map(move |by| (bx, by)))
+        .collect();
+    if pairs.len() == 1 {
+        return Hyper { shape_bandwidth: pairs[0].0, appearance_bandwidth: pairs[0].1, ..ridge_chosen };
+    }
+    let mut best = (f64::INFINITY, ridge_chosen);
+    for &(bx, by) in &pairs {
+        let h = Hyper { shape_bandwidth: bx, appearance_bandwidth: by, ..ridge_chosen };
+        let err = score(h);
+        log(format!("cross-validation: bandwidths shape {bx} appearance {by}: error {err:.4e}"));
+        if err < best.0 {
+            best = (err, h);
         }
     }
     hyper = best.1;

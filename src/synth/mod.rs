@@ -8,6 +8,7 @@
 //! kind of person-dependent change the personalized regression has to learn. A CK+-like data set is
 //! [`Identity::random`] subjects × [`onset`] sequences rendered with [`render`].
 
+pub mod dataset;
 mod face;
 mod render;
 
