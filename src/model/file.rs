@@ -55,10 +55,22 @@ pub struct TrainingInfo {
     pub rank: usize,
     pub ridge_b: f64,
     pub ridge_a: f64,
-    /// Kernel bandwidths as multiples of the median distance between training neutrals (∞ = off).
+    /// Kernel bandwidths as multiples of the median distance between training neutrals (∞ = off;
+    /// stored as -1, since JSON has no infinity).
+    #[serde(with = "inf_as_negative")]
     pub shape_bandwidth: f64,
+    #[serde(with = "inf_as_negative")]
     pub appearance_bandwidth: f64,
     pub iterations: usize,
+}
+
+mod inf_as_negative {
+    pub fn serialize<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_f64(super::sigma_to_json(*v))
+    }
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        <f64 as serde::Deserialize>::deserialize(d).map(super::sigma_from_json)
+    }
 }
 
 /// A trained appearance model.
