@@ -89,8 +89,10 @@ impl Animator {
         // Δx as in training (model::data): each shape aligned to the template on its own by a
         // similarity over all points, minus the aligned neutral.
         out.dx.clear();
-        let align = Similarity::fit(&out.target_shape, &self.template_shape, None)
-            .ok_or_else(|| GeometryError::Degenerate("cannot align the transferred shape".into()))?;
+        let align =
+            Similarity::fit(&out.target_shape, &self.template_shape, None).ok_or_else(|| {
+                GeometryError::Degenerate("cannot align the transferred shape".into())
+            })?;
         for (p, n) in out.target_shape.iter().zip(&self.template_neutral) {
             let q = align.apply(*p);
             out.dx.push(q[0] - n[0]);
@@ -121,6 +123,103 @@ impl Animator {
             };
         }
         template.to_image(values, out);
+        true
+    }
+}
+
+/// The Copy baseline (Liu et al.'s expression ratio images, in the paper's comparison): the source's
+/// own appearance change — its frame warped onto the template, minus its neutral frame warped there —
+/// laid on the target as it is. It carries the source's wrinkles, not the target's.
+pub struct CopyAppearance {
+    neutral: Vec<f32>,
+    crop: GrayF32,
+    shifted: Vec<Point>,
+    values: Vec<f32>,
+}
+
+/// The luma of the box around `shape` (grown by 20%, clipped to the image) as a float image, and the
+/// shape moved into the box's coordinates.
+fn crop_luma(
+    img: &crate::frame::Yuv420,
+    shape: &[Point],
+    crop: &mut GrayF32,
+    shifted: &mut Vec<Point>,
+) -> bool {
+    let Some(b) = crate::geometry::BBox::of(shape) else {
+        return false;
+    };
+    let b = b.grown(1.2);
+    let x0 = b.x0.floor().max(0.0) as usize;
+    let y0 = b.y0.floor().max(0.0) as usize;
+    let x1 = (b.x1.ceil().max(0.0) as usize).min(img.width);
+    let y1 = (b.y1.ceil().max(0.0) as usize).min(img.height);
+    if x1 <= x0 + 2 || y1 <= y0 + 2 {
+        return false;
+    }
+    let (w, h) = (x1 - x0, y1 - y0);
+    crop.width = w;
+    crop.height = h;
+    crop.data.clear();
+    for y in y0..y1 {
+        crop.data.extend(
+            img.y[y * img.width + x0..y * img.width + x1]
+                .iter()
+                .map(|&v| v as f32),
+        );
+    }
+    shifted.clear();
+    shifted.extend(shape.iter().map(|p| [p[0] - x0 as f64, p[1] - y0 as f64]));
+    true
+}
+
+impl CopyAppearance {
+    /// From the source's neutral frame and its landmarks.
+    pub fn new(
+        template: &Template,
+        neutral_frame: &crate::frame::Yuv420,
+        neutral_shape: &[Point],
+    ) -> Option<CopyAppearance> {
+        let mut c = CopyAppearance {
+            neutral: vec![0.0; template.d()],
+            crop: GrayF32 {
+                width: 0,
+                height: 0,
+                data: Vec::new(),
+            },
+            shifted: Vec::new(),
+            values: vec![0.0; template.d()],
+        };
+        if !crop_luma(neutral_frame, neutral_shape, &mut c.crop, &mut c.shifted) {
+            return None;
+        }
+        template.warp_from(&c.crop, &c.shifted, &mut c.neutral);
+        Some(c)
+    }
+
+    /// The source frame's change as a template image; false when the face is not in the frame.
+    pub fn appearance(
+        &mut self,
+        template: &Template,
+        frame: &crate::frame::Yuv420,
+        shape: &[Point],
+        out: &mut GrayF32,
+    ) -> bool {
+        if !crop_luma(frame, shape, &mut self.crop, &mut self.shifted) {
+            return false;
+        }
+        self.values.resize(template.d(), 0.0);
+        template.warp_from(&self.crop, &self.shifted, &mut self.values);
+        for (v, n) in self.values.iter_mut().zip(&self.neutral) {
+            *v -= n;
+        }
+        if out.width != template.width || out.height != template.height {
+            *out = GrayF32 {
+                width: template.width,
+                height: template.height,
+                data: vec![0.0; template.width * template.height],
+            };
+        }
+        template.to_image(&self.values, out);
         true
     }
 }

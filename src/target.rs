@@ -210,8 +210,9 @@ impl Target {
             model.mesh.clone(),
         )?;
         let luma = crate::model::data::luma_of(&image::DynamicImage::ImageRgb8(t.photo.clone()));
-        let (personal, generic) =
-            model.personalize(&luma, &t.neutral).map_err(|e| TargetError::Build(e.to_string()))?;
+        let (personal, generic) = model
+            .personalize(&luma, &t.neutral)
+            .map_err(|e| TargetError::Build(e.to_string()))?;
         let direct = t.predictors.remove(0);
         t.predictors = vec![
             (ModelKind::Personal, personal.to_predictor()),

@@ -404,3 +404,37 @@ fn short_landmark_file_obscures_the_rest() {
     assert_eq!(json["obscured"].as_u64(), Some(37), "{json}");
     assert_eq!(json["rejected"]["missing"].as_u64(), Some(40), "{json}");
 }
+
+#[test]
+fn appearance_methods_copy_and_missing_models() {
+    let dir = tempfile::tempdir().unwrap();
+    let target = sample_target(dir.path());
+    let base = |out: &std::path::Path| {
+        let mut c = fat();
+        c.arg("deidentify")
+            .arg(samples().join("clip.mp4"))
+            .arg("-l")
+            .arg(samples().join("clip.csv"))
+            .arg("-t")
+            .arg(&target)
+            .arg("-o")
+            .arg(out);
+        c
+    };
+    let copy = dir.path().join("copy.mp4");
+    let report = dir.path().join("r.json");
+    run_ok(
+        base(&copy)
+            .args(["--method", "copy", "--report"])
+            .arg(&report),
+    );
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(json["method"], "copy");
+    assert_eq!(decode_all(&copy).frames.len(), 90);
+    // A target built without a model has only direct warp.
+    let e = run_err(base(&dir.path().join("p.mp4")).args(["--method", "personal"]));
+    assert!(
+        e.contains("no personal model") && e.contains("--model"),
+        "{e}"
+    );
+}

@@ -14,7 +14,15 @@ use fat::synth::dataset::{write_ck_dataset_with, CkSpec};
 /// DESIGN §5 found 20 training subjects the least at which Personal beats Generic; the renderer's
 /// identity effect (wrinkle depth visible at rest, scaling the folds) is what Personal can learn.
 fn small_set(dir: &std::path::Path) -> data::Dataset {
-    let spec = CkSpec { subjects: 40, seed: 21, width: 320, height: 245, sequences: (3, 4), frames: (6, 8), colour_fraction: 0.25 };
+    let spec = CkSpec {
+        subjects: 40,
+        seed: 21,
+        width: 320,
+        height: 245,
+        sequences: (3, 4),
+        frames: (6, 8),
+        colour_fraction: 0.25,
+    };
     write_ck_dataset_with(dir, &spec, false).unwrap();
     data::load(dir, 64, false).unwrap()
 }
@@ -27,7 +35,14 @@ fn personal_beats_generic_on_held_out_subjects_and_the_model_round_trips() {
     assert_eq!(d.subjects.len(), 40);
     let prep = Prepared::new(&d);
     // Fixed hyper-parameters (cross-validation is exercised by `fat train` below): CI time.
-    let base = Hyper { rank: 10, ridge: 0.01, personal_ridge: 1000.0, shape_bandwidth: f64::INFINITY, appearance_bandwidth: 1.0, iterations: 15 };
+    let base = Hyper {
+        rank: 10,
+        ridge: 0.01,
+        personal_ridge: 1000.0,
+        shape_bandwidth: f64::INFINITY,
+        appearance_bandwidth: 1.0,
+        iterations: 15,
+    };
     let search = Search {
         ranks: vec![10],
         ridges: vec![0.01],
@@ -36,14 +51,27 @@ fn personal_beats_generic_on_held_out_subjects_and_the_model_round_trips() {
         appearance_bandwidths: Some(vec![1.0]),
         folds: 2,
     };
-    let cfg = EvalConfig { repeats: 2, seed: 3, search, base, every_repeat: false };
+    let cfg = EvalConfig {
+        repeats: 2,
+        seed: 3,
+        search,
+        base,
+        every_repeat: false,
+    };
     let r = evaluate(&d, &prep, &cfg, &mut |_| {});
     let m = |name: &str| r.pooled[name].iter().sum::<f64>() / r.pooled[name].len() as f64;
-    let (direct, generic, personal, per_spec) = (m("direct_warp"), m("generic"), m("personal"), m("per_spec"));
+    let (direct, generic, personal, per_spec) =
+        (m("direct_warp"), m("generic"), m("personal"), m("per_spec"));
     eprintln!("pooled RAE: per-spec {per_spec:.3}, personal {personal:.3}, generic {generic:.3}, direct {direct:.3}");
     assert!((direct - 1.0).abs() < 1e-12);
-    assert!(per_spec < personal, "per-spec {per_spec} personal {personal}");
-    assert!(personal < 0.98 * generic, "personal {personal} not clearly below generic {generic}");
+    assert!(
+        per_spec < personal,
+        "per-spec {per_spec} personal {personal}"
+    );
+    assert!(
+        personal < 0.98 * generic,
+        "personal {personal} not clearly below generic {generic}"
+    );
     assert!(generic < direct);
     let json = r.to_json();
     for k in ["direct_warp", "copy", "generic", "per_spec", "personal"] {
@@ -59,7 +87,16 @@ fn personal_beats_generic_on_held_out_subjects_and_the_model_round_trips() {
             .arg(&set)
             .arg("-o")
             .arg(&model)
-            .args(["--rank", "10", "--template-size", "64", "--ridge", "0.01", "--personal-ridge", "1000"])
+            .args([
+                "--rank",
+                "10",
+                "--template-size",
+                "64",
+                "--ridge",
+                "0.01",
+                "--personal-ridge",
+                "1000",
+            ])
             .args(["--shape-bandwidth", "inf", "--appearance-bandwidth", "1"]),
     );
     let loaded = fat::model::file::Model::load(&model).unwrap();
@@ -68,7 +105,10 @@ fn personal_beats_generic_on_held_out_subjects_and_the_model_round_trips() {
     assert_eq!(again.personal.t_b.shape(), loaded.personal.t_b.shape());
     assert_eq!(again.info, loaded.info);
     for cut in [0, 7, 23, 100, bytes.len() / 2, bytes.len() - 1] {
-        assert!(fat::model::file::Model::from_bytes(&bytes[..cut], &model).is_err(), "cut {cut}");
+        assert!(
+            fat::model::file::Model::from_bytes(&bytes[..cut], &model).is_err(),
+            "cut {cut}"
+        );
     }
     let mut bad = bytes.clone();
     let n = bad.len();
@@ -111,13 +151,30 @@ fn personal_beats_generic_on_held_out_subjects_and_the_model_round_trips() {
     // Personal and direct differ (the appearance model does something), and only in the face.
     let a = decode_all(&dir.path().join("o_personal.mp4"));
     let b = decode_all(&dir.path().join("o_direct.mp4"));
-    let diff: f64 = a.frames.iter().zip(&b.frames).map(|(x, y)| mean_abs_diff_in(&x.1, &y.1, 0, 0, x.1.width, x.1.height)).sum();
+    let diff: f64 = a
+        .frames
+        .iter()
+        .zip(&b.frames)
+        .map(|(x, y)| mean_abs_diff_in(&x.1, &y.1, 0, 0, x.1.width, x.1.height))
+        .sum();
     assert!(diff > 0.0, "personal and direct warp gave identical videos");
     // Malformed model files are clear errors.
     let junk = dir.path().join("junk.fatm");
     std::fs::write(&junk, b"not a model").unwrap();
     let e = run_err(
-        fat().arg("target").arg("--image").arg(samples().join("target.png")).arg("--landmarks").arg(samples().join("target.pts")).arg("--model").arg(&junk).arg("-o").arg(dir.path().join("x.fatt")),
+        fat()
+            .arg("target")
+            .arg("--image")
+            .arg(samples().join("target.png"))
+            .arg("--landmarks")
+            .arg(samples().join("target.pts"))
+            .arg("--model")
+            .arg(&junk)
+            .arg("-o")
+            .arg(dir.path().join("x.fatt")),
     );
-    assert!(e.contains("junk.fatm") && e.contains("not a fat model"), "{e}");
+    assert!(
+        e.contains("junk.fatm") && e.contains("not a fat model"),
+        "{e}"
+    );
 }

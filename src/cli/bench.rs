@@ -54,8 +54,12 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     let dir = tempfile::tempdir().context("creating a temporary folder")?;
     let (input, landmarks, target) = match &a.input {
         Some(i) => {
-            let Some(l) = &a.landmarks else { bail!("an input needs --landmarks") };
-            let Some(t) = &a.target else { bail!("an input needs --target") };
+            let Some(l) = &a.landmarks else {
+                bail!("an input needs --landmarks")
+            };
+            let Some(t) = &a.target else {
+                bail!("an input needs --target")
+            };
             (i.clone(), l.clone(), Target::load(t)?)
         }
         None => {
@@ -64,7 +68,12 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
                 .split_once('x')
                 .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
                 .filter(|(w, h)| *w >= 64 && *h >= 64 && w % 2 == 0 && h % 2 == 0)
-                .with_context(|| format!("invalid --resolution {} (expected e.g. 1280x720, even sizes)", a.resolution))?;
+                .with_context(|| {
+                    format!(
+                        "invalid --resolution {} (expected e.g. 1280x720, even sizes)",
+                        a.resolution
+                    )
+                })?;
             let frames = a.frames.unwrap_or(150) as usize;
             if !quiet {
                 eprintln!("fat: making a synthetic {w}x{h} clip of {frames} frames");
@@ -76,10 +85,19 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
                 Some(t) => Target::load(t)?,
                 None => Target::from_photo("synthetic", &photo, &pts)?,
             };
-            (dir.path().join("clip.mp4").to_string_lossy().into_owned(), dir.path().join("clip.csv"), t)
+            (
+                dir.path().join("clip.mp4").to_string_lossy().into_owned(),
+                dir.path().join("clip.csv"),
+                t,
+            )
         }
     };
-    let settings = EncoderSettings { preset: a.preset.clone(), crf: a.crf, threads: a.threads, ..EncoderSettings::default() };
+    let settings = EncoderSettings {
+        preset: a.preset.clone(),
+        crf: a.crf,
+        threads: a.threads,
+        ..EncoderSettings::default()
+    };
     let out = dir.path().join("bench_out.mp4");
     let config = DeidentifyConfig {
         input: input.clone(),
@@ -101,22 +119,39 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         record_timeline: a.trace.is_some(),
     };
     let report = pipeline::run(config)?;
-    let reference = fat::video::transcode_reference(&input, &dir.path().join("ref.mp4").to_string_lossy(), &settings, a.frames)?;
+    let reference = fat::video::transcode_reference(
+        &input,
+        &dir.path().join("ref.mp4").to_string_lossy(),
+        &settings,
+        a.frames,
+    )?;
     let ratio = report.fps / reference.fps.max(1e-9);
-    println!("{} frames; fat {:.1} fps, plain transcode {:.1} fps, ratio {:.3}", report.frames, report.fps, reference.fps, ratio);
-    println!("{:<11} {:>24} {:>24}", "stage", "inside p50/p95/p99/max", "waiting p50/p99");
+    println!(
+        "{} frames; fat {:.1} fps, plain transcode {:.1} fps, ratio {:.3}",
+        report.frames, report.fps, reference.fps, ratio
+    );
+    println!(
+        "{:<11} {:>24} {:>24}",
+        "stage", "inside p50/p95/p99/max", "waiting p50/p99"
+    );
     for s in STAGES {
         let i = &report.stages[s];
         let w = report.waits.get(s);
         println!(
             "{:<11} {:>24} {:>24}",
             s,
-            format!("{:.2}/{:.2}/{:.2}/{:.2}", i.p50_ms, i.p95_ms, i.p99_ms, i.max_ms),
+            format!(
+                "{:.2}/{:.2}/{:.2}/{:.2}",
+                i.p50_ms, i.p95_ms, i.p99_ms, i.max_ms
+            ),
             w.map_or("—".into(), |w| format!("{:.2}/{:.2}", w.p50_ms, w.p99_ms))
         );
     }
     let e = &report.end_to_end;
-    println!("end to end  {:.2}/{:.2}/{:.2}/{:.2} ms (decode start to encoded)", e.p50_ms, e.p95_ms, e.p99_ms, e.max_ms);
+    println!(
+        "end to end  {:.2}/{:.2}/{:.2}/{:.2} ms (decode start to encoded)",
+        e.p50_ms, e.p95_ms, e.p99_ms, e.max_ms
+    );
     if let Some(p) = &a.json {
         let stages: serde_json::Map<String, serde_json::Value> = STAGES
             .iter()
@@ -136,7 +171,8 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
             "end_to_end": ms(&report.end_to_end),
             "stages": stages,
         });
-        std::fs::write(p, serde_json::to_string_pretty(&j)?).with_context(|| format!("writing {}", p.display()))?;
+        std::fs::write(p, serde_json::to_string_pretty(&j)?)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     if let Some(p) = &a.trace {
         let t0 = report.started.context("no start instant")?;

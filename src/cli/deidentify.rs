@@ -29,6 +29,8 @@ pub enum Method {
     Generic,
     /// No appearance change: the target's photo warped to the transferred shape.
     Direct,
+    /// The source's own appearance change (its wrinkles) laid on the target: the paper's baseline.
+    Copy,
 }
 
 #[derive(Debug, clap::Args)]
@@ -132,9 +134,10 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         bail!("{}: no landmark rows", a.landmarks.display());
     }
     let method = a.method.map(|m| match m {
-        Method::Personal => ModelKind::Personal,
-        Method::Generic => ModelKind::Generic,
-        Method::Direct => ModelKind::Direct,
+        Method::Personal => pipeline::Method::Model(ModelKind::Personal),
+        Method::Generic => pipeline::Method::Model(ModelKind::Generic),
+        Method::Direct => pipeline::Method::Model(ModelKind::Direct),
+        Method::Copy => pipeline::Method::Copy,
     });
     let config = DeidentifyConfig {
         input: a.input.clone(),

@@ -36,13 +36,20 @@ pub struct Args {
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     if let Some(n) = a.subjects {
-        let Some(dir) = a.output else { bail!("--subjects needs -o DIR") };
+        let Some(dir) = a.output else {
+            bail!("--subjects needs -o DIR")
+        };
         if !(2..=10_000).contains(&n) {
             bail!("invalid --subjects {n} (expected 2 ..= 10000)");
         }
         let t0 = std::time::Instant::now();
-        let s = fat::synth::dataset::write_ck_dataset(&dir, n, a.seed, !quiet && super::stderr_is_terminal())
-            .with_context(|| format!("writing the dataset to {}", dir.display()))?;
+        let s = fat::synth::dataset::write_ck_dataset(
+            &dir,
+            n,
+            a.seed,
+            !quiet && super::stderr_is_terminal(),
+        )
+        .with_context(|| format!("writing the dataset to {}", dir.display()))?;
         if !quiet {
             eprintln!(
                 "fat: wrote {} subjects, {} sequences, {} images (CK+ layout) to {} in {:.1} s",
@@ -55,13 +62,23 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let Some(dir) = a.sample else { bail!("nothing to do: give --sample DIR, or --subjects N -o DIR") };
+    let Some(dir) = a.sample else {
+        bail!("nothing to do: give --sample DIR, or --subjects N -o DIR")
+    };
     write_sample(&dir, a.frames, a.width, a.height, a.seed, 25, quiet)?;
     Ok(())
 }
 
 /// Writes a synthetic clip (`clip.mp4`, `clip.csv`) and target (`target.png`, `target.pts`) into `dir`.
-pub fn write_sample(dir: &std::path::Path, frames: usize, width: u32, height: u32, seed: u64, fps: u32, quiet: bool) -> anyhow::Result<()> {
+pub fn write_sample(
+    dir: &std::path::Path,
+    frames: usize,
+    width: u32,
+    height: u32,
+    seed: u64,
+    fps: u32,
+    quiet: bool,
+) -> anyhow::Result<()> {
     if width < 64 || height < 64 || width % 2 == 1 || height % 2 == 1 {
         bail!(
             "invalid size {}x{} (expected even, at least 64x64)",
@@ -81,8 +98,14 @@ pub fn write_sample(dir: &std::path::Path, frames: usize, width: u32, height: u3
     let params = fat::video::VideoInfo::for_frames(
         width as usize,
         height as usize,
-        Rational { num: 1, den: fps as i32 },
-        Some(Rational { num: fps as i32, den: 1 }),
+        Rational {
+            num: 1,
+            den: fps as i32,
+        },
+        Some(Rational {
+            num: fps as i32,
+            den: 1,
+        }),
         ColorSpec::default(),
     );
     let clip_path = dir.join("clip.mp4");

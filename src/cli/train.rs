@@ -86,7 +86,12 @@ pub struct EvalArgs {
     pub figures: Option<PathBuf>,
 }
 
-fn check(template_size: usize, folds: usize, iterations: usize, rank: Option<usize>) -> anyhow::Result<()> {
+fn check(
+    template_size: usize,
+    folds: usize,
+    iterations: usize,
+    rank: Option<usize>,
+) -> anyhow::Result<()> {
     if !(32..=256).contains(&template_size) {
         bail!("invalid --template-size {template_size} (expected 32 ..= 256)");
     }
@@ -104,7 +109,11 @@ fn check(template_size: usize, folds: usize, iterations: usize, rank: Option<usi
     Ok(())
 }
 
-fn load(path: &std::path::Path, template_size: usize, quiet: bool) -> anyhow::Result<data::Dataset> {
+fn load(
+    path: &std::path::Path,
+    template_size: usize,
+    quiet: bool,
+) -> anyhow::Result<data::Dataset> {
     let t0 = Instant::now();
     let d = data::load(path, template_size, !quiet && super::stderr_is_terminal())
         .with_context(|| format!("reading the dataset {}", path.display()))?;
@@ -127,13 +136,20 @@ fn load(path: &std::path::Path, template_size: usize, quiet: bool) -> anyhow::Re
         eprintln!("fat:   skipped {n}: {why}");
     }
     if d.subjects.len() < 4 {
-        bail!("{}: {} usable subjects; at least 4 are needed", path.display(), d.subjects.len());
+        bail!(
+            "{}: {} usable subjects; at least 4 are needed",
+            path.display(),
+            d.subjects.len()
+        );
     }
     Ok(d)
 }
 
 fn search(folds: usize, rank: Option<usize>, fixed: [Option<f64>; 4]) -> anyhow::Result<Search> {
-    let mut s = Search { folds, ..Search::default() };
+    let mut s = Search {
+        folds,
+        ..Search::default()
+    };
     if let Some(k) = rank {
         s.ranks = vec![k];
     }
@@ -171,7 +187,10 @@ pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let d = load(&a.dataset, a.template_size, quiet)?;
     let prep = Prepared::new(&d);
-    let base = Hyper { iterations: a.iterations, ..Hyper::default() };
+    let base = Hyper {
+        iterations: a.iterations,
+        ..Hyper::default()
+    };
     let mut log = |m: String| {
         if !quiet {
             eprintln!("fat: {m}");
@@ -183,7 +202,25 @@ pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
         }
     };
     let name = a.dataset.to_string_lossy().into_owned();
-    let model = train(&d, &prep, &search(a.folds, a.rank, [a.ridge, a.personal_ridge, a.shape_bandwidth, a.appearance_bandwidth])?, base, a.seed, &name, &mut log, &mut progress);
+    let model = train(
+        &d,
+        &prep,
+        &search(
+            a.folds,
+            a.rank,
+            [
+                a.ridge,
+                a.personal_ridge,
+                a.shape_bandwidth,
+                a.appearance_bandwidth,
+            ],
+        )?,
+        base,
+        a.seed,
+        &name,
+        &mut log,
+        &mut progress,
+    );
     model.save(&a.output)?;
     let i = &model.info;
     eprintln!(
@@ -211,8 +248,20 @@ pub fn run_eval(a: EvalArgs, quiet: bool) -> anyhow::Result<()> {
     let cfg = EvalConfig {
         repeats: a.repeats,
         seed: a.seed,
-        search: search(a.folds, a.rank, [a.ridge, a.personal_ridge, a.shape_bandwidth, a.appearance_bandwidth])?,
-        base: Hyper { iterations: a.iterations, ..Hyper::default() },
+        search: search(
+            a.folds,
+            a.rank,
+            [
+                a.ridge,
+                a.personal_ridge,
+                a.shape_bandwidth,
+                a.appearance_bandwidth,
+            ],
+        )?,
+        base: Hyper {
+            iterations: a.iterations,
+            ..Hyper::default()
+        },
         every_repeat: a.cv_every_split,
     };
     let mut log = |m: String| {
@@ -232,7 +281,8 @@ pub fn run_eval(a: EvalArgs, quiet: bool) -> anyhow::Result<()> {
             .with_context(|| format!("writing {}", p.display()))?;
     }
     if let Some(dir) = &a.figures {
-        fat::model::figures::write(dir, &result, &d).with_context(|| format!("writing figures to {}", dir.display()))?;
+        fat::model::figures::write(dir, &result, &d)
+            .with_context(|| format!("writing figures to {}", dir.display()))?;
     }
     eprintln!("fat: evaluated in {:.1} s", t0.elapsed().as_secs_f64());
     Ok(())

@@ -45,8 +45,15 @@ pub struct MeanStd {
 fn mean_std(v: &[f64]) -> MeanStd {
     let n = v.len().max(1) as f64;
     let mean = v.iter().sum::<f64>() / n;
-    let var = if v.len() > 1 { v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
-    MeanStd { mean, std: var.sqrt() }
+    let var = if v.len() > 1 {
+        v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    MeanStd {
+        mean,
+        std: var.sqrt(),
+    }
 }
 
 /// One test image's errors, for the figures.
@@ -94,7 +101,9 @@ impl EvalResult {
     /// `{"repeats": N, "methods": {"direct_warp": {"mean", "std"}, …}}` with pooled RAE under
     /// `methods` and the per-image figures under `per_image`.
     pub fn to_json(&self) -> serde_json::Value {
-        let f = |m: &BTreeMap<&'static str, Vec<f64>>| m.iter().map(|(k, v)| (*k, mean_std(v))).collect();
+        let f = |m: &BTreeMap<&'static str, Vec<f64>>| {
+            m.iter().map(|(k, v)| (*k, mean_std(v))).collect()
+        };
         let fin = |x: f64| x.is_finite().then_some(x);
         serde_json::to_value(JsonOut {
             repeats: self.repeats,
@@ -125,7 +134,12 @@ impl EvalResult {
                 }
                 _ => "—".to_string(),
             };
-            s += &format!("{:<12} {:>18} {:>18}\n", m, cell(self.pooled.get(m)), cell(self.per_image.get(m)));
+            s += &format!(
+                "{:<12} {:>18} {:>18}\n",
+                m,
+                cell(self.pooled.get(m)),
+                cell(self.per_image.get(m))
+            );
         }
         s
     }
@@ -136,7 +150,12 @@ fn abs_diff_sum(a: &[f32], b: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// Runs the protocol.
-pub fn evaluate(data: &Dataset, prep: &Prepared, cfg: &EvalConfig, log: &mut dyn FnMut(String)) -> EvalResult {
+pub fn evaluate(
+    data: &Dataset,
+    prep: &Prepared,
+    cfg: &EvalConfig,
+    log: &mut dyn FnMut(String),
+) -> EvalResult {
     let p = data.subjects.len();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut pooled: BTreeMap<&'static str, Vec<f64>> = BTreeMap::new();
@@ -151,7 +170,14 @@ pub fn evaluate(data: &Dataset, prep: &Prepared, cfg: &EvalConfig, log: &mut dyn
         let h = match (hyper, cfg.every_repeat) {
             (Some(h), false) => h,
             _ => {
-                let h = cross_validate(prep, train, &cfg.search, cfg.base, cfg.seed ^ rep as u64, log);
+                let h = cross_validate(
+                    prep,
+                    train,
+                    &cfg.search,
+                    cfg.base,
+                    cfg.seed ^ rep as u64,
+                    log,
+                );
                 hyper = Some(h);
                 h
             }
@@ -168,12 +194,30 @@ pub fn evaluate(data: &Dataset, prep: &Prepared, cfg: &EvalConfig, log: &mut dyn
             let generic = &f.generic;
             let mut pred = vec![0.0; s.neutral_appearance.len()];
             for (j, sample) in s.samples.iter().enumerate() {
-                let dx: Vec<f64> = sample.shape.iter().zip(&s.neutral_shape).map(|(a, b)| a - b).collect();
-                let den = abs_diff_sum(&sample.appearance, s.neutral_appearance.iter().map(|&v| v as f64));
+                let dx: Vec<f64> = sample
+                    .shape
+                    .iter()
+                    .zip(&s.neutral_shape)
+                    .map(|(a, b)| a - b)
+                    .collect();
+                let den = abs_diff_sum(
+                    &sample.appearance,
+                    s.neutral_appearance.iter().map(|&v| v as f64),
+                );
                 let mut rae = BTreeMap::new();
-                for (name, reg) in [("generic", generic), ("per_spec", &per_spec), ("personal", &personal)] {
+                for (name, reg) in [
+                    ("generic", generic),
+                    ("per_spec", &per_spec),
+                    ("personal", &personal),
+                ] {
                     reg.predict(&dx, &mut pred);
-                    let e = abs_diff_sum(&sample.appearance, s.neutral_appearance.iter().zip(&pred).map(|(n, d)| *n as f64 + d));
+                    let e = abs_diff_sum(
+                        &sample.appearance,
+                        s.neutral_appearance
+                            .iter()
+                            .zip(&pred)
+                            .map(|(n, d)| *n as f64 + d),
+                    );
                     *num.entry(name).or_default() += e;
                     rae.insert(name, e / den.max(1e-12));
                 }
@@ -183,9 +227,13 @@ pub fn evaluate(data: &Dataset, prep: &Prepared, cfg: &EvalConfig, log: &mut dyn
                 let label = &s.labels[j];
                 let source = test.iter().filter(|&&o| o != t).find_map(|&o| {
                     let os = &data.subjects[o];
-                    let cands: Vec<usize> = (0..os.samples.len()).filter(|&k| &os.labels[k] == label).collect();
+                    let cands: Vec<usize> = (0..os.samples.len())
+                        .filter(|&k| &os.labels[k] == label)
+                        .collect();
                     let same_pos = s.labels[..j].iter().filter(|l| *l == label).count();
-                    cands.get(same_pos.min(cands.len().saturating_sub(1))).map(|&k| (o, k))
+                    cands
+                        .get(same_pos.min(cands.len().saturating_sub(1)))
+                        .map(|&k| (o, k))
                 });
                 if let Some((o, k)) = source {
                     let os = &data.subjects[o];
@@ -202,7 +250,13 @@ pub fn evaluate(data: &Dataset, prep: &Prepared, cfg: &EvalConfig, log: &mut dyn
                     rae.insert("copy", f64::NAN);
                 }
                 den_total += den;
-                images.push(ImageResult { subject: t, sample: j, denominator: den, rae, copy_source: source });
+                images.push(ImageResult {
+                    subject: t,
+                    sample: j,
+                    denominator: den,
+                    rae,
+                    copy_source: source,
+                });
             }
             regs.insert(t, (generic.clone(), per_spec, personal));
         }
@@ -211,7 +265,10 @@ pub fn evaluate(data: &Dataset, prep: &Prepared, cfg: &EvalConfig, log: &mut dyn
             if m == "copy" && !copy_defined {
                 continue;
             }
-            pooled.entry(m).or_default().push(num.get(m).copied().unwrap_or(0.0) / den_total.max(1e-12));
+            pooled
+                .entry(m)
+                .or_default()
+                .push(num.get(m).copied().unwrap_or(0.0) / den_total.max(1e-12));
         }
         let mut dens: Vec<f64> = images.iter().map(|im| im.denominator).collect();
         dens.sort_by(|a, b| a.total_cmp(b));
@@ -220,8 +277,15 @@ pub fn evaluate(data: &Dataset, prep: &Prepared, cfg: &EvalConfig, log: &mut dyn
             if m == "copy" && !copy_defined {
                 continue;
             }
-            let kept: Vec<f64> = images.iter().filter(|im| im.denominator >= floor).map(|im| im.rae[m]).collect();
-            per_image.entry(m).or_default().push(kept.iter().sum::<f64>() / kept.len().max(1) as f64);
+            let kept: Vec<f64> = images
+                .iter()
+                .filter(|im| im.denominator >= floor)
+                .map(|im| im.rae[m])
+                .collect();
+            per_image
+                .entry(m)
+                .or_default()
+                .push(kept.iter().sum::<f64>() / kept.len().max(1) as f64);
         }
         log(format!(
             "split {}/{}: pooled RAE generic {:.3}, personal {:.3}, per-spec {:.3}",
@@ -236,5 +300,12 @@ pub fn evaluate(data: &Dataset, prep: &Prepared, cfg: &EvalConfig, log: &mut dyn
             last_regressors = regs;
         }
     }
-    EvalResult { repeats: cfg.repeats, pooled, per_image, hyper: hyper.unwrap_or(cfg.base), last, last_regressors }
+    EvalResult {
+        repeats: cfg.repeats,
+        pooled,
+        per_image,
+        hyper: hyper.unwrap_or(cfg.base),
+        last,
+        last_regressors,
+    }
 }

@@ -12,7 +12,13 @@ use crate::appearance::template::GrayF32;
 use crate::model::data::Dataset;
 use crate::model::eval::{EvalResult, METHODS};
 
-const COLOURS: [[u8; 3]; 5] = [[120, 120, 120], [230, 150, 30], [200, 40, 40], [40, 160, 60], [40, 80, 220]];
+const COLOURS: [[u8; 3]; 5] = [
+    [120, 120, 120],
+    [230, 150, 30],
+    [200, 40, 40],
+    [40, 160, 60],
+    [40, 80, 220],
+];
 
 fn line(img: &mut RgbImage, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: [u8; 3]) {
     let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
@@ -68,7 +74,8 @@ fn template_tile(values: &[f64], data: &Dataset, scale: u32) -> RgbImage {
     let mut g = GrayF32::new(t.width, t.height);
     t.to_image(&v32, &mut g);
     RgbImage::from_fn(t.width as u32 * scale, t.height as u32 * scale, |x, y| {
-        let v = g.data[(y / scale) as usize * t.width + (x / scale) as usize].clamp(0.0, 255.0) as u8;
+        let v =
+            g.data[(y / scale) as usize * t.width + (x / scale) as usize].clamp(0.0, 255.0) as u8;
         Rgb([v, v, v])
     })
 }
@@ -80,23 +87,45 @@ pub fn grid(result: &EvalResult, data: &Dataset, rows: usize) -> RgbImage {
     let scale = 2u32;
     let (tw, th) = (t.width as u32 * scale, t.height as u32 * scale);
     // The most expressive images (largest change) of distinct subjects.
-    let mut ims: Vec<_> = result.last.iter().filter(|im| im.copy_source.is_some()).collect();
+    let mut ims: Vec<_> = result
+        .last
+        .iter()
+        .filter(|im| im.copy_source.is_some())
+        .collect();
     ims.sort_by(|a, b| b.denominator.total_cmp(&a.denominator));
     let mut seen = std::collections::BTreeSet::new();
     ims.retain(|im| seen.insert(im.subject));
     ims.truncate(rows);
-    let mut img = RgbImage::from_pixel(6 * (tw + 4), ims.len().max(1) as u32 * (th + 4), Rgb([255, 255, 255]));
+    let mut img = RgbImage::from_pixel(
+        6 * (tw + 4),
+        ims.len().max(1) as u32 * (th + 4),
+        Rgb([255, 255, 255]),
+    );
     for (r, im) in ims.iter().enumerate() {
         let s = &data.subjects[im.subject];
         let sample = &s.samples[im.sample];
         let neu: Vec<f64> = s.neutral_appearance.iter().map(|&v| v as f64).collect();
-        let dx: Vec<f64> = sample.shape.iter().zip(&s.neutral_shape).map(|(a, b)| a - b).collect();
+        let dx: Vec<f64> = sample
+            .shape
+            .iter()
+            .zip(&s.neutral_shape)
+            .map(|(a, b)| a - b)
+            .collect();
         let (so, sk) = im.copy_source.unwrap_or((im.subject, im.sample));
         let src = &data.subjects[so];
-        let source_face: Vec<f64> = src.samples[sk].appearance.iter().map(|&v| v as f64).collect();
+        let source_face: Vec<f64> = src.samples[sk]
+            .appearance
+            .iter()
+            .map(|&v| v as f64)
+            .collect();
         let copy: Vec<f64> = neu
             .iter()
-            .zip(src.samples[sk].appearance.iter().zip(&src.neutral_appearance))
+            .zip(
+                src.samples[sk]
+                    .appearance
+                    .iter()
+                    .zip(&src.neutral_appearance),
+            )
             .map(|(n, (a, b))| n + (*a as f64 - *b as f64))
             .collect();
         let mut tiles = vec![source_face, neu.clone(), copy];
@@ -110,7 +139,12 @@ pub fn grid(result: &EvalResult, data: &Dataset, rows: usize) -> RgbImage {
         tiles.push(sample.appearance.iter().map(|&v| v as f64).collect());
         for (c, values) in tiles.iter().enumerate() {
             let tile = template_tile(values, data, scale);
-            image::imageops::replace(&mut img, &tile, (c as u32 * (tw + 4)) as i64, (r as u32 * (th + 4)) as i64);
+            image::imageops::replace(
+                &mut img,
+                &tile,
+                (c as u32 * (tw + 4)) as i64,
+                (r as u32 * (th + 4)) as i64,
+            );
         }
     }
     img
@@ -120,8 +154,12 @@ pub fn grid(result: &EvalResult, data: &Dataset, rows: usize) -> RgbImage {
 pub fn write(dir: &Path, result: &EvalResult, data: &Dataset) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
     let err = |e: image::ImageError| std::io::Error::other(e.to_string());
-    rae_plot(result).save(dir.join("fig4_rae.png")).map_err(err)?;
-    grid(result, data, 6).save(dir.join("fig5_grid.png")).map_err(err)?;
+    rae_plot(result)
+        .save(dir.join("fig4_rae.png"))
+        .map_err(err)?;
+    grid(result, data, 6)
+        .save(dir.join("fig5_grid.png"))
+        .map_err(err)?;
     let mut txt = String::from(
         "fig4_rae.png: per-image RAE (y from 0 to 2; grid lines at 0.5 and 1.5, the direct warp is 1) over the\n\
          last split's test images (x), sorted by the Generic RAE. Colours:\n",

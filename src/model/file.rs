@@ -31,13 +31,24 @@ pub const VERSION: u32 = 1;
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     #[error("model {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("model {path}: not a fat model file (bad magic number)")]
     BadMagic { path: PathBuf },
     #[error("model {path}: format version {found}, this build reads version {expected}")]
-    Version { path: PathBuf, found: u32, expected: u32 },
+    Version {
+        path: PathBuf,
+        found: u32,
+        expected: u32,
+    },
     #[error("model {path}: truncated ({found} bytes, expected {expected})")]
-    Truncated { path: PathBuf, found: u64, expected: u64 },
+    Truncated {
+        path: PathBuf,
+        found: u64,
+        expected: u64,
+    },
     #[error("model {path}: checksum mismatch (the file is corrupt)")]
     Checksum { path: PathBuf },
     #[error("model {path}: {message}")]
@@ -139,7 +150,11 @@ impl Model {
 
     /// B_t, A_t of the personalized and the generic regression for a target, from its neutral photo's
     /// luminance (0..=255) and its 66 landmarks in that photo.
-    pub fn personalize(&self, luma: &GrayF32, landmarks: &[Point]) -> Result<(LowRank, LowRank), ModelError> {
+    pub fn personalize(
+        &self,
+        luma: &GrayF32,
+        landmarks: &[Point],
+    ) -> Result<(LowRank, LowRank), ModelError> {
         let template = self.template();
         let mut app = vec![0.0f32; template.d()];
         template.warp_from(luma, landmarks, &mut app);
@@ -147,7 +162,11 @@ impl Model {
             .normalize_shape(landmarks)
             .ok_or_else(|| ModelError::Other("the target's landmarks are degenerate".into()))?;
         let kx = self.shape_kernel.vector(&shape_feature(&shape));
-        let ky = self.appearance_kernel.vector(&appearance_feature(&app, template.width, &template.pixels));
+        let ky = self.appearance_kernel.vector(&appearance_feature(
+            &app,
+            template.width,
+            &template.pixels,
+        ));
         Ok((self.personal.personalize(&kx, &ky), self.generic.clone()))
     }
 
@@ -191,17 +210,30 @@ impl Model {
             return Err(ModelError::BadMagic { path: p() });
         }
         if bytes.len() < 24 {
-            return Err(ModelError::Truncated { path: p(), found: bytes.len() as u64, expected: 24 });
+            return Err(ModelError::Truncated {
+                path: p(),
+                found: bytes.len() as u64,
+                expected: 24,
+            });
         }
-        let u32_at = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+        let u32_at =
+            |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
         let version = u32_at(8);
         if version != VERSION {
-            return Err(ModelError::Version { path: p(), found: version, expected: VERSION });
+            return Err(ModelError::Version {
+                path: p(),
+                found: version,
+                expected: VERSION,
+            });
         }
         let len = u64::from_le_bytes(bytes[12..20].try_into().unwrap_or_default());
         let expected = 24u64.saturating_add(len);
         if (bytes.len() as u64) != expected {
-            return Err(ModelError::Truncated { path: p(), found: bytes.len() as u64, expected });
+            return Err(ModelError::Truncated {
+                path: p(),
+                found: bytes.len() as u64,
+                expected,
+            });
         }
         let payload = &bytes[24..];
         if crc32fast::hash(payload) != u32_at(20) {
@@ -218,16 +250,28 @@ impl Model {
             Some(h)
         };
         let jl = take(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
-        let json = jl.and_then(&mut take).ok_or_else(|| invalid("header cut short".into()))?;
-        let header: Header = serde_json::from_slice(json).map_err(|e| invalid(format!("header: {e}")))?;
+        let json = jl
+            .and_then(&mut take)
+            .ok_or_else(|| invalid("header cut short".into()))?;
+        let header: Header =
+            serde_json::from_slice(json).map_err(|e| invalid(format!("header: {e}")))?;
         if header.dims.len() != 6 {
-            return Err(invalid(format!("{} matrices, expected 6", header.dims.len())));
+            return Err(invalid(format!(
+                "{} matrices, expected 6",
+                header.dims.len()
+            )));
         }
         let mut mats = Vec::new();
         for &(r, c) in &header.dims {
-            let n = r.checked_mul(c).and_then(|n| n.checked_mul(4)).ok_or_else(|| invalid("matrix size overflows".into()))?;
+            let n = r
+                .checked_mul(c)
+                .and_then(|n| n.checked_mul(4))
+                .ok_or_else(|| invalid("matrix size overflows".into()))?;
             let raw = take(n).ok_or_else(|| invalid("matrix data cut short".into()))?;
-            let vals: Vec<f64> = raw.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64).collect();
+            let vals: Vec<f64> = raw
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64)
+                .collect();
             if vals.iter().any(|v| !v.is_finite()) {
                 return Err(invalid("non-finite values".into()));
             }
@@ -236,23 +280,44 @@ impl Model {
         if !cur.is_empty() {
             return Err(invalid(format!("{} unread bytes", cur.len())));
         }
-        let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> { (0..m.nrows()).map(|i| m.row(i).iter().copied().collect()).collect() };
+        let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> {
+            (0..m.nrows())
+                .map(|i| m.row(i).iter().copied().collect())
+                .collect()
+        };
         let [sc, ac, t_b, t_a, b, a]: [DMatrix<f64>; 6] =
             mats.try_into().map_err(|_| invalid("matrices".into()))?;
         let rank = header.info.rank;
         let p = sc.nrows();
-        if ac.nrows() != p || t_b.ncols() != rank * p || t_a.ncols() != rank * p || t_a.nrows() != 2 * crate::N_POINTS {
+        if ac.nrows() != p
+            || t_b.ncols() != rank * p
+            || t_a.ncols() != rank * p
+            || t_a.nrows() != 2 * crate::N_POINTS
+        {
             return Err(invalid("inconsistent matrix sizes".into()));
         }
-        if header.template_shape.len() != crate::N_POINTS || header.mesh.triangles.iter().flatten().any(|&i| i >= crate::N_POINTS) {
+        if header.template_shape.len() != crate::N_POINTS
+            || header
+                .mesh
+                .triangles
+                .iter()
+                .flatten()
+                .any(|&i| i >= crate::N_POINTS)
+        {
             return Err(invalid("bad template shape or mesh".into()));
         }
         let model = Model {
             template_shape: header.template_shape,
             template_size: header.template_size,
             mesh: header.mesh,
-            shape_kernel: GaussianKernel { centers: rows(&sc), sigma: sigma_from_json(header.shape_sigma) },
-            appearance_kernel: GaussianKernel { centers: rows(&ac), sigma: sigma_from_json(header.appearance_sigma) },
+            shape_kernel: GaussianKernel {
+                centers: rows(&sc),
+                sigma: sigma_from_json(header.shape_sigma),
+            },
+            appearance_kernel: GaussianKernel {
+                centers: rows(&ac),
+                sigma: sigma_from_json(header.appearance_sigma),
+            },
             personal: PersonalModel { t_b, t_a, rank },
             generic: LowRank { b, a },
             info: header.info,
@@ -270,7 +335,10 @@ impl Model {
     /// Writes atomically (temporary name, then rename).
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
         let bytes = self.to_bytes()?;
-        let io = |source| ModelError::Io { path: path.to_path_buf(), source };
+        let io = |source| ModelError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
         let tmp = crate::pipeline::partial_path(path);
         if let Err(e) = std::fs::write(&tmp, &bytes) {
             let _ = std::fs::remove_file(&tmp);
@@ -280,7 +348,10 @@ impl Model {
     }
 
     pub fn load(path: &Path) -> Result<Model, ModelError> {
-        let bytes = std::fs::read(path).map_err(|source| ModelError::Io { path: path.to_path_buf(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::from_bytes(&bytes, path)
     }
 }

@@ -13,7 +13,9 @@ use rand::SeedableRng;
 use crate::model::data::{subject_deltas, Dataset};
 use crate::model::file::{Model, TrainingInfo};
 use crate::model::kernel::{appearance_feature, median_distance, shape_feature, GaussianKernel};
-use crate::model::regress::{personal, reduced_rank, LowRank, PersonalConfig, PersonalModel, SubjectStats};
+use crate::model::regress::{
+    personal, reduced_rank, LowRank, PersonalConfig, PersonalModel, SubjectStats,
+};
 
 /// Per-subject quantities computed once for a dataset.
 pub struct Prepared {
@@ -37,11 +39,23 @@ impl Prepared {
             images += x.ncols();
             stats.push(SubjectStats::from_deltas(&x, &y));
             shape_features.push(shape_feature(&s.neutral_shape));
-            appearance_features.push(appearance_feature(&s.neutral_appearance, t.width, &t.pixels));
+            appearance_features.push(appearance_feature(
+                &s.neutral_appearance,
+                t.width,
+                &t.pixels,
+            ));
         }
         let v = stats.first().map_or(1, |s| s.g.nrows()).max(1) as f64;
-        let ridge_unit = (stats.iter().map(|s| s.g.trace() / v).sum::<f64>() / stats.len().max(1) as f64).max(1e-12);
-        Prepared { stats, shape_features, appearance_features, ridge_unit, images }
+        let ridge_unit = (stats.iter().map(|s| s.g.trace() / v).sum::<f64>()
+            / stats.len().max(1) as f64)
+            .max(1e-12);
+        Prepared {
+            stats,
+            shape_features,
+            appearance_features,
+            ridge_unit,
+            images,
+        }
     }
 }
 
@@ -61,7 +75,14 @@ pub struct Hyper {
 
 impl Default for Hyper {
     fn default() -> Self {
-        Hyper { rank: 10, ridge: 0.1, personal_ridge: 100.0, shape_bandwidth: 2.0, appearance_bandwidth: 2.0, iterations: 15 }
+        Hyper {
+            rank: 10,
+            ridge: 0.1,
+            personal_ridge: 100.0,
+            shape_bandwidth: 2.0,
+            appearance_bandwidth: 2.0,
+            iterations: 15,
+        }
     }
 }
 
@@ -79,7 +100,9 @@ pub struct Search {
 
 impl Search {
     fn appearance_bandwidths(&self) -> Vec<f64> {
-        self.appearance_bandwidths.clone().unwrap_or_else(|| self.bandwidths.clone())
+        self.appearance_bandwidths
+            .clone()
+            .unwrap_or_else(|| self.bandwidths.clone())
     }
 }
 
@@ -116,23 +139,42 @@ impl Fit {
 
 fn kernel(features: &[Vec<f64>], idx: &[usize], multiple: f64) -> GaussianKernel {
     let centers: Vec<Vec<f64>> = idx.iter().map(|&i| features[i].clone()).collect();
-    let sigma = if multiple.is_finite() { (multiple * median_distance(&centers)).max(1e-12) } else { f64::INFINITY };
+    let sigma = if multiple.is_finite() {
+        (multiple * median_distance(&centers)).max(1e-12)
+    } else {
+        f64::INFINITY
+    };
     GaussianKernel { centers, sigma }
 }
 
 /// Generic: one reduced-rank regression over the training subjects.
 pub fn fit_generic(prep: &Prepared, idx: &[usize], rank: usize, ridge: f64) -> LowRank {
     let refs: Vec<&SubjectStats> = idx.iter().map(|&i| &prep.stats[i]).collect();
-    reduced_rank(&SubjectStats::sum(&refs), rank, ridge * prep.ridge_unit * idx.len() as f64)
+    reduced_rank(
+        &SubjectStats::sum(&refs),
+        rank,
+        ridge * prep.ridge_unit * idx.len() as f64,
+    )
 }
 
 /// Generic and Personal on the training subjects `idx`.
-pub fn fit(prep: &Prepared, idx: &[usize], hyper: Hyper, progress: &mut dyn FnMut(usize, f64)) -> Fit {
+pub fn fit(
+    prep: &Prepared,
+    idx: &[usize],
+    hyper: Hyper,
+    progress: &mut dyn FnMut(usize, f64),
+) -> Fit {
     let generic = fit_generic(prep, idx, hyper.rank, hyper.ridge);
     let shape_kernel = kernel(&prep.shape_features, idx, hyper.shape_bandwidth);
     let appearance_kernel = kernel(&prep.appearance_features, idx, hyper.appearance_bandwidth);
-    let kx: Vec<Vec<f64>> = idx.iter().map(|&i| shape_kernel.vector(&prep.shape_features[i])).collect();
-    let ky: Vec<Vec<f64>> = idx.iter().map(|&i| appearance_kernel.vector(&prep.appearance_features[i])).collect();
+    let kx: Vec<Vec<f64>> = idx
+        .iter()
+        .map(|&i| shape_kernel.vector(&prep.shape_features[i]))
+        .collect();
+    let ky: Vec<Vec<f64>> = idx
+        .iter()
+        .map(|&i| appearance_kernel.vector(&prep.appearance_features[i]))
+        .collect();
     // The training subjects' statistics, moved into one slice for the ALS (no copy of C_i kept twice
     // for long: this clones, as ALS takes a slice; the set is bounded by the machine's memory anyway).
     let stats: Vec<SubjectStats> = idx.iter().map(|&i| prep.stats[i].clone()).collect();
@@ -145,23 +187,42 @@ pub fn fit(prep: &Prepared, idx: &[usize], hyper: Hyper, progress: &mut dyn FnMu
         ..PersonalConfig::default()
     };
     let fitted = personal(&stats, &kx, &ky, &generic, &cfg, progress);
-    Fit { generic, personal: fitted.model, shape_kernel, appearance_kernel, hyper }
+    Fit {
+        generic,
+        personal: fitted.model,
+        shape_kernel,
+        appearance_kernel,
+        hyper,
+    }
 }
 
 fn folds(idx: &[usize], k: usize) -> Vec<(Vec<usize>, Vec<usize>)> {
     let k = k.clamp(2, idx.len().max(2));
     (0..k)
         .map(|f| {
-            let (val, train): (Vec<(usize, usize)>, Vec<(usize, usize)>) =
-                idx.iter().copied().enumerate().partition(|(j, _)| j % k == f);
-            (train.into_iter().map(|p| p.1).collect::<Vec<usize>>(), val.into_iter().map(|p| p.1).collect::<Vec<usize>>())
+            let (val, train): (Vec<(usize, usize)>, Vec<(usize, usize)>) = idx
+                .iter()
+                .copied()
+                .enumerate()
+                .partition(|(j, _)| j % k == f);
+            (
+                train.into_iter().map(|p| p.1).collect::<Vec<usize>>(),
+                val.into_iter().map(|p| p.1).collect::<Vec<usize>>(),
+            )
         })
         .filter(|(t, v)| !t.is_empty() && !v.is_empty())
         .collect()
 }
 
 /// Chooses the hyper-parameters by cross-validation over the training subjects `idx`.
-pub fn cross_validate(prep: &Prepared, idx: &[usize], search: &Search, base: Hyper, seed: u64, log: &mut dyn FnMut(String)) -> Hyper {
+pub fn cross_validate(
+    prep: &Prepared,
+    idx: &[usize],
+    search: &Search,
+    base: Hyper,
+    seed: u64,
+    log: &mut dyn FnMut(String),
+) -> Hyper {
     let mut shuffled = idx.to_vec();
     shuffled.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
     let splits = folds(&shuffled, search.folds);
@@ -171,7 +232,11 @@ pub fn cross_validate(prep: &Prepared, idx: &[usize], search: &Search, base: Hyp
     // Stage 1: rank and ridge on Generic.
     let mut best = (f64::INFINITY, base);
     if search.ranks.len() == 1 && search.ridges.len() == 1 {
-        best.1 = Hyper { rank: search.ranks[0], ridge: search.ridges[0], ..base };
+        best.1 = Hyper {
+            rank: search.ranks[0],
+            ridge: search.ridges[0],
+            ..base
+        };
     }
     for &rank in &search.ranks {
         if search.ranks.len() == 1 && search.ridges.len() == 1 {
@@ -186,12 +251,22 @@ pub fn cross_validate(prep: &Prepared, idx: &[usize], search: &Search, base: Hyp
                 })
                 .sum();
             if err < best.0 {
-                best = (err, Hyper { rank, ridge, ..base });
+                best = (
+                    err,
+                    Hyper {
+                        rank,
+                        ridge,
+                        ..base
+                    },
+                );
             }
         }
     }
     let mut hyper = best.1;
-    log(format!("cross-validation: rank {}, ridge {} (generic)", hyper.rank, hyper.ridge));
+    log(format!(
+        "cross-validation: rank {}, ridge {} (generic)",
+        hyper.rank, hyper.ridge
+    ));
     // Stage 2: Personal's factor ridge at the middle bandwidths, then stage 3: the bandwidth pair at
     // that ridge (a staged search: the full grid would cost |ridges|·|bandwidths|² fits per fold).
     let score = |h: Hyper| -> f64 {
@@ -200,40 +275,83 @@ pub fn cross_validate(prep: &Prepared, idx: &[usize], search: &Search, base: Hyp
             .map(|(t, v)| {
                 let f = fit(prep, t, h, &mut |_, _| {});
                 v.iter()
-                    .map(|&i| f.personalize(&prep.shape_features[i], &prep.appearance_features[i]).error(&prep.stats[i]))
+                    .map(|&i| {
+                        f.personalize(&prep.shape_features[i], &prep.appearance_features[i])
+                            .error(&prep.stats[i])
+                    })
                     .sum::<f64>()
             })
             .sum()
     };
-    let middle = |v: &[f64]| v.iter().copied().find(|x| x.is_finite() && *x >= 2.0).or(v.first().copied()).unwrap_or(2.0);
-    let (bx0, by0) = (middle(&search.bandwidths), middle(&search.appearance_bandwidths()));
-    let mut best = (f64::INFINITY, Hyper { shape_bandwidth: bx0, appearance_bandwidth: by0, ..hyper });
+    let middle = |v: &[f64]| {
+        v.iter()
+            .copied()
+            .find(|x| x.is_finite() && *x >= 2.0)
+            .or(v.first().copied())
+            .unwrap_or(2.0)
+    };
+    let (bx0, by0) = (
+        middle(&search.bandwidths),
+        middle(&search.appearance_bandwidths()),
+    );
+    let mut best = (
+        f64::INFINITY,
+        Hyper {
+            shape_bandwidth: bx0,
+            appearance_bandwidth: by0,
+            ..hyper
+        },
+    );
     if search.personal_ridges.len() > 1 {
         for &pr in &search.personal_ridges {
-            let h = Hyper { personal_ridge: pr, ..best.1 };
+            let h = Hyper {
+                personal_ridge: pr,
+                ..best.1
+            };
             let err = score(h);
-            log(format!("cross-validation: factor ridge {pr} (bandwidths {bx0}, {by0}): error {err:.4e}"));
+            log(format!(
+                "cross-validation: factor ridge {pr} (bandwidths {bx0}, {by0}): error {err:.4e}"
+            ));
             if err < best.0 {
                 best = (err, h);
             }
         }
     } else {
-        best.1.personal_ridge = search.personal_ridges.first().copied().unwrap_or(base.personal_ridge);
+        best.1.personal_ridge = search
+            .personal_ridges
+            .first()
+            .copied()
+            .unwrap_or(base.personal_ridge);
     }
     let ridge_chosen = best.1;
     let pairs: Vec<(f64, f64)> = search
         .bandwidths
         .iter()
-        .flat_map(|&bx| search.appearance_bandwidths().into_iter().map(move |by| (bx, by)))
+        .flat_map(|&bx| {
+            search
+                .appearance_bandwidths()
+                .into_iter()
+                .map(move |by| (bx, by))
+        })
         .collect();
     if pairs.len() == 1 {
-        return Hyper { shape_bandwidth: pairs[0].0, appearance_bandwidth: pairs[0].1, ..ridge_chosen };
+        return Hyper {
+            shape_bandwidth: pairs[0].0,
+            appearance_bandwidth: pairs[0].1,
+            ..ridge_chosen
+        };
     }
     let mut best = (f64::INFINITY, ridge_chosen);
     for &(bx, by) in &pairs {
-        let h = Hyper { shape_bandwidth: bx, appearance_bandwidth: by, ..ridge_chosen };
+        let h = Hyper {
+            shape_bandwidth: bx,
+            appearance_bandwidth: by,
+            ..ridge_chosen
+        };
         let err = score(h);
-        log(format!("cross-validation: bandwidths shape {bx} appearance {by}: error {err:.4e}"));
+        log(format!(
+            "cross-validation: bandwidths shape {bx} appearance {by}: error {err:.4e}"
+        ));
         if err < best.0 {
             best = (err, h);
         }

@@ -70,7 +70,7 @@ pub struct DeidentifyConfig {
     pub min_confidence: f64,
     pub target: Target,
     /// The appearance model (the target's default when `None`).
-    pub method: Option<ModelKind>,
+    pub method: Option<Method>,
     pub composite: CompositeOptions,
     pub gate: GateConfig,
     /// The frame (0-based) whose landmarks are the source's neutral; the median shape when `None`.
@@ -137,6 +137,83 @@ impl RunReport {
             stages.join(", ")
         )
     }
+}
+
+/// The appearance model of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// A predictor of the target file (personal, generic, or direct warp).
+    Model(ModelKind),
+    /// The source's own appearance change (needs a seekable input to read the neutral frame first).
+    Copy,
+}
+
+/// The good frame whose shape is nearest the neutral estimate (after a similarity on all points).
+fn nearest_to_neutral(
+    track: &LandmarkTrack,
+    min_confidence: f64,
+    neutral: &[Point],
+) -> Option<u64> {
+    let mut best: Option<(f64, u64)> = None;
+    for r in &track.rows {
+        if let FrameLandmarks::Good(p) = track.get(r.frame, min_confidence) {
+            if let Some(s) = crate::geometry::Similarity::fit(&p, neutral, None) {
+                let d = crate::geometry::mean_displacement(&s.apply_all(&p), neutral);
+                if best.is_none_or(|(bd, _)| d < bd) {
+                    best = Some((d, r.frame));
+                }
+            }
+        }
+    }
+    best.map(|b| b.1)
+}
+
+/// The Copy baseline's neutral appearance: decodes the input up to the neutral frame.
+fn copy_source(
+    config_input: &str,
+    input_format: Option<&str>,
+    track: &LandmarkTrack,
+    min_confidence: f64,
+    neutral_frame: Option<u64>,
+    neutral: &[Point],
+    template: &Template,
+) -> Result<crate::animate::CopyAppearance, PipelineError> {
+    if config_input == "-" {
+        return Err(PipelineError::Config(
+            "--method copy reads the neutral frame first, so it needs an input file, not stdin"
+                .into(),
+        ));
+    }
+    let index = neutral_frame
+        .or_else(|| nearest_to_neutral(track, min_confidence, neutral))
+        .ok_or_else(|| {
+            PipelineError::Config(
+                "no frame with usable landmarks for the Copy baseline's neutral".into(),
+            )
+        })?;
+    let FrameLandmarks::Good(shape) = track.get(index, min_confidence) else {
+        return Err(PipelineError::Config(format!(
+            "frame {} has no usable landmarks",
+            index + 1
+        )));
+    };
+    let mut d = Decoder::open(config_input, input_format)?;
+    while let Some(f) = d.next_frame(None)? {
+        if f.index == index {
+            return crate::animate::CopyAppearance::new(template, &f.image, &shape).ok_or_else(
+                || {
+                    PipelineError::Config(format!(
+                        "frame {}: the face is outside the frame",
+                        index + 1
+                    ))
+                },
+            );
+        }
+    }
+    Err(PipelineError::Config(format!(
+        "the input ends before frame {}",
+        index + 1
+    )))
 }
 
 /// How a frame's face was handled.
@@ -277,12 +354,31 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     }
     let neutral = source_neutral(&track, config.min_confidence, config.neutral_frame)?;
     let target = &config.target;
-    let kind = config.method.unwrap_or_else(|| target.default_kind());
-    let predictor = target
-        .predictor(kind)
-        .cloned()
-        .ok_or_else(|| PipelineError::Config(format!("the target file has no {kind:?} model")))?;
+    let method = config
+        .method
+        .unwrap_or(Method::Model(target.default_kind()));
+    let predictor = match method {
+        Method::Model(kind) => target.predictor(kind).cloned().ok_or_else(|| {
+            PipelineError::Config(format!(
+                "the target file has no {} model (build it with `fat target --model`)",
+                format!("{kind:?}").to_lowercase()
+            ))
+        })?,
+        Method::Copy => crate::appearance::Predictor::zero(0, 2 * crate::N_POINTS),
+    };
     let template = Template::new(&target.template_shape, &target.mesh, target.template_size);
+    let mut copy = match method {
+        Method::Copy => Some(copy_source(
+            &config.input,
+            config.input_format.as_deref(),
+            &track,
+            config.min_confidence,
+            config.neutral_frame,
+            &neutral,
+            &template,
+        )?),
+        _ => None,
+    };
     let animator = Animator::new(
         &target.mesh,
         &target.neutral,
@@ -410,14 +506,24 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             s.spawn(move || {
                 let (mut scratch, mut values) = (Vec::new(), Vec::new());
                 let r = map_stage(3, rx_app, tx_app, &failed, |f| {
-                    f.has_delta = f.status != FaceStatus::Obscured
-                        && animator.appearance(
-                            &f.animated,
-                            template,
-                            &mut scratch,
-                            &mut values,
-                            &mut f.delta,
-                        );
+                    let visible = f.status != FaceStatus::Obscured;
+                    let src = f.source_shape().map(|s| s.to_vec());
+                    f.has_delta = match (&mut copy, src) {
+                        (Some(c), Some(src)) if visible => {
+                            c.appearance(template, &f.image, &src, &mut f.delta)
+                        }
+                        (Some(_), _) => false,
+                        (None, _) => {
+                            visible
+                                && animator.appearance(
+                                    &f.animated,
+                                    template,
+                                    &mut scratch,
+                                    &mut values,
+                                    &mut f.delta,
+                                )
+                        }
+                    };
                     Ok(())
                 });
                 stop(&failed, r)
@@ -437,7 +543,15 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             let failed = failed.clone();
             let progress = progress.clone();
             s.spawn(move || {
-                let r = encode_stage(encoder, rx_enc, rx_tail, tx_recycle, &failed, progress, record_timeline);
+                let r = encode_stage(
+                    encoder,
+                    rx_enc,
+                    rx_tail,
+                    tx_recycle,
+                    &failed,
+                    progress,
+                    record_timeline,
+                );
                 if r.is_err() {
                     failed.store(true, Ordering::SeqCst);
                 }
@@ -521,7 +635,10 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         interrupted: quit.load(Ordering::SeqCst),
         wall_s,
         fps: out.frames as f64 / wall_s.max(1e-9),
-        method: format!("{kind:?}").to_lowercase(),
+        method: match method {
+            Method::Model(kind) => format!("{kind:?}").to_lowercase(),
+            Method::Copy => "copy".into(),
+        },
         stages: out.stats.stages(),
         waits: out.stats.waits(),
         end_to_end: out.stats.end_to_end(),
