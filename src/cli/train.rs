@@ -224,12 +224,13 @@ pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
     model.save(&a.output)?;
     let i = &model.info;
     eprintln!(
-        "fat: wrote {} ({} subjects, {} images; rank {}, ridge {}, bandwidths shape {} appearance {}) in {:.1} s",
+        "fat: wrote {} ({} subjects, {} images; rank {}, ridge {}, factor ridge {}, bandwidths shape {} appearance {}) in {:.1} s",
         a.output.display(),
         i.subjects,
         i.images,
         i.rank,
-        i.ridge_b,
+        i.ridge,
+        i.personal_ridge,
         i.shape_bandwidth,
         i.appearance_bandwidth,
         t0.elapsed().as_secs_f64()
@@ -273,8 +274,9 @@ pub fn run_eval(a: EvalArgs, quiet: bool) -> anyhow::Result<()> {
     println!("{}", result.table());
     let h = result.hyper;
     println!(
-        "hyper-parameters (cross-validated): rank {}, ridge {}, bandwidths shape {} appearance {} (× median distance)",
-        h.rank, h.ridge, h.shape_bandwidth, h.appearance_bandwidth
+        "hyper-parameters (cross-validated): rank {}, ridge {}, factor ridge {}, bandwidths shape {} appearance {} \
+         (× median distance)",
+        h.rank, h.ridge, h.personal_ridge, h.shape_bandwidth, h.appearance_bandwidth
     );
     if let Some(p) = &a.json {
         std::fs::write(p, serde_json::to_string_pretty(&result.to_json())?)

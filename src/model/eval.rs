@@ -93,6 +93,7 @@ struct JsonOut {
 struct JsonHyper {
     rank: usize,
     ridge: f64,
+    personal_ridge: f64,
     shape_bandwidth: Option<f64>,
     appearance_bandwidth: Option<f64>,
 }
@@ -113,6 +114,7 @@ impl EvalResult {
             hyper: JsonHyper {
                 rank: self.hyper.rank,
                 ridge: self.hyper.ridge,
+                personal_ridge: self.hyper.personal_ridge,
                 shape_bandwidth: fin(self.hyper.shape_bandwidth),
                 appearance_bandwidth: fin(self.hyper.appearance_bandwidth),
             },

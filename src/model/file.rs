@@ -64,8 +64,9 @@ pub struct TrainingInfo {
     pub subjects: usize,
     pub images: usize,
     pub rank: usize,
-    pub ridge_b: f64,
-    pub ridge_a: f64,
+    /// Generic's ridge and Personal's factor ridge, as multiples of the mean tr(G_i)/v.
+    pub ridge: f64,
+    pub personal_ridge: f64,
     /// Kernel bandwidths as multiples of the median distance between training neutrals (∞ = off;
     /// stored as -1, since JSON has no infinity).
     #[serde(with = "inf_as_negative")]
