@@ -12,7 +12,7 @@ use fat::appearance::Template;
 use fat::composite::{CompositeOptions, Compositor, FaceTexture, MouthSource};
 use fat::frame::{ColorSpec, Yuv420};
 use fat::landmarks::{read_shape, FrameLandmarks, LandmarkTrack};
-use fat::target::Target;
+use fat::target::{ModelKind, Target};
 use fat::video::{Decoder, Encoder, EncoderSettings};
 use fat::Point;
 
@@ -38,6 +38,9 @@ pub struct Args {
     /// Landmark rows with a lower confidence count as missing (the neutral photo is shown then).
     #[arg(long, default_value_t = 0.5)]
     pub min_confidence: f64,
+    /// The appearance model (default: the best one the target file has).
+    #[arg(long, value_enum)]
+    pub method: Option<super::deidentify::Method>,
     /// x264 preset (video output).
     #[arg(long, default_value = "veryfast")]
     pub preset: String,
@@ -67,12 +70,19 @@ struct Renderer {
 }
 
 impl Renderer {
-    fn new(target: &Target, source_neutral: &[Point], spec: ColorSpec) -> anyhow::Result<Renderer> {
+    fn new(
+        target: &Target,
+        source_neutral: &[Point],
+        spec: ColorSpec,
+        kind: ModelKind,
+    ) -> anyhow::Result<Renderer> {
         let template = Template::new(&target.template_shape, &target.mesh, target.template_size);
-        let predictor = target
-            .predictor(target.default_kind())
-            .cloned()
-            .context("the target has no model")?;
+        let predictor = target.predictor(kind).cloned().with_context(|| {
+            format!(
+                "the target file has no {} model (build it with `fat target --model`)",
+                format!("{kind:?}").to_lowercase()
+            )
+        })?;
         let animator = Animator::new(
             &target.mesh,
             &target.neutral,
@@ -135,6 +145,14 @@ impl Renderer {
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     let target = Target::load(&a.target)?;
     let spec = ColorSpec::default();
+    use super::deidentify::Method as M;
+    let kind = match a.method {
+        None => target.default_kind(),
+        Some(M::Personal) => ModelKind::Personal,
+        Some(M::Generic) => ModelKind::Generic,
+        Some(M::Direct) => ModelKind::Direct,
+        Some(M::Copy) => bail!("--method copy is not available for `fat transfer` (use `fat deidentify` or `fat eval`)"),
+    };
     if is_image(&a.source) {
         let neutral_path = a
             .source_neutral
@@ -146,7 +164,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
             .with_context(|| format!("reading {}", a.source.display()))?
             .to_rgb8();
         let source = Yuv420::from_rgb(&img, spec);
-        let mut r = Renderer::new(&target, &neutral, spec)?;
+        let mut r = Renderer::new(&target, &neutral, spec, kind)?;
         let mut out = r.base.clone();
         r.render(&source, Some(&shape), &mut out)?;
         out.to_rgb(spec)
@@ -180,7 +198,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     };
     let mut decoder = Decoder::open(&a.source.to_string_lossy(), None)?;
     let info = decoder.info().clone();
-    let mut r = Renderer::new(&target, &neutral, info.color)?;
+    let mut r = Renderer::new(&target, &neutral, info.color, kind)?;
     let params = fat::video::VideoInfo::for_frames(
         r.base.width,
         r.base.height,
