@@ -89,11 +89,11 @@ pub fn write_sample(
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let fps = fps as f64;
     let spec = fat::synth::ClipSpec {
-        width: width,
-        height: height,
-        frames: frames,
+        width,
+        height,
+        frames,
         fps,
-        seed: seed,
+        seed,
     };
     let params = fat::video::VideoInfo::for_frames(
         width as usize,

@@ -163,7 +163,7 @@ fn search(folds: usize, rank: Option<usize>, fixed: [Option<f64>; 4]) -> anyhow:
     }
     for (name, v) in [("--shape-bandwidth", bx), ("--appearance-bandwidth", by)] {
         if let Some(v) = v {
-            if !(v > 0.0) {
+            if v.is_nan() || v <= 0.0 {
                 bail!("invalid {name} {v} (expected a positive multiple of the median distance, or inf)");
             }
         }

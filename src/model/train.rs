@@ -200,7 +200,8 @@ fn folds(idx: &[usize], k: usize) -> Vec<(Vec<usize>, Vec<usize>)> {
     let k = k.clamp(2, idx.len().max(2));
     (0..k)
         .map(|f| {
-            let (val, train): (Vec<(usize, usize)>, Vec<(usize, usize)>) = idx
+            type Pairs = Vec<(usize, usize)>;
+            let (val, train): (Pairs, Pairs) = idx
                 .iter()
                 .copied()
                 .enumerate()
@@ -361,6 +362,7 @@ pub fn cross_validate(
 }
 
 /// Trains on a whole dataset: cross-validation, then the final fit on all subjects.
+#[allow(clippy::too_many_arguments)]
 pub fn train(
     data: &Dataset,
     prep: &Prepared,
