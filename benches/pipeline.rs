@@ -118,6 +118,9 @@ fn per_frame(c: &mut Criterion) {
         c.bench_function(&format!("appearance/{label}"), |b| {
             b.iter(|| animator.appearance(&animated, &template, &mut s1, &mut s2, &mut delta))
         });
+        // Fill the inputs of the composite even when a filter skips the benches above.
+        animator.shape(&src, &mut animated).unwrap();
+        assert!(animator.appearance(&animated, &template, &mut s1, &mut s2, &mut delta));
         let texture = FaceTexture::new(&t.photo, &t.neutral, ColorSpec::default());
         let mut comp = Compositor::new(
             t.mesh.clone(),

@@ -121,6 +121,8 @@ pub struct Compositor {
     // Scratch, reused between frames.
     mask: Mask,
     hull: Vec<Point>,
+    /// ΔY of the current frame in 12.4 fixed point (for the fast path of the luma warp).
+    dq: Vec<i16>,
     mouth_copy: Yuv420,
 }
 
@@ -179,6 +181,7 @@ impl Compositor {
             min_points,
             mask: Mask::default(),
             hull: Vec::new(),
+            dq: Vec::new(),
             mouth_copy: Yuv420 {
                 width: 0,
                 height: 0,
@@ -327,6 +330,14 @@ impl Compositor {
         let identity = ([1.0f32; 3], [0.0f32; 3]);
         let photo_map = (gain.map(|g| g as f32), bias.map(|b| b as f32));
 
+        self.dq.clear();
+        if let Some(d) = delta_y {
+            self.dq.extend(
+                d.data
+                    .iter()
+                    .map(|v| (v * 16.0).round().clamp(-2047.0, 2047.0) as i16),
+            );
+        }
         for (j, t) in self.mesh.triangles.iter().enumerate() {
             let dest = [out_shape[t[0]], out_shape[t[1]], out_shape[t[2]]];
             let (view, src_pts, (g, b), delta) = match (&mouth_view, mouth_pts) {
@@ -356,6 +367,7 @@ impl Compositor {
                 g[0],
                 b[0],
                 tmpl,
+                &self.dq,
                 &self.mask,
                 (1.0, 0.0),
             );
@@ -379,6 +391,7 @@ impl Compositor {
                     g[c],
                     b[c],
                     None,
+                    &[],
                     &self.mask,
                     (2.0, 0.5),
                 );
@@ -721,6 +734,7 @@ fn draw(
     gain: f32,
     bias: f32,
     delta: Option<(&GrayF32, Affine)>,
+    dq: &[i16],
     mask: &Mask,
     to_luma: (f64, f64),
 ) {
@@ -810,24 +824,24 @@ fn draw(
         let p = src.plane;
         match (delta.is_some(), fast) {
             (false, false) => {
-                ctx.go::<false, true, false>(p, src.w, src.h, d_img, mask, row, 0, a);
-                ctx.go::<false, false, false>(p, src.w, src.h, d_img, mask, row, a, b);
-                ctx.go::<false, true, false>(p, src.w, src.h, d_img, mask, row, b, n);
+                ctx.go::<false, true, false>(p, src.w, src.h, d_img, dq, mask, row, 0, a);
+                ctx.go::<false, false, false>(p, src.w, src.h, d_img, dq, mask, row, a, b);
+                ctx.go::<false, true, false>(p, src.w, src.h, d_img, dq, mask, row, b, n);
             }
             (false, true) => {
-                ctx.go::<false, true, true>(p, src.w, src.h, d_img, mask, row, 0, a);
-                ctx.go::<false, false, true>(p, src.w, src.h, d_img, mask, row, a, b);
-                ctx.go::<false, true, true>(p, src.w, src.h, d_img, mask, row, b, n);
+                ctx.go::<false, true, true>(p, src.w, src.h, d_img, dq, mask, row, 0, a);
+                ctx.go::<false, false, true>(p, src.w, src.h, d_img, dq, mask, row, a, b);
+                ctx.go::<false, true, true>(p, src.w, src.h, d_img, dq, mask, row, b, n);
             }
             (true, false) => {
-                ctx.go::<true, true, false>(p, src.w, src.h, d_img, mask, row, 0, a);
-                ctx.go::<true, false, false>(p, src.w, src.h, d_img, mask, row, a, b);
-                ctx.go::<true, true, false>(p, src.w, src.h, d_img, mask, row, b, n);
+                ctx.go::<true, true, false>(p, src.w, src.h, d_img, dq, mask, row, 0, a);
+                ctx.go::<true, false, false>(p, src.w, src.h, d_img, dq, mask, row, a, b);
+                ctx.go::<true, true, false>(p, src.w, src.h, d_img, dq, mask, row, b, n);
             }
             (true, true) => {
-                ctx.go::<true, true, true>(p, src.w, src.h, d_img, mask, row, 0, a);
-                ctx.go::<true, false, true>(p, src.w, src.h, d_img, mask, row, a, b);
-                ctx.go::<true, true, true>(p, src.w, src.h, d_img, mask, row, b, n);
+                ctx.go::<true, true, true>(p, src.w, src.h, d_img, dq, mask, row, 0, a);
+                ctx.go::<true, false, true>(p, src.w, src.h, d_img, dq, mask, row, a, b);
+                ctx.go::<true, true, true>(p, src.w, src.h, d_img, dq, mask, row, b, n);
             }
         }
     });
@@ -887,6 +901,7 @@ impl Run {
         w: usize,
         h: usize,
         d: &GrayF32,
+        dq: &[i16],
         mask: &Mask,
         row: &mut [u8],
         k0: usize,
@@ -915,7 +930,19 @@ impl Run {
             };
             if DELTA {
                 let (tx, ty) = (self.tx0 + kf * self.tdx, self.ty0 + kf * self.tdy);
-                val += if FAST {
+                val += if FAST && dq.len() == d.data.len() {
+                    // ΔY in 12.4 fixed point with 8-bit weights, as the photo: a third of the
+                    // float path's cost, and ΔY is smooth and well within ±128 levels.
+                    let (xi, yi) = ((txq >> 16) as usize, (tyq >> 16) as usize);
+                    let (fx, fy) = ((txq >> 8) & 0xff, (tyq >> 8) & 0xff);
+                    txq = txq.wrapping_add(self.tdxq);
+                    tyq = tyq.wrapping_add(self.tdyq);
+                    let i = yi * d.width + xi;
+                    let (r0, r1) = (&dq[i..i + 2], &dq[i + d.width..i + d.width + 2]);
+                    let top = ((r0[0] as i32) << 8) + (r0[1] as i32 - r0[0] as i32) * fx;
+                    let bot = ((r1[0] as i32) << 8) + (r1[1] as i32 - r1[0] as i32) * fx;
+                    ((top << 8) + (bot - top) * fy) as f32 * (1.0 / (65536.0 * 16.0))
+                } else if FAST {
                     let (xi, yi) = ((txq >> 16) as usize, (tyq >> 16) as usize);
                     let (fx, fy) = (
                         (txq & 0xffff) as f32 * (1.0 / 65536.0),
