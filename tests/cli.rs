@@ -438,3 +438,44 @@ fn appearance_methods_copy_and_missing_models() {
         "{e}"
     );
 }
+
+/// Odd frame sizes cannot be encoded in 4:2:0 at the same size: a clear error, no output.
+#[test]
+fn odd_sized_input_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let odd = dir.path().join("odd.mkv");
+    let made = std::process::Command::new("ffmpeg")
+        .args([
+            "-v",
+            "error",
+            "-y",
+            "-f",
+            "lavfi",
+            "-i",
+            "testsrc=size=321x241:rate=10:duration=1",
+        ])
+        .args(["-pix_fmt", "yuv444p", "-c:v", "libx264"])
+        .arg(&odd)
+        .status();
+    if !made.is_ok_and(|s| s.success()) {
+        eprintln!(
+            "odd_sized_input_is_a_clear_error: skipped: the ffmpeg command line is not available"
+        );
+        return;
+    }
+    let target = sample_target(dir.path());
+    let out = dir.path().join("o.mp4");
+    let e = run_err(
+        fat()
+            .arg("deidentify")
+            .arg(&odd)
+            .arg("-l")
+            .arg(samples().join("clip.csv"))
+            .arg("-t")
+            .arg(&target)
+            .arg("-o")
+            .arg(&out),
+    );
+    assert!(e.contains("321x241") && e.contains("even"), "{e}");
+    assert!(!out.exists());
+}

@@ -337,8 +337,26 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         partial_path(&final_path).to_string_lossy().into_owned()
     };
 
-    let decoder = Decoder::open(&config.input, config.input_format.as_deref())?;
+    let pipe_hint = |e: VideoError| -> PipelineError {
+        if config.input == "-" {
+            PipelineError::Config(format!(
+                "{e} (reading from stdin: an mp4 must have its index first, e.g. `ffmpeg … -movflags \
+                 +faststart`, or send matroska: `ffmpeg -i in.mp4 -c copy -f matroska -`)"
+            ))
+        } else {
+            e.into()
+        }
+    };
+    let decoder =
+        Decoder::open(&config.input, config.input_format.as_deref()).map_err(pipe_hint)?;
     let info = decoder.info().clone();
+    if info.width % 2 == 1 || info.height % 2 == 1 {
+        return Err(PipelineError::Config(format!(
+            "{}: the video is {}x{}; 4:2:0 encoders need even sizes, and fat keeps the input's size: \
+             crop or pad it first (e.g. ffmpeg -vf \"crop=trunc(iw/2)*2:trunc(ih/2)*2\")",
+            config.input, info.width, info.height
+        )));
+    }
     let LandmarkSource::Track(track) = config.landmarks;
     if let Some(last) = track.last_frame() {
         if let Some(n) = info.frames {
@@ -673,6 +691,7 @@ fn decode_stage(
     max_frames: Option<u64>,
     sbs: &[u64],
 ) -> Result<(), PipelineError> {
+    let is_stdin = decoder.path() == "-";
     let mut count = 0u64;
     loop {
         if quit.load(Ordering::SeqCst)
@@ -696,8 +715,16 @@ fn decode_stage(
         });
         let mut timings = Timings::default();
         timings.start(0);
-        let Some(decoded) = decoder.next_frame(recycled_image)? else {
-            break;
+        let decoded = match decoder.next_frame(recycled_image) {
+            Ok(Some(d)) => d,
+            Ok(None) => break,
+            Err(e) if count == 0 && is_stdin => {
+                return Err(PipelineError::Config(format!(
+                    "{e} (reading from stdin: an mp4 must have its index first, e.g. `ffmpeg … \
+                     -movflags +faststart`, or send matroska: `ffmpeg -i in.mp4 -c copy -f matroska -`)"
+                )))
+            }
+            Err(e) => return Err(e.into()),
         };
         let original = sbs.contains(&decoded.index).then(|| decoded.image.clone());
         let mut frame = match shell {

@@ -215,6 +215,11 @@ impl Decoder {
         })
     }
 
+    /// The path or URL this decoder was opened with (`-` for stdin).
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
     pub fn info(&self) -> &VideoInfo {
         &self.info
     }
