@@ -853,6 +853,7 @@ fn encode_stage(
     };
     for mut f in rx {
         if failed.load(Ordering::SeqCst) {
+            encoder.abandon();
             return Err(PipelineError::Stage {
                 stage: "encode",
                 message: "stopped by an error upstream".into(),
@@ -883,7 +884,13 @@ fn encode_stage(
             },
         );
         let passthrough = std::mem::take(&mut f.passthrough);
-        f.image = encoder.write(image, f.pts, passthrough)?;
+        f.image = match encoder.write(image, f.pts, passthrough) {
+            Ok(img) => img,
+            Err(e) => {
+                encoder.abandon();
+                return Err(e.into());
+            }
+        };
         f.timings.end(5);
         out.stats.record(&f.timings);
         if record_timeline {
@@ -896,6 +903,7 @@ fn encode_stage(
         let _ = recycle.try_send(f);
     }
     if failed.load(Ordering::SeqCst) {
+        encoder.abandon();
         return Err(PipelineError::Stage {
             stage: "encode",
             message: "stopped by an error upstream".into(),

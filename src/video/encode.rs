@@ -467,6 +467,14 @@ impl Encoder {
     }
 }
 
+impl Encoder {
+    /// Gives the output up without finishing it (after an error elsewhere: the caller removes the
+    /// file), so that dropping it does not warn about an incomplete output.
+    pub fn abandon(mut self) {
+        self.finished = true;
+    }
+}
+
 impl Drop for Encoder {
     fn drop(&mut self) {
         if !self.finished {
