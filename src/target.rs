@@ -19,7 +19,7 @@
 //! A wrong magic, an unknown version, a truncated file or a checksum mismatch is a [`TargetError`]
 //! naming the file.
 
-use std::io::{Read, Write};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -272,56 +272,31 @@ impl Target {
                 payload.extend_from_slice(&x.to_le_bytes());
             }
         }
-        let mut out = Vec::with_capacity(24 + payload.len());
-        out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&VERSION.to_le_bytes());
-        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
-        out.extend_from_slice(&payload);
-        Ok(out)
+        Ok(crate::container::wrap(MAGIC, VERSION, &payload))
     }
 
     /// Parses a whole file's bytes; `path` only names the file in errors.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Target, TargetError> {
+        use crate::container::FramingError as F;
         let p = || path.to_path_buf();
-        if bytes.len() < 8 || &bytes[..8] != MAGIC {
-            return Err(TargetError::BadMagic { path: p() });
-        }
-        if bytes.len() < 24 {
-            return Err(TargetError::Truncated {
+        let payload = crate::container::unwrap(bytes, MAGIC, VERSION).map_err(|e| match e {
+            F::BadMagic => TargetError::BadMagic { path: p() },
+            F::Version { found, expected } => TargetError::Version {
                 path: p(),
-                found: bytes.len() as u64,
-                expected: 24,
-            });
-        }
-        let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap_or_default());
-        if version != VERSION {
-            return Err(TargetError::Version {
-                path: p(),
-                found: version,
-                expected: VERSION,
-            });
-        }
-        let len = u64::from_le_bytes(bytes[12..20].try_into().unwrap_or_default());
-        let crc = u32::from_le_bytes(bytes[20..24].try_into().unwrap_or_default());
-        let expected = 24u64.saturating_add(len);
-        if (bytes.len() as u64) < expected {
-            return Err(TargetError::Truncated {
-                path: p(),
-                found: bytes.len() as u64,
+                found,
                 expected,
-            });
-        }
-        if (bytes.len() as u64) > expected {
-            return Err(TargetError::Invalid {
+            },
+            F::Truncated { found, expected } => TargetError::Truncated {
                 path: p(),
-                message: format!("{} bytes of trailing data", bytes.len() as u64 - expected),
-            });
-        }
-        let payload = &bytes[24..];
-        if crc32fast::hash(payload) != crc {
-            return Err(TargetError::Checksum { path: p() });
-        }
+                found,
+                expected,
+            },
+            F::Trailing { extra } => TargetError::Invalid {
+                path: p(),
+                message: format!("{extra} bytes of trailing data"),
+            },
+            F::Checksum => TargetError::Checksum { path: p() },
+        })?;
         let invalid = |message: String| TargetError::Invalid { path: p(), message };
         let mut cursor = payload;
         let json_len = take(&mut cursor, 4)
@@ -425,19 +400,10 @@ impl Target {
     /// Writes the file atomically (a temporary name in the same folder, then a rename).
     pub fn save(&self, path: &Path) -> Result<(), TargetError> {
         let bytes = self.to_bytes()?;
-        let io = |source| TargetError::Io {
+        crate::container::write_atomic(path, &bytes).map_err(|source| TargetError::Io {
             path: path.to_path_buf(),
             source,
-        };
-        let tmp = crate::pipeline::partial_path(path);
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(&bytes)
-            .and_then(|_| f.sync_all())
-            .map_err(|e| {
-                let _ = std::fs::remove_file(&tmp);
-                io(e)
-            })?;
-        std::fs::rename(&tmp, path).map_err(io)
+        })
     }
 
     /// Reads and checks a target file.

@@ -196,50 +196,30 @@ impl Model {
         for m in &mats {
             push_matrix(&mut payload, m);
         }
-        let mut out = Vec::with_capacity(24 + payload.len());
-        out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&VERSION.to_le_bytes());
-        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
-        out.extend_from_slice(&payload);
-        Ok(out)
+        Ok(crate::container::wrap(MAGIC, VERSION, &payload))
     }
 
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Model, ModelError> {
+        use crate::container::FramingError as F;
         let p = || path.to_path_buf();
-        if bytes.len() < 8 || &bytes[..8] != MAGIC {
-            return Err(ModelError::BadMagic { path: p() });
-        }
-        if bytes.len() < 24 {
-            return Err(ModelError::Truncated {
+        let payload = crate::container::unwrap(bytes, MAGIC, VERSION).map_err(|e| match e {
+            F::BadMagic => ModelError::BadMagic { path: p() },
+            F::Version { found, expected } => ModelError::Version {
                 path: p(),
-                found: bytes.len() as u64,
-                expected: 24,
-            });
-        }
-        let u32_at =
-            |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
-        let version = u32_at(8);
-        if version != VERSION {
-            return Err(ModelError::Version {
-                path: p(),
-                found: version,
-                expected: VERSION,
-            });
-        }
-        let len = u64::from_le_bytes(bytes[12..20].try_into().unwrap_or_default());
-        let expected = 24u64.saturating_add(len);
-        if (bytes.len() as u64) != expected {
-            return Err(ModelError::Truncated {
-                path: p(),
-                found: bytes.len() as u64,
+                found,
                 expected,
-            });
-        }
-        let payload = &bytes[24..];
-        if crc32fast::hash(payload) != u32_at(20) {
-            return Err(ModelError::Checksum { path: p() });
-        }
+            },
+            F::Truncated { found, expected } => ModelError::Truncated {
+                path: p(),
+                found,
+                expected,
+            },
+            F::Trailing { extra } => ModelError::Invalid {
+                path: p(),
+                message: format!("{extra} bytes of trailing data"),
+            },
+            F::Checksum => ModelError::Checksum { path: p() },
+        })?;
         let invalid = |message: String| ModelError::Invalid { path: p(), message };
         let mut cur = payload;
         let mut take = |n: usize| -> Option<&[u8]> {
@@ -336,16 +316,10 @@ impl Model {
     /// Writes atomically (temporary name, then rename).
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
         let bytes = self.to_bytes()?;
-        let io = |source| ModelError::Io {
+        crate::container::write_atomic(path, &bytes).map_err(|source| ModelError::Io {
             path: path.to_path_buf(),
             source,
-        };
-        let tmp = crate::pipeline::partial_path(path);
-        if let Err(e) = std::fs::write(&tmp, &bytes) {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(io(e));
-        }
-        std::fs::rename(&tmp, path).map_err(io)
+        })
     }
 
     pub fn load(path: &Path) -> Result<Model, ModelError> {

@@ -1,0 +1,147 @@
+//! The framing shared by fat's binary files (the target file `.fatt`, the model file `.fatm`): an
+//! 8-byte magic number, a format version, the payload's length and its CRC-32, so that a foreign,
+//! newer, truncated or corrupt file is recognized before anything is parsed; and the atomic write
+//! (a temporary name in the same folder, then a rename) that both use.
+//!
+//! ```text
+//! 0   8  magic
+//! 8   4  format version (u32 LE)
+//! 12  8  payload length in bytes (u64 LE)
+//! 20  4  CRC-32 of the payload (u32 LE)
+//! 24  …  payload
+//! ```
+
+use std::io::Write;
+use std::path::Path;
+
+/// Why a file's framing was rejected. The file formats turn these into their own errors, which name
+/// the file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum FramingError {
+    BadMagic,
+    Version { found: u32, expected: u32 },
+    Truncated { found: u64, expected: u64 },
+    Trailing { extra: u64 },
+    Checksum,
+}
+
+/// Frames a payload.
+pub fn wrap(magic: &[u8; 8], version: u32, payload: &[u8]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(24 + payload.len());
+    out.extend_from_slice(magic);
+    out.extend_from_slice(&version.to_le_bytes());
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&crc32fast::hash(payload).to_le_bytes());
+    out.extend_from_slice(payload);
+    out
+}
+
+/// Checks a file's framing and returns its payload.
+pub fn unwrap<'a>(
+    bytes: &'a [u8],
+    magic: &[u8; 8],
+    version: u32,
+) -> Result<&'a [u8], FramingError> {
+    if bytes.len() < 8 || &bytes[..8] != magic {
+        return Err(FramingError::BadMagic);
+    }
+    if bytes.len() < 24 {
+        return Err(FramingError::Truncated {
+            found: bytes.len() as u64,
+            expected: 24,
+        });
+    }
+    let u32_at =
+        |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+    let found = u32_at(8);
+    if found != version {
+        return Err(FramingError::Version {
+            found,
+            expected: version,
+        });
+    }
+    let mut len = [0u8; 8];
+    len.copy_from_slice(&bytes[12..20]);
+    let expected = 24u64.saturating_add(u64::from_le_bytes(len));
+    let have = bytes.len() as u64;
+    if have < expected {
+        return Err(FramingError::Truncated {
+            found: have,
+            expected,
+        });
+    }
+    if have > expected {
+        return Err(FramingError::Trailing {
+            extra: have - expected,
+        });
+    }
+    let payload = &bytes[24..];
+    if crc32fast::hash(payload) != u32_at(20) {
+        return Err(FramingError::Checksum);
+    }
+    Ok(payload)
+}
+
+/// Writes `bytes` to `path` through a temporary name in the same folder and a rename, so that a
+/// failed write never leaves a file that looks complete.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let tmp = crate::pipeline::partial_path(path);
+    let written =
+        std::fs::File::create(&tmp).and_then(|mut f| f.write_all(bytes).and_then(|_| f.sync_all()));
+    if let Err(e) = written.and_then(|_| std::fs::rename(&tmp, path)) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const M: &[u8; 8] = b"TEST\r\n\x1a\n";
+
+    #[test]
+    fn round_trip_and_every_rejection() {
+        let framed = wrap(M, 3, b"hello payload");
+        assert_eq!(unwrap(&framed, M, 3), Ok(&b"hello payload"[..]));
+        assert_eq!(
+            unwrap(&framed, b"OTHER\r\n\n", 3),
+            Err(FramingError::BadMagic)
+        );
+        assert_eq!(
+            unwrap(&framed, M, 4),
+            Err(FramingError::Version {
+                found: 3,
+                expected: 4
+            })
+        );
+        for cut in [0, 7, 8, 23, 24, framed.len() - 1] {
+            assert!(unwrap(&framed[..cut], M, 3).is_err(), "cut {cut}");
+        }
+        let mut longer = framed.clone();
+        longer.push(0);
+        assert_eq!(
+            unwrap(&longer, M, 3),
+            Err(FramingError::Trailing { extra: 1 })
+        );
+        let mut flipped = framed.clone();
+        flipped[30] ^= 4;
+        assert_eq!(unwrap(&flipped, M, 3), Err(FramingError::Checksum));
+    }
+
+    #[test]
+    fn atomic_write_leaves_nothing_on_failure() {
+        let dir = tempfile::tempdir().unwrap();
+        let ok = dir.path().join("a.bin");
+        write_atomic(&ok, b"x").unwrap();
+        assert_eq!(std::fs::read(&ok).unwrap(), b"x");
+        let bad = dir.path().join("missing/b.bin");
+        assert!(write_atomic(&bad, b"x").is_err());
+        let left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(left.len(), 1, "{left:?}");
+    }
+}
