@@ -241,12 +241,11 @@ pub struct Frame {
     pub timings: Timings,
 }
 
-impl Frame {
-    fn source_shape(&self) -> Option<&[Point]> {
-        match &self.decision {
-            Some(Decision::Replace(s)) | Some(Decision::Hold(s, _)) => Some(s),
-            _ => None,
-        }
+/// The source landmarks a decision draws with, if any.
+fn source_of(decision: &Option<Decision>) -> Option<&[Point]> {
+    match decision {
+        Some(Decision::Replace(s)) | Some(Decision::Hold(s, _)) => Some(s),
+        _ => None,
     }
 }
 
@@ -493,24 +492,24 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             let failed = failed.clone();
             s.spawn(move || {
                 let r = map_stage(2, rx_shape, tx_shape, &failed, |f| {
-                    let src = f.source_shape().map(|s| s.to_vec());
-                    f.status = match (&f.decision, src) {
-                        (Some(Decision::Replace(_)), Some(src))
-                        | (Some(Decision::Hold(..)), Some(src)) => {
-                            match animator.shape(&src, &mut f.animated) {
-                                Ok(()) if matches!(f.decision, Some(Decision::Replace(_))) => {
-                                    FaceStatus::Replaced
-                                }
-                                Ok(()) => FaceStatus::Held,
-                                Err(e) => {
-                                    tracing::debug!("frame {}: {e}; obscured", f.index);
-                                    f.decision = Some(Decision::Obscure(
-                                        BBox::of(&src).map(|b| b.grown(1.8)),
-                                        Rejection::Degenerate,
-                                    ));
-                                    FaceStatus::Obscured
-                                }
-                            }
+                    // Borrow the source shape from the decision (no per-frame copy): the fields
+                    // are disjoint from `animated`.
+                    let replaced = matches!(f.decision, Some(Decision::Replace(_)));
+                    let result = source_of(&f.decision).map(|src| {
+                        animator
+                            .shape(src, &mut f.animated)
+                            .map_err(|e| (e, BBox::of(src)))
+                    });
+                    f.status = match result {
+                        Some(Ok(())) if replaced => FaceStatus::Replaced,
+                        Some(Ok(())) => FaceStatus::Held,
+                        Some(Err((e, bbox))) => {
+                            tracing::debug!("frame {}: {e}; obscured", f.index);
+                            f.decision = Some(Decision::Obscure(
+                                bbox.map(|b| b.grown(1.8)),
+                                Rejection::Degenerate,
+                            ));
+                            FaceStatus::Obscured
                         }
                         _ => FaceStatus::Obscured,
                     };
@@ -525,10 +524,9 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
                 let (mut scratch, mut values) = (Vec::new(), Vec::new());
                 let r = map_stage(3, rx_app, tx_app, &failed, |f| {
                     let visible = f.status != FaceStatus::Obscured;
-                    let src = f.source_shape().map(|s| s.to_vec());
-                    f.has_delta = match (&mut copy, src) {
+                    f.has_delta = match (&mut copy, source_of(&f.decision)) {
                         (Some(c), Some(src)) if visible => {
-                            c.appearance(template, &f.image, &src, &mut f.delta)
+                            c.appearance(template, &f.image, src, &mut f.delta)
                         }
                         (Some(_), _) => false,
                         (None, _) => {
@@ -798,22 +796,22 @@ fn composite_frame(compositor: &mut Compositor, f: &mut Frame) {
         y1: b.y1.min(h),
     };
     if f.status != FaceStatus::Obscured {
-        let src = f.source_shape().map(|s| s.to_vec());
-        if let Some(src) = src {
+        if let Some(src) = source_of(&f.decision) {
             let delta = f.has_delta.then_some(&f.delta);
             let touched = compositor.render(
                 &mut f.image,
-                Some(&src),
+                Some(src),
                 &f.animated.frame_shape,
                 delta,
-                MouthSource::SameFrame(&src),
+                MouthSource::SameFrame(src),
             );
             if touched.is_some() {
                 return;
             }
             // The face could not be drawn: fail closed.
+            let region = BBox::of(src).map(|b| clip(b.grown(1.8)));
             f.status = FaceStatus::Obscured;
-            crate::composite::obscure(&mut f.image, BBox::of(&src).map(|b| clip(b.grown(1.8))));
+            crate::composite::obscure(&mut f.image, region);
             return;
         }
     }
