@@ -11,7 +11,7 @@
 //! map per triangle. Nothing is allocated per frame once the scratch buffers have grown.
 
 use crate::appearance::raster::{for_each_span, Clip};
-use crate::appearance::template::bilinear_f32;
+use crate::appearance::template::bilinear;
 use crate::appearance::{GrayF32, Template};
 use crate::frame::{ColorSpec, Yuv420};
 use crate::geometry::{BBox, Mesh};
@@ -256,17 +256,7 @@ impl Compositor {
         {
             return None;
         }
-        let x0 = ((bb.x0.floor() - 1.0).clamp(0.0, fw as f64) as usize) & !1;
-        let y0 = ((bb.y0.floor() - 1.0).clamp(0.0, fh as f64) as usize) & !1;
-        let x1 = ((bb.x1.ceil() + 2.0).clamp(0.0, fw as f64) as usize)
-            .next_multiple_of(2)
-            .min(fw);
-        let y1 = ((bb.y1.ceil() + 2.0).clamp(0.0, fh as f64) as usize)
-            .next_multiple_of(2)
-            .min(fh);
-        if x0 >= x1 || y0 >= y1 {
-            return None;
-        }
+        let [x0, y0, x1, y1] = even_box(&bb, 1.0, 2.0, fw, fh)?;
 
         // Colour first: the source skin must be measured before the face is overwritten.
         let (gain, bias) = if self.options.color_match {
@@ -454,6 +444,20 @@ pub fn obscure(frame: &mut Yuv420, region: Option<BBox>) -> Option<BBox> {
 
 /// Whether a box overlaps the frame's area `[0, w) × [0, h)` (in the pixel-centre sense: a box
 /// that ends before the first pixel centre, or starts after the last, misses it).
+/// `b` grown by `lo` px up/left and `hi` px down/right, clipped to a `fw`×`fh` frame, with even
+/// corners so that it covers whole 2×2 chroma blocks; `None` when nothing is left.
+fn even_box(b: &BBox, lo: f64, hi: f64, fw: usize, fh: usize) -> Option<[usize; 4]> {
+    let x0 = ((b.x0.floor() - lo).clamp(0.0, fw as f64) as usize) & !1;
+    let y0 = ((b.y0.floor() - lo).clamp(0.0, fh as f64) as usize) & !1;
+    let x1 = ((b.x1.ceil() + hi).clamp(0.0, fw as f64) as usize)
+        .next_multiple_of(2)
+        .min(fw);
+    let y1 = ((b.y1.ceil() + hi).clamp(0.0, fh as f64) as usize)
+        .next_multiple_of(2)
+        .min(fh);
+    (x0 < x1 && y0 < y1).then_some([x0, y0, x1, y1])
+}
+
 fn meets(b: &BBox, w: usize, h: usize) -> bool {
     b.x1 >= 0.0 && b.y1 >= 0.0 && b.x0 <= (w - 1) as f64 && b.y0 <= (h - 1) as f64
 }
@@ -576,17 +580,7 @@ fn copy_mouth_region(
     }
     let b = b?;
     let (fw, fh) = (frame.width, frame.height);
-    let x0 = ((b.x0.floor() - 2.0).clamp(0.0, fw as f64) as usize) & !1;
-    let y0 = ((b.y0.floor() - 2.0).clamp(0.0, fh as f64) as usize) & !1;
-    let x1 = ((b.x1.ceil() + 3.0).clamp(0.0, fw as f64) as usize)
-        .next_multiple_of(2)
-        .min(fw);
-    let y1 = ((b.y1.ceil() + 3.0).clamp(0.0, fh as f64) as usize)
-        .next_multiple_of(2)
-        .min(fh);
-    if x0 >= x1 || y0 >= y1 {
-        return None;
-    }
+    let [x0, y0, x1, y1] = even_box(&b, 2.0, 3.0, fw, fh)?;
     let (w, h) = (x1 - x0, y1 - y0);
     let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
     copy.width = w;
@@ -694,28 +688,6 @@ struct Sampler<'a> {
     w: usize,
     h: usize,
     map: Affine,
-}
-
-#[inline(always)]
-fn bilinear_u8(p: &[u8], w: usize, h: usize, x: f32, y: f32) -> f32 {
-    let xc = x.clamp(0.0, (w - 1) as f32);
-    let yc = y.clamp(0.0, (h - 1) as f32);
-    let x0 = xc as i32 as usize;
-    let y0 = yc as i32 as usize;
-    let x1 = (x0 + 1).min(w - 1);
-    let y1 = (y0 + 1).min(h - 1);
-    let fx = xc - x0 as f32;
-    let fy = yc - y0 as f32;
-    let (r0, r1) = (y0 * w, y1 * w);
-    let (a, b, c, d) = (
-        p[r0 + x0] as f32,
-        p[r0 + x1] as f32,
-        p[r1 + x0] as f32,
-        p[r1 + x1] as f32,
-    );
-    let top = a + fx * (b - a);
-    let bot = c + fx * (d - c);
-    top + fy * (bot - top)
 }
 
 /// Rasterizes `dest` (in this plane's pixel coordinates) into `dst`, blending
@@ -926,7 +898,7 @@ impl Run {
                 let bot = ((r1[0] as i32) << 8) + (r1[1] as i32 - r1[0] as i32) * fx;
                 ((top << 8) + (bot - top) * fy) as f32 * (1.0 / 65536.0)
             } else {
-                bilinear_u8(p, w, h, self.sx0 + kf * self.sdx, self.sy0 + kf * self.sdy)
+                bilinear(p, w, h, self.sx0 + kf * self.sdx, self.sy0 + kf * self.sdy)
             };
             if DELTA {
                 let (tx, ty) = (self.tx0 + kf * self.tdx, self.ty0 + kf * self.tdy);
@@ -956,7 +928,7 @@ impl Run {
                     let bot = r1[0] + fx * (r1[1] - r1[0]);
                     top + fy * (bot - top)
                 } else {
-                    bilinear_f32(&d.data, d.width, d.height, tx, ty)
+                    bilinear(&d.data, d.width, d.height, tx, ty)
                 };
             }
             val = val * self.gain + self.bias;

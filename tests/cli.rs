@@ -20,19 +20,16 @@ fn deidentifies_the_sample_clip_keeping_frames_and_timestamps() {
     let report = dir.path().join("report.json");
     let sbs = dir.path().join("sbs.png");
     run_ok(
-        fat()
-            .arg("deidentify")
-            .arg(samples().join("clip.mp4"))
-            .arg("--landmarks")
-            .arg(samples().join("clip.csv"))
-            .arg("--target")
-            .arg(&target)
-            .arg("-o")
-            .arg(&out)
-            .arg("--report")
-            .arg(&report)
-            .arg("--side-by-side")
-            .arg(&sbs),
+        deidentify(
+            samples().join("clip.mp4"),
+            &samples().join("clip.csv"),
+            &target,
+            &out,
+        )
+        .arg("--report")
+        .arg(&report)
+        .arg("--side-by-side")
+        .arg(&sbs),
     );
     let input = decode_all(&samples().join("clip.mp4"));
     let output = decode_all(&out);
@@ -97,17 +94,12 @@ fn streams_from_stdin_to_stdout_in_matroska() {
     let target = sample_target(dir.path());
     // First make a matroska copy of the sample (mp4 with the index at the end cannot be read from a pipe).
     let mkv = dir.path().join("clip.mkv");
-    run_ok(
-        fat()
-            .arg("deidentify")
-            .arg(samples().join("clip.mp4"))
-            .arg("--landmarks")
-            .arg(samples().join("clip.csv"))
-            .arg("--target")
-            .arg(&target)
-            .arg("-o")
-            .arg(&mkv),
-    );
+    run_ok(deidentify(
+        samples().join("clip.mp4"),
+        &samples().join("clip.csv"),
+        &target,
+        &mkv,
+    ));
     let stdin = std::fs::File::open(&mkv).unwrap();
     let out_path = dir.path().join("piped.mkv");
     let stdout = std::fs::File::create(&out_path).unwrap();
@@ -322,28 +314,15 @@ fn interrupt_finalizes_a_playable_file() {
     let dir = tempfile::tempdir().unwrap();
     let target = sample_target(dir.path());
     let mkv = dir.path().join("clip.mkv");
-    run_ok(
-        fat()
-            .arg("deidentify")
-            .arg(samples().join("clip.mp4"))
-            .arg("--landmarks")
-            .arg(samples().join("clip.csv"))
-            .arg("--target")
-            .arg(&target)
-            .arg("-o")
-            .arg(&mkv),
-    );
+    run_ok(deidentify(
+        samples().join("clip.mp4"),
+        &samples().join("clip.csv"),
+        &target,
+        &mkv,
+    ));
     let bytes = std::fs::read(&mkv).unwrap();
     let out = dir.path().join("interrupted.mp4");
-    let mut child = fat()
-        .arg("deidentify")
-        .arg("-")
-        .arg("--landmarks")
-        .arg(samples().join("clip.csv"))
-        .arg("--target")
-        .arg(&target)
-        .arg("-o")
-        .arg(&out)
+    let mut child = deidentify("-", &samples().join("clip.csv"), &target, &out)
         .stdin(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -383,19 +362,16 @@ fn short_landmark_file_obscures_the_rest() {
     let short = dir.path().join("short.csv");
     std::fs::write(&short, text.lines().take(51).collect::<Vec<_>>().join("\n")).unwrap();
     let report = dir.path().join("r.json");
-    let out = fat()
-        .arg("deidentify")
-        .arg(samples().join("clip.mp4"))
-        .arg("--landmarks")
-        .arg(&short)
-        .arg("--target")
-        .arg(&target)
-        .arg("-o")
-        .arg(dir.path().join("o.mp4"))
-        .arg("--report")
-        .arg(&report)
-        .output()
-        .unwrap();
+    let out = deidentify(
+        samples().join("clip.mp4"),
+        &short,
+        &target,
+        &dir.path().join("o.mp4"),
+    )
+    .arg("--report")
+    .arg(&report)
+    .output()
+    .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
@@ -465,17 +441,7 @@ fn odd_sized_input_is_a_clear_error() {
     }
     let target = sample_target(dir.path());
     let out = dir.path().join("o.mp4");
-    let e = run_err(
-        fat()
-            .arg("deidentify")
-            .arg(&odd)
-            .arg("-l")
-            .arg(samples().join("clip.csv"))
-            .arg("-t")
-            .arg(&target)
-            .arg("-o")
-            .arg(&out),
-    );
+    let e = run_err(deidentify(&odd, &samples().join("clip.csv"), &target, &out));
     assert!(e.contains("321x241") && e.contains("even"), "{e}");
     assert!(!out.exists());
 }

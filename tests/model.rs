@@ -136,16 +136,13 @@ fn personal_beats_generic_on_held_out_subjects_and_the_model_round_trips() {
     for method in ["personal", "generic", "direct"] {
         let out = dir.path().join(format!("o_{method}.mp4"));
         run_ok(
-            fat()
-                .arg("deidentify")
-                .arg(samples().join("clip.mp4"))
-                .arg("-l")
-                .arg(samples().join("clip.csv"))
-                .arg("-t")
-                .arg(&target)
-                .arg("-o")
-                .arg(&out)
-                .args(["--method", method]),
+            deidentify(
+                samples().join("clip.mp4"),
+                &samples().join("clip.csv"),
+                &target,
+                &out,
+            )
+            .args(["--method", method]),
         );
     }
     // Personal and direct differ (the appearance model does something), and only in the face.

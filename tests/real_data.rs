@@ -9,17 +9,9 @@ use std::path::Path;
 
 use common::*;
 
-fn deidentify(clip: &Path, csv: &Path, target: &Path, out: &Path, report: &Path) {
+fn deidentify_with_report(clip: &Path, csv: &Path, target: &Path, out: &Path, report: &Path) {
     run_ok(
-        fat()
-            .arg("deidentify")
-            .arg(clip)
-            .arg("--landmarks")
-            .arg(csv)
-            .arg("--target")
-            .arg(target)
-            .arg("-o")
-            .arg(out)
+        common::deidentify(clip, csv, target, out)
             .arg("--report")
             .arg(report),
     );
@@ -39,7 +31,7 @@ fn real_clip_keeps_frames_timestamps_duration_and_audio() {
     let clip = data.join("obama/s01.mp4");
     let out = dir.path().join("s01.deid.mp4");
     let report = dir.path().join("r.json");
-    deidentify(
+    deidentify_with_report(
         &clip,
         &data.join("obama/s01.openface.csv"),
         &target,
@@ -135,7 +127,7 @@ fn injected_landmark_faults_never_show_the_original_face() {
     std::fs::write(&faulty, out_lines.join("\n") + "\n").unwrap();
     let out = dir.path().join("out.mp4");
     let report = dir.path().join("r.json");
-    deidentify(&clip, &faulty, &target, &out, &report);
+    deidentify_with_report(&clip, &faulty, &target, &out, &report);
     let a = decode_all(&clip);
     let b = decode_all(&out);
     assert_eq!(a.frames.len(), b.frames.len());

@@ -40,7 +40,7 @@ impl GrayF32 {
     /// An empty image samples as 0.
     #[inline]
     pub fn sample(&self, x: f32, y: f32) -> f32 {
-        bilinear_f32(&self.data, self.width, self.height, x, y)
+        bilinear(&self.data, self.width, self.height, x, y)
     }
 
     /// Half-size image, each pixel the mean of a 2×2 block (odd sizes: the last row/column is
@@ -80,9 +80,9 @@ impl GrayF32 {
     }
 }
 
-/// Bilinear sample of a float plane with clamped coordinates (0 for an empty plane).
+/// Bilinear sample of a plane (u8 or f32 samples) with clamped coordinates (0 for an empty plane).
 #[inline(always)]
-pub(crate) fn bilinear_f32(p: &[f32], w: usize, h: usize, x: f32, y: f32) -> f32 {
+pub(crate) fn bilinear<T: Copy + Into<f32>>(p: &[T], w: usize, h: usize, x: f32, y: f32) -> f32 {
     if w == 0 || h == 0 {
         return 0.0;
     }
@@ -96,8 +96,9 @@ pub(crate) fn bilinear_f32(p: &[f32], w: usize, h: usize, x: f32, y: f32) -> f32
     let fx = xc - x0 as f32;
     let fy = yc - y0 as f32;
     let (r0, r1) = (y0 * w, y1 * w);
-    let top = p[r0 + x0] + fx * (p[r0 + x1] - p[r0 + x0]);
-    let bot = p[r1 + x0] + fx * (p[r1 + x1] - p[r1 + x0]);
+    let at = |i: usize| -> f32 { p[i].into() };
+    let top = at(r0 + x0) + fx * (at(r0 + x1) - at(r0 + x0));
+    let bot = at(r1 + x0) + fx * (at(r1 + x1) - at(r1 + x0));
     top + fy * (bot - top)
 }
 

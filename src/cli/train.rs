@@ -9,14 +9,12 @@ use fat::model::data;
 use fat::model::eval::{evaluate, EvalConfig};
 use fat::model::train::{train, Hyper, Prepared, Search};
 
+/// What `fat train` and `fat eval` share: the dataset and the fit's settings.
 #[derive(Debug, clap::Args)]
-pub struct TrainArgs {
+pub struct FitArgs {
     /// The dataset: a CK+ folder (cohn-kanade-images/, Landmarks/) or a manifest CSV (or a folder with
     /// manifest.csv).
     pub dataset: PathBuf,
-    /// The model file to write (.fatm).
-    #[arg(short, long)]
-    pub output: PathBuf,
     /// The rank k of the regressions (default: chosen by cross-validation among 5 and 10).
     #[arg(long)]
     pub rank: Option<usize>,
@@ -46,35 +44,21 @@ pub struct TrainArgs {
 }
 
 #[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    #[command(flatten)]
+    pub fit: FitArgs,
+    /// The model file to write (.fatm).
+    #[arg(short, long)]
+    pub output: PathBuf,
+}
+
+#[derive(Debug, clap::Args)]
 pub struct EvalArgs {
-    /// The dataset (as for `fat train`).
-    pub dataset: PathBuf,
+    #[command(flatten)]
+    pub fit: FitArgs,
     /// Random half splits by subject.
     #[arg(long, default_value_t = 20)]
     pub repeats: usize,
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// The rank k (default: chosen by cross-validation).
-    #[arg(long)]
-    pub rank: Option<usize>,
-    #[arg(long, default_value_t = 112)]
-    pub template_size: usize,
-    #[arg(long, default_value_t = 2)]
-    pub folds: usize,
-    #[arg(long, default_value_t = 15)]
-    pub iterations: usize,
-    /// Fix the Generic/Per-Spec ridge (× mean tr(G_i)/v) instead of cross-validating it.
-    #[arg(long)]
-    pub ridge: Option<f64>,
-    /// Fix Personal's factor ridge instead of cross-validating it.
-    #[arg(long)]
-    pub personal_ridge: Option<f64>,
-    /// Fix the shape kernel's bandwidth (× median distance; `inf` switches it off).
-    #[arg(long)]
-    pub shape_bandwidth: Option<f64>,
-    /// Fix the appearance kernel's bandwidth (× median distance; `inf` switches it off).
-    #[arg(long)]
-    pub appearance_bandwidth: Option<f64>,
     /// Redo the cross-validation on every split (slower; by default it is done on the first split).
     #[arg(long)]
     pub cv_every_split: bool,
@@ -183,12 +167,17 @@ fn search(folds: usize, rank: Option<usize>, fixed: [Option<f64>; 4]) -> anyhow:
 }
 
 pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
-    check(a.template_size, a.folds, a.iterations, a.rank)?;
+    check(
+        a.fit.template_size,
+        a.fit.folds,
+        a.fit.iterations,
+        a.fit.rank,
+    )?;
     let t0 = Instant::now();
-    let d = load(&a.dataset, a.template_size, quiet)?;
+    let d = load(&a.fit.dataset, a.fit.template_size, quiet)?;
     let prep = Prepared::new(&d);
     let base = Hyper {
-        iterations: a.iterations,
+        iterations: a.fit.iterations,
         ..Hyper::default()
     };
     let mut log = |m: String| {
@@ -201,22 +190,22 @@ pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
             eprintln!("fat: ALS iteration {it}: E = {e:.6e}");
         }
     };
-    let name = a.dataset.to_string_lossy().into_owned();
+    let name = a.fit.dataset.to_string_lossy().into_owned();
     let model = train(
         &d,
         &prep,
         &search(
-            a.folds,
-            a.rank,
+            a.fit.folds,
+            a.fit.rank,
             [
-                a.ridge,
-                a.personal_ridge,
-                a.shape_bandwidth,
-                a.appearance_bandwidth,
+                a.fit.ridge,
+                a.fit.personal_ridge,
+                a.fit.shape_bandwidth,
+                a.fit.appearance_bandwidth,
             ],
         )?,
         base,
-        a.seed,
+        a.fit.seed,
         &name,
         &mut log,
         &mut progress,
@@ -239,28 +228,33 @@ pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
 }
 
 pub fn run_eval(a: EvalArgs, quiet: bool) -> anyhow::Result<()> {
-    check(a.template_size, a.folds, a.iterations, a.rank)?;
+    check(
+        a.fit.template_size,
+        a.fit.folds,
+        a.fit.iterations,
+        a.fit.rank,
+    )?;
     if a.repeats == 0 || a.repeats > 1000 {
         bail!("invalid --repeats {} (expected 1 ..= 1000)", a.repeats);
     }
     let t0 = Instant::now();
-    let d = load(&a.dataset, a.template_size, quiet)?;
+    let d = load(&a.fit.dataset, a.fit.template_size, quiet)?;
     let prep = Prepared::new(&d);
     let cfg = EvalConfig {
         repeats: a.repeats,
-        seed: a.seed,
+        seed: a.fit.seed,
         search: search(
-            a.folds,
-            a.rank,
+            a.fit.folds,
+            a.fit.rank,
             [
-                a.ridge,
-                a.personal_ridge,
-                a.shape_bandwidth,
-                a.appearance_bandwidth,
+                a.fit.ridge,
+                a.fit.personal_ridge,
+                a.fit.shape_bandwidth,
+                a.fit.appearance_bandwidth,
             ],
         )?,
         base: Hyper {
-            iterations: a.iterations,
+            iterations: a.fit.iterations,
             ..Hyper::default()
         },
         every_repeat: a.cv_every_split,

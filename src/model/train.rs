@@ -6,7 +6,6 @@
 //! rank and ridge on Generic (a closed form per setting), then the two kernel bandwidths (multiples of
 //! the median distance between training neutrals; ∞ switches a kernel off) on Personal.
 
-use nalgebra::DMatrix;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
@@ -396,16 +395,4 @@ pub fn train(
             iterations: hyper.iterations,
         },
     }
-}
-
-/// Predicted appearance change of a regressor for one shape change.
-pub fn predict(r: &LowRank, dx: &[f64]) -> Vec<f64> {
-    let mut out = vec![0.0; r.b.nrows()];
-    r.predict(dx, &mut out);
-    out
-}
-
-/// X_Δ, Y_Δ columns of a subject as slices (for evaluation).
-pub fn deltas(data: &Dataset, i: usize) -> (DMatrix<f64>, DMatrix<f64>) {
-    subject_deltas(&data.subjects[i])
 }

@@ -241,6 +241,14 @@ pub struct Frame {
     pub timings: Timings,
 }
 
+/// A video error on stdin, with what usually causes it.
+fn stdin_hint(e: VideoError) -> PipelineError {
+    PipelineError::Config(format!(
+        "{e} (reading from stdin: an mp4 must have its index first, e.g. `ffmpeg … -movflags \
+         +faststart`, or send matroska: `ffmpeg -i in.mp4 -c copy -f matroska -`)"
+    ))
+}
+
 /// The source landmarks a decision draws with, if any.
 fn source_of(decision: &Option<Decision>) -> Option<&[Point]> {
     match decision {
@@ -338,10 +346,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
 
     let pipe_hint = |e: VideoError| -> PipelineError {
         if config.input == "-" {
-            PipelineError::Config(format!(
-                "{e} (reading from stdin: an mp4 must have its index first, e.g. `ffmpeg … -movflags \
-                 +faststart`, or send matroska: `ffmpeg -i in.mp4 -c copy -f matroska -`)"
-            ))
+            stdin_hint(e)
         } else {
             e.into()
         }
@@ -716,12 +721,7 @@ fn decode_stage(
         let decoded = match decoder.next_frame(recycled_image) {
             Ok(Some(d)) => d,
             Ok(None) => break,
-            Err(e) if count == 0 && is_stdin => {
-                return Err(PipelineError::Config(format!(
-                    "{e} (reading from stdin: an mp4 must have its index first, e.g. `ffmpeg … \
-                     -movflags +faststart`, or send matroska: `ffmpeg -i in.mp4 -c copy -f matroska -`)"
-                )))
-            }
+            Err(e) if count == 0 && is_stdin => return Err(stdin_hint(e)),
             Err(e) => return Err(e.into()),
         };
         let original = sbs.contains(&decoded.index).then(|| decoded.image.clone());

@@ -15,8 +15,27 @@ pub fn fat() -> Command {
     c
 }
 
-pub fn run_ok(cmd: &mut Command) -> Output {
-    let out = cmd.output().expect("running fat");
+/// `fat deidentify INPUT --landmarks L --target T -o OUT`, to add options to.
+pub fn deidentify(
+    input: impl AsRef<std::ffi::OsStr>,
+    landmarks: &Path,
+    target: &Path,
+    out: &Path,
+) -> Command {
+    let mut c = fat();
+    c.arg("deidentify")
+        .arg(input)
+        .arg("--landmarks")
+        .arg(landmarks)
+        .arg("--target")
+        .arg(target)
+        .arg("-o")
+        .arg(out);
+    c
+}
+
+pub fn run_ok(mut cmd: impl std::borrow::BorrowMut<Command>) -> Output {
+    let out = cmd.borrow_mut().output().expect("running fat");
     assert!(
         out.status.success(),
         "fat failed ({:?}):\nstdout: {}\nstderr: {}",
@@ -27,8 +46,8 @@ pub fn run_ok(cmd: &mut Command) -> Output {
     out
 }
 
-pub fn run_err(cmd: &mut Command) -> String {
-    let out = cmd.output().expect("running fat");
+pub fn run_err(mut cmd: impl std::borrow::BorrowMut<Command>) -> String {
+    let out = cmd.borrow_mut().output().expect("running fat");
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(
         !out.status.success(),
