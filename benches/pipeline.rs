@@ -1,6 +1,6 @@
-//! Speed (DESIGN §7, issue: de-identify end to end): the per-frame cost of shape transfer, appearance
-//! and composite at 720p and 1080p, and the whole pipeline on a synthetic 720p clip beside a plain
-//! decode + libx264 encode of the same clip with the same settings, in the same run.
+//! Speed (DESIGN §7): the per-frame cost of shape transfer, appearance and composite at 480p, 720p and
+//! 1080p, and the whole pipeline on synthetic 720p and 1080p clips beside a plain decode + libx264
+//! encode of the same clip with the same settings, in the same run.
 //!
 //! `cargo bench --features bench --bench pipeline`. Pin to 2 cores with `taskset -c 0,1` for the
 //! figures of the README.
@@ -97,7 +97,11 @@ fn make_clip(w: u32, h: u32, n: usize) -> Clip {
 }
 
 fn per_frame(c: &mut Criterion) {
-    for (label, w, h) in [("720p", 1280u32, 720u32), ("1080p", 1920, 1080)] {
+    for (label, w, h) in [
+        ("480p", 854u32, 480u32),
+        ("720p", 1280, 720),
+        ("1080p", 1920, 1080),
+    ] {
         let clip = make_clip(w, h, 8);
         let t = &clip.target;
         let template = Template::new(&t.template_shape, &t.mesh, t.template_size);
@@ -174,15 +178,15 @@ fn run_pipeline(clip: &Clip, out: &Path) -> f64 {
 }
 
 fn whole_pipeline(c: &mut Criterion) {
-    let clip = make_clip(1280, 720, 90);
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("out.mp4");
-    let reference_out = dir.path().join("ref.mp4");
-    let mut g = c.benchmark_group("end_to_end_720p");
-    g.sample_size(10).measurement_time(Duration::from_secs(20));
-    g.bench_function("fat_deidentify", |b| b.iter(|| run_pipeline(&clip, &out)));
-    g.bench_function("plain_transcode", |b| {
-        b.iter(|| {
+    for (label, w, h, n) in [
+        ("720p", 1280u32, 720u32, 90usize),
+        ("1080p", 1920, 1080, 60),
+    ] {
+        let clip = make_clip(w, h, n);
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out.mp4");
+        let reference_out = dir.path().join("ref.mp4");
+        let transcode = || {
             fat::video::transcode_reference(
                 &clip.video.to_string_lossy(),
                 &reference_out.to_string_lossy(),
@@ -190,26 +194,23 @@ fn whole_pipeline(c: &mut Criterion) {
                 None,
             )
             .unwrap()
-        })
-    });
-    g.finish();
-    // The ratio, measured back to back in the same run.
-    let (mut fat_fps, mut ref_fps) = (0.0, 0.0);
-    for _ in 0..3 {
-        fat_fps += run_pipeline(&clip, &out) / 3.0;
-        let r = fat::video::transcode_reference(
-            &clip.video.to_string_lossy(),
-            &reference_out.to_string_lossy(),
-            &EncoderSettings::default(),
-            None,
-        )
-        .unwrap();
-        ref_fps += r.fps / 3.0;
+        };
+        let mut g = c.benchmark_group(format!("end_to_end_{label}"));
+        g.sample_size(10).measurement_time(Duration::from_secs(20));
+        g.bench_function("fat_deidentify", |b| b.iter(|| run_pipeline(&clip, &out)));
+        g.bench_function("plain_transcode", |b| b.iter(transcode));
+        g.finish();
+        // The ratio, measured back to back in the same run.
+        let (mut fat_fps, mut ref_fps) = (0.0, 0.0);
+        for _ in 0..3 {
+            fat_fps += run_pipeline(&clip, &out) / 3.0;
+            ref_fps += transcode().fps / 3.0;
+        }
+        println!(
+            "end_to_end_{label}: fat {fat_fps:.1} fps, plain transcode {ref_fps:.1} fps, ratio {:.3}",
+            fat_fps / ref_fps
+        );
     }
-    println!(
-        "end_to_end_720p: fat {fat_fps:.1} fps, plain transcode {ref_fps:.1} fps, ratio {:.3}",
-        fat_fps / ref_fps
-    );
 }
 
 criterion_group!(benches, per_frame, whole_pipeline);

@@ -33,6 +33,7 @@ pub struct Animator {
     transfer: ShapeTransfer,
     prepared: PreparedSource,
     source_neutral: Vec<Point>,
+    target_neutral: Vec<Point>,
     align: Similarity,
     template_shape: Vec<Point>,
     template_neutral: Vec<Point>,
@@ -62,11 +63,32 @@ impl Animator {
             transfer,
             prepared,
             source_neutral: source_neutral.to_vec(),
+            target_neutral: target_neutral.to_vec(),
             align,
             template_shape: template.shape.clone(),
             template_neutral,
             predictor,
         })
+    }
+
+    /// Replaces the source's neutral (live runs refine it as frames arrive); on error the animator is
+    /// unchanged.
+    pub fn set_source_neutral(&mut self, source_neutral: &[Point]) -> Result<(), GeometryError> {
+        let prepared = self.transfer.prepare_source(source_neutral)?;
+        let align =
+            Similarity::fit(&self.target_neutral, source_neutral, None).ok_or_else(|| {
+                GeometryError::Degenerate("cannot align the target to the source".into())
+            })?;
+        self.prepared = prepared;
+        self.align = align;
+        self.source_neutral.clear();
+        self.source_neutral.extend_from_slice(source_neutral);
+        Ok(())
+    }
+
+    /// The source neutral in use.
+    pub fn source_neutral(&self) -> &[Point] {
+        &self.source_neutral
     }
 
     /// Whether the appearance model predicts any change (false for direct warp).
@@ -110,21 +132,34 @@ impl Animator {
         values: &mut Vec<f32>,
         out: &mut GrayF32,
     ) -> bool {
-        if self.predictor.is_zero() {
-            return false;
-        }
-        values.resize(self.predictor.d, 0.0);
-        self.predictor.predict(&animated.dx, scratch, values);
-        if out.width != template.width || out.height != template.height {
-            *out = GrayF32 {
-                width: template.width,
-                height: template.height,
-                data: vec![0.0; template.width * template.height],
-            };
-        }
-        template.to_image(values, out);
-        true
+        predict_appearance(&self.predictor, animated, template, scratch, values, out)
     }
+}
+
+/// The luminance change that `predictor` gives for a frame's shape change, as a template image; false
+/// (and `out` untouched) for a zero predictor (direct warp). Live runs switch predictors with this.
+pub fn predict_appearance(
+    predictor: &Predictor,
+    animated: &Animated,
+    template: &Template,
+    scratch: &mut Vec<f32>,
+    values: &mut Vec<f32>,
+    out: &mut GrayF32,
+) -> bool {
+    if predictor.is_zero() || animated.dx.len() != predictor.v {
+        return false;
+    }
+    values.resize(predictor.d, 0.0);
+    predictor.predict(&animated.dx, scratch, values);
+    if out.width != template.width || out.height != template.height {
+        *out = GrayF32 {
+            width: template.width,
+            height: template.height,
+            data: vec![0.0; template.width * template.height],
+        };
+    }
+    template.to_image(values, out);
+    true
 }
 
 /// The Copy baseline (Liu et al.'s expression ratio images, in the paper's comparison): the source's

@@ -24,6 +24,7 @@ pub mod container;
 pub mod frame;
 pub mod geometry;
 pub mod landmarks;
+pub mod live;
 pub mod model;
 pub mod pipeline;
 pub mod privacy;

@@ -33,6 +33,73 @@ pub enum Method {
     Copy,
 }
 
+/// How the face is drawn and when it is obscured: shared by `fat deidentify` and `fat live`.
+#[derive(Debug, clap::Args)]
+pub struct FaceArgs {
+    /// The appearance model (default: the best one the target file has).
+    #[arg(long, value_enum)]
+    pub method: Option<Method>,
+    /// Keep the target's own skin colour instead of adapting it to the source's.
+    #[arg(long)]
+    pub no_color_match: bool,
+    /// Draw the target's mouth interior instead of the source's (teeth, tongue).
+    #[arg(long)]
+    pub no_source_mouth: bool,
+    /// Width of the feathered edge as a fraction of the face size.
+    #[arg(long, default_value_t = 0.06)]
+    pub feather: f64,
+    /// Landmark rows with a lower confidence count as missing.
+    #[arg(long, default_value_t = 0.5)]
+    pub min_confidence: f64,
+    /// Frames without usable landmarks that keep the last good face before the face is obscured.
+    #[arg(long, default_value_t = 3)]
+    pub hold_frames: u32,
+    /// What is obscured when the face cannot be replaced.
+    #[arg(long, value_enum, default_value_t = Obscure::Box)]
+    pub obscure: Obscure,
+}
+
+impl FaceArgs {
+    pub fn validate(&self) -> anyhow::Result<()> {
+        if !(0.0..=0.5).contains(&self.feather) {
+            bail!("invalid --feather {} (expected 0 ..= 0.5)", self.feather);
+        }
+        if !(0.0..=1.0).contains(&self.min_confidence) {
+            bail!(
+                "invalid --min-confidence {} (expected 0 ..= 1)",
+                self.min_confidence
+            );
+        }
+        Ok(())
+    }
+
+    pub fn method(&self) -> Option<pipeline::Method> {
+        self.method.map(|m| match m {
+            Method::Personal => pipeline::Method::Model(ModelKind::Personal),
+            Method::Generic => pipeline::Method::Model(ModelKind::Generic),
+            Method::Direct => pipeline::Method::Model(ModelKind::Direct),
+            Method::Copy => pipeline::Method::Copy,
+        })
+    }
+
+    pub fn composite(&self) -> CompositeOptions {
+        CompositeOptions {
+            feather: self.feather,
+            color_match: !self.no_color_match,
+            mouth_from_source: !self.no_source_mouth,
+            ..CompositeOptions::default()
+        }
+    }
+
+    pub fn gate(&self) -> GateConfig {
+        GateConfig {
+            hold_frames: self.hold_frames,
+            obscure_whole_frame: self.obscure == Obscure::Frame,
+            ..GateConfig::default()
+        }
+    }
+}
+
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The input video: a file, a URL, or `-` for stdin.
@@ -67,31 +134,12 @@ pub struct Args {
     /// Drop the audio instead of copying it.
     #[arg(long)]
     pub no_audio: bool,
-    /// Keep the target's own skin colour instead of adapting it to the source's.
-    #[arg(long)]
-    pub no_color_match: bool,
-    /// Draw the target's mouth interior instead of the source's (teeth, tongue).
-    #[arg(long)]
-    pub no_source_mouth: bool,
-    /// Width of the feathered edge as a fraction of the face size.
-    #[arg(long, default_value_t = 0.06)]
-    pub feather: f64,
-    /// Landmark rows with a lower confidence count as missing.
-    #[arg(long, default_value_t = 0.5)]
-    pub min_confidence: f64,
-    /// Frames without usable landmarks that keep the last good face before the face is obscured.
-    #[arg(long, default_value_t = 3)]
-    pub hold_frames: u32,
-    /// What is obscured when the face cannot be replaced.
-    #[arg(long, value_enum, default_value_t = Obscure::Box)]
-    pub obscure: Obscure,
+    #[command(flatten)]
+    pub face: FaceArgs,
     /// The frame (1-based, as in the landmark file) showing the source's neutral face; by default the
     /// median face shape of the whole clip.
     #[arg(long)]
     pub neutral_frame: Option<u64>,
-    /// The appearance model (default: the best one the target file has).
-    #[arg(long, value_enum)]
-    pub method: Option<Method>,
     /// Capacity of each channel between pipeline stages.
     #[arg(long, default_value_t = 4)]
     pub channel_capacity: usize,
@@ -110,15 +158,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
     if a.output == "-" && a.format.is_none() {
         bail!("writing to stdout needs --format (e.g. -f matroska)");
     }
-    if !(0.0..=0.5).contains(&a.feather) {
-        bail!("invalid --feather {} (expected 0 ..= 0.5)", a.feather);
-    }
-    if !(0.0..=1.0).contains(&a.min_confidence) {
-        bail!(
-            "invalid --min-confidence {} (expected 0 ..= 1)",
-            a.min_confidence
-        );
-    }
+    a.face.validate()?;
     if a.channel_capacity == 0 || a.channel_capacity > 256 {
         bail!(
             "invalid --channel-capacity {} (expected 1 ..= 256)",
@@ -133,12 +173,6 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
     if track.rows.is_empty() {
         bail!("{}: no landmark rows", a.landmarks.display());
     }
-    let method = a.method.map(|m| match m {
-        Method::Personal => pipeline::Method::Model(ModelKind::Personal),
-        Method::Generic => pipeline::Method::Model(ModelKind::Generic),
-        Method::Direct => pipeline::Method::Model(ModelKind::Direct),
-        Method::Copy => pipeline::Method::Copy,
-    });
     let config = DeidentifyConfig {
         input: a.input.clone(),
         input_format: a.input_format,
@@ -153,20 +187,11 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
             low_latency: false,
         },
         landmarks: LandmarkSource::Track(track),
-        min_confidence: a.min_confidence,
+        min_confidence: a.face.min_confidence,
         target,
-        method,
-        composite: CompositeOptions {
-            feather: a.feather,
-            color_match: !a.no_color_match,
-            mouth_from_source: !a.no_source_mouth,
-            ..CompositeOptions::default()
-        },
-        gate: GateConfig {
-            hold_frames: a.hold_frames,
-            obscure_whole_frame: a.obscure == Obscure::Frame,
-            ..GateConfig::default()
-        },
+        method: a.face.method(),
+        composite: a.face.composite(),
+        gate: a.face.gate(),
         neutral_frame: a.neutral_frame.map(|f| f - 1),
         channel_capacity: a.channel_capacity,
         max_frames: a.max_frames,

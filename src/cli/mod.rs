@@ -3,10 +3,12 @@
 
 mod bench;
 mod deidentify;
+mod live;
 mod synth;
 mod target;
 mod train;
 mod transfer;
+mod window;
 
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -32,6 +34,8 @@ pub struct Cli {
 pub enum Command {
     /// Replace the face in a video with a target's face performing the same actions.
     Deidentify(deidentify::Args),
+    /// De-identify a camera or a paced input live, with a preview window (or headless).
+    Live(live::Args),
     /// Build a target file from one neutral photo and its landmarks.
     Target(target::Args),
     /// Render the target's own photo performing a source's facial actions (the paper's Fig. 5).
@@ -50,6 +54,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let quiet = cli.quiet;
     match cli.command {
         Command::Deidentify(a) => deidentify::run(a, quiet),
+        Command::Live(a) => live::run(a, quiet),
         Command::Target(a) => target::run(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Transfer(a) => transfer::run(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Synth(a) => synth::run(a, quiet).map(|_| ExitCode::SUCCESS),

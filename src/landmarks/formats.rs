@@ -307,8 +307,8 @@ fn compress_names(prefix: &str, indices: &[usize], out: &mut Vec<String>) {
 // OpenFace CSV
 
 /// Field positions of the columns we use.
-struct Columns<'a> {
-    names: Vec<&'a str>,
+struct Columns {
+    names: Vec<String>,
     frame: usize,
     face_id: Option<usize>,
     timestamp: Option<usize>,
@@ -328,7 +328,7 @@ fn split_fields<'a>(line: &'a str, out: &mut Vec<&'a str>) {
     }
 }
 
-fn find_columns<'a>(path: &Path, header: &'a str) -> Result<Columns<'a>, LandmarkError> {
+fn find_columns(path: &Path, header: &str) -> Result<Columns, LandmarkError> {
     let mut names = Vec::new();
     split_fields(header, &mut names);
     let mut position: HashMap<&str, usize> = HashMap::with_capacity(names.len());
@@ -401,7 +401,7 @@ fn find_columns<'a>(path: &Path, header: &'a str) -> Result<Columns<'a>, Landmar
         success: find("success")?,
         xs,
         ys,
-        names,
+        names: names.iter().map(|n| n.to_string()).collect(),
     })
 }
 
@@ -454,6 +454,86 @@ fn parse_success(s: &str) -> Result<bool, String> {
     }
 }
 
+/// One data row's fields (already split and counted) as (face_id, row).
+fn parse_row(cols: &Columns, fields: &[&str]) -> Result<(i64, LandmarkRow), String> {
+    let number = |c: usize| -> Result<f64, String> {
+        parse_f64(fields[c]).ok_or_else(|| {
+            format!(
+                "column {}: {} is not a number",
+                cols.names[c],
+                quoted(fields[c])
+            )
+        })
+    };
+    let frame = parse_frame(fields[cols.frame])?;
+    let face_id = match cols.face_id {
+        Some(c) => parse_face_id(fields[c])?,
+        None => 0,
+    };
+    let timestamp = match cols.timestamp {
+        Some(c) => Some(number(c)?).filter(|t| t.is_finite()),
+        None => None,
+    };
+    let confidence = match cols.confidence {
+        Some(c) => Some(number(c)?),
+        None => None,
+    };
+    let success = match cols.success {
+        Some(c) => parse_success(fields[c])?,
+        None => true,
+    };
+    let n_points = cols.xs.len();
+    let mut points = Vec::with_capacity(crate::N_POINTS);
+    for i in 0..n_points {
+        let p = [number(cols.xs[i])?, number(cols.ys[i])?];
+        if n_points == 66 || !DROPPED_68.contains(&i) {
+            points.push(p);
+        }
+    }
+    Ok((
+        face_id,
+        LandmarkRow {
+            frame,
+            timestamp,
+            confidence,
+            success,
+            points,
+        },
+    ))
+}
+
+/// Parses OpenFace CSV one line at a time, for landmarks that arrive live (a header line first, then
+/// one row per frame and face).
+pub struct CsvLineParser {
+    cols: Columns,
+}
+
+impl CsvLineParser {
+    /// From the header line (column names, as OpenFace writes them).
+    pub fn from_header(header: &str) -> Result<CsvLineParser, String> {
+        find_columns(Path::new("<stream>"), header)
+            .map(|cols| CsvLineParser { cols })
+            .map_err(|e| match e {
+                LandmarkError::Parse { message, .. } => message,
+                other => other.to_string(),
+            })
+    }
+
+    /// One data line as (face_id, row).
+    pub fn parse(&self, line: &str) -> Result<(i64, LandmarkRow), String> {
+        let mut fields = Vec::with_capacity(self.cols.names.len() + 1);
+        split_fields(line, &mut fields);
+        if fields.len() != self.cols.names.len() {
+            return Err(format!(
+                "{} fields, expected {}",
+                fields.len(),
+                self.cols.names.len()
+            ));
+        }
+        parse_row(&self.cols, &fields)
+    }
+}
+
 fn parse_openface_csv(path: &Path, text: &str) -> Result<Vec<LandmarkRow>, LandmarkError> {
     let mut lines = numbered_lines(text);
     let header = match lines.next() {
@@ -467,7 +547,6 @@ fn parse_openface_csv(path: &Path, text: &str) -> Result<Vec<LandmarkRow>, Landm
     };
     let cols = find_columns(path, header)?;
     let n_fields = cols.names.len();
-    let n_points = cols.xs.len();
 
     // (frame, face_id, line, row), sorted and de-duplicated below.
     let mut found: Vec<(u64, i64, usize, LandmarkRow)> = Vec::new();
@@ -484,52 +563,8 @@ fn parse_openface_csv(path: &Path, text: &str) -> Result<Vec<LandmarkRow>, Landm
                 format!("{} fields, expected {n_fields}", fields.len()),
             ));
         }
-        let err = |message: String| parse_err(path, line_no, message);
-        let number = |c: usize| -> Result<f64, LandmarkError> {
-            parse_f64(fields[c]).ok_or_else(|| {
-                err(format!(
-                    "column {}: {} is not a number",
-                    cols.names[c],
-                    quoted(fields[c])
-                ))
-            })
-        };
-        let frame = parse_frame(fields[cols.frame]).map_err(err)?;
-        let face_id = match cols.face_id {
-            Some(c) => parse_face_id(fields[c]).map_err(err)?,
-            None => 0,
-        };
-        let timestamp = match cols.timestamp {
-            Some(c) => Some(number(c)?).filter(|t| t.is_finite()),
-            None => None,
-        };
-        let confidence = match cols.confidence {
-            Some(c) => Some(number(c)?),
-            None => None,
-        };
-        let success = match cols.success {
-            Some(c) => parse_success(fields[c]).map_err(err)?,
-            None => true,
-        };
-        let mut points = Vec::with_capacity(crate::N_POINTS);
-        for i in 0..n_points {
-            let p = [number(cols.xs[i])?, number(cols.ys[i])?];
-            if n_points == 66 || !DROPPED_68.contains(&i) {
-                points.push(p);
-            }
-        }
-        found.push((
-            frame,
-            face_id,
-            line_no,
-            LandmarkRow {
-                frame,
-                timestamp,
-                confidence,
-                success,
-                points,
-            },
-        ));
+        let (face_id, row) = parse_row(&cols, &fields).map_err(|m| parse_err(path, line_no, m))?;
+        found.push((row.frame, face_id, line_no, row));
     }
     if found.is_empty() {
         return Err(LandmarkError::Format {

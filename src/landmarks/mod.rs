@@ -12,6 +12,7 @@ pub mod formats;
 
 pub use formats::{
     read_ckplus, read_openface_csv, read_pts, read_shape, write_openface_csv, write_pts,
+    CsvLineParser,
 };
 
 /// Errors of the landmark readers. Messages start with the file and line.

@@ -92,7 +92,10 @@ pub struct DeidentifyConfig {
 /// What happened to the faces of a run, and how long it took.
 #[derive(Debug, Clone, Serialize)]
 pub struct RunReport {
+    /// Frames written (or shown).
     pub frames: u64,
+    /// Frames dropped to keep the delay bounded (live runs; offline nothing is dropped).
+    pub dropped: u64,
     pub replaced: u64,
     pub held: u64,
     pub obscured: u64,
@@ -229,6 +232,8 @@ pub struct Frame {
     pub index: u64,
     /// Presentation timestamp in the input stream's time base.
     pub pts: Option<i64>,
+    /// Seconds from the first frame (for trackers' filters and live landmark joining).
+    pub time: f64,
     pub image: Yuv420,
     pub passthrough: Vec<Passthrough>,
     /// A copy of the input image, kept only for the frames of the side-by-side sheet.
@@ -241,6 +246,63 @@ pub struct Frame {
     pub timings: Timings,
 }
 
+impl Frame {
+    /// A frame for a decoded image, in a recycled shell when there is one (its buffers are reused).
+    pub(crate) fn reuse(
+        shell: Option<Box<Frame>>,
+        decoded: crate::video::DecodedFrame,
+        original: Option<Yuv420>,
+    ) -> Box<Frame> {
+        match shell {
+            Some(mut f) => {
+                f.index = decoded.index;
+                f.pts = decoded.pts;
+                f.time = 0.0;
+                f.image = decoded.image;
+                f.passthrough = decoded.passthrough;
+                f.original = original;
+                f.decision = None;
+                f.status = FaceStatus::Obscured;
+                f.has_delta = false;
+                f.timings = Timings::default();
+                f
+            }
+            None => Box::new(Frame {
+                index: decoded.index,
+                pts: decoded.pts,
+                time: 0.0,
+                image: decoded.image,
+                passthrough: decoded.passthrough,
+                original,
+                decision: None,
+                status: FaceStatus::Obscured,
+                animated: Animated::default(),
+                delta: GrayF32 {
+                    width: 0,
+                    height: 0,
+                    data: Vec::new(),
+                },
+                has_delta: false,
+                timings: Timings::default(),
+            }),
+        }
+    }
+
+    /// Takes the image out (for the encoder, or for reuse by the decoder), leaving an empty one.
+    pub(crate) fn take_image(&mut self) -> Yuv420 {
+        std::mem::replace(
+            &mut self.image,
+            Yuv420 {
+                width: 0,
+                height: 0,
+                y: vec![],
+                u: vec![],
+                v: vec![],
+            },
+        )
+    }
+}
+
 /// A video error on stdin, with what usually causes it.
 fn stdin_hint(e: VideoError) -> PipelineError {
     PipelineError::Config(format!(
@@ -250,7 +312,7 @@ fn stdin_hint(e: VideoError) -> PipelineError {
 }
 
 /// The source landmarks a decision draws with, if any.
-fn source_of(decision: &Option<Decision>) -> Option<&[Point]> {
+pub(crate) fn source_of(decision: &Option<Decision>) -> Option<&[Point]> {
     match decision {
         Some(Decision::Replace(s)) | Some(Decision::Hold(s, _)) => Some(s),
         _ => None,
@@ -273,6 +335,14 @@ pub fn partial_path(path: &Path) -> PathBuf {
 
 fn stage_err(stage: &'static str) -> impl Fn(String) -> PipelineError {
     move |message| PipelineError::Stage { stage, message }
+}
+
+/// The source neutral of a landmark file: the median shape of its good frames.
+pub(crate) fn track_neutral(
+    track: &LandmarkTrack,
+    min_confidence: f64,
+) -> Result<Vec<Point>, PipelineError> {
+    source_neutral(track, min_confidence, None)
 }
 
 /// Chooses the source neutral: the given frame's landmarks, or the median shape of the track.
@@ -389,7 +459,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         Method::Copy => crate::appearance::Predictor::zero(0, 2 * crate::N_POINTS),
     };
     let template = Template::new(&target.template_shape, &target.mesh, target.template_size);
-    let mut copy = match method {
+    let copy = match method {
         Method::Copy => Some(copy_source(
             &config.input,
             config.input_format.as_deref(),
@@ -401,14 +471,8 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         )?),
         _ => None,
     };
-    let animator = Animator::new(
-        &target.mesh,
-        &target.neutral,
-        &template,
-        &neutral,
-        predictor,
-    )
-    .map_err(|e| PipelineError::Config(format!("source/target geometry: {e}")))?;
+    let shape_work = ShapeWork::new(target, &template, Some(&neutral))?;
+    let appearance_work = AppearanceWork::fixed(&template, method, predictor, copy);
     let texture = FaceTexture::new(&target.photo, &target.neutral, info.color);
     let mut compositor = Compositor::new(
         target.mesh.clone(),
@@ -454,8 +518,6 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     // Frames in flight are bounded by the channels, so this never blocks the encoder.
     let (tx_recycle, rx_recycle) = bounded::<Box<Frame>>(6 * cap + 8);
 
-    let animator = &animator;
-    let template = &template;
     let result = std::thread::scope(|s| {
         let stop = |failed: &AtomicBool, r: Result<(), PipelineError>| {
             if r.is_err() {
@@ -496,28 +558,9 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         let h_shape = {
             let failed = failed.clone();
             s.spawn(move || {
+                let mut work = shape_work;
                 let r = map_stage(2, rx_shape, tx_shape, &failed, |f| {
-                    // Borrow the source shape from the decision (no per-frame copy): the fields
-                    // are disjoint from `animated`.
-                    let replaced = matches!(f.decision, Some(Decision::Replace(_)));
-                    let result = source_of(&f.decision).map(|src| {
-                        animator
-                            .shape(src, &mut f.animated)
-                            .map_err(|e| (e, BBox::of(src)))
-                    });
-                    f.status = match result {
-                        Some(Ok(())) if replaced => FaceStatus::Replaced,
-                        Some(Ok(())) => FaceStatus::Held,
-                        Some(Err((e, bbox))) => {
-                            tracing::debug!("frame {}: {e}; obscured", f.index);
-                            f.decision = Some(Decision::Obscure(
-                                bbox.map(|b| b.grown(1.8)),
-                                Rejection::Degenerate,
-                            ));
-                            FaceStatus::Obscured
-                        }
-                        _ => FaceStatus::Obscured,
-                    };
+                    work.apply(f);
                     Ok(())
                 });
                 stop(&failed, r)
@@ -526,25 +569,9 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         let h_app = {
             let failed = failed.clone();
             s.spawn(move || {
-                let (mut scratch, mut values) = (Vec::new(), Vec::new());
+                let mut work = appearance_work;
                 let r = map_stage(3, rx_app, tx_app, &failed, |f| {
-                    let visible = f.status != FaceStatus::Obscured;
-                    f.has_delta = match (&mut copy, source_of(&f.decision)) {
-                        (Some(c), Some(src)) if visible => {
-                            c.appearance(template, &f.image, src, &mut f.delta)
-                        }
-                        (Some(_), _) => false,
-                        (None, _) => {
-                            visible
-                                && animator.appearance(
-                                    &f.animated,
-                                    template,
-                                    &mut scratch,
-                                    &mut values,
-                                    &mut f.delta,
-                                )
-                        }
-                    };
+                    work.apply(f);
                     Ok(())
                 });
                 stop(&failed, r)
@@ -649,6 +676,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     }
     Ok(RunReport {
         frames: out.frames,
+        dropped: 0,
         replaced: out.counts[0],
         held: out.counts[1],
         obscured: out.counts[2],
@@ -667,6 +695,193 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         timeline: out.timeline,
         started: Some(started),
     })
+}
+
+/// The shape stage: pose, transfer and placement of each frame's face, with the source's neutral
+/// fixed (a landmark file gives it up front) or refined from the frames seen so far (live landmarks
+/// and the built-in tracker, which have no whole track to take a median of).
+pub(crate) struct ShapeWork {
+    animator: Animator,
+    estimator: Option<NeutralEstimator>,
+}
+
+impl ShapeWork {
+    /// `neutral`: the source's neutral, or `None` to estimate it from the accepted frames as they come.
+    pub(crate) fn new(
+        target: &Target,
+        template: &Template,
+        neutral: Option<&[Point]>,
+    ) -> Result<ShapeWork, PipelineError> {
+        // Until a frame is seen, the target's own neutral stands in (it is replaced by the first
+        // accepted frame's shape before any face is drawn).
+        let start = neutral.unwrap_or(&target.neutral);
+        let animator = Animator::new(
+            &target.mesh,
+            &target.neutral,
+            template,
+            start,
+            crate::appearance::Predictor::zero(0, 2 * crate::N_POINTS),
+        )
+        .map_err(|e| PipelineError::Config(format!("source/target geometry: {e}")))?;
+        Ok(ShapeWork {
+            animator,
+            estimator: neutral.is_none().then(NeutralEstimator::default),
+        })
+    }
+
+    pub(crate) fn apply(&mut self, f: &mut Frame) {
+        if let (Some(est), Some(Decision::Replace(src))) = (&mut self.estimator, &f.decision) {
+            if let Some(n) = est.observe(src) {
+                if let Err(e) = self.animator.set_source_neutral(&n) {
+                    tracing::debug!("frame {}: neutral estimate not used: {e}", f.index);
+                }
+            }
+        }
+        // Borrow the source shape from the decision (no per-frame copy): the fields are disjoint
+        // from `animated`.
+        let replaced = matches!(f.decision, Some(Decision::Replace(_)));
+        let animator = &self.animator;
+        let result = source_of(&f.decision).map(|src| {
+            animator
+                .shape(src, &mut f.animated)
+                .map_err(|e| (e, BBox::of(src)))
+        });
+        f.status = match result {
+            Some(Ok(())) if replaced => FaceStatus::Replaced,
+            Some(Ok(())) => FaceStatus::Held,
+            Some(Err((e, bbox))) => {
+                tracing::debug!("frame {}: {e}; obscured", f.index);
+                f.decision = Some(Decision::Obscure(
+                    bbox.map(|b| b.grown(1.8)),
+                    Rejection::Degenerate,
+                ));
+                FaceStatus::Obscured
+            }
+            _ => FaceStatus::Obscured,
+        };
+    }
+}
+
+/// The source's neutral face estimated online: the median shape (DESIGN §3 "Pose") of the last
+/// accepted frames, re-estimated after 1, 2, 4, … frames and then every 256.
+#[derive(Debug, Default)]
+pub(crate) struct NeutralEstimator {
+    shapes: Vec<Vec<Point>>,
+    seen: u64,
+}
+
+impl NeutralEstimator {
+    /// At most this many recent shapes (about 13 s at 30 fps) enter the median.
+    const WINDOW: usize = 400;
+
+    /// Takes an accepted frame's shape; returns a new estimate when it is time for one.
+    pub(crate) fn observe(&mut self, shape: &[Point]) -> Option<Vec<Point>> {
+        if self.shapes.len() < Self::WINDOW {
+            self.shapes.push(shape.to_vec());
+        } else {
+            let slot = (self.seen % Self::WINDOW as u64) as usize;
+            self.shapes[slot].clear();
+            self.shapes[slot].extend_from_slice(shape);
+        }
+        self.seen += 1;
+        let due = self.seen.is_power_of_two() || self.seen % 256 == 0;
+        if !due {
+            return None;
+        }
+        let refs: Vec<&[Point]> = self.shapes.iter().map(|s| s.as_slice()).collect();
+        crate::geometry::pose::estimate_neutral(&refs)
+    }
+}
+
+/// The appearance stage: the predicted (or, for the Copy baseline, measured) luminance change of
+/// each frame. A live run can switch the method while it runs (`current` indexes `methods`).
+pub(crate) struct AppearanceWork<'a> {
+    template: &'a Template,
+    methods: Vec<(Method, crate::appearance::Predictor)>,
+    current: Arc<std::sync::atomic::AtomicUsize>,
+    shown: usize,
+    copy: Option<crate::animate::CopyAppearance>,
+    /// The Copy baseline's neutral is taken from the first frame after switching to it (live).
+    copy_from_next: bool,
+    scratch: Vec<f32>,
+    values: Vec<f32>,
+}
+
+impl<'a> AppearanceWork<'a> {
+    /// One method for the whole run (`copy`: the Copy baseline's neutral, for `Method::Copy`).
+    pub(crate) fn fixed(
+        template: &'a Template,
+        method: Method,
+        predictor: crate::appearance::Predictor,
+        copy: Option<crate::animate::CopyAppearance>,
+    ) -> AppearanceWork<'a> {
+        AppearanceWork {
+            template,
+            methods: vec![(method, predictor)],
+            current: Arc::new(std::sync::atomic::AtomicUsize::new(0)),
+            shown: 0,
+            copy,
+            copy_from_next: false,
+            scratch: Vec::new(),
+            values: Vec::new(),
+        }
+    }
+
+    /// Several methods to switch between; `current` (shared with the caller) picks one.
+    pub(crate) fn switchable(
+        template: &'a Template,
+        methods: Vec<(Method, crate::appearance::Predictor)>,
+        current: Arc<std::sync::atomic::AtomicUsize>,
+    ) -> AppearanceWork<'a> {
+        AppearanceWork {
+            template,
+            methods,
+            current,
+            shown: usize::MAX,
+            copy: None,
+            copy_from_next: true,
+            scratch: Vec::new(),
+            values: Vec::new(),
+        }
+    }
+
+    pub(crate) fn apply(&mut self, f: &mut Frame) {
+        let i = self.current.load(Ordering::Relaxed) % self.methods.len().max(1);
+        if i != self.shown {
+            self.shown = i;
+            if self.copy_from_next {
+                self.copy = None;
+            }
+        }
+        let visible = f.status != FaceStatus::Obscured;
+        let Some((method, predictor)) = self.methods.get(i) else {
+            f.has_delta = false;
+            return;
+        };
+        f.has_delta = match (method, source_of(&f.decision)) {
+            (Method::Copy, Some(src)) if visible => {
+                if self.copy.is_none() && self.copy_from_next {
+                    self.copy = crate::animate::CopyAppearance::new(self.template, &f.image, src);
+                }
+                match &mut self.copy {
+                    Some(c) => c.appearance(self.template, &f.image, src, &mut f.delta),
+                    None => false,
+                }
+            }
+            (Method::Copy, _) => false,
+            (Method::Model(_), _) => {
+                visible
+                    && crate::animate::predict_appearance(
+                        predictor,
+                        &f.animated,
+                        self.template,
+                        &mut self.scratch,
+                        &mut self.values,
+                        &mut f.delta,
+                    )
+            }
+        };
+    }
 }
 
 fn progress_bar(total: Option<u64>) -> indicatif::ProgressBar {
@@ -695,6 +910,15 @@ fn decode_stage(
     sbs: &[u64],
 ) -> Result<(), PipelineError> {
     let is_stdin = decoder.path() == "-";
+    let (tb, rate) = (
+        decoder.info().time_base.as_f64(),
+        decoder
+            .info()
+            .frame_rate
+            .map_or(30.0, |r| r.as_f64())
+            .max(1.0),
+    );
+    let mut first_pts = None;
     let mut count = 0u64;
     loop {
         if quit.load(Ordering::SeqCst)
@@ -704,18 +928,7 @@ fn decode_stage(
             break;
         }
         let mut shell = recycle.try_recv().ok();
-        let recycled_image = shell.as_mut().map(|f| {
-            std::mem::replace(
-                &mut f.image,
-                Yuv420 {
-                    width: 0,
-                    height: 0,
-                    y: vec![],
-                    u: vec![],
-                    v: vec![],
-                },
-            )
-        });
+        let recycled_image = shell.as_mut().map(|f| f.take_image());
         let mut timings = Timings::default();
         timings.start(0);
         let decoded = match decoder.next_frame(recycled_image) {
@@ -725,35 +938,10 @@ fn decode_stage(
             Err(e) => return Err(e.into()),
         };
         let original = sbs.contains(&decoded.index).then(|| decoded.image.clone());
-        let mut frame = match shell {
-            Some(mut f) => {
-                f.index = decoded.index;
-                f.pts = decoded.pts;
-                f.image = decoded.image;
-                f.passthrough = decoded.passthrough;
-                f.original = original;
-                f.decision = None;
-                f.status = FaceStatus::Obscured;
-                f.has_delta = false;
-                f
-            }
-            None => Box::new(Frame {
-                index: decoded.index,
-                pts: decoded.pts,
-                image: decoded.image,
-                passthrough: decoded.passthrough,
-                original,
-                decision: None,
-                status: FaceStatus::Obscured,
-                animated: Animated::default(),
-                delta: GrayF32 {
-                    width: 0,
-                    height: 0,
-                    data: Vec::new(),
-                },
-                has_delta: false,
-                timings,
-            }),
+        let mut frame = Frame::reuse(shell, decoded, original);
+        frame.time = match (frame.pts, *first_pts.get_or_insert(frame.pts)) {
+            (Some(p), Some(p0)) => (p - p0) as f64 * tb,
+            _ => frame.index as f64 / rate,
         };
         frame.timings = timings;
         frame.timings.end(0);
@@ -766,7 +954,7 @@ fn decode_stage(
     Ok(())
 }
 
-fn map_stage(
+pub(crate) fn map_stage(
     stage: usize,
     rx: Receiver<Box<Frame>>,
     tx: Sender<Box<Frame>>,
@@ -787,7 +975,7 @@ fn map_stage(
     Ok(())
 }
 
-fn composite_frame(compositor: &mut Compositor, f: &mut Frame) {
+pub(crate) fn composite_frame(compositor: &mut Compositor, f: &mut Frame) {
     let (w, h) = (f.image.width as f64, f.image.height as f64);
     let clip = |b: BBox| BBox {
         x0: b.x0.max(0.0),
@@ -871,16 +1059,7 @@ fn encode_stage(
         if let Some(orig) = f.original.take() {
             out.pairs.push((orig, f.image.clone()));
         }
-        let image = std::mem::replace(
-            &mut f.image,
-            Yuv420 {
-                width: 0,
-                height: 0,
-                y: vec![],
-                u: vec![],
-                v: vec![],
-            },
-        );
+        let image = f.take_image();
         let passthrough = std::mem::take(&mut f.passthrough);
         f.image = match encoder.write(image, f.pts, passthrough) {
             Ok(img) => img,

@@ -111,6 +111,17 @@ impl LatencyStats {
         }
     }
 
+    /// Adds another's frames to these.
+    pub fn add(&mut self, other: &LatencyStats) {
+        for (a, b) in self.inside.iter_mut().zip(&other.inside) {
+            let _ = a.add(b);
+        }
+        for (a, b) in self.waiting.iter_mut().zip(&other.waiting) {
+            let _ = a.add(b);
+        }
+        let _ = self.end_to_end.add(&other.end_to_end);
+    }
+
     fn summary(h: &Histogram<u64>) -> Summary {
         let ms = |v: u64| v as f64 / 1000.0;
         if h.is_empty() {

@@ -1,0 +1,185 @@
+//! `fat live`: de-identify a camera or a paced input as it plays, with a preview window.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{bail, Context};
+
+use fat::landmarks::LandmarkTrack;
+use fat::live::{self, FeedSpec, LandmarkFeed, LiveConfig, LiveLandmarks};
+use fat::target::Target;
+use fat::video::EncoderSettings;
+
+use super::deidentify::FaceArgs;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The input: a camera (`/dev/video0`), a file or URL, or an FFmpeg lavfi source written
+    /// `lavfi:GRAPH` (e.g. `lavfi:testsrc2=size=1280x720:rate=30`).
+    #[arg(short, long)]
+    pub input: String,
+    /// Force the input format (`v4l2`, `lavfi`, `matroska` …).
+    #[arg(long)]
+    pub input_format: Option<String>,
+    /// Camera frame size (e.g. 1280x720), passed to the device.
+    #[arg(long)]
+    pub video_size: Option<String>,
+    /// Camera frame rate, passed to the device.
+    #[arg(long)]
+    pub framerate: Option<String>,
+    /// Play a file at its own frame rate, as a camera would deliver it (lavfi sources always are).
+    #[arg(long)]
+    pub realtime: bool,
+    /// Start the input again when it ends (files).
+    #[arg(long = "loop")]
+    pub looped: bool,
+    /// The target file made by `fat target`.
+    #[arg(short, long)]
+    pub target: PathBuf,
+    /// A landmark file in step with the input (OpenFace CSV; row N is the input's frame N).
+    #[arg(short, long, conflicts_with = "landmarks_from")]
+    pub landmarks: Option<PathBuf>,
+    /// Landmarks from another process, one line per frame (OpenFace CSV with its header first, or
+    /// JSON lines): `-` (stdin), a FIFO path, `tcp://127.0.0.1:PORT` (fat listens) or
+    /// `udp://127.0.0.1:PORT`.
+    #[arg(long)]
+    pub landmarks_from: Option<String>,
+    /// How long (ms) a frame waits for its landmark row before going on without it.
+    #[arg(long, default_value_t = 20)]
+    pub landmark_wait_ms: u64,
+    #[command(flatten)]
+    pub face: FaceArgs,
+    /// Record the de-identified output (any container; low-latency x264).
+    #[arg(long)]
+    pub record: Option<String>,
+    /// x264 preset of the recording.
+    #[arg(long, default_value = "veryfast")]
+    pub preset: String,
+    /// x264 constant rate factor of the recording.
+    #[arg(long, default_value_t = 23, value_parser = clap::value_parser!(u32).range(0..=51))]
+    pub crf: u32,
+    /// Write the output to a v4l2loopback device (a virtual camera for video-call apps).
+    #[arg(long)]
+    pub output_device: Option<String>,
+    /// No window: print the figures every second instead.
+    #[arg(long)]
+    pub no_window: bool,
+    /// Frames the ring between capture and the face stages holds.
+    #[arg(long, default_value_t = 4)]
+    pub ring: usize,
+    /// Frames past the landmark stage at once (more: higher throughput, more delay).
+    #[arg(long, default_value_t = 2)]
+    pub in_flight: usize,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Stop after this many output frames.
+    #[arg(long)]
+    pub max_frames: Option<u64>,
+    /// Write the summary as JSON (`frames`, `dropped`, `end_to_end`, `stages`, …).
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
+    a.face.validate()?;
+    if a.ring == 0 || a.ring > 64 {
+        bail!("invalid --ring {} (expected 1 ..= 64)", a.ring);
+    }
+    if a.in_flight == 0 || a.in_flight > 16 {
+        bail!("invalid --in-flight {} (expected 1 ..= 16)", a.in_flight);
+    }
+    if a.duration.is_some_and(|d| !(d > 0.0 && d.is_finite())) {
+        bail!("invalid --duration (expected seconds > 0)");
+    }
+    let (input, mut input_format) = match a.input.strip_prefix("lavfi:") {
+        Some(graph) => (graph.to_string(), Some("lavfi".to_string())),
+        None => (a.input.clone(), None),
+    };
+    if a.input_format.is_some() {
+        input_format = a.input_format.clone();
+    }
+    if input_format.is_none() && live::is_device(&input) {
+        input_format = Some("v4l2".into());
+    }
+    let mut input_options = Vec::new();
+    if let Some(s) = &a.video_size {
+        input_options.push(("video_size".to_string(), s.clone()));
+    }
+    if let Some(r) = &a.framerate {
+        input_options.push(("framerate".to_string(), r.clone()));
+    }
+    let target = Target::load(&a.target)?;
+    let landmarks = match (&a.landmarks, &a.landmarks_from) {
+        (Some(path), None) => {
+            let track = LandmarkTrack::load(path)?;
+            if track.rows.is_empty() {
+                bail!("{}: no landmark rows", path.display());
+            }
+            LiveLandmarks::File(track)
+        }
+        (None, Some(spec)) => {
+            let spec = FeedSpec::parse(spec).map_err(anyhow::Error::msg)?;
+            LiveLandmarks::Feed(LandmarkFeed::open(&spec).map_err(anyhow::Error::msg)?)
+        }
+        _ => bail!(
+            "fat live needs landmarks: --landmarks FILE (in step with the input) or \
+             --landmarks-from SPEC (another process writing one line per frame)"
+        ),
+    };
+    let mut window = if a.no_window {
+        None
+    } else {
+        Some(super::window::open(&a.input)?)
+    };
+    let config = LiveConfig {
+        input,
+        input_format,
+        input_options,
+        realtime: a.realtime,
+        looped: a.looped,
+        landmarks,
+        landmark_wait: Duration::from_millis(a.landmark_wait_ms),
+        min_confidence: a.face.min_confidence,
+        target,
+        method: a.face.method(),
+        composite: a.face.composite(),
+        gate: a.face.gate(),
+        record: a.record.clone().map(|path| {
+            (
+                path,
+                EncoderSettings {
+                    preset: a.preset.clone(),
+                    crf: a.crf,
+                    ..EncoderSettings::default()
+                },
+            )
+        }),
+        output_device: a.output_device.clone(),
+        ring: a.ring,
+        in_flight: a.in_flight,
+        record_timeline: false,
+        max_frames: a.max_frames,
+        duration: a.duration.map(Duration::from_secs_f64),
+        print_status: a.no_window && !quiet,
+        quit: super::interrupt_flag(),
+    };
+    let report = live::run(config, window.as_mut().map(|w| w as &mut dyn live::Display))
+        .with_context(|| format!("live from {}", a.input))?;
+    eprintln!(
+        "fat live: {} ({}): {} captured, {} dropped; end to end p50 {:.1} ms, p99 {:.1} ms",
+        report.run.summary_line(),
+        report.ended_by,
+        report.captured,
+        report.run.dropped,
+        report.run.end_to_end.p50_ms,
+        report.run.end_to_end.p99_ms
+    );
+    if let Some(path) = &a.report {
+        let json = serde_json::to_string_pretty(&report)?;
+        std::fs::write(path, json)
+            .with_context(|| format!("writing the report {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}

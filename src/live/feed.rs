@@ -1,0 +1,525 @@
+//! Landmarks that arrive while the video plays: another process (a tracker) writes one line per frame
+//! to stdin, a FIFO or file, or a local TCP or UDP socket, and `fat live` joins them to its frames.
+//!
+//! # Line formats
+//! Each line is one face in one frame, in either of two formats (they may not be mixed on one source):
+//! - **OpenFace CSV**: a header line first (`frame, face_id, timestamp, confidence, success, x_0 …
+//!   x_67, y_0 … y_67`, columns found by name, as in [`crate::landmarks::read_openface_csv`]), then one
+//!   row per frame. `frame` is 1-based, as OpenFace writes it.
+//! - **JSON lines**: `{"frame": 12, "timestamp": 0.4, "confidence": 0.97, "success": 1,
+//!   "landmarks": [[x, y], …]}` with 68 (iBUG) or 66 points in frame pixels (`points` is accepted for
+//!   `landmarks`). Either `frame` (1-based) or `timestamp` (seconds from the first frame) is needed;
+//!   `confidence` and `success` are optional. `face_id` other than 0 is ignored.
+//!
+//! # Joining
+//! A row belongs to the frame with its number (frames count from 1 in the input's order, restarting
+//! when `--loop` starts the input again), or, for rows with only a timestamp, to the frame whose time
+//! is within half a frame of it. The landmark stage waits at most `wait` for a frame's row and then
+//! goes on without it (the privacy gate holds the last face, then obscures): a late row never stalls
+//! the video. A source that stops (end of file, closed socket) leaves every later frame without
+//! landmarks, so its faces are obscured.
+
+use std::collections::VecDeque;
+use std::io::BufRead;
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+use crate::landmarks::{CsvLineParser, FrameLandmarks, LandmarkRow};
+
+/// Where live landmarks come from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum FeedSpec {
+    Stdin,
+    /// A FIFO (or a file that is read as it grows is not supported: a file is read once to its end).
+    Path(std::path::PathBuf),
+    /// `tcp://HOST:PORT`: fat listens there and reads each connection in turn.
+    Tcp(String),
+    /// `udp://HOST:PORT`: fat binds there; each datagram holds one or more lines.
+    Udp(String),
+}
+
+impl FeedSpec {
+    pub fn parse(spec: &str) -> Result<FeedSpec, String> {
+        if spec == "-" || spec == "stdin" {
+            return Ok(FeedSpec::Stdin);
+        }
+        for (scheme, make) in [
+            ("tcp://", FeedSpec::Tcp as fn(String) -> FeedSpec),
+            ("udp://", FeedSpec::Udp),
+        ] {
+            if let Some(addr) = spec.strip_prefix(scheme) {
+                if addr
+                    .rsplit_once(':')
+                    .is_none_or(|(_, p)| p.parse::<u16>().is_err())
+                {
+                    return Err(format!(
+                        "--landmarks-from {spec}: expected {scheme}HOST:PORT, e.g. {scheme}127.0.0.1:7000"
+                    ));
+                }
+                return Ok(make(addr.to_string()));
+            }
+        }
+        if spec.contains("://") {
+            return Err(format!(
+                "--landmarks-from {spec}: expected -, a FIFO path, tcp://HOST:PORT or udp://HOST:PORT"
+            ));
+        }
+        Ok(FeedSpec::Path(spec.into()))
+    }
+}
+
+/// Rows kept for joining; older ones are dropped (their frames are long gone).
+const KEEP_ROWS: usize = 256;
+
+#[derive(Default)]
+struct State {
+    rows: VecDeque<LandmarkRow>,
+    /// The source ended (or failed); no more rows will come.
+    closed: bool,
+    /// Bad lines, for the summary.
+    bad_lines: u64,
+    received: u64,
+}
+
+/// The receiving end of a landmark feed: a reader thread fills it, the landmark stage asks it.
+#[derive(Clone)]
+pub struct LandmarkFeed {
+    shared: Arc<(Mutex<State>, Condvar)>,
+}
+
+/// One line's worth of parsing state (the CSV header, once seen).
+#[derive(Default)]
+pub struct LineParser {
+    csv: Option<CsvLineParser>,
+}
+
+impl LineParser {
+    /// Parses one line: `Ok(None)` for a header or blank line or another face than face 0.
+    pub fn line(&mut self, line: &str) -> Result<Option<LandmarkRow>, String> {
+        let line = line.trim();
+        if line.is_empty() {
+            return Ok(None);
+        }
+        if line.starts_with('{') {
+            return parse_json(line);
+        }
+        if line.split(',').any(|f| f.trim() == "x_0") {
+            self.csv = Some(CsvLineParser::from_header(line)?);
+            return Ok(None);
+        }
+        let Some(p) = &self.csv else {
+            return Err("a CSV row before the header line (send the OpenFace header first)".into());
+        };
+        let (face, row) = p.parse(line)?;
+        Ok((face == 0).then_some(row))
+    }
+}
+
+fn parse_json(line: &str) -> Result<Option<LandmarkRow>, String> {
+    let v: serde_json::Value = serde_json::from_str(line).map_err(|e| format!("JSON: {e}"))?;
+    let obj = v.as_object().ok_or("JSON: expected an object")?;
+    if obj.get("face_id").and_then(|f| f.as_i64()).unwrap_or(0) != 0 {
+        return Ok(None);
+    }
+    let num = |k: &str| obj.get(k).and_then(|x| x.as_f64());
+    let frame = match obj.get("frame") {
+        None | Some(serde_json::Value::Null) => None,
+        Some(f) => match f.as_u64() {
+            Some(0) | None => return Err(format!("JSON: frame {f}: expected an integer >= 1")),
+            Some(n) => Some(n - 1),
+        },
+    };
+    let timestamp = num("timestamp").filter(|t| t.is_finite());
+    if frame.is_none() && timestamp.is_none() {
+        return Err("JSON: a row needs \"frame\" (1-based) or \"timestamp\" (seconds)".into());
+    }
+    let success = match obj.get("success") {
+        None => true,
+        Some(serde_json::Value::Bool(b)) => *b,
+        Some(x) => x.as_f64().is_some_and(|s| s != 0.0),
+    };
+    let pts = obj
+        .get("landmarks")
+        .or_else(|| obj.get("points"))
+        .and_then(|p| p.as_array())
+        .ok_or("JSON: no \"landmarks\" array of [x, y] pairs")?;
+    let mut points = Vec::with_capacity(pts.len());
+    for p in pts {
+        let xy = p.as_array().filter(|a| a.len() == 2);
+        let xy = xy.and_then(|a| Some([a[0].as_f64()?, a[1].as_f64()?]));
+        // null or a non-number is NaN: the row is then classified Invalid, not refused.
+        points.push(xy.unwrap_or([f64::NAN, f64::NAN]));
+    }
+    let points = crate::landmarks::to_paper66(&points)
+        .ok_or_else(|| format!("JSON: {} points, expected 68 or 66", pts.len()))?;
+    Ok(Some(LandmarkRow {
+        frame: frame.unwrap_or(u64::MAX),
+        timestamp,
+        confidence: num("confidence"),
+        success,
+        points,
+    }))
+}
+
+impl LandmarkFeed {
+    /// Starts the reader thread for `spec`. Opening a FIFO blocks until a writer opens it, so that
+    /// happens on the thread too; a TCP listener is bound here, so a bad address fails at once.
+    pub fn open(spec: &FeedSpec) -> Result<LandmarkFeed, String> {
+        let feed = LandmarkFeed {
+            shared: Arc::new((Mutex::new(State::default()), Condvar::new())),
+        };
+        let f = feed.clone();
+        match spec.clone() {
+            FeedSpec::Stdin => spawn(move || {
+                f.read_lines(std::io::stdin().lock());
+            }),
+            FeedSpec::Path(p) => spawn(move || match std::fs::File::open(&p) {
+                Ok(file) => f.read_lines(std::io::BufReader::new(file)),
+                Err(e) => {
+                    tracing::error!("landmarks {}: {e}", p.display());
+                }
+            }),
+            FeedSpec::Tcp(addr) => {
+                let listener = std::net::TcpListener::bind(&addr)
+                    .map_err(|e| format!("--landmarks-from tcp://{addr}: {e}"))?;
+                spawn(move || {
+                    // One writer at a time; a new connection may follow a closed one.
+                    for conn in listener.incoming() {
+                        match conn {
+                            Ok(c) => {
+                                tracing::info!("landmarks: connection from {:?}", c.peer_addr());
+                                f.read_lines_keep_open(std::io::BufReader::new(c));
+                                tracing::warn!("landmarks: the TCP writer closed its connection");
+                            }
+                            Err(e) => tracing::warn!("landmarks tcp://{addr}: {e}"),
+                        }
+                    }
+                })
+            }
+            FeedSpec::Udp(addr) => {
+                let socket = std::net::UdpSocket::bind(&addr)
+                    .map_err(|e| format!("--landmarks-from udp://{addr}: {e}"))?;
+                spawn(move || {
+                    let mut parser = LineParser::default();
+                    let mut buf = vec![0u8; 65536];
+                    loop {
+                        match socket.recv(&mut buf) {
+                            Ok(n) => {
+                                let text = String::from_utf8_lossy(&buf[..n]);
+                                for line in text.lines() {
+                                    f.take_line(&mut parser, line);
+                                }
+                            }
+                            Err(e) => {
+                                tracing::error!("landmarks udp://{addr}: {e}");
+                                break;
+                            }
+                        }
+                    }
+                    f.close();
+                })
+            }
+        }
+        Ok(feed)
+    }
+
+    /// A feed filled by the caller (tests, or a caller with its own transport).
+    pub fn manual() -> LandmarkFeed {
+        LandmarkFeed {
+            shared: Arc::new((Mutex::new(State::default()), Condvar::new())),
+        }
+    }
+
+    fn read_lines(&self, reader: impl BufRead) {
+        self.read_lines_keep_open(reader);
+        tracing::warn!("landmarks: the source ended; frames from now on have no landmarks");
+        self.close();
+    }
+
+    fn read_lines_keep_open(&self, reader: impl BufRead) {
+        let mut parser = LineParser::default();
+        for line in reader.lines() {
+            match line {
+                Ok(l) => self.take_line(&mut parser, &l),
+                Err(e) => {
+                    tracing::warn!("landmarks: {e}");
+                    break;
+                }
+            }
+        }
+    }
+
+    fn take_line(&self, parser: &mut LineParser, line: &str) {
+        match parser.line(line) {
+            Ok(Some(row)) => self.push(row),
+            Ok(None) => {}
+            Err(e) => {
+                let (lock, _) = &*self.shared;
+                let mut st = lock.lock().unwrap_or_else(|p| p.into_inner());
+                st.bad_lines += 1;
+                if st.bad_lines <= 3 {
+                    tracing::warn!("landmarks: line ignored: {e}");
+                }
+            }
+        }
+    }
+
+    /// Adds a row (from the reader thread).
+    pub fn push(&self, row: LandmarkRow) {
+        let (lock, cv) = &*self.shared;
+        let mut st = lock.lock().unwrap_or_else(|p| p.into_inner());
+        if st.rows.len() >= KEEP_ROWS {
+            st.rows.pop_front();
+        }
+        st.rows.push_back(row);
+        st.received += 1;
+        cv.notify_all();
+    }
+
+    /// No more rows will come.
+    pub fn close(&self) {
+        let (lock, cv) = &*self.shared;
+        lock.lock().unwrap_or_else(|p| p.into_inner()).closed = true;
+        cv.notify_all();
+    }
+
+    /// (rows received, bad lines, closed).
+    pub fn counts(&self) -> (u64, u64, bool) {
+        let (lock, _) = &*self.shared;
+        let st = lock.lock().unwrap_or_else(|p| p.into_inner());
+        (st.received, st.bad_lines, st.closed)
+    }
+
+    /// The landmarks of frame `frame` (0-based, per loop) at time `t` (seconds from the first frame)
+    /// with frames `interval` seconds apart, waiting at most `wait` for them.
+    pub fn get(
+        &self,
+        frame: u64,
+        t: f64,
+        interval: f64,
+        wait: Duration,
+        min_confidence: f64,
+    ) -> FrameLandmarks {
+        let deadline = Instant::now() + wait;
+        let (lock, cv) = &*self.shared;
+        let mut st = lock.lock().unwrap_or_else(|p| p.into_inner());
+        loop {
+            if let Some(row) = find(&st.rows, frame, t, interval) {
+                return classify(row, min_confidence);
+            }
+            // A row for a later frame means this one's will not come.
+            let passed = st.rows.back().is_some_and(|r| {
+                (r.frame != u64::MAX && r.frame > frame && r.frame < frame + 1_000_000)
+                    || r.timestamp.is_some_and(|rt| rt > t + interval)
+            });
+            let now = Instant::now();
+            if passed || st.closed || now >= deadline {
+                return FrameLandmarks::Missing;
+            }
+            st = cv
+                .wait_timeout(st, deadline - now)
+                .map(|(g, _)| g)
+                .unwrap_or_else(|p| p.into_inner().0);
+        }
+    }
+}
+
+fn spawn(f: impl FnOnce() + Send + 'static) {
+    let _ = std::thread::Builder::new()
+        .name("landmark-feed".into())
+        .spawn(f);
+}
+
+fn find<'a>(
+    rows: &'a VecDeque<LandmarkRow>,
+    frame: u64,
+    t: f64,
+    interval: f64,
+) -> Option<&'a LandmarkRow> {
+    rows.iter().rev().find(|r| {
+        if r.frame != u64::MAX {
+            r.frame == frame
+        } else {
+            r.timestamp
+                .is_some_and(|rt| (rt - t).abs() <= interval / 2.0)
+        }
+    })
+}
+
+fn classify(row: &LandmarkRow, min_confidence: f64) -> FrameLandmarks {
+    if !row.success {
+        return FrameLandmarks::Failed;
+    }
+    if let Some(c) = row.confidence {
+        if c.is_nan() || c < min_confidence {
+            return FrameLandmarks::LowConfidence(c);
+        }
+    }
+    if row.points.len() != crate::N_POINTS
+        || row
+            .points
+            .iter()
+            .any(|p| !p[0].is_finite() || !p[1].is_finite())
+    {
+        return FrameLandmarks::Invalid;
+    }
+    FrameLandmarks::Good(row.points.clone())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn face(dx: f64) -> Vec<[f64; 2]> {
+        (0..68)
+            .map(|i| [100.0 + dx + i as f64, 50.0 + (i % 7) as f64])
+            .collect()
+    }
+
+    fn json_row(frame: Option<u64>, t: Option<f64>, dx: f64) -> String {
+        let mut o = serde_json::json!({ "landmarks": face(dx), "confidence": 0.9 });
+        if let Some(f) = frame {
+            o["frame"] = f.into();
+        }
+        if let Some(t) = t {
+            o["timestamp"] = t.into();
+        }
+        o.to_string()
+    }
+
+    #[test]
+    fn spec_parsing_accepts_the_documented_forms_and_refuses_others() {
+        assert_eq!(FeedSpec::parse("-").unwrap(), FeedSpec::Stdin);
+        assert_eq!(
+            FeedSpec::parse("tcp://127.0.0.1:7000").unwrap(),
+            FeedSpec::Tcp("127.0.0.1:7000".into())
+        );
+        assert_eq!(
+            FeedSpec::parse("udp://localhost:9").unwrap(),
+            FeedSpec::Udp("localhost:9".into())
+        );
+        assert!(FeedSpec::parse("tcp://nohost").is_err());
+        assert!(FeedSpec::parse("http://x:1").is_err());
+        assert_eq!(
+            FeedSpec::parse("/tmp/lm.fifo").unwrap(),
+            FeedSpec::Path("/tmp/lm.fifo".into())
+        );
+    }
+
+    #[test]
+    fn json_and_csv_lines_give_the_same_row() {
+        let mut p = LineParser::default();
+        let j = p.line(&json_row(Some(3), Some(0.1), 0.0)).unwrap().unwrap();
+        assert_eq!(j.frame, 2);
+        assert_eq!(j.points.len(), 66);
+        let pts = face(0.0);
+        let header = format!(
+            "frame, face_id, timestamp, confidence, success, {}, {}",
+            (0..68)
+                .map(|i| format!("x_{i}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            (0..68)
+                .map(|i| format!("y_{i}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        let data = format!(
+            "3, 0, 0.1, 0.9, 1, {}, {}",
+            pts.iter()
+                .map(|p| p[0].to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+            pts.iter()
+                .map(|p| p[1].to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        assert!(
+            p.line(&data).is_err(),
+            "a CSV row before its header is refused"
+        );
+        assert_eq!(p.line(&header).unwrap(), None);
+        let c = p.line(&data).unwrap().unwrap();
+        assert_eq!(c, j);
+        // Another face's row is not this face's.
+        assert_eq!(p.line(&data.replacen("3, 0,", "3, 1,", 1)).unwrap(), None);
+        assert!(p.line("{\"frame\": 0, \"landmarks\": []}").is_err());
+        assert!(p.line("{\"landmarks\": []}").is_err());
+    }
+
+    #[test]
+    fn rows_join_by_frame_or_timestamp_and_a_late_row_does_not_stall() {
+        let feed = LandmarkFeed::manual();
+        let mut p = LineParser::default();
+        feed.push(p.line(&json_row(Some(1), None, 0.0)).unwrap().unwrap());
+        feed.push(p.line(&json_row(None, Some(0.1), 5.0)).unwrap().unwrap());
+        let dt = 1.0 / 30.0;
+        let w = Duration::from_millis(0);
+        let FrameLandmarks::Good(a) = feed.get(0, 0.0, dt, w, 0.5) else {
+            panic!("frame 1 by number")
+        };
+        assert_eq!(a[0], [100.0, 50.0]);
+        // 0.1 s is frame 3 (0-based) at 30 fps, within half a frame.
+        let FrameLandmarks::Good(b) = feed.get(3, 0.1, dt, w, 0.5) else {
+            panic!("frame 4 by timestamp")
+        };
+        assert_eq!(b[0], [105.0, 50.0]);
+        // Frame 2 has no row: with a 50 ms budget the call returns Missing within about that time.
+        let t0 = Instant::now();
+        assert_eq!(
+            feed.get(1, dt, dt, Duration::from_millis(50), 0.5),
+            FrameLandmarks::Missing
+        );
+        assert!(t0.elapsed() < Duration::from_millis(500));
+        // A row pushed while the stage waits is taken at once.
+        let f2 = feed.clone();
+        let row = p.line(&json_row(Some(10), None, 1.0)).unwrap().unwrap();
+        let h = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(20));
+            f2.push(row);
+        });
+        let t0 = Instant::now();
+        assert!(matches!(
+            feed.get(9, 0.3, dt, Duration::from_secs(5), 0.5),
+            FrameLandmarks::Good(_)
+        ));
+        assert!(t0.elapsed() < Duration::from_secs(2));
+        h.join().unwrap();
+        // Low confidence and a closed source.
+        assert!(matches!(
+            feed.get(0, 0.0, dt, w, 0.95),
+            FrameLandmarks::LowConfidence(_)
+        ));
+        feed.close();
+        let t0 = Instant::now();
+        assert_eq!(
+            feed.get(20, 0.7, dt, Duration::from_secs(5), 0.5),
+            FrameLandmarks::Missing
+        );
+        assert!(
+            t0.elapsed() < Duration::from_secs(1),
+            "a closed feed does not wait"
+        );
+    }
+
+    #[test]
+    fn a_tcp_writer_feeds_rows() {
+        use std::io::Write;
+        let port = {
+            let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+            l.local_addr().unwrap().port()
+        };
+        let spec = FeedSpec::parse(&format!("tcp://127.0.0.1:{port}")).unwrap();
+        let feed = LandmarkFeed::open(&spec).unwrap();
+        let mut c = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+        writeln!(c, "{}", json_row(Some(1), None, 0.0)).unwrap();
+        writeln!(c, "not a row").unwrap();
+        c.flush().unwrap();
+        assert!(matches!(
+            feed.get(0, 0.0, 0.033, Duration::from_secs(5), 0.5),
+            FrameLandmarks::Good(_)
+        ));
+        drop(c);
+    }
+}

@@ -1,0 +1,911 @@
+//! Live de-identification (`fat live`): a camera, or any input paced at its own frame rate, through
+//! the same stages as [`crate::pipeline`], with a different policy when the machine falls behind.
+//!
+//! Offline nothing is dropped and a slow stage holds the others back. Live, the capture thread never
+//! waits for the face stages: it puts each frame in a small ring buffer (`ringbuf`, lock-free SPSC)
+//! and the landmark stage, whenever the stages after it can take a frame, takes the newest one and
+//! drops the older ones, counting them. The channels after it hold one frame each. So under overload
+//! the output rate falls while the delay from capture to output stays bounded by the stages' own times.
+//!
+//! The sink runs on the calling thread (a preview window must live there): it shows the frame pair,
+//! writes the recording (low-latency x264) and the virtual camera, and keeps the latency figures,
+//! overall and over the last seconds for the overlay and the once-a-second status line.
+
+pub mod feed;
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{bounded, Receiver, Sender};
+use ringbuf::traits::{Consumer, Observer, Producer, Split};
+use ringbuf::{HeapCons, HeapProd, HeapRb};
+
+use crate::appearance::{Predictor, Template};
+use crate::composite::{CompositeOptions, Compositor, FaceTexture};
+use crate::landmarks::LandmarkTrack;
+use crate::pipeline::{
+    composite_frame, map_stage, AppearanceWork, FaceStatus, Frame, LatencyStats, Method,
+    PipelineError, RunReport, ShapeWork,
+};
+use crate::privacy::{Decision, Gate, GateConfig};
+use crate::target::{ModelKind, Target};
+use crate::video::{Decoder, Encoder, EncoderSettings, VideoInfo};
+pub use feed::{FeedSpec, LandmarkFeed};
+
+/// Where a live run's landmarks come from.
+pub enum LiveLandmarks {
+    /// A landmark file in step with a paced input: frame N of the input (per loop) is row N.
+    File(LandmarkTrack),
+    /// Lines from another process (see [`feed`]).
+    Feed(LandmarkFeed),
+}
+
+/// What the sink asks of the run, from the window's keys.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Control {
+    Quit,
+    CycleMethod,
+}
+
+/// Shows frames (the preview window); `fat live --no-window` has none.
+pub trait Display {
+    /// One frame: the source (when kept) and the output, with the overlay's lines.
+    fn show(
+        &mut self,
+        source: Option<&crate::frame::Yuv420>,
+        output: &crate::frame::Yuv420,
+        color: crate::frame::ColorSpec,
+        overlay: &[String],
+    ) -> Vec<Control>;
+    /// Whether the source image is wanted with each frame (it costs a copy).
+    fn wants_source(&self) -> bool;
+}
+
+/// Everything a live run needs.
+pub struct LiveConfig {
+    /// A device (`/dev/video0`), a file or URL, or a lavfi graph (with `input_format = lavfi`).
+    pub input: String,
+    pub input_format: Option<String>,
+    /// Demuxer/device options (`video_size`, `framerate`, `input_format` …).
+    pub input_options: Vec<(String, String)>,
+    /// Pace the input at its own frame rate (files; lavfi sources are always paced; devices pace
+    /// themselves).
+    pub realtime: bool,
+    /// Start the input again when it ends.
+    pub looped: bool,
+    pub landmarks: LiveLandmarks,
+    /// How long the landmark stage waits for a frame's row before going on without it.
+    pub landmark_wait: Duration,
+    pub min_confidence: f64,
+    pub target: Target,
+    /// The appearance model to start with (the target's default when `None`); the window's `m` key
+    /// cycles through personal, generic, copy and direct.
+    pub method: Option<Method>,
+    pub composite: CompositeOptions,
+    pub gate: GateConfig,
+    /// Record the output here (low-latency settings are applied).
+    pub record: Option<(String, EncoderSettings)>,
+    /// A v4l2loopback device to write the output to (a virtual camera).
+    pub output_device: Option<String>,
+    /// Frames the ring between capture and the landmark stage holds.
+    pub ring: usize,
+    /// Frames past the landmark stage at once (2 lets compositing overlap encoding); a newer frame
+    /// waits in the landmark stage, replacing older ones, until one leaves.
+    pub in_flight: usize,
+    /// Keep every frame's stage instants in the report.
+    pub record_timeline: bool,
+    /// Stop after this many output frames, or this long.
+    pub max_frames: Option<u64>,
+    pub duration: Option<Duration>,
+    /// Print the figures every second on stderr (headless runs).
+    pub print_status: bool,
+    /// Set to stop (Ctrl-C, or the window's q).
+    pub quit: Arc<AtomicBool>,
+}
+
+/// The live run's report: the offline report's keys, and the live counters.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LiveReport {
+    #[serde(flatten)]
+    pub run: RunReport,
+    /// Frames the input delivered (output + dropped).
+    pub captured: u64,
+    /// Of the dropped frames, those dropped at capture because they were already late.
+    pub dropped_late: u64,
+    /// Landmark rows received and lines refused (feeds only).
+    pub landmark_rows: Option<u64>,
+    pub landmark_bad_lines: Option<u64>,
+    /// Why the run ended.
+    pub ended_by: String,
+}
+
+/// The order in which the window's `m` key cycles the appearance methods.
+const CYCLE: [Method; 4] = [
+    Method::Model(ModelKind::Personal),
+    Method::Model(ModelKind::Generic),
+    Method::Copy,
+    Method::Model(ModelKind::Direct),
+];
+
+/// The methods the target supports, in [`CYCLE`] order, and the index of the one to start with.
+fn methods_of(
+    target: &Target,
+    start: Option<Method>,
+) -> Result<(Vec<(Method, Predictor)>, usize), PipelineError> {
+    let mut methods = Vec::new();
+    for m in CYCLE {
+        match m {
+            Method::Model(kind) => {
+                if let Some(p) = target.predictor(kind) {
+                    methods.push((m, p.clone()));
+                }
+            }
+            Method::Copy => methods.push((m, Predictor::zero(0, 2 * crate::N_POINTS))),
+        }
+    }
+    let start = start.unwrap_or(Method::Model(target.default_kind()));
+    let index = methods
+        .iter()
+        .position(|(m, _)| *m == start)
+        .ok_or_else(|| {
+            PipelineError::Config(format!(
+                "the target file has no {} model (build it with `fat target --model`)",
+                method_name(start)
+            ))
+        })?;
+    Ok((methods, index))
+}
+
+pub fn method_name(m: Method) -> String {
+    match m {
+        Method::Model(kind) => format!("{kind:?}").to_lowercase(),
+        Method::Copy => "copy".into(),
+    }
+}
+
+/// Figures over a sliding window of the last seconds, for the overlay and the status line.
+struct Recent {
+    current: LatencyStats,
+    previous: LatencyStats,
+    frames: [u64; 2],
+    since: Instant,
+    /// How long the previous span lasted (0 before the first swap).
+    previous_secs: f64,
+    span: Duration,
+}
+
+impl Recent {
+    fn new(span: Duration) -> Recent {
+        Recent {
+            current: LatencyStats::default(),
+            previous: LatencyStats::default(),
+            frames: [0; 2],
+            since: Instant::now(),
+            previous_secs: 0.0,
+            span,
+        }
+    }
+
+    fn record(&mut self, f: &Frame) {
+        if self.since.elapsed() >= self.span {
+            std::mem::swap(&mut self.current, &mut self.previous);
+            self.current = LatencyStats::default();
+            self.frames = [0, self.frames[0]];
+            self.previous_secs = self.since.elapsed().as_secs_f64();
+            self.since = Instant::now();
+        }
+        self.current.record(&f.timings);
+        self.frames[0] += 1;
+    }
+
+    /// (fps, merged stats) over the current and previous spans.
+    fn window(&self) -> (f64, LatencyStats) {
+        let mut s = LatencyStats::default();
+        s.add(&self.current);
+        s.add(&self.previous);
+        let secs = self.since.elapsed().as_secs_f64() + self.previous_secs;
+        ((self.frames[0] + self.frames[1]) as f64 / secs.max(1e-3), s)
+    }
+}
+
+/// The overlay's (and the status line's) figures.
+pub fn figure_lines(
+    fps: f64,
+    dropped: u64,
+    stats: &LatencyStats,
+    method: &str,
+    obscured: bool,
+) -> Vec<String> {
+    let e2e = stats.end_to_end();
+    let stages = stats.stages();
+    let mut lines = vec![
+        format!(
+            "{fps:5.1} fps  dropped {dropped}  method {method}{}",
+            if obscured { "  [obscured]" } else { "" }
+        ),
+        format!("end to end p50 {:.1} p99 {:.1} ms", e2e.p50_ms, e2e.p99_ms),
+    ];
+    let mut row = String::new();
+    for (i, name) in crate::pipeline::STAGES.iter().enumerate() {
+        let s = &stages[*name];
+        row.push_str(&format!("{name} {:.1}/{:.1}  ", s.p50_ms, s.p99_ms));
+        if i % 3 == 2 {
+            lines.push(row.trim_end().to_string());
+            row.clear();
+        }
+    }
+    lines.push("stage p50/p99 ms (last 2 s)".into());
+    lines
+}
+
+/// Runs a live session until the input ends, `quit` is set, or the limits are reached.
+pub fn run(
+    config: LiveConfig,
+    display: Option<&mut dyn Display>,
+) -> Result<LiveReport, PipelineError> {
+    let is_device = is_device(&config.input)
+        || matches!(
+            config.input_format.as_deref(),
+            Some("v4l2" | "video4linux2")
+        );
+    let paced = !is_device && (config.realtime || config.input_format.as_deref() == Some("lavfi"));
+    let decoder = Decoder::open_with_options(
+        &config.input,
+        config.input_format.as_deref(),
+        &config.input_options,
+    )?;
+    let info = decoder.info().clone();
+    if info.width % 2 == 1 || info.height % 2 == 1 {
+        return Err(PipelineError::Config(format!(
+            "{}: the video is {}x{}; fat needs even sizes (crop or scale the input)",
+            config.input, info.width, info.height
+        )));
+    }
+    let target = &config.target;
+    let template = Template::new(&target.template_shape, &target.mesh, target.template_size);
+    let neutral = match &config.landmarks {
+        LiveLandmarks::File(track) => Some(crate::pipeline::track_neutral(
+            track,
+            config.min_confidence,
+        )?),
+        LiveLandmarks::Feed(_) => None,
+    };
+    let shape_work = ShapeWork::new(target, &template, neutral.as_deref())?;
+    let (methods, start) = methods_of(target, config.method)?;
+    let method_names: Vec<String> = methods.iter().map(|(m, _)| method_name(*m)).collect();
+    let current = Arc::new(AtomicUsize::new(start));
+    let appearance_work = AppearanceWork::switchable(&template, methods, current.clone());
+    let texture = FaceTexture::new(&target.photo, &target.neutral, info.color);
+    let mut compositor = Compositor::new(
+        target.mesh.clone(),
+        template.clone(),
+        texture,
+        config.composite,
+    )
+    .map_err(|e| PipelineError::Config(format!("target: {e}")))?;
+    // The flip test needs a frontal face on the mesh: the target's own neutral.
+    let gate = Gate::new(
+        config.gate.clone(),
+        Some((&target.mesh, neutral.as_deref().unwrap_or(&target.neutral))),
+    );
+
+    let mut record = match &config.record {
+        Some((path, settings)) => {
+            let settings = EncoderSettings {
+                low_latency: true,
+                copy_audio: false,
+                ..settings.clone()
+            };
+            Some(Encoder::create(path, &decoder, &settings)?)
+        }
+        None => None,
+    };
+    let mut device = match &config.output_device {
+        Some(dev) => Some(open_output_device(dev, &info)?),
+        None => None,
+    };
+
+    let ring = HeapRb::<Box<Frame>>::new(config.ring.max(1));
+    let (prod, cons) = ring.split();
+    let (tx_recycle, rx_recycle) = bounded::<Box<Frame>>(config.ring + 16);
+    let (tx_lm, rx_shape) = bounded::<Box<Frame>>(1);
+    let (tx_shape, rx_app) = bounded::<Box<Frame>>(1);
+    let (tx_app, rx_comp) = bounded::<Box<Frame>>(1);
+    let (tx_comp, rx_sink) = bounded::<Box<Frame>>(1);
+
+    let quit = config.quit.clone();
+    let failed = Arc::new(AtomicBool::new(false));
+    let captured_all = Arc::new(AtomicBool::new(false));
+    let want_source = Arc::new(AtomicBool::new(
+        display.as_ref().is_some_and(|d| d.wants_source()),
+    ));
+    let counters = Arc::new(Counters::default());
+    let started = Instant::now();
+    let deadline = config.duration.map(|d| started + d);
+    let selector = std::sync::OnceLock::<std::thread::Thread>::new();
+
+    let result = std::thread::scope(|s| {
+        let h_cap = {
+            let (quit, failed, done) = (quit.clone(), failed.clone(), captured_all.clone());
+            let (want_source, counters) = (want_source.clone(), counters.clone());
+            let selector = &selector;
+            let input = config.input.clone();
+            let (format, options) = (config.input_format.clone(), config.input_options.clone());
+            let looped = config.looped;
+            s.spawn(move || {
+                let r = capture(
+                    Capture {
+                        decoder,
+                        input,
+                        format,
+                        options,
+                        paced,
+                        looped,
+                        is_device,
+                    },
+                    prod,
+                    rx_recycle,
+                    &quit,
+                    &failed,
+                    &want_source,
+                    &counters,
+                    selector,
+                );
+                done.store(true, Ordering::SeqCst);
+                if let Some(t) = selector.get() {
+                    t.unpark();
+                }
+                if r.is_err() {
+                    failed.store(true, Ordering::SeqCst);
+                }
+                r
+            })
+        };
+        let h_lm = {
+            let (quit, failed, done) = (quit.clone(), failed.clone(), captured_all.clone());
+            let counters = counters.clone();
+            let tx_recycle = tx_recycle.clone();
+            let selector = &selector;
+            let landmarks = &config.landmarks;
+            let (wait, min_conf) = (config.landmark_wait, config.min_confidence);
+            let max_in_flight = config.in_flight.max(1);
+            let interval = 1.0 / info.frame_rate.map_or(30.0, |r| r.as_f64()).max(1.0);
+            s.spawn(move || {
+                let _ = selector.set(std::thread::current());
+                let mut gate = gate;
+                select_stage(
+                    cons,
+                    tx_lm,
+                    tx_recycle,
+                    &quit,
+                    &failed,
+                    &done,
+                    &counters,
+                    max_in_flight,
+                    |f: &mut Frame| {
+                        let (frame, t) = (f.index, f.time);
+                        let lm = match landmarks {
+                            LiveLandmarks::File(track) => track.get(frame, min_conf),
+                            LiveLandmarks::Feed(feed) => {
+                                feed.get(frame, t, interval, wait, min_conf)
+                            }
+                        };
+                        f.decision = Some(gate.decide(lm));
+                    },
+                );
+                Ok::<(), PipelineError>(())
+            })
+        };
+        let h_shape = {
+            let failed = failed.clone();
+            s.spawn(move || {
+                let mut work = shape_work;
+                map_stage(2, rx_shape, tx_shape, &failed, |f| {
+                    work.apply(f);
+                    Ok(())
+                })
+            })
+        };
+        let h_app = {
+            let failed = failed.clone();
+            s.spawn(move || {
+                let mut work = appearance_work;
+                map_stage(3, rx_app, tx_app, &failed, |f| {
+                    work.apply(f);
+                    Ok(())
+                })
+            })
+        };
+        let h_comp = {
+            let failed = failed.clone();
+            s.spawn(move || {
+                map_stage(4, rx_comp, tx_comp, &failed, |f| {
+                    composite_frame(&mut compositor, f);
+                    Ok(())
+                })
+            })
+        };
+
+        // The sink, on this thread.
+        let mut sink = SinkState {
+            stats: LatencyStats::default(),
+            recent: Recent::new(Duration::from_secs(1)),
+            frames: 0,
+            counts: [0; 3],
+            rejected: BTreeMap::new(),
+            last_print: Instant::now(),
+            timeline: Vec::new(),
+        };
+        let mut display = display;
+        let mut sink_err: Option<PipelineError> = None;
+        let mut ended_by = "input ended".to_string();
+        for mut f in rx_sink.iter() {
+            f.timings.start(5);
+            let source = f.original.take();
+            if let Some(enc) = &mut record {
+                let image = f.take_image();
+                match enc.write(image, f.pts, Vec::new()) {
+                    Ok(img) => f.image = img,
+                    Err(e) => {
+                        sink_err = Some(e.into());
+                        break;
+                    }
+                }
+            }
+            if let Some(dev) = &mut device {
+                let image = f.take_image();
+                match dev.write(image, f.pts, Vec::new()) {
+                    Ok(img) => f.image = img,
+                    Err(e) => {
+                        sink_err = Some(e.into());
+                        break;
+                    }
+                }
+            }
+            let method = method_names
+                .get(current.load(Ordering::Relaxed) % method_names.len().max(1))
+                .cloned()
+                .unwrap_or_default();
+            let dropped = counters.dropped();
+            if let Some(d) = display.as_deref_mut() {
+                let (fps, window) = sink.recent.window();
+                let lines = figure_lines(
+                    fps,
+                    dropped,
+                    &window,
+                    &method,
+                    f.status == FaceStatus::Obscured,
+                );
+                for c in d.show(source.as_ref(), &f.image, info.color, &lines) {
+                    match c {
+                        Control::Quit => {
+                            ended_by = "quit".into();
+                            quit.store(true, Ordering::SeqCst);
+                        }
+                        Control::CycleMethod => {
+                            let n = method_names.len().max(1);
+                            current.store(
+                                (current.load(Ordering::Relaxed) + 1) % n,
+                                Ordering::Relaxed,
+                            );
+                        }
+                    }
+                }
+                want_source.store(d.wants_source(), Ordering::Relaxed);
+            }
+            f.timings.end(5);
+            counters.in_flight.fetch_sub(1, Ordering::SeqCst);
+            sink.take(&f, config.record_timeline);
+            if config.print_status && sink.last_print.elapsed() >= Duration::from_secs(1) {
+                sink.last_print = Instant::now();
+                let (fps, window) = sink.recent.window();
+                let lines = figure_lines(fps, dropped, &window, &method, false);
+                eprintln!(
+                    "fat live {:6.1} s | {}",
+                    started.elapsed().as_secs_f64(),
+                    lines[..lines.len() - 1].join(" | ")
+                );
+            }
+            let _ = tx_recycle.try_send(f);
+            if config.max_frames.is_some_and(|m| sink.frames >= m) {
+                ended_by = "frame limit".into();
+                quit.store(true, Ordering::SeqCst);
+            }
+            if deadline.is_some_and(|d| Instant::now() >= d) {
+                ended_by = "duration".into();
+                quit.store(true, Ordering::SeqCst);
+            }
+        }
+        if sink_err.is_some() {
+            failed.store(true, Ordering::SeqCst);
+        }
+        // Drain what is still in flight so every stage can end.
+        for f in rx_sink.iter() {
+            drop(f);
+        }
+        let mut first_err = sink_err;
+        for (h, name) in [
+            (h_cap.join(), "capture"),
+            (h_lm.join(), "landmarks"),
+            (h_shape.join(), "shape"),
+            (h_app.join(), "appearance"),
+            (h_comp.join(), "composite"),
+        ] {
+            match h {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => {
+                    first_err.get_or_insert(e);
+                }
+                Err(_) => {
+                    first_err.get_or_insert(PipelineError::Stage {
+                        stage: name,
+                        message: "the stage panicked".into(),
+                    });
+                }
+            }
+        }
+        if quit.load(Ordering::SeqCst) && ended_by == "input ended" {
+            ended_by = "interrupted".into();
+        }
+        match first_err {
+            Some(e) => Err(e),
+            None => Ok((sink, ended_by)),
+        }
+    });
+    let (sink, ended_by) = match result {
+        Ok(v) => v,
+        Err(e) => {
+            if let Some(enc) = record.take() {
+                enc.abandon();
+            }
+            return Err(e);
+        }
+    };
+    if let Some(enc) = record.take() {
+        enc.finish()?;
+    }
+    if let Some(dev) = device.take() {
+        dev.finish()?;
+    }
+    let wall_s = started.elapsed().as_secs_f64();
+    let (rows, bad, _) = match &config.landmarks {
+        LiveLandmarks::Feed(f) => {
+            let (r, b, c) = f.counts();
+            (Some(r), Some(b), c)
+        }
+        LiveLandmarks::File(_) => (None, None, false),
+    };
+    Ok(LiveReport {
+        run: RunReport {
+            frames: sink.frames,
+            dropped: counters.dropped(),
+            replaced: sink.counts[0],
+            held: sink.counts[1],
+            obscured: sink.counts[2],
+            rejected: sink.rejected,
+            interrupted: ended_by == "interrupted" || ended_by == "quit",
+            wall_s,
+            fps: sink.frames as f64 / wall_s.max(1e-9),
+            method: method_names
+                .get(current.load(Ordering::Relaxed) % method_names.len().max(1))
+                .cloned()
+                .unwrap_or_default(),
+            stages: sink.stats.stages(),
+            waits: sink.stats.waits(),
+            end_to_end: sink.stats.end_to_end(),
+            output: config
+                .record
+                .as_ref()
+                .map(|r| r.0.clone())
+                .unwrap_or_default(),
+            timeline: sink.timeline,
+            started: Some(started),
+        },
+        captured: counters.captured.load(Ordering::SeqCst),
+        dropped_late: counters.late.load(Ordering::SeqCst),
+        landmark_rows: rows,
+        landmark_bad_lines: bad,
+        ended_by,
+    })
+}
+
+/// Whether an input names a V4L2 device.
+pub fn is_device(input: &str) -> bool {
+    input.starts_with("/dev/video")
+}
+
+/// A v4l2loopback device as an output: raw 4:2:0 frames through FFmpeg's v4l2 muxer.
+fn open_output_device(dev: &str, info: &VideoInfo) -> Result<Encoder, PipelineError> {
+    if !std::path::Path::new(dev).exists() {
+        return Err(PipelineError::Config(format!(
+            "--output-device {dev}: no such device (load v4l2loopback: `sudo modprobe v4l2loopback \
+             video_nr=10 exclusive_caps=1`, then use /dev/video10)"
+        )));
+    }
+    let settings = EncoderSettings {
+        codec: "rawvideo".into(),
+        format: Some("v4l2".into()),
+        copy_audio: false,
+        low_latency: true,
+        ..EncoderSettings::default()
+    };
+    Encoder::create_for(dev, info, &settings)
+        .map_err(|e| PipelineError::Config(format!("--output-device {dev}: {e}")))
+}
+
+#[derive(Default)]
+struct Counters {
+    captured: AtomicU64,
+    /// Dropped by the landmark stage (a newer frame was there) or because the ring was full.
+    replaced: AtomicU64,
+    /// Dropped at capture because the frame was already late.
+    late: AtomicU64,
+    /// Frames between the landmark stage and the end of the sink.
+    in_flight: AtomicUsize,
+}
+
+impl Counters {
+    fn dropped(&self) -> u64 {
+        self.replaced.load(Ordering::Relaxed) + self.late.load(Ordering::Relaxed)
+    }
+}
+
+struct SinkState {
+    stats: LatencyStats,
+    recent: Recent,
+    frames: u64,
+    counts: [u64; 3],
+    rejected: BTreeMap<String, u64>,
+    last_print: Instant,
+    timeline: Vec<(u64, crate::pipeline::Timings)>,
+}
+
+impl SinkState {
+    fn take(&mut self, f: &Frame, timeline: bool) {
+        self.stats.record(&f.timings);
+        if timeline {
+            self.timeline.push((f.index, f.timings));
+        }
+        self.recent.record(f);
+        self.frames += 1;
+        match f.status {
+            FaceStatus::Replaced => self.counts[0] += 1,
+            FaceStatus::Held => self.counts[1] += 1,
+            FaceStatus::Obscured => self.counts[2] += 1,
+        }
+        if let Some(Decision::Hold(_, r) | Decision::Obscure(_, r)) = &f.decision {
+            *self
+                .rejected
+                .entry(format!("{r:?}").to_lowercase())
+                .or_default() += 1;
+        }
+    }
+}
+
+struct Capture {
+    decoder: Decoder,
+    input: String,
+    format: Option<String>,
+    options: Vec<(String, String)>,
+    paced: bool,
+    looped: bool,
+    is_device: bool,
+}
+
+/// The capture stage: decodes, paces (when asked), and puts each frame in the ring. A frame that
+/// finds the ring full is dropped: the landmark stage is behind and takes the newest anyway.
+#[allow(clippy::too_many_arguments)]
+fn capture(
+    mut c: Capture,
+    mut ring: HeapProd<Box<Frame>>,
+    recycle: Receiver<Box<Frame>>,
+    quit: &AtomicBool,
+    failed: &AtomicBool,
+    want_source: &AtomicBool,
+    counters: &Counters,
+    selector: &std::sync::OnceLock<std::thread::Thread>,
+) -> Result<(), PipelineError> {
+    let info = c.decoder.info().clone();
+    let tb = info.time_base.as_f64();
+    let interval = 1.0 / info.frame_rate.map_or(30.0, |r| r.as_f64()).max(1.0);
+    // Times are seconds from the first frame; each loop continues where the last one ended.
+    let mut first_pts: Option<i64> = None;
+    let mut loop_offset = 0.0;
+    let mut last_t = 0.0;
+    let mut clock: Option<Instant> = None;
+    let mut next_index = 0u64;
+    let mut late_run = 0u32;
+    let mut count = 0u64;
+    loop {
+        if quit.load(Ordering::SeqCst) || failed.load(Ordering::SeqCst) {
+            return Ok(());
+        }
+        let mut shell = recycle.try_recv().ok();
+        let recycled = shell.as_mut().map(|f| f.take_image());
+        // Paced: wait until the next frame is due (at the average rate), then decode it, so that
+        // decoding counts in its latency as it would for a camera frame.
+        if let (true, Some(start)) = (c.paced, clock) {
+            let due = start + Duration::from_secs_f64(last_t + interval);
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+        let read_at = Instant::now();
+        let decoded = match c.decoder.next_frame(recycled) {
+            Ok(Some(d)) => d,
+            Ok(None) if c.looped && count > 0 => {
+                tracing::info!("{}: looping", c.input);
+                c.decoder = Decoder::open_with_options(&c.input, c.format.as_deref(), &c.options)?;
+                loop_offset = last_t + interval;
+                first_pts = None;
+                next_index = 0;
+                continue;
+            }
+            Ok(None) => return Ok(()),
+            Err(e) if count > 0 => {
+                // A camera unplugged or a stream cut: end cleanly, with the summary.
+                tracing::warn!("{}: the input stopped: {e}", c.input);
+                return Ok(());
+            }
+            Err(e) => return Err(e.into()),
+        };
+        count += 1;
+        counters.captured.fetch_add(1, Ordering::Relaxed);
+        let pts = decoded.pts;
+        let first = *first_pts.get_or_insert(pts.unwrap_or(0));
+        let t = loop_offset
+            + match pts {
+                Some(p) => (p - first) as f64 * tb,
+                None => next_index as f64 * interval,
+            };
+        last_t = t;
+        let index = next_index;
+        next_index += 1;
+        // When the frame is due: camera frames are due when they arrive.
+        let due = if c.paced {
+            let start = *clock.get_or_insert_with(|| Instant::now() - Duration::from_secs_f64(t));
+            let due = start + Duration::from_secs_f64(t.max(0.0));
+            let now = Instant::now();
+            if due > now {
+                // A frame later than the average rate said (variable frame rate).
+                std::thread::sleep(due - now);
+            } else if now - due > Duration::from_secs_f64(1.5 * interval) && late_run < 10 {
+                // Behind the clock (decoding is too slow): drop, as a camera would.
+                late_run += 1;
+                counters.late.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
+            late_run = 0;
+            due
+        } else if c.is_device {
+            // The device delivered the frame when the read returned (its decode is a copy).
+            Instant::now()
+        } else {
+            read_at
+        };
+        let original = want_source
+            .load(Ordering::Relaxed)
+            .then(|| decoded.image.clone());
+        let mut frame = Frame::reuse(shell, decoded, original);
+        frame.index = index;
+        frame.time = t;
+        frame.pts = Some((t / tb).round() as i64);
+        frame.passthrough.clear();
+        frame.timings.0[0] = Some(crate::pipeline::stats::StageTiming {
+            took: due.min(read_at),
+            released: Instant::now(),
+        });
+        if let Err(f) = ring.try_push(frame) {
+            counters.replaced.fetch_add(1, Ordering::Relaxed);
+            drop(f);
+        }
+        if let Some(t) = selector.get() {
+            t.unpark();
+        }
+    }
+}
+
+/// The landmark stage of a live run: whenever the next stage can take a frame, takes the newest
+/// frame in the ring (dropping older ones), finds its landmarks and passes it on.
+#[allow(clippy::too_many_arguments)]
+fn select_stage(
+    mut ring: HeapCons<Box<Frame>>,
+    tx: Sender<Box<Frame>>,
+    recycle: Sender<Box<Frame>>,
+    quit: &AtomicBool,
+    failed: &AtomicBool,
+    captured_all: &AtomicBool,
+    counters: &Counters,
+    max_in_flight: usize,
+    mut work: impl FnMut(&mut Frame),
+) {
+    let mut pending: Option<Box<Frame>> = None;
+    loop {
+        if failed.load(Ordering::SeqCst) {
+            return;
+        }
+        while let Some(f) = ring.try_pop() {
+            if let Some(old) = pending.replace(f) {
+                counters.replaced.fetch_add(1, Ordering::Relaxed);
+                let _ = recycle.try_send(old);
+            }
+        }
+        if pending.is_some() && counters.in_flight.load(Ordering::SeqCst) < max_in_flight {
+            let Some(mut f) = pending.take() else {
+                continue;
+            };
+            f.timings.start(1);
+            work(&mut f);
+            f.timings.end(1);
+            counters.in_flight.fetch_add(1, Ordering::SeqCst);
+            if tx.send(f).is_err() {
+                return;
+            }
+            continue;
+        }
+        if pending.is_none()
+            && ring.is_empty()
+            && (captured_all.load(Ordering::SeqCst) || quit.load(Ordering::SeqCst))
+        {
+            // One last look: the capture may have pushed just before it ended.
+            if ring.is_empty() {
+                return;
+            }
+            continue;
+        }
+        std::thread::park_timeout(Duration::from_millis(1));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn recent_window_counts_frames_and_merges_spans() {
+        let mut r = Recent::new(Duration::from_millis(20));
+        let mut f = Frame::reuse(
+            None,
+            crate::video::DecodedFrame {
+                index: 0,
+                pts: Some(0),
+                duration: None,
+                image: crate::frame::Yuv420::new(4, 4),
+                passthrough: Vec::new(),
+            },
+            None,
+        );
+        let now = Instant::now();
+        f.timings.0[0] = Some(crate::pipeline::stats::StageTiming {
+            took: now,
+            released: now + Duration::from_millis(3),
+        });
+        for _ in 0..5 {
+            r.record(&f);
+        }
+        std::thread::sleep(Duration::from_millis(25));
+        for _ in 0..2 {
+            r.record(&f);
+        }
+        let (fps, s) = r.window();
+        assert_eq!(s.end_to_end().count, 7, "both spans are merged");
+        assert!(fps > 0.0);
+        assert!((s.end_to_end().p50_ms - 3.0).abs() < 0.1);
+    }
+
+    #[test]
+    fn methods_follow_the_cycle_and_refuse_what_the_target_lacks() {
+        let (photo, pts) = crate::synth::target_photo(3, 320, 400);
+        let pts = crate::landmarks::to_paper66(&pts).unwrap();
+        let t = Target::from_photo("t", &photo, &pts).unwrap();
+        // A target without a model has copy and direct only.
+        let (m, i) = methods_of(&t, None).unwrap();
+        let names: Vec<String> = m.iter().map(|(m, _)| method_name(*m)).collect();
+        assert_eq!(names, ["copy", "direct"]);
+        assert_eq!(names[i], "direct");
+        assert!(methods_of(&t, Some(Method::Model(ModelKind::Personal))).is_err());
+    }
+}

@@ -1,0 +1,345 @@
+//! `fat live`: the newest-frame policy under overload, fail-closed when the landmark source stops,
+//! a clean end with a finalized recording, and the CLI with landmarks on stdin.
+
+mod common;
+
+use std::io::Write;
+use std::process::Stdio;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use common::*;
+use fat::frame::{ColorSpec, Yuv420};
+use fat::landmarks::LandmarkTrack;
+use fat::live::{self, Control, Display, LandmarkFeed, LiveConfig, LiveLandmarks};
+use fat::target::Target;
+
+fn sample_target() -> Target {
+    let s = samples();
+    let photo = image::open(s.join("target.png")).unwrap().to_rgb8();
+    let pts = fat::landmarks::read_shape(&s.join("target.pts")).unwrap();
+    Target::from_photo("sample", &photo, &pts).unwrap()
+}
+
+fn config(landmarks: LiveLandmarks) -> LiveConfig {
+    LiveConfig {
+        input: samples().join("clip.mp4").to_string_lossy().into_owned(),
+        input_format: None,
+        input_options: Vec::new(),
+        realtime: true,
+        looped: false,
+        landmarks,
+        landmark_wait: Duration::from_millis(20),
+        min_confidence: 0.5,
+        target: sample_target(),
+        method: None,
+        composite: Default::default(),
+        gate: Default::default(),
+        record: None,
+        output_device: None,
+        ring: 4,
+        in_flight: 2,
+        record_timeline: true,
+        max_frames: None,
+        duration: None,
+        print_status: false,
+        quit: Arc::new(AtomicBool::new(false)),
+    }
+}
+
+/// A display that takes `delay` per frame and keeps what it was shown.
+struct SlowDisplay {
+    delay: Duration,
+    shown: Vec<Yuv420>,
+    keep: bool,
+    presses: Vec<(usize, Control)>,
+}
+
+impl Display for SlowDisplay {
+    fn show(
+        &mut self,
+        _source: Option<&Yuv420>,
+        output: &Yuv420,
+        _color: ColorSpec,
+        overlay: &[String],
+    ) -> Vec<Control> {
+        assert!(overlay[0].contains("fps"), "{overlay:?}");
+        std::thread::sleep(self.delay);
+        if self.keep {
+            self.shown.push(output.clone());
+        }
+        let n = self.shown.len().max(1);
+        self.presses
+            .iter()
+            .filter(|(at, _)| *at == n)
+            .map(|(_, c)| *c)
+            .collect()
+    }
+    fn wants_source(&self) -> bool {
+        false
+    }
+}
+
+#[test]
+fn under_overload_frames_are_dropped_and_the_delay_stays_bounded() {
+    let track = LandmarkTrack::load(&samples().join("clip.csv")).unwrap();
+    let mut c = config(LiveLandmarks::File(track));
+    c.duration = Some(Duration::from_millis(2500));
+    // The clip is 25 fps; a display that needs 100 ms per frame can show 10.
+    let mut d = SlowDisplay {
+        delay: Duration::from_millis(100),
+        shown: Vec::new(),
+        keep: false,
+        presses: Vec::new(),
+    };
+    let r = live::run(c, Some(&mut d)).unwrap();
+    eprintln!(
+        "frames {} dropped {} captured {} e2e p50 {:.1} p99 {:.1}",
+        r.run.frames, r.run.dropped, r.captured, r.run.end_to_end.p50_ms, r.run.end_to_end.p99_ms
+    );
+    assert!(r.run.frames >= 10 && r.run.frames <= 30, "{}", r.run.frames);
+    assert!(r.run.dropped >= 20, "dropped {}", r.run.dropped);
+    // Every captured frame is shown or counted as dropped (a few may be in flight at the end).
+    assert!(r.captured >= r.run.frames + r.run.dropped);
+    assert!(r.captured <= r.run.frames + r.run.dropped + 4);
+    // Bounded: at most two frames ahead of the newest, each taking 100 ms at the display.
+    assert!(r.run.end_to_end.p99_ms < 400.0, "{:?}", r.run.end_to_end);
+    // And not growing: the last frames wait no longer than the first ones (give 60 ms of slack).
+    let e2e: Vec<f64> = r
+        .run
+        .timeline
+        .iter()
+        .filter_map(|(_, t)| {
+            let a = t.0[0]?.took;
+            let b = t.0[5]?.released;
+            Some(b.duration_since(a).as_secs_f64() * 1000.0)
+        })
+        .collect();
+    let half = e2e.len() / 2;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (first, last) = (mean(&e2e[1..half]), mean(&e2e[half..]));
+    assert!(last < first + 60.0, "delay grew: {first:.1} → {last:.1} ms");
+}
+
+#[test]
+fn without_overload_nothing_is_dropped_and_the_recording_is_finalized() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec.mkv");
+    let track = LandmarkTrack::load(&samples().join("clip.csv")).unwrap();
+    let mut c = config(LiveLandmarks::File(track));
+    c.max_frames = Some(40);
+    c.record = Some((rec.to_string_lossy().into_owned(), Default::default()));
+    let t0 = Instant::now();
+    let r = live::run(c, None).unwrap();
+    // Paced at 25 fps: 40 frames take about 1.6 s, not the fraction of it that decoding needs.
+    assert!(
+        t0.elapsed() > Duration::from_millis(1400),
+        "{:?}",
+        t0.elapsed()
+    );
+    assert_eq!(r.run.dropped, 0);
+    assert_eq!(r.run.frames, 40);
+    assert_eq!(r.run.replaced, 40);
+    assert_eq!(r.ended_by, "frame limit");
+    let d = decode_all(&rec);
+    assert_eq!(d.frames.len(), 40, "the recording holds every shown frame");
+    // Encoded with low-latency settings: pts strictly increasing, one frame per 1/25 s.
+    let pts: Vec<i64> = d.frames.iter().map(|f| f.0.unwrap()).collect();
+    assert!(pts.windows(2).all(|w| w[1] > w[0]), "{pts:?}");
+}
+
+#[test]
+fn a_landmark_source_that_stops_fails_closed() {
+    let track = LandmarkTrack::load(&samples().join("clip.csv")).unwrap();
+    let feed = LandmarkFeed::manual();
+    // The writer sends rows for the first 30 frames, then goes away.
+    for row in track.rows.iter().take(30) {
+        feed.push(row.clone());
+    }
+    feed.close();
+    let mut c = config(LiveLandmarks::Feed(feed));
+    c.realtime = false;
+    c.max_frames = Some(60);
+    // No drops wanted here: keep every frame, so that each one's status can be checked.
+    let mut d = SlowDisplay {
+        delay: Duration::ZERO,
+        shown: Vec::new(),
+        keep: true,
+        presses: Vec::new(),
+    };
+    c.ring = 64;
+    c.in_flight = 1;
+    let r = live::run(c, Some(&mut d)).unwrap();
+    let shown = d.shown.len() as u64;
+    assert_eq!(r.run.frames, shown);
+    assert!(r.landmark_rows == Some(30));
+    // Frames after the rows ended (all but those the ring dropped) are held 3 frames, then obscured.
+    assert!(r.run.obscured >= 1, "{:?}", r.run);
+    assert!(r.run.replaced <= 30);
+    assert_eq!(
+        r.run.replaced + r.run.held + r.run.obscured,
+        r.run.frames,
+        "{:?}",
+        r.run
+    );
+    assert!(r.run.held <= 3);
+    // The last frames shown are obscured: the source's face region is no longer its face.
+    let src = {
+        let mut dec = fat::video::Decoder::open(&c_input(), None).unwrap();
+        let mut last = None;
+        while let Some(f) = dec.next_frame(None).unwrap() {
+            if f.index as usize == 59 {
+                last = Some(f.image);
+            }
+        }
+        last.unwrap()
+    };
+    let last = d.shown.last().unwrap();
+    let FacesBox { x0, y0, x1, y1 } = face_box(&track, 29);
+    let diff = mean_abs_diff_in(&src, last, x0, y0, x1, y1);
+    assert!(
+        diff > 8.0,
+        "the face region looks like the source (mean diff {diff:.1})"
+    );
+}
+
+fn c_input() -> String {
+    samples().join("clip.mp4").to_string_lossy().into_owned()
+}
+
+struct FacesBox {
+    x0: usize,
+    y0: usize,
+    x1: usize,
+    y1: usize,
+}
+
+fn face_box(track: &LandmarkTrack, frame: u64) -> FacesBox {
+    let fat::landmarks::FrameLandmarks::Good(p) = track.get(frame, 0.0) else {
+        panic!("no landmarks for frame {frame}")
+    };
+    let b = fat::geometry::BBox::of(&p).unwrap();
+    FacesBox {
+        x0: b.x0.max(0.0) as usize,
+        y0: b.y0.max(0.0) as usize,
+        x1: b.x1 as usize,
+        y1: b.y1 as usize,
+    }
+}
+
+#[test]
+fn the_method_key_cycles_the_appearance_model() {
+    let track = LandmarkTrack::load(&samples().join("clip.csv")).unwrap();
+    let mut c = config(LiveLandmarks::File(track));
+    c.realtime = false;
+    c.max_frames = Some(12);
+    c.ring = 64;
+    c.in_flight = 1;
+    let mut d = SlowDisplay {
+        delay: Duration::ZERO,
+        shown: Vec::new(),
+        keep: true,
+        presses: vec![(4, Control::CycleMethod)],
+    };
+    let r = live::run(c, Some(&mut d)).unwrap();
+    // The sample target has no model: copy and direct; it starts on direct, `m` goes to copy.
+    assert_eq!(r.run.method, "copy");
+}
+
+#[test]
+fn cli_live_reads_json_landmarks_from_stdin_and_writes_the_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let target = make_target(
+        dir.path(),
+        &samples().join("target.png"),
+        &samples().join("target.pts"),
+    );
+    let report = dir.path().join("live.json");
+    let mut child = fat()
+        .args(["live", "--no-window", "--realtime", "--max-frames", "20"])
+        .arg("-i")
+        .arg(samples().join("clip.mp4"))
+        .arg("--target")
+        .arg(&target)
+        .args(["--landmarks-from", "-", "--landmark-wait-ms", "200"])
+        .arg("--report")
+        .arg(&report)
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let track = LandmarkTrack::load(&samples().join("clip.csv")).unwrap();
+    {
+        let mut stdin = child.stdin.take().unwrap();
+        for row in track.rows.iter().take(25) {
+            let pts = fat::landmarks::to_ibug68(&row.points);
+            let line =
+                serde_json::json!({"frame": row.frame + 1, "landmarks": pts, "confidence": 0.98});
+            // A broken pipe only means fat has finished.
+            if writeln!(stdin, "{line}").is_err() {
+                break;
+            }
+        }
+    }
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(v["frames"], 20, "{v}");
+    for key in ["dropped", "end_to_end", "stages"] {
+        assert!(v.get(key).is_some(), "report lacks {key}: {v}");
+    }
+    assert!(v["stages"]["composite"]["p99_ms"].as_f64().is_some());
+    assert!(
+        v["replaced"].as_u64().unwrap() >= 15,
+        "landmarks on stdin were used: {v}"
+    );
+}
+
+#[test]
+fn cli_live_explains_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let target = make_target(
+        dir.path(),
+        &samples().join("target.png"),
+        &samples().join("target.pts"),
+    );
+    let e = run_err(
+        fat()
+            .args([
+                "live",
+                "--no-window",
+                "-i",
+                "/dev/video99",
+                "--landmarks-from",
+                "-",
+            ])
+            .arg("--target")
+            .arg(&target),
+    );
+    assert!(e.contains("/dev/video99"), "{e}");
+    let e = run_err(
+        fat()
+            .args(["live", "--no-window", "-i"])
+            .arg(samples().join("clip.mp4"))
+            .arg("--target")
+            .arg(&target),
+    );
+    assert!(e.contains("needs landmarks"), "{e}");
+    let e = run_err(
+        fat()
+            .args([
+                "live",
+                "--no-window",
+                "--landmarks-from",
+                "tcp://nope",
+                "-i",
+            ])
+            .arg(samples().join("clip.mp4"))
+            .arg("--target")
+            .arg(&target),
+    );
+    assert!(e.contains("tcp://HOST:PORT"), "{e}");
+}
