@@ -26,6 +26,7 @@ pub mod geometry;
 pub mod landmarks;
 pub mod model;
 pub mod pipeline;
+pub mod preview;
 pub mod privacy;
 pub mod synth;
 pub mod target;
