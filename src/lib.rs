@@ -27,6 +27,7 @@ pub mod landmarks;
 pub mod live;
 pub mod model;
 pub mod pipeline;
+pub mod preview;
 pub mod privacy;
 pub mod synth;
 pub mod target;
