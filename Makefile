@@ -4,7 +4,8 @@ SHELL := /bin/bash
 CARGO ?= cargo
 APT_PACKAGES := pkg-config clang libclang-dev ffmpeg \
 	libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libswresample-dev \
-	libavdevice-dev libavfilter-dev
+	libavdevice-dev libavfilter-dev \
+	libx11-6 libxcursor1 xvfb xdotool
 DEMO_DIR := target/demo
 
 .PHONY: deps build demo test bench clean-demo

@@ -63,18 +63,19 @@ impl Display for SlowDisplay {
         output: &Yuv420,
         _color: ColorSpec,
         overlay: &[String],
-    ) -> Vec<Control> {
+    ) -> Result<Vec<Control>, String> {
         assert!(overlay[0].contains("fps"), "{overlay:?}");
         std::thread::sleep(self.delay);
         if self.keep {
             self.shown.push(output.clone());
         }
         let n = self.shown.len().max(1);
-        self.presses
+        Ok(self
+            .presses
             .iter()
             .filter(|(at, _)| *at == n)
             .map(|(_, c)| *c)
-            .collect()
+            .collect())
     }
     fn wants_source(&self) -> bool {
         false

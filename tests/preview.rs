@@ -446,3 +446,99 @@ fn timing_show_720p_pair_under_xvfb() {
         ms[ms.len() - 1]
     );
 }
+
+/// `fat live` itself under Xvfb: the window shows source | output, and `q` (typed with xdotool when
+/// it is installed, else Ctrl-C) ends the run cleanly with its report.
+#[test]
+fn fat_live_opens_its_window_under_xvfb_and_quits_on_q() {
+    let _guard = lock();
+    let Some(x) = Xvfb::start() else { return };
+    let samples = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples");
+    let dir = tempfile::tempdir().unwrap();
+    let target = dir.path().join("t.fatt");
+    let st = Command::new(env!("CARGO_BIN_EXE_fat"))
+        .args(["-q", "target", "--image"])
+        .arg(samples.join("target.png"))
+        .arg("--landmarks")
+        .arg(samples.join("target.pts"))
+        .arg("-o")
+        .arg(&target)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let report = dir.path().join("live.json");
+    let title_hint = "fat live";
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fat"))
+        .args(["-q", "live", "--realtime", "--loop", "-i"])
+        .arg(samples.join("clip.mp4"))
+        .arg("--landmarks")
+        .arg(samples.join("clip.csv"))
+        .arg("--target")
+        .arg(&target)
+        .arg("--report")
+        .arg(&report)
+        .env("DISPLAY", &x.display)
+        .current_dir(dir.path())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The 480x360 clip gives a 960x360 window: wait until the screen shows it.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut wide = 0;
+    let mut shot = Vec::new();
+    while Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(300));
+        shot = x.screenshot();
+        let row = SCREEN.1 / 2;
+        wide = (0..SCREEN.0)
+            .filter(|&c| {
+                let p = &shot[(row * SCREEN.0 + c) * 3..][..3];
+                p.iter().map(|&v| v as u32).sum::<u32>() > 30
+            })
+            .count();
+        if wide >= 900 {
+            break;
+        }
+    }
+    save_shot(&shot, Path::new("/tmp/fat_live_shot.png"));
+    assert!(
+        (900..=980).contains(&wide),
+        "the window is not on screen ({wide} lit pixels across the middle row)"
+    );
+    if on_path("xdotool") {
+        let status = Command::new("xdotool")
+            .args([
+                "search",
+                "--sync",
+                "--name",
+                title_hint,
+                "windowfocus",
+                "--sync",
+            ])
+            .args(["key", "q"])
+            .env("DISPLAY", &x.display)
+            .status()
+            .unwrap();
+        assert!(status.success());
+    } else {
+        eprintln!("xdotool not installed: ending with Ctrl-C instead of q");
+        let _ = Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status();
+    }
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "fat live did not end on q");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert!(status.success(), "{err}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert!(v["frames"].as_u64().unwrap() > 5, "{v}");
+    assert!(v["replaced"].as_u64().unwrap() > 5, "{v}");
+}

@@ -58,7 +58,7 @@ pub trait Display {
         output: &crate::frame::Yuv420,
         color: crate::frame::ColorSpec,
         overlay: &[String],
-    ) -> Vec<Control>;
+    ) -> Result<Vec<Control>, String>;
     /// Whether the source image is wanted with each frame (it costs a copy).
     fn wants_source(&self) -> bool;
 }
@@ -230,7 +230,9 @@ pub fn figure_lines(
     let mut row = String::new();
     for (i, name) in crate::pipeline::STAGES.iter().enumerate() {
         let s = &stages[*name];
-        row.push_str(&format!("{name} {:.1}/{:.1}  ", s.p50_ms, s.p99_ms));
+        // The last stage of a live run shows and records: "output", in the report "encode".
+        let label = if *name == "encode" { "output" } else { name };
+        row.push_str(&format!("{label} {:.1}/{:.1}  ", s.p50_ms, s.p99_ms));
         if i % 3 == 2 {
             lines.push(row.trim_end().to_string());
             row.clear();
@@ -478,7 +480,17 @@ pub fn run(
                     &method,
                     f.status == FaceStatus::Obscured,
                 );
-                for c in d.show(source.as_ref(), &f.image, info.color, &lines) {
+                let controls = match d.show(source.as_ref(), &f.image, info.color, &lines) {
+                    Ok(c) => c,
+                    Err(e) => {
+                        sink_err = Some(PipelineError::Stage {
+                            stage: "preview",
+                            message: e,
+                        });
+                        break;
+                    }
+                };
+                for c in controls {
                     match c {
                         Control::Quit => {
                             ended_by = "quit".into();
