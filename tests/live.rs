@@ -344,3 +344,93 @@ fn cli_live_explains_bad_input() {
     );
     assert!(e.contains("tcp://HOST:PORT"), "{e}");
 }
+
+/// A v4l2loopback device, if one is loaded (`modprobe v4l2loopback`): its /dev path.
+fn loopback_device() -> Option<String> {
+    let dir = std::fs::read_dir("/sys/devices/virtual/video4linux").ok()?;
+    for e in dir.flatten() {
+        let name = std::fs::read_to_string(e.path().join("name")).unwrap_or_default();
+        if name.to_lowercase().contains("dummy") || name.to_lowercase().contains("loopback") {
+            return Some(format!("/dev/{}", e.file_name().to_string_lossy()));
+        }
+    }
+    None
+}
+
+#[test]
+fn the_output_device_is_a_camera_other_programs_can_read() {
+    let Some(dev) = loopback_device() else {
+        eprintln!("skipping: no v4l2loopback device (sudo modprobe v4l2loopback exclusive_caps=1)");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let target = make_target(
+        dir.path(),
+        &samples().join("target.png"),
+        &samples().join("target.pts"),
+    );
+    let mut live = fat()
+        .args([
+            "live",
+            "--no-window",
+            "--realtime",
+            "--loop",
+            "--duration",
+            "4",
+        ])
+        .arg("-i")
+        .arg(samples().join("clip.mp4"))
+        .arg("--landmarks")
+        .arg(samples().join("clip.csv"))
+        .arg("--target")
+        .arg(&target)
+        .args(["--output-device", &dev])
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1000));
+    let grab = dir.path().join("cam.png");
+    let out = std::process::Command::new("ffmpeg")
+        .args([
+            "-nostdin",
+            "-v",
+            "error",
+            "-f",
+            "v4l2",
+            "-i",
+            &dev,
+            "-frames:v",
+            "1",
+        ])
+        .arg(&grab)
+        .output()
+        .unwrap();
+    assert!(live.wait().unwrap().success());
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let img = image::open(&grab).unwrap();
+    assert_eq!((img.width(), img.height()), (480, 360));
+}
+
+#[test]
+fn a_missing_output_device_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let target = make_target(
+        dir.path(),
+        &samples().join("target.png"),
+        &samples().join("target.pts"),
+    );
+    let e = run_err(
+        fat()
+            .args(["live", "--no-window", "-i"])
+            .arg(samples().join("clip.mp4"))
+            .arg("--landmarks")
+            .arg(samples().join("clip.csv"))
+            .arg("--target")
+            .arg(&target)
+            .args(["--output-device", "/dev/video98"]),
+    );
+    assert!(e.contains("v4l2loopback"), "{e}");
+}

@@ -32,6 +32,10 @@ pub struct Args {
     /// Encoder threads (0 = automatic).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Run on the first N cores only (like `taskset -c 0..N-1`), for figures comparable across
+    /// machines; the reference transcode runs on the same cores.
+    #[arg(long)]
+    pub cores: Option<usize>,
     #[arg(long, default_value_t = 4)]
     pub channel_capacity: usize,
     #[arg(long, default_value = "veryfast")]
@@ -50,7 +54,33 @@ fn ms(s: &Summary) -> serde_json::Value {
     json!({"p50_ms": s.p50_ms, "p95_ms": s.p95_ms, "p99_ms": s.p99_ms, "max_ms": s.max_ms, "mean_ms": s.mean_ms})
 }
 
+/// Restricts this process (the calling thread and every thread it starts later) to cores 0..n.
+fn pin_to_cores(n: usize) -> anyhow::Result<()> {
+    let available = std::thread::available_parallelism().map_or(1, |c| c.get());
+    if n == 0 || n > available {
+        bail!("invalid --cores {n} (this machine has {available})");
+    }
+    // SAFETY: `set` is a plain bit set that lives across the call; pid 0 is the calling thread.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for c in 0..n {
+            libc::CPU_SET(c, &mut set);
+        }
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc != 0 {
+        bail!(
+            "--cores {n}: sched_setaffinity failed: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+    Ok(())
+}
+
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
+    if let Some(n) = a.cores {
+        pin_to_cores(n)?;
+    }
     let dir = tempfile::tempdir().context("creating a temporary folder")?;
     let (input, landmarks, target) = match &a.input {
         Some(i) => {

@@ -169,10 +169,11 @@ pub fn method_name(m: Method) -> String {
 struct Recent {
     current: LatencyStats,
     previous: LatencyStats,
+    /// Frames in the current and previous spans.
     frames: [u64; 2],
-    since: Instant,
-    /// How long the previous span lasted (0 before the first swap).
-    previous_secs: f64,
+    /// When the current span and the previous one saw their first frame.
+    starts: [Option<Instant>; 2],
+    last: Option<Instant>,
     span: Duration,
 }
 
@@ -182,31 +183,39 @@ impl Recent {
             current: LatencyStats::default(),
             previous: LatencyStats::default(),
             frames: [0; 2],
-            since: Instant::now(),
-            previous_secs: 0.0,
+            starts: [None; 2],
+            last: None,
             span,
         }
     }
 
     fn record(&mut self, f: &Frame) {
-        if self.since.elapsed() >= self.span {
+        let now = Instant::now();
+        if self.starts[0].is_some_and(|s| now - s >= self.span) {
             std::mem::swap(&mut self.current, &mut self.previous);
             self.current = LatencyStats::default();
             self.frames = [0, self.frames[0]];
-            self.previous_secs = self.since.elapsed().as_secs_f64();
-            self.since = Instant::now();
+            self.starts = [None, self.starts[0]];
         }
+        self.starts[0].get_or_insert(now);
+        self.last = Some(now);
         self.current.record(&f.timings);
         self.frames[0] += 1;
     }
 
-    /// (fps, merged stats) over the current and previous spans.
+    /// (fps, merged stats) over the current and previous spans: frames after the first one, over
+    /// the time from the first to the last.
     fn window(&self) -> (f64, LatencyStats) {
         let mut s = LatencyStats::default();
         s.add(&self.current);
         s.add(&self.previous);
-        let secs = self.since.elapsed().as_secs_f64() + self.previous_secs;
-        ((self.frames[0] + self.frames[1]) as f64 / secs.max(1e-3), s)
+        let first = self.starts[1].or(self.starts[0]);
+        let n = self.frames[0] + self.frames[1];
+        let fps = match (first, self.last) {
+            (Some(a), Some(b)) if n > 1 && b > a => (n - 1) as f64 / (b - a).as_secs_f64(),
+            _ => 0.0,
+        };
+        (fps, s)
     }
 }
 
@@ -904,7 +913,8 @@ mod tests {
         }
         let (fps, s) = r.window();
         assert_eq!(s.end_to_end().count, 7, "both spans are merged");
-        assert!(fps > 0.0);
+        // 7 frames, the last 6 over about 25 ms (the sleep): far above 100 fps, below 7 / 25 ms.
+        assert!(fps > 100.0 && fps < 7.0 / 0.025, "{fps}");
         assert!((s.end_to_end().p50_ms - 3.0).abs() < 0.1);
     }
 
