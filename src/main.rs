@@ -11,7 +11,17 @@ use clap::Parser;
 
 fn main() -> ExitCode {
     let args = cli::Cli::parse();
-    init_tracing(args.verbose, args.quiet);
+    let trace = match &args.command {
+        cli::Command::Bench(b) => b.trace.clone(),
+        _ => None,
+    };
+    let _flush = match init_tracing(args.verbose, args.quiet, trace.as_deref()) {
+        Ok(guard) => guard,
+        Err(e) => {
+            eprintln!("fat: error: {e}");
+            return ExitCode::from(1);
+        }
+    };
     match cli::run(args) {
         Ok(code) => code,
         Err(err) => {
@@ -34,7 +44,16 @@ fn is_broken_pipe(err: &anyhow::Error) -> bool {
     })
 }
 
-fn init_tracing(verbose: u8, quiet: bool) {
+/// Logs to stderr (filtered by -v/-q or FAT_LOG); with `trace`, also every frame's stage spans
+/// (target `fat::frames`) into a Chrome trace file, written out when the returned guard drops.
+fn init_tracing(
+    verbose: u8,
+    quiet: bool,
+    trace: Option<&std::path::Path>,
+) -> Result<Option<tracing_chrome::FlushGuard>, String> {
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    use tracing_subscriber::Layer;
     let default = match (quiet, verbose) {
         (true, _) => "error",
         (false, 0) => "warn",
@@ -44,10 +63,25 @@ fn init_tracing(verbose: u8, quiet: bool) {
     };
     let filter = tracing_subscriber::EnvFilter::try_from_env("FAT_LOG")
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(format!("fat={default}")));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
+    let fmt = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
         .with_target(false)
         .without_time()
-        .init();
+        .with_filter(filter);
+    let (chrome, guard) = match trace {
+        Some(path) => {
+            // Fail before the run, not after it, when the file cannot be written.
+            std::fs::File::create(path).map_err(|e| format!("--trace {}: {e}", path.display()))?;
+            let (layer, guard) = tracing_chrome::ChromeLayerBuilder::new()
+                .file(path)
+                .include_args(true)
+                .build();
+            let frames = tracing_subscriber::filter::Targets::new()
+                .with_target("fat::frames", tracing::Level::TRACE);
+            (Some(layer.with_filter(frames)), Some(guard))
+        }
+        None => (None, None),
+    };
+    tracing_subscriber::registry().with(fmt).with(chrome).init();
+    Ok(guard)
 }

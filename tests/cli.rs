@@ -445,3 +445,71 @@ fn odd_sized_input_is_a_clear_error() {
     assert!(e.contains("321x241") && e.contains("even"), "{e}");
     assert!(!out.exists());
 }
+
+#[test]
+fn bench_writes_figures_and_a_chrome_trace_of_every_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let (json, trace) = (dir.path().join("b.json"), dir.path().join("t.json"));
+    run_ok(
+        fat()
+            .args([
+                "bench",
+                "--frames",
+                "12",
+                "--resolution",
+                "320x240",
+                "--json",
+            ])
+            .arg(&json)
+            .arg("--trace")
+            .arg(&trace),
+    );
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(b["fps"].as_f64().unwrap() > 0.0 && b["reference_fps"].as_f64().unwrap() > 0.0);
+    let ratio = b["fps"].as_f64().unwrap() / b["reference_fps"].as_f64().unwrap();
+    assert!((b["ratio"].as_f64().unwrap() - ratio).abs() < 1e-9);
+    for s in [
+        "decode",
+        "landmarks",
+        "shape",
+        "appearance",
+        "composite",
+        "encode",
+    ] {
+        assert!(b["stages"][s]["p99_ms"].as_f64().is_some(), "{s}: {b}");
+    }
+    assert!(b["end_to_end"]["p50_ms"].as_f64().unwrap() > 0.0);
+    // The trace: for each of the 12 frames, one span per stage, in stage order.
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&trace).unwrap()).unwrap();
+    let events = t
+        .as_array()
+        .or_else(|| t["traceEvents"].as_array())
+        .unwrap();
+    let stages = [
+        "decode",
+        "landmarks",
+        "shape",
+        "appearance",
+        "composite",
+        "encode",
+    ];
+    for frame in 0..12 {
+        let begins: Vec<f64> = stages
+            .iter()
+            .map(|s| {
+                let e = events
+                    .iter()
+                    .filter(|e| e["name"] == *s && e["ph"] == "B")
+                    .find(|e| e["args"]["frame"].as_str() == Some(&frame.to_string()))
+                    .unwrap_or_else(|| panic!("no {s} span for frame {frame}"));
+                e["ts"].as_f64().unwrap()
+            })
+            .collect();
+        assert!(
+            begins.windows(2).all(|w| w[0] <= w[1]),
+            "frame {frame}: {begins:?}"
+        );
+    }
+}

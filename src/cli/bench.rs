@@ -146,7 +146,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         side_by_side: None,
         progress: false,
         quit: Arc::new(AtomicBool::new(false)),
-        record_timeline: a.trace.is_some(),
+        record_timeline: false,
     };
     let report = pipeline::run(config)?;
     let reference = fat::video::transcode_reference(
@@ -205,24 +205,12 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
             .with_context(|| format!("writing {}", p.display()))?;
     }
     if let Some(p) = &a.trace {
-        let t0 = report.started.context("no start instant")?;
-        let mut events = Vec::new();
-        for (frame, t) in &report.timeline {
-            for (si, st) in t.0.iter().enumerate() {
-                let Some(st) = st else { continue };
-                events.push(json!({
-                    "name": STAGES[si], "cat": "stage", "ph": "X", "pid": 1, "tid": si + 1,
-                    "ts": st.took.saturating_duration_since(t0).as_secs_f64() * 1e6,
-                    "dur": st.released.saturating_duration_since(st.took).as_secs_f64() * 1e6,
-                    "args": {"frame": frame},
-                }));
-            }
-        }
-        for (si, s) in STAGES.iter().enumerate() {
-            events.push(json!({"name": "thread_name", "ph": "M", "pid": 1, "tid": si + 1, "args": {"name": s}}));
-        }
-        std::fs::write(p, serde_json::to_string(&json!({"traceEvents": events}))?)
-            .with_context(|| format!("writing {}", p.display()))?;
+        // The spans were recorded through `tracing` (main.rs installs the Chrome layer); the file is
+        // complete when the process ends.
+        println!(
+            "trace: {} (open it in https://ui.perfetto.dev or chrome://tracing)",
+            p.display()
+        );
     }
     Ok(())
 }

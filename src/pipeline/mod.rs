@@ -85,7 +85,7 @@ pub struct DeidentifyConfig {
     pub progress: bool,
     /// Set to stop the run early (Ctrl-C): the output is still finalized.
     pub quit: Arc<AtomicBool>,
-    /// Keep every frame's stage instants in the report (for `fat bench --trace`).
+    /// Keep every frame's stage instants in the report.
     pub record_timeline: bool,
 }
 
@@ -930,6 +930,7 @@ fn decode_stage(
         let mut shell = recycle.try_recv().ok();
         let recycled_image = shell.as_mut().map(|f| f.take_image());
         let mut timings = Timings::default();
+        let span = stage_span(0, count);
         timings.start(0);
         let decoded = match decoder.next_frame(recycled_image) {
             Ok(Some(d)) => d,
@@ -945,6 +946,7 @@ fn decode_stage(
         };
         frame.timings = timings;
         frame.timings.end(0);
+        drop(span);
         count += 1;
         if tx.send(frame).is_err() {
             return Ok(()); // downstream stopped; its error is reported by its own stage
@@ -952,6 +954,19 @@ fn decode_stage(
     }
     let _ = tx_tail.send(decoder.take_passthrough());
     Ok(())
+}
+
+/// A span for one frame's time in one stage, for `fat bench --trace` (a Chrome trace written through
+/// `tracing`; target `fat::frames`, level TRACE, so it costs nothing when no one listens).
+pub(crate) fn stage_span(stage: usize, frame: u64) -> tracing::span::EnteredSpan {
+    match stage {
+        0 => tracing::trace_span!(target: "fat::frames", "decode", frame).entered(),
+        1 => tracing::trace_span!(target: "fat::frames", "landmarks", frame).entered(),
+        2 => tracing::trace_span!(target: "fat::frames", "shape", frame).entered(),
+        3 => tracing::trace_span!(target: "fat::frames", "appearance", frame).entered(),
+        4 => tracing::trace_span!(target: "fat::frames", "composite", frame).entered(),
+        _ => tracing::trace_span!(target: "fat::frames", "encode", frame).entered(),
+    }
 }
 
 pub(crate) fn map_stage(
@@ -965,9 +980,11 @@ pub(crate) fn map_stage(
         if failed.load(Ordering::SeqCst) {
             break;
         }
+        let span = stage_span(stage, f.index);
         f.timings.start(stage);
         work(&mut f).map_err(stage_err(STAGES[stage]))?;
         f.timings.end(stage);
+        drop(span);
         if tx.send(f).is_err() {
             break;
         }
@@ -1045,6 +1062,7 @@ fn encode_stage(
                 message: "stopped by an error upstream".into(),
             });
         }
+        let span = stage_span(5, f.index);
         f.timings.start(5);
         match f.status {
             FaceStatus::Replaced => out.counts[0] += 1,
@@ -1069,6 +1087,7 @@ fn encode_stage(
             }
         };
         f.timings.end(5);
+        drop(span);
         out.stats.record(&f.timings);
         if record_timeline {
             out.timeline.push((f.index, f.timings));
