@@ -8,7 +8,7 @@
 //!   row per frame. `frame` is 1-based, as OpenFace writes it.
 //! - **JSON lines**: `{"frame": 12, "timestamp": 0.4, "confidence": 0.97, "success": 1,
 //!   "landmarks": [[x, y], …]}` with 68 (iBUG) or 66 points in frame pixels (`points` is accepted for
-//!   `landmarks`). Either `frame` (1-based) or `timestamp` (seconds from the first frame) is needed;
+//!   `landmarks`). Either `frame` (1-based) or `timestamp` (seconds since the run's first frame) is needed;
 //!   `confidence` and `success` are optional. `face_id` other than 0 is ignored.
 //!
 //! # Joining

@@ -529,6 +529,7 @@ pub fn run(
                     lines[..lines.len() - 1].join(" | ")
                 );
             }
+            f.original = source;
             let _ = tx_recycle.try_send(f);
             if config.max_frames.is_some_and(|m| sink.frames >= m) {
                 ended_by = "frame limit".into();
@@ -731,10 +732,12 @@ fn capture(
     let info = c.decoder.info().clone();
     let tb = info.time_base.as_f64();
     let interval = 1.0 / info.frame_rate.map_or(30.0, |r| r.as_f64()).max(1.0);
-    // Times are seconds from the first frame; each loop continues where the last one ended.
+    // Timestamps stay integers in the stream's time base; each loop continues one frame after the
+    // last one ended. `t` (seconds since the first frame) paces and joins.
+    let step = ((interval / tb).round() as i64).max(1);
     let mut first_pts: Option<i64> = None;
-    let mut loop_offset = 0.0;
-    let mut last_t = 0.0;
+    let mut loop_offset: i64 = 0;
+    let mut last_pts: i64 = -step;
     let mut clock: Option<Instant> = None;
     let mut next_index = 0u64;
     let mut late_run = 0u32;
@@ -748,7 +751,7 @@ fn capture(
         // Paced: wait until the next frame is due (at the average rate), then decode it, so that
         // decoding counts in its latency as it would for a camera frame.
         if let (true, Some(start)) = (c.paced, clock) {
-            let due = start + Duration::from_secs_f64(last_t + interval);
+            let due = start + Duration::from_secs_f64((last_pts + step).max(0) as f64 * tb);
             let now = Instant::now();
             if due > now {
                 std::thread::sleep(due - now);
@@ -760,7 +763,7 @@ fn capture(
             Ok(None) if c.looped && count > 0 => {
                 tracing::info!("{}: looping", c.input);
                 c.decoder = Decoder::open_with_options(&c.input, c.format.as_deref(), &c.options)?;
-                loop_offset = last_t + interval;
+                loop_offset = last_pts + step;
                 first_pts = None;
                 next_index = 0;
                 continue;
@@ -777,12 +780,15 @@ fn capture(
         counters.captured.fetch_add(1, Ordering::Relaxed);
         let pts = decoded.pts;
         let first = *first_pts.get_or_insert(pts.unwrap_or(0));
-        let t = loop_offset
+        let out_pts = loop_offset
             + match pts {
-                Some(p) => (p - first) as f64 * tb,
-                None => next_index as f64 * interval,
+                Some(p) => p - first,
+                None => next_index as i64 * step,
             };
-        last_t = t;
+        // A timestamp that does not increase (a broken stream) takes the next frame's slot.
+        let out_pts = out_pts.max(last_pts + 1);
+        last_pts = out_pts;
+        let t = out_pts as f64 * tb;
         let index = next_index;
         next_index += 1;
         // When the frame is due: camera frames are due when they arrive.
@@ -807,13 +813,21 @@ fn capture(
         } else {
             read_at
         };
-        let original = want_source
-            .load(Ordering::Relaxed)
-            .then(|| decoded.image.clone());
+        // The source image for the window, copied into the recycled frame's buffer when it has one.
+        let spare = shell.as_mut().and_then(|f| f.original.take());
+        let original = want_source.load(Ordering::Relaxed).then(|| {
+            let mut o = spare.unwrap_or_else(|| crate::frame::Yuv420::new(0, 0));
+            o.width = decoded.image.width;
+            o.height = decoded.image.height;
+            o.y.clone_from(&decoded.image.y);
+            o.u.clone_from(&decoded.image.u);
+            o.v.clone_from(&decoded.image.v);
+            o
+        });
         let mut frame = Frame::reuse(shell, decoded, original);
         frame.index = index;
         frame.time = t;
-        frame.pts = Some((t / tb).round() as i64);
+        frame.pts = Some(out_pts);
         frame.passthrough.clear();
         frame.timings.0[0] = Some(crate::pipeline::stats::StageTiming {
             took: due.min(read_at),

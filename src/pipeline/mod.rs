@@ -1173,4 +1173,42 @@ mod tests {
         assert_eq!(side_by_side_indices(Some(100)), vec![12, 37, 61, 86]);
         assert_eq!(side_by_side_indices(Some(2)), vec![0, 1]);
     }
+
+    #[test]
+    fn the_online_neutral_is_the_median_of_the_frames_seen_and_ignores_a_minority_of_smiles() {
+        let neutral = crate::geometry::reference::neutral_66();
+        let smile: Vec<Point> = neutral
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                if (48..60).contains(&i) {
+                    [p[0] * 1.1, p[1] - 3.0]
+                } else {
+                    *p
+                }
+            })
+            .collect();
+        let mut est = NeutralEstimator::default();
+        // The first frame is the estimate at once, even a smiling one.
+        let first = est.observe(&smile).expect("an estimate after one frame");
+        assert!(crate::geometry::mean_displacement(&first, &smile) < 1e-9);
+        let mut last = None;
+        for i in 1..64u64 {
+            // A third of the frames smile, at other head positions (the median aligns them first).
+            let s = if i % 3 == 0 { &smile } else { &neutral };
+            let moved: Vec<Point> = s.iter().map(|p| [p[0] + i as f64, p[1] * 1.01]).collect();
+            if let Some(n) = est.observe(&moved) {
+                last = Some((i + 1, n));
+            }
+        }
+        let (seen, n) = last.unwrap();
+        assert_eq!(seen, 64, "re-estimated at powers of two");
+        // Up to the similarity the median applies, the estimate is the neutral, not the smile.
+        let fit = crate::geometry::Similarity::fit(&n, &neutral, None).unwrap();
+        let aligned = fit.apply_all(&n);
+        let scale = crate::geometry::face_scale(&neutral);
+        assert!(crate::geometry::mean_displacement(&aligned, &neutral) < 0.01 * scale);
+        let fit_s = crate::geometry::Similarity::fit(&n, &smile, None).unwrap();
+        assert!(crate::geometry::mean_displacement(&fit_s.apply_all(&n), &smile) > 0.005 * scale);
+    }
 }
