@@ -330,12 +330,12 @@ fn spawn(f: impl FnOnce() + Send + 'static) {
         .spawn(f);
 }
 
-fn find<'a>(
-    rows: &'a VecDeque<LandmarkRow>,
+fn find(
+    rows: &VecDeque<LandmarkRow>,
     frame: u64,
     t: f64,
     interval: f64,
-) -> Option<&'a LandmarkRow> {
+) -> Option<&LandmarkRow> {
     rows.iter().rev().find(|r| {
         if r.frame != u64::MAX {
             r.frame == frame

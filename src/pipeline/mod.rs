@@ -784,7 +784,7 @@ impl NeutralEstimator {
             self.shapes[slot].extend_from_slice(shape);
         }
         self.seen += 1;
-        let due = self.seen.is_power_of_two() || self.seen % 256 == 0;
+        let due = self.seen.is_power_of_two() || self.seen.is_multiple_of(256);
         if !due {
             return None;
         }
