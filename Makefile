@@ -4,7 +4,7 @@ SHELL := /bin/bash
 CARGO ?= cargo
 APT_PACKAGES := pkg-config clang libclang-dev ffmpeg \
 	libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libswresample-dev \
-	libavdevice-dev libavfilter-dev
+	libavdevice-dev libavfilter-dev libdlib-dev libdlib-data libatlas-base-dev liblapack-dev
 DEMO_DIR := target/demo
 
 .PHONY: deps build demo test bench clean-demo

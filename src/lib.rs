@@ -29,6 +29,7 @@ pub mod pipeline;
 pub mod privacy;
 pub mod synth;
 pub mod target;
+pub mod track;
 pub mod video;
 
 /// A 2-D point in pixel coordinates: `[x, y]`, x to the right, y down.

@@ -3,6 +3,7 @@
 
 mod bench;
 mod deidentify;
+mod landmarks;
 mod synth;
 mod target;
 mod train;
@@ -32,8 +33,10 @@ pub struct Cli {
 pub enum Command {
     /// Replace the face in a video with a target's face performing the same actions.
     Deidentify(deidentify::Args),
-    /// Build a target file from one neutral photo and its landmarks.
+    /// Build a target file from one neutral photo (its landmarks found if not given).
     Target(target::Args),
+    /// Track a video's 68-point landmarks (dlib) and write them as an OpenFace CSV.
+    Landmarks(landmarks::Args),
     /// Render the target's own photo performing a source's facial actions (the paper's Fig. 5).
     Transfer(transfer::Args),
     /// Make synthetic faces: the bundled samples, or a CK+-style training set.
@@ -51,6 +54,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Deidentify(a) => deidentify::run(a, quiet),
         Command::Target(a) => target::run(a, quiet).map(|_| ExitCode::SUCCESS),
+        Command::Landmarks(a) => landmarks::run(a, quiet),
         Command::Transfer(a) => transfer::run(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Synth(a) => synth::run(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Bench(a) => bench::run(a, quiet).map(|_| ExitCode::SUCCESS),

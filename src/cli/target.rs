@@ -1,20 +1,30 @@
-//! `fat target`: a target file from one neutral photo and its landmarks.
+//! `fat target`: a target file from one neutral photo and its landmarks (found with the built-in
+//! tracker when not given).
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 
-use fat::landmarks::read_shape;
+use fat::landmarks::{read_shape, write_pts};
 use fat::target::Target;
+use fat::track::{landmarks_of_image, TrackerConfig};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The target person's neutral, frontal photo (PNG or JPEG).
     #[arg(long)]
     pub image: PathBuf,
-    /// Its 68 (or 66) landmarks: iBUG .pts, CK+ _landmarks.txt, or a one-row OpenFace CSV.
+    /// Its 68 (or 66) landmarks: iBUG .pts, CK+ _landmarks.txt, or a one-row OpenFace CSV. Without
+    /// it, they are found in the photo with dlib (the largest face).
     #[arg(long)]
-    pub landmarks: PathBuf,
+    pub landmarks: Option<PathBuf>,
+    /// Also write the landmarks used (found or given) as an iBUG .pts file, to check them.
+    #[arg(long)]
+    pub save_landmarks: Option<PathBuf>,
+    /// The dlib 68-point model for finding the landmarks (default: $FAT_DLIB_MODEL, else
+    /// /usr/share/dlib/shape_predictor_68_face_landmarks.dat from libdlib-data).
+    #[arg(long)]
+    pub dlib_model: Option<PathBuf>,
     /// The target file to write (.fatt).
     #[arg(short, long)]
     pub output: PathBuf,
@@ -30,7 +40,39 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     let photo = image::open(&a.image)
         .with_context(|| format!("reading the photo {}", a.image.display()))?
         .to_rgb8();
-    let landmarks = read_shape(&a.landmarks)?;
+    let landmarks = match &a.landmarks {
+        Some(path) => read_shape(path)?,
+        None => {
+            let config = TrackerConfig {
+                model: a
+                    .dlib_model
+                    .clone()
+                    .unwrap_or_else(fat::track::default_model_path),
+                ..TrackerConfig::default()
+            };
+            let found = landmarks_of_image(&photo, &config).with_context(|| {
+                format!("finding the face's landmarks in {}", a.image.display())
+            })?;
+            if !quiet {
+                eprintln!(
+                    "fat: no --landmarks given: found the face's landmarks in {} with dlib{}",
+                    a.image.display(),
+                    if a.save_landmarks.is_none() {
+                        " (add --save-landmarks FILE.pts to check them)"
+                    } else {
+                        ""
+                    }
+                );
+            }
+            found
+        }
+    };
+    if let Some(path) = &a.save_landmarks {
+        write_pts(path, &landmarks)?;
+        if !quiet {
+            eprintln!("fat: wrote the landmarks to {}", path.display());
+        }
+    }
     let name = a.name.clone().unwrap_or_else(|| {
         a.image
             .file_stem()

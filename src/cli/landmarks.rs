@@ -1,0 +1,196 @@
+//! `fat landmarks`: the per-frame 68-point landmarks of a video, tracked with dlib (the library's
+//! [`fat::track`]), written as an OpenFace 2.x CSV that `fat deidentify --landmarks` reads.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+
+use fat::landmarks::{write_openface_csv, LandmarkRow};
+use fat::track::{
+    FaceChoice, OneEuroParams, Tracker, TrackerConfig, DEFAULT_DETECT_SIZE, DEFAULT_MIN_CONFIDENCE,
+    DEFAULT_REDETECT_EVERY,
+};
+use fat::video::Decoder;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The input video: a file, a URL, or `-` for stdin.
+    pub input: String,
+    /// The CSV file to write (OpenFace 2.x layout: frame (1-based), face_id, timestamp, confidence,
+    /// success, x_0..x_67, y_0..y_67).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Force the input format (e.g. matroska for a pipe that FFmpeg cannot probe).
+    #[arg(long)]
+    pub input_format: Option<String>,
+    /// Which face to follow: largest, center, or N (the N-th face from the left, 0 = leftmost).
+    #[arg(long, default_value = "largest")]
+    pub face: FaceChoice,
+    /// Search the whole frame again every N frames (0 = only after the face was lost).
+    #[arg(long, default_value_t = DEFAULT_REDETECT_EVERY)]
+    pub redetect_every: u32,
+    /// Longest side in pixels of the downscaled frame searched for faces; faces smaller than about
+    /// a sixth of it are not found (raise it for small faces, at some cost).
+    #[arg(long, default_value_t = DEFAULT_DETECT_SIZE)]
+    pub detect_size: u32,
+    /// Frames with a lower confidence get no landmarks (success 0).
+    #[arg(long, default_value_t = DEFAULT_MIN_CONFIDENCE)]
+    pub min_confidence: f64,
+    /// Write the predictor's landmarks as they are, without temporal smoothing.
+    #[arg(long)]
+    pub no_smoothing: bool,
+    /// The dlib 68-point model (default: $FAT_DLIB_MODEL, else
+    /// /usr/share/dlib/shape_predictor_68_face_landmarks.dat from libdlib-data).
+    #[arg(long)]
+    pub dlib_model: Option<PathBuf>,
+    /// Stop after this many frames.
+    #[arg(long)]
+    pub max_frames: Option<u64>,
+}
+
+pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
+    if a.max_frames == Some(0) {
+        bail!("invalid --max-frames 0 (expected at least 1)");
+    }
+    if !(0.0..=1.0).contains(&a.min_confidence) {
+        bail!(
+            "invalid --min-confidence {} (expected 0 ..= 1)",
+            a.min_confidence
+        );
+    }
+    if !(80..=8192).contains(&a.detect_size) {
+        bail!(
+            "invalid --detect-size {} (expected 80 ..= 8192 pixels)",
+            a.detect_size
+        );
+    }
+    let config = TrackerConfig {
+        model: a
+            .dlib_model
+            .clone()
+            .unwrap_or_else(fat::track::default_model_path),
+        face: a.face,
+        detect_size: a.detect_size,
+        redetect_every: a.redetect_every,
+        min_confidence: a.min_confidence,
+        smoothing: (!a.no_smoothing).then(OneEuroParams::default),
+        ..TrackerConfig::default()
+    };
+    config.validate()?;
+    let mut decoder = Decoder::open(&a.input, a.input_format.as_deref())
+        .with_context(|| format!("opening {}", a.input))?;
+    let mut tracker = Tracker::new(config)?;
+    // Fail before the work, not after it, when the output cannot be written.
+    std::fs::File::create(&a.output).with_context(|| format!("creating {}", a.output.display()))?;
+    let result = track_all(&a, quiet, &mut decoder, &mut tracker);
+    if result.is_err() {
+        // No half-written file that looks like a result.
+        let _ = std::fs::remove_file(&a.output);
+    }
+    result
+}
+
+fn track_all(
+    a: &Args,
+    quiet: bool,
+    decoder: &mut Decoder,
+    tracker: &mut Tracker,
+) -> anyhow::Result<ExitCode> {
+    let info = decoder.info().clone();
+
+    let total = match (info.frames, a.max_frames) {
+        (Some(n), Some(m)) => Some(n.min(m)),
+        (n, m) => n.or(m),
+    };
+    let progress = (!quiet && super::stderr_is_terminal()).then(|| progress_bar(total));
+    let quit = super::interrupt_flag();
+    let time_base = info.time_base.as_f64();
+    let frame_time = info
+        .frame_rate
+        .map(|r| r.as_f64())
+        .filter(|&r| r > 0.0)
+        .map_or(1.0 / 30.0, |r| 1.0 / r);
+
+    let started = Instant::now();
+    let mut rows: Vec<LandmarkRow> = Vec::new();
+    let mut recycled = None;
+    let mut interrupted = false;
+    let mut tracking_s = 0.0;
+    while a.max_frames.is_none_or(|m| (rows.len() as u64) < m) {
+        if quit.load(Ordering::SeqCst) {
+            interrupted = true;
+            break;
+        }
+        let Some(frame) = decoder
+            .next_frame(recycled.take())
+            .with_context(|| format!("decoding {}", a.input))?
+        else {
+            break;
+        };
+        let t = frame
+            .pts
+            .map_or(frame.index as f64 * frame_time, |p| p as f64 * time_base);
+        let img = &frame.image;
+        let t0 = Instant::now();
+        let result = tracker.track(&img.y, img.width, img.height, t);
+        tracking_s += t0.elapsed().as_secs_f64();
+        let mut row = result.to_landmark_row(frame.index, Some(t));
+        // The writer takes 68-point rows as they are: the file keeps the predictor's own inner-mouth
+        // corners instead of the ones rebuilt from the 66-point scheme.
+        if let Some(p68) = result.points68 {
+            row.points = p68;
+        }
+        rows.push(row);
+        recycled = Some(frame.image);
+        if let Some(pb) = &progress {
+            pb.inc(1);
+        }
+    }
+    if let Some(pb) = &progress {
+        pb.finish_and_clear();
+    }
+    if rows.is_empty() && !interrupted {
+        bail!("{}: no video frames", a.input);
+    }
+    write_openface_csv(&a.output, &rows)?;
+
+    let s = tracker.stats();
+    let elapsed = started.elapsed().as_secs_f64();
+    let n = rows.len().max(1) as f64;
+    eprintln!(
+        "fat: wrote {}: {} frames ({:.1} fps), {} with no face, {} face searches, {} acquisitions; tracker {:.2} ms a frame{}",
+        a.output.display(),
+        s.frames,
+        rows.len() as f64 / elapsed.max(1e-9),
+        s.no_face,
+        s.detections,
+        s.acquisitions,
+        1e3 * tracking_s / n,
+        if interrupted { " (interrupted)" } else { "" },
+    );
+    if interrupted {
+        eprintln!(
+            "fat: interrupted: {} holds the frames up to the interruption",
+            a.output.display()
+        );
+        return Ok(ExitCode::from(130));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn progress_bar(total: Option<u64>) -> indicatif::ProgressBar {
+    let pb = match total {
+        Some(n) => indicatif::ProgressBar::new(n),
+        None => indicatif::ProgressBar::new_spinner(),
+    };
+    let style = indicatif::ProgressStyle::with_template(
+        "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames, {per_sec}, ETA {eta}",
+    )
+    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+    pb.set_style(style);
+    pb.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+    pb
+}

@@ -1,0 +1,242 @@
+// A small C interface to the parts of dlib that `fat::track` uses: the HOG frontal face detector and
+// the 68-point shape predictor, on 8-bit grayscale buffers passed in place (no copy into a dlib image).
+//
+// No C++ exception crosses this interface: every function catches everything and returns a status
+// (0 = success), writing the exception's message into the caller's buffer.
+
+#include <cstdint>
+#include <cstring>
+#include <exception>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include <dlib/image_processing.h>
+#include <dlib/image_processing/frontal_face_detector.h>
+
+namespace fat_shim {
+
+// A read-only view of a grayscale buffer in dlib's generic image interface (found by ADL).
+struct gray_view {
+    const unsigned char* data;
+    long width;
+    long height;
+    long stride;
+};
+
+inline long num_rows(const gray_view& img) { return img.height; }
+inline long num_columns(const gray_view& img) { return img.width; }
+inline long width_step(const gray_view& img) { return img.stride; }
+inline const void* image_data(const gray_view& img) { return img.data; }
+// dlib's interface requires the non-const form; nothing here writes through it.
+inline void* image_data(gray_view& img) { return const_cast<unsigned char*>(img.data); }
+
+}  // namespace fat_shim
+
+namespace dlib {
+template <>
+struct image_traits<fat_shim::gray_view> {
+    typedef unsigned char pixel_type;
+};
+}  // namespace dlib
+
+struct fat_shape_model {
+    dlib::shape_predictor predictor;
+    // The predictor's starting shape: the training set's mean, in coordinates of the unit square that
+    // the face rectangle maps to, x0 y0 x1 y1 ...
+    std::vector<double> mean_shape;
+};
+
+struct fat_face_detector {
+    dlib::frontal_face_detector detector;
+};
+
+extern "C" {
+
+struct fat_rect {
+    long left;
+    long top;
+    long right;
+    long bottom;
+    double score;
+    int sub_detector;
+};
+
+enum {
+    FAT_OK = 0,
+    FAT_ERR_IO = 1,
+    FAT_ERR_FORMAT = 2,
+    FAT_ERR_ARGUMENT = 3,
+    FAT_ERR_OTHER = 4,
+};
+
+}  // extern "C"
+
+namespace {
+
+void put_message(char* buf, size_t len, const std::string& msg) {
+    if (buf == nullptr || len == 0) return;
+    size_t n = msg.size() < len - 1 ? msg.size() : len - 1;
+    std::memcpy(buf, msg.data(), n);
+    buf[n] = '\0';
+}
+
+// dlib builds its detector from a serialized copy compiled into the library, which takes about half a
+// second; copies of a built one are cheap. (A function-local static is initialized once, thread-safely;
+// if its initialization throws, the next call tries again.)
+const dlib::frontal_face_detector& prototype_detector() {
+    static const dlib::frontal_face_detector det = dlib::get_frontal_face_detector();
+    return det;
+}
+
+bool valid_image(const unsigned char* data, long width, long height, long stride) {
+    return data != nullptr && width > 0 && height > 0 && stride >= width;
+}
+
+}  // namespace
+
+extern "C" {
+
+int fat_shape_model_load(const char* path, fat_shape_model** out, char* err, size_t err_len) {
+    try {
+        *out = nullptr;
+        std::ifstream probe(path, std::ios::binary);
+        if (!probe) {
+            put_message(err, err_len, "cannot open the file");
+            return FAT_ERR_IO;
+        }
+        // The serialized predictor starts with its version and its initial (mean) shape.
+        int version = 0;
+        dlib::matrix<float, 0, 1> initial;
+        dlib::deserialize(version, probe);
+        if (version != 1) {
+            put_message(err, err_len, "not a dlib shape predictor (version " +
+                                          std::to_string(version) + ", expected 1)");
+            return FAT_ERR_FORMAT;
+        }
+        dlib::deserialize(initial, probe);
+        probe.close();
+        auto model = new fat_shape_model();
+        try {
+            std::ifstream in(path, std::ios::binary);
+            dlib::deserialize(model->predictor, in);
+        } catch (...) {
+            delete model;
+            throw;
+        }
+        model->mean_shape.assign(initial.begin(), initial.end());
+        *out = model;
+        return FAT_OK;
+    } catch (const dlib::serialization_error& e) {
+        put_message(err, err_len, std::string("not a dlib shape predictor: ") + e.what());
+        return FAT_ERR_FORMAT;
+    } catch (const std::exception& e) {
+        put_message(err, err_len, e.what());
+        return FAT_ERR_OTHER;
+    } catch (...) {
+        put_message(err, err_len, "unknown C++ exception");
+        return FAT_ERR_OTHER;
+    }
+}
+
+void fat_shape_model_free(fat_shape_model* model) { delete model; }
+
+size_t fat_shape_model_parts(const fat_shape_model* model) {
+    return model->predictor.num_parts();
+}
+
+// Copies the mean shape (2 * parts values) into `out`; returns the number of values written.
+size_t fat_shape_model_mean(const fat_shape_model* model, double* out, size_t cap) {
+    size_t n = model->mean_shape.size() < cap ? model->mean_shape.size() : cap;
+    std::memcpy(out, model->mean_shape.data(), n * sizeof(double));
+    return n;
+}
+
+// Runs the predictor on `rect` (left, top, right, bottom, inclusive, may extend past the image);
+// writes 2 * parts values (x0 y0 x1 y1 ...) into `out`.
+int fat_shape_model_fit(const fat_shape_model* model, const unsigned char* data, long width,
+                        long height, long stride, long left, long top, long right, long bottom,
+                        double* out, size_t cap, char* err, size_t err_len) {
+    try {
+        if (!valid_image(data, width, height, stride) || right <= left || bottom <= top) {
+            put_message(err, err_len, "invalid image or rectangle");
+            return FAT_ERR_ARGUMENT;
+        }
+        size_t parts = model->predictor.num_parts();
+        if (cap < 2 * parts) {
+            put_message(err, err_len, "output buffer too small");
+            return FAT_ERR_ARGUMENT;
+        }
+        fat_shim::gray_view img{data, width, height, stride};
+        dlib::full_object_detection shape =
+            model->predictor(img, dlib::rectangle(left, top, right, bottom));
+        for (size_t i = 0; i < parts; ++i) {
+            out[2 * i] = shape.part(i).x();
+            out[2 * i + 1] = shape.part(i).y();
+        }
+        return FAT_OK;
+    } catch (const std::exception& e) {
+        put_message(err, err_len, e.what());
+        return FAT_ERR_OTHER;
+    } catch (...) {
+        put_message(err, err_len, "unknown C++ exception");
+        return FAT_ERR_OTHER;
+    }
+}
+
+int fat_face_detector_new(fat_face_detector** out, char* err, size_t err_len) {
+    try {
+        *out = nullptr;
+        auto det = new fat_face_detector();
+        det->detector = prototype_detector();
+        *out = det;
+        return FAT_OK;
+    } catch (const std::exception& e) {
+        put_message(err, err_len, e.what());
+        return FAT_ERR_OTHER;
+    } catch (...) {
+        put_message(err, err_len, "unknown C++ exception");
+        return FAT_ERR_OTHER;
+    }
+}
+
+void fat_face_detector_free(fat_face_detector* det) { delete det; }
+
+// Detects faces (of about 80x80 pixels and up) with scores above `adjust_threshold` (0 is dlib's
+// default). Writes at most `cap` detections, strongest first, and their total count into `*count`.
+int fat_face_detector_detect(fat_face_detector* det, const unsigned char* data, long width,
+                             long height, long stride, double adjust_threshold, fat_rect* out,
+                             size_t cap, size_t* count, char* err, size_t err_len) {
+    try {
+        *count = 0;
+        if (!valid_image(data, width, height, stride)) {
+            put_message(err, err_len, "invalid image");
+            return FAT_ERR_ARGUMENT;
+        }
+        fat_shim::gray_view img{data, width, height, stride};
+        std::vector<dlib::rect_detection> dets;
+        det->detector(img, dets, adjust_threshold);
+        std::sort(dets.begin(), dets.end(),
+                  [](const dlib::rect_detection& a, const dlib::rect_detection& b) {
+                      return a.detection_confidence > b.detection_confidence;
+                  });
+        *count = dets.size();
+        for (size_t i = 0; i < dets.size() && i < cap; ++i) {
+            out[i].left = dets[i].rect.left();
+            out[i].top = dets[i].rect.top();
+            out[i].right = dets[i].rect.right();
+            out[i].bottom = dets[i].rect.bottom();
+            out[i].score = dets[i].detection_confidence;
+            out[i].sub_detector = static_cast<int>(dets[i].weight_index);
+        }
+        return FAT_OK;
+    } catch (const std::exception& e) {
+        put_message(err, err_len, e.what());
+        return FAT_ERR_OTHER;
+    } catch (...) {
+        put_message(err, err_len, "unknown C++ exception");
+        return FAT_ERR_OTHER;
+    }
+}
+
+}  // extern "C"
