@@ -5,6 +5,7 @@ CARGO ?= cargo
 APT_PACKAGES := pkg-config clang libclang-dev ffmpeg \
 	libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libswresample-dev \
 	libavdevice-dev libavfilter-dev \
+	libdlib-dev libdlib-data libatlas-base-dev liblapack-dev \
 	libx11-6 libxcursor1 xvfb xdotool
 DEMO_DIR := target/demo
 
