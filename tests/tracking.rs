@@ -400,3 +400,159 @@ fn target_without_landmarks_finds_them_in_the_photo() {
     );
     assert!(e.contains("blank.png") && e.contains("no face"), "{e}");
 }
+
+/// `fat deidentify` and `fat live` with no landmark file: the tracker is their landmark stage.
+#[test]
+fn deidentify_and_live_track_the_face_when_no_landmarks_are_given() {
+    if !have_model("deidentify_and_live_track_the_face_when_no_landmarks_are_given") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let target = make_target(
+        dir.path(),
+        &samples().join("target.png"),
+        &samples().join("target.pts"),
+    );
+    let out = dir.path().join("out.mp4");
+    let report = dir.path().join("r.json");
+    run_ok(
+        fat()
+            .arg("deidentify")
+            .arg(samples().join("clip.mp4"))
+            .arg("--target")
+            .arg(&target)
+            .arg("-o")
+            .arg(&out)
+            .arg("--report")
+            .arg(&report),
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["frames"], 90, "{r}");
+    assert_eq!(
+        r["replaced"], 90,
+        "every frame's face was tracked and replaced: {r}"
+    );
+    assert_eq!(r["tracker"]["no_face"], 0, "{r}");
+    assert!(
+        r["stages"]["landmarks"]["mean_ms"].as_f64().unwrap() > 0.2,
+        "the tracker's time is the landmark stage's: {r}"
+    );
+    // The face region of the output is as far from the source's face as with the true landmarks.
+    // (Not much closer to that output: the synthetic face's landmarks are not dlib's, and the
+    // neutral is estimated online instead of from the whole file.)
+    let with_file = dir.path().join("file.mp4");
+    run_ok(deidentify(
+        samples().join("clip.mp4"),
+        &samples().join("clip.csv"),
+        &target,
+        &with_file,
+    ));
+    let (src, dst, reference) = (
+        decode_all(&samples().join("clip.mp4")),
+        decode_all(&out),
+        decode_all(&with_file),
+    );
+    let truth = LandmarkTrack::load(&samples().join("clip.csv")).unwrap();
+    let fat::landmarks::FrameLandmarks::Good(p) = truth.get(45, 0.0) else {
+        panic!("sample landmarks")
+    };
+    let b = fat::geometry::BBox::of(&p).unwrap();
+    let diff = |a: &fat::frame::Yuv420, c: &fat::frame::Yuv420| {
+        mean_abs_diff_in(
+            a,
+            c,
+            b.x0 as usize,
+            b.y0 as usize,
+            b.x1 as usize,
+            b.y1 as usize,
+        )
+    };
+    let (tracked, filed) = (
+        diff(&src.frames[45].1, &dst.frames[45].1),
+        diff(&src.frames[45].1, &reference.frames[45].1),
+    );
+    let between = diff(&dst.frames[45].1, &reference.frames[45].1);
+    eprintln!("face region vs source: tracked {tracked:.2}, true landmarks {filed:.2}; between them {between:.2}");
+    assert!(
+        tracked > 0.7 * filed,
+        "tracked {tracked:.2} vs true landmarks {filed:.2}"
+    );
+
+    // Live, paced, headless: the same.
+    let live_report = dir.path().join("live.json");
+    run_ok(
+        fat()
+            .args([
+                "live",
+                "--no-window",
+                "--realtime",
+                "--max-frames",
+                "30",
+                "-i",
+            ])
+            .arg(samples().join("clip.mp4"))
+            .arg("--target")
+            .arg(&target)
+            .arg("--report")
+            .arg(&live_report),
+    );
+    let l: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&live_report).unwrap()).unwrap();
+    assert_eq!(l["frames"], 30, "{l}");
+    assert!(l["replaced"].as_u64().unwrap() >= 28, "{l}");
+    assert_eq!(l["tracker"]["no_face"], 0, "{l}");
+}
+
+/// A video with no face: every frame is obscured (the tracker finds nothing, the gate fails closed),
+/// and the summary says how many frames had no face.
+#[test]
+fn a_video_without_a_face_is_obscured_and_counted() {
+    if !have_model("a_video_without_a_face_is_obscured_and_counted") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let target = make_target(
+        dir.path(),
+        &samples().join("target.png"),
+        &samples().join("target.pts"),
+    );
+    let input = dir.path().join("noface.mp4");
+    let st = Command::new("ffmpeg")
+        .args([
+            "-nostdin",
+            "-v",
+            "error",
+            "-f",
+            "lavfi",
+            "-i",
+            "testsrc2=size=320x240:rate=25",
+            "-frames:v",
+            "12",
+        ])
+        .arg(&input)
+        .status()
+        .expect("ffmpeg");
+    assert!(st.success());
+    let out = dir.path().join("out.mp4");
+    let o = run_ok(
+        fat()
+            .arg("deidentify")
+            .arg(&input)
+            .arg("--target")
+            .arg(&target)
+            .arg("-o")
+            .arg(&out),
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("12 obscured") && stderr.contains("no face found in 12"),
+        "{stderr}"
+    );
+    // With no face ever seen, the whole frame is filled: nothing of the input is left.
+    let d = decode_all(&out);
+    let f = &d.frames[6].1;
+    let mean = f.y.iter().map(|&v| v as f64).sum::<f64>() / f.y.len() as f64;
+    let var = f.y.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / f.y.len() as f64;
+    assert!(var < 30.0, "an obscured frame is flat (variance {var:.1})");
+}

@@ -17,9 +17,16 @@ use fat::video::EncoderSettings;
 pub struct Args {
     /// The input video; without it a synthetic clip is made (see --resolution, --frames).
     pub input: Option<String>,
-    /// Per-frame landmarks of the input (required with an input).
+    /// Per-frame landmarks of the input; without them the built-in tracker finds them (and its cost
+    /// is the landmark stage's).
     #[arg(short, long)]
     pub landmarks: Option<PathBuf>,
+    /// Track the landmarks with the built-in tracker even when a file gives them (e.g. for the
+    /// synthetic clip).
+    #[arg(long)]
+    pub track: bool,
+    #[command(flatten)]
+    pub tracking: super::landmarks::TrackArgs,
     /// The target file (default with a synthetic clip: a synthetic target).
     #[arg(short, long)]
     pub target: Option<PathBuf>,
@@ -84,13 +91,10 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     let dir = tempfile::tempdir().context("creating a temporary folder")?;
     let (input, landmarks, target) = match &a.input {
         Some(i) => {
-            let Some(l) = &a.landmarks else {
-                bail!("an input needs --landmarks")
-            };
             let Some(t) = &a.target else {
                 bail!("an input needs --target")
             };
-            (i.clone(), l.clone(), Target::load(t)?)
+            (i.clone(), a.landmarks.clone(), Target::load(t)?)
         }
         None => {
             let (w, h) = a
@@ -117,7 +121,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
             };
             (
                 dir.path().join("clip.mp4").to_string_lossy().into_owned(),
-                dir.path().join("clip.csv"),
+                Some(dir.path().join("clip.csv")),
                 t,
             )
         }
@@ -134,7 +138,10 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         input_format: None,
         output: out.to_string_lossy().into_owned(),
         encoder: settings.clone(),
-        landmarks: LandmarkSource::Track(LandmarkTrack::load(&landmarks)?),
+        landmarks: match landmarks {
+            Some(l) if !a.track => LandmarkSource::Track(LandmarkTrack::load(&l)?),
+            _ => LandmarkSource::Tracker(a.tracking.config(0.5)?),
+        },
         min_confidence: 0.5,
         target,
         method: None,

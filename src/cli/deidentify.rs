@@ -104,9 +104,12 @@ impl FaceArgs {
 pub struct Args {
     /// The input video: a file, a URL, or `-` for stdin.
     pub input: String,
-    /// Per-frame landmarks of the input (OpenFace 2.x CSV), matched to frames by frame number.
+    /// Per-frame landmarks of the input (OpenFace 2.x CSV), matched to frames by frame number;
+    /// without it the built-in tracker (dlib) finds them.
     #[arg(short, long)]
-    pub landmarks: PathBuf,
+    pub landmarks: Option<PathBuf>,
+    #[command(flatten)]
+    pub track: super::landmarks::TrackArgs,
     /// The target file made by `fat target`.
     #[arg(short, long)]
     pub target: PathBuf,
@@ -169,10 +172,21 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         bail!("invalid --neutral-frame 0 (frames are numbered from 1, as in the landmark file)");
     }
     let target = Target::load(&a.target)?;
-    let track = LandmarkTrack::load(&a.landmarks)?;
-    if track.rows.is_empty() {
-        bail!("{}: no landmark rows", a.landmarks.display());
-    }
+    let landmarks = match &a.landmarks {
+        Some(path) => {
+            let track = LandmarkTrack::load(path)?;
+            if track.rows.is_empty() {
+                bail!("{}: no landmark rows", path.display());
+            }
+            LandmarkSource::Track(track)
+        }
+        None => {
+            if !quiet {
+                eprintln!("fat: no --landmarks: tracking the face with dlib");
+            }
+            LandmarkSource::Tracker(a.track.config(a.face.min_confidence)?)
+        }
+    };
     let config = DeidentifyConfig {
         input: a.input.clone(),
         input_format: a.input_format,
@@ -186,7 +200,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
             copy_audio: !a.no_audio,
             low_latency: false,
         },
-        landmarks: LandmarkSource::Track(track),
+        landmarks,
         min_confidence: a.face.min_confidence,
         target,
         method: a.face.method(),

@@ -15,6 +15,55 @@ use fat::track::{
 };
 use fat::video::Decoder;
 
+/// The built-in tracker's settings: shared by `fat landmarks`, and by `fat deidentify`, `fat live`
+/// and `fat bench` when they track the landmarks themselves.
+#[derive(Debug, clap::Args)]
+pub struct TrackArgs {
+    /// Which face to follow: largest, center, or N (the N-th face from the left, 0 = leftmost).
+    #[arg(long, default_value = "largest")]
+    pub face: FaceChoice,
+    /// Search the whole frame again every N frames (0 = only after the face was lost).
+    #[arg(long, default_value_t = DEFAULT_REDETECT_EVERY)]
+    pub redetect_every: u32,
+    /// Longest side in pixels of the downscaled frame searched for faces; faces smaller than about
+    /// a sixth of it are not found (raise it for small faces, at some cost).
+    #[arg(long, default_value_t = DEFAULT_DETECT_SIZE)]
+    pub detect_size: u32,
+    /// The tracked landmarks as found, without temporal smoothing.
+    #[arg(long, alias = "no-smoothing")]
+    pub no_landmark_smoothing: bool,
+    /// The dlib 68-point model (default: $FAT_DLIB_MODEL, else
+    /// /usr/share/dlib/shape_predictor_68_face_landmarks.dat from libdlib-data).
+    #[arg(long)]
+    pub dlib_model: Option<PathBuf>,
+}
+
+impl TrackArgs {
+    /// The tracker's configuration, checked, with frames below `min_confidence` left without landmarks.
+    pub fn config(&self, min_confidence: f64) -> anyhow::Result<TrackerConfig> {
+        if !(80..=8192).contains(&self.detect_size) {
+            bail!(
+                "invalid --detect-size {} (expected 80 ..= 8192 pixels)",
+                self.detect_size
+            );
+        }
+        let config = TrackerConfig {
+            model: self
+                .dlib_model
+                .clone()
+                .unwrap_or_else(fat::track::default_model_path),
+            face: self.face,
+            detect_size: self.detect_size,
+            redetect_every: self.redetect_every,
+            min_confidence,
+            smoothing: (!self.no_landmark_smoothing).then(OneEuroParams::default),
+            ..TrackerConfig::default()
+        };
+        config.validate()?;
+        Ok(config)
+    }
+}
+
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The input video: a file, a URL, or `-` for stdin.
@@ -26,26 +75,11 @@ pub struct Args {
     /// Force the input format (e.g. matroska for a pipe that FFmpeg cannot probe).
     #[arg(long)]
     pub input_format: Option<String>,
-    /// Which face to follow: largest, center, or N (the N-th face from the left, 0 = leftmost).
-    #[arg(long, default_value = "largest")]
-    pub face: FaceChoice,
-    /// Search the whole frame again every N frames (0 = only after the face was lost).
-    #[arg(long, default_value_t = DEFAULT_REDETECT_EVERY)]
-    pub redetect_every: u32,
-    /// Longest side in pixels of the downscaled frame searched for faces; faces smaller than about
-    /// a sixth of it are not found (raise it for small faces, at some cost).
-    #[arg(long, default_value_t = DEFAULT_DETECT_SIZE)]
-    pub detect_size: u32,
+    #[command(flatten)]
+    pub track: TrackArgs,
     /// Frames with a lower confidence get no landmarks (success 0).
     #[arg(long, default_value_t = DEFAULT_MIN_CONFIDENCE)]
     pub min_confidence: f64,
-    /// Write the predictor's landmarks as they are, without temporal smoothing.
-    #[arg(long)]
-    pub no_smoothing: bool,
-    /// The dlib 68-point model (default: $FAT_DLIB_MODEL, else
-    /// /usr/share/dlib/shape_predictor_68_face_landmarks.dat from libdlib-data).
-    #[arg(long)]
-    pub dlib_model: Option<PathBuf>,
     /// Stop after this many frames.
     #[arg(long)]
     pub max_frames: Option<u64>,
@@ -61,25 +95,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
             a.min_confidence
         );
     }
-    if !(80..=8192).contains(&a.detect_size) {
-        bail!(
-            "invalid --detect-size {} (expected 80 ..= 8192 pixels)",
-            a.detect_size
-        );
-    }
-    let config = TrackerConfig {
-        model: a
-            .dlib_model
-            .clone()
-            .unwrap_or_else(fat::track::default_model_path),
-        face: a.face,
-        detect_size: a.detect_size,
-        redetect_every: a.redetect_every,
-        min_confidence: a.min_confidence,
-        smoothing: (!a.no_smoothing).then(OneEuroParams::default),
-        ..TrackerConfig::default()
-    };
-    config.validate()?;
+    let config = a.track.config(a.min_confidence)?;
     let mut decoder = Decoder::open(&a.input, a.input_format.as_deref())
         .with_context(|| format!("opening {}", a.input))?;
     let mut tracker = Tracker::new(config)?;
@@ -105,7 +121,8 @@ fn track_all(
         (Some(n), Some(m)) => Some(n.min(m)),
         (n, m) => n.or(m),
     };
-    let progress = (!quiet && super::stderr_is_terminal()).then(|| progress_bar(total));
+    let progress =
+        (!quiet && super::stderr_is_terminal()).then(|| fat::pipeline::progress_bar(total));
     let quit = super::interrupt_flag();
     let time_base = info.time_base.as_f64();
     let frame_time = info
@@ -179,18 +196,4 @@ fn track_all(
         return Ok(ExitCode::from(130));
     }
     Ok(ExitCode::SUCCESS)
-}
-
-fn progress_bar(total: Option<u64>) -> indicatif::ProgressBar {
-    let pb = match total {
-        Some(n) => indicatif::ProgressBar::new(n),
-        None => indicatif::ProgressBar::new_spinner(),
-    };
-    let style = indicatif::ProgressStyle::with_template(
-        "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames, {per_sec}, ETA {eta}",
-    )
-    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
-    pb.set_style(style);
-    pb.set_draw_target(indicatif::ProgressDrawTarget::stderr());
-    pb
 }

@@ -37,7 +37,8 @@ pub struct Args {
     /// The target file made by `fat target`.
     #[arg(short, long)]
     pub target: PathBuf,
-    /// A landmark file in step with the input (OpenFace CSV; row N is the input's frame N).
+    /// A landmark file in step with the input (OpenFace CSV; row N is the input's frame N). Without
+    /// it or --landmarks-from, the built-in tracker (dlib) finds the landmarks.
     #[arg(short, long, conflicts_with = "landmarks_from")]
     pub landmarks: Option<PathBuf>,
     /// Landmarks from another process, one line per frame (OpenFace CSV with its header first, or
@@ -45,6 +46,8 @@ pub struct Args {
     /// `udp://127.0.0.1:PORT`.
     #[arg(long)]
     pub landmarks_from: Option<String>,
+    #[command(flatten)]
+    pub track: super::landmarks::TrackArgs,
     /// How long (ms) a frame waits for its landmark row before going on without it.
     #[arg(long, default_value_t = 20)]
     pub landmark_wait_ms: u64,
@@ -123,10 +126,8 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
             let spec = FeedSpec::parse(spec).map_err(anyhow::Error::msg)?;
             LiveLandmarks::Feed(LandmarkFeed::open(&spec).map_err(anyhow::Error::msg)?)
         }
-        _ => bail!(
-            "fat live needs landmarks: --landmarks FILE (in step with the input) or \
-             --landmarks-from SPEC (another process writing one line per frame)"
-        ),
+        (None, None) => LiveLandmarks::Tracker(a.track.config(a.face.min_confidence)?),
+        (Some(_), Some(_)) => bail!("--landmarks and --landmarks-from exclude each other"),
     };
     let mut window = if a.no_window {
         None

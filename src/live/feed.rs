@@ -330,12 +330,7 @@ fn spawn(f: impl FnOnce() + Send + 'static) {
         .spawn(f);
 }
 
-fn find(
-    rows: &VecDeque<LandmarkRow>,
-    frame: u64,
-    t: f64,
-    interval: f64,
-) -> Option<&LandmarkRow> {
+fn find(rows: &VecDeque<LandmarkRow>, frame: u64, t: f64, interval: f64) -> Option<&LandmarkRow> {
     rows.iter().rev().find(|r| {
         if r.frame != u64::MAX {
             r.frame == frame

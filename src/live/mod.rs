@@ -40,6 +40,15 @@ pub enum LiveLandmarks {
     File(LandmarkTrack),
     /// Lines from another process (see [`feed`]).
     Feed(LandmarkFeed),
+    /// The built-in tracker (dlib), on the landmark stage's thread.
+    Tracker(crate::track::TrackerConfig),
+}
+
+/// A live run's landmark source, opened.
+enum Source {
+    File(LandmarkTrack),
+    Feed(LandmarkFeed),
+    Tracker(Box<crate::track::Tracker>),
 }
 
 /// What the sink asks of the run, from the window's keys.
@@ -281,8 +290,21 @@ pub fn run(
             track,
             config.min_confidence,
         )?),
-        LiveLandmarks::Feed(_) => None,
+        LiveLandmarks::Feed(_) | LiveLandmarks::Tracker(_) => None,
     };
+    let feed = match &config.landmarks {
+        LiveLandmarks::Feed(f) => Some(f.clone()),
+        _ => None,
+    };
+    let mut source = match config.landmarks {
+        LiveLandmarks::File(t) => Source::File(t),
+        LiveLandmarks::Feed(f) => Source::Feed(f),
+        LiveLandmarks::Tracker(c) => Source::Tracker(Box::new(
+            crate::track::Tracker::new(c)
+                .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?,
+        )),
+    };
+    let mut tracker_stats: Option<crate::track::TrackStats> = None;
     let shape_work = ShapeWork::new(target, &template, neutral.as_deref())?;
     let (methods, start) = methods_of(target, config.method)?;
     let method_names: Vec<String> = methods.iter().map(|(m, _)| method_name(*m)).collect();
@@ -379,7 +401,7 @@ pub fn run(
             let counters = counters.clone();
             let tx_recycle = tx_recycle.clone();
             let selector = &selector;
-            let landmarks = &config.landmarks;
+            let tracker_stats = &mut tracker_stats;
             let (wait, min_conf) = (config.landmark_wait, config.min_confidence);
             let max_in_flight = config.in_flight.max(1);
             let interval = 1.0 / info.frame_rate.map_or(30.0, |r| r.as_f64()).max(1.0);
@@ -397,15 +419,17 @@ pub fn run(
                     max_in_flight,
                     |f: &mut Frame| {
                         let (frame, t) = (f.index, f.time);
-                        let lm = match landmarks {
-                            LiveLandmarks::File(track) => track.get(frame, min_conf),
-                            LiveLandmarks::Feed(feed) => {
-                                feed.get(frame, t, interval, wait, min_conf)
-                            }
+                        let lm = match &mut source {
+                            Source::File(track) => track.get(frame, min_conf),
+                            Source::Feed(feed) => feed.get(frame, t, interval, wait, min_conf),
+                            Source::Tracker(tr) => crate::pipeline::tracked_landmarks(tr, f),
                         };
                         f.decision = Some(gate.decide(lm));
                     },
                 );
+                if let Source::Tracker(t) = &source {
+                    *tracker_stats = Some(t.stats());
+                }
                 Ok::<(), PipelineError>(())
             })
         };
@@ -592,17 +616,18 @@ pub fn run(
         dev.finish()?;
     }
     let wall_s = started.elapsed().as_secs_f64();
-    let (rows, bad, _) = match &config.landmarks {
-        LiveLandmarks::Feed(f) => {
-            let (r, b, c) = f.counts();
-            (Some(r), Some(b), c)
+    let (rows, bad) = match &feed {
+        Some(f) => {
+            let (r, b, _) = f.counts();
+            (Some(r), Some(b))
         }
-        LiveLandmarks::File(_) => (None, None, false),
+        None => (None, None),
     };
     Ok(LiveReport {
         run: RunReport {
             frames: sink.frames,
             dropped: counters.dropped(),
+            tracker: tracker_stats,
             replaced: sink.counts[0],
             held: sink.counts[1],
             obscured: sink.counts[2],

@@ -55,6 +55,20 @@ pub enum PipelineError {
 pub enum LandmarkSource {
     /// A per-frame file, matched to decoded frames by frame number.
     Track(LandmarkTrack),
+    /// Found in each frame by the built-in tracker (dlib), on the landmark stage's thread. The
+    /// source's neutral is then estimated from the frames as they come ([`NeutralEstimator`]).
+    Tracker(crate::track::TrackerConfig),
+}
+
+/// The built-in tracker's view of one frame, as the privacy gate reads landmarks.
+pub(crate) fn tracked_landmarks(tracker: &mut crate::track::Tracker, f: &Frame) -> FrameLandmarks {
+    let img = &f.image;
+    let r = tracker.track(&img.y, img.width, img.height, f.time);
+    match r.points68.as_deref().and_then(crate::landmarks::to_paper66) {
+        Some(p) => FrameLandmarks::Good(p),
+        None if r.face_box.is_some() => FrameLandmarks::LowConfidence(r.confidence),
+        None => FrameLandmarks::Missing,
+    }
 }
 
 /// Everything a de-identification run needs.
@@ -101,6 +115,9 @@ pub struct RunReport {
     pub obscured: u64,
     /// Frames whose own landmarks were unusable, by reason.
     pub rejected: BTreeMap<String, u64>,
+    /// The built-in tracker's counters (frames with no face, searches, …), when it found the landmarks.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tracker: Option<crate::track::TrackStats>,
     pub interrupted: bool,
     pub wall_s: f64,
     pub fps: f64,
@@ -126,12 +143,15 @@ impl RunReport {
             .map(|s| format!("{s} {:.2}", self.stages.get(*s).map_or(0.0, |v| v.mean_ms)))
             .collect();
         format!(
-            "{} frames ({:.1} fps): {} replaced, {} held, {} obscured{}; mean ms per stage: {}",
+            "{} frames ({:.1} fps): {} replaced, {} held, {} obscured{}{}; mean ms per stage: {}",
             self.frames,
             self.fps,
             self.replaced,
             self.held,
             self.obscured,
+            self.tracker
+                .map(|t| format!(", no face found in {}", t.no_face))
+                .unwrap_or_default(),
             if self.interrupted {
                 " (interrupted)"
             } else {
@@ -431,20 +451,41 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             config.input, info.width, info.height
         )));
     }
-    let LandmarkSource::Track(track) = config.landmarks;
-    if let Some(last) = track.last_frame() {
+    let (track, mut tracker) = match config.landmarks {
+        LandmarkSource::Track(t) => (Some(t), None),
+        LandmarkSource::Tracker(c) => {
+            if config.neutral_frame.is_some() {
+                return Err(PipelineError::Config(
+                    "--neutral-frame needs a landmark file (--landmarks); with the built-in tracker \
+                     the neutral is estimated from the frames as they come"
+                        .into(),
+                ));
+            }
+            let t = crate::track::Tracker::new(c)
+                .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
+            (None, Some(t))
+        }
+    };
+    if let Some(last) = track.as_ref().and_then(|t| t.last_frame()) {
         if let Some(n) = info.frames {
             if last + 1 < n {
                 tracing::warn!(
                     "{} has landmarks up to frame {} but the video has {n} frames: the frames after it have no \
                      landmarks and will be held, then obscured",
-                    track.path.display(),
+                    track.as_ref().map_or_else(Default::default, |t| t.path.display().to_string()),
                     last + 1
                 );
             }
         }
     }
-    let neutral = source_neutral(&track, config.min_confidence, config.neutral_frame)?;
+    let neutral = match &track {
+        Some(t) => Some(source_neutral(
+            t,
+            config.min_confidence,
+            config.neutral_frame,
+        )?),
+        None => None,
+    };
     let target = &config.target;
     let method = config
         .method
@@ -459,19 +500,21 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         Method::Copy => crate::appearance::Predictor::zero(0, 2 * crate::N_POINTS),
     };
     let template = Template::new(&target.template_shape, &target.mesh, target.template_size);
-    let copy = match method {
-        Method::Copy => Some(copy_source(
+    // The Copy baseline's neutral frame: found in the landmark file, or (tracker) the first frame
+    // whose face is replaced.
+    let copy = match (method, &track, &neutral) {
+        (Method::Copy, Some(track), Some(neutral)) => Some(copy_source(
             &config.input,
             config.input_format.as_deref(),
-            &track,
+            track,
             config.min_confidence,
             config.neutral_frame,
-            &neutral,
+            neutral,
             &template,
         )?),
         _ => None,
     };
-    let shape_work = ShapeWork::new(target, &template, Some(&neutral))?;
+    let shape_work = ShapeWork::new(target, &template, neutral.as_deref())?;
     let appearance_work = AppearanceWork::fixed(&template, method, predictor, copy);
     let texture = FaceTexture::new(&target.photo, &target.neutral, info.color);
     let mut compositor = Compositor::new(
@@ -481,7 +524,10 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         config.composite,
     )
     .map_err(|e| PipelineError::Config(format!("target: {e}")))?;
-    let gate = Gate::new(config.gate.clone(), Some((&target.mesh, &neutral)));
+    let gate = Gate::new(
+        config.gate.clone(),
+        Some((&target.mesh, neutral.as_deref().unwrap_or(&target.neutral))),
+    );
 
     let encoder = match Encoder::create(&write_path, &decoder, &config.encoder) {
         Ok(e) => e,
@@ -509,6 +555,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     let started = Instant::now();
     let record_timeline = config.record_timeline;
 
+    let mut tracker_stats: Option<crate::track::TrackStats> = None;
     let (tx_dec, rx_lm) = bounded::<Box<Frame>>(cap);
     let (tx_lm, rx_shape) = bounded::<Box<Frame>>(cap);
     let (tx_shape, rx_app) = bounded::<Box<Frame>>(cap);
@@ -545,13 +592,19 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         let h_lm = {
             let failed = failed.clone();
             let min_conf = config.min_confidence;
+            let tracker_stats = &mut tracker_stats;
             s.spawn(move || {
                 let mut gate = gate;
                 let r = map_stage(1, rx_lm, tx_lm, &failed, |f| {
-                    let lm = track.get(f.index, min_conf);
+                    let lm = match (&track, &mut tracker) {
+                        (Some(track), _) => track.get(f.index, min_conf),
+                        (None, Some(t)) => tracked_landmarks(t, f),
+                        (None, None) => FrameLandmarks::Missing,
+                    };
                     f.decision = Some(gate.decide(lm));
                     Ok(())
                 });
+                *tracker_stats = tracker.as_ref().map(|t| t.stats());
                 stop(&failed, r)
             })
         };
@@ -677,6 +730,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     Ok(RunReport {
         frames: out.frames,
         dropped: 0,
+        tracker: tracker_stats,
         replaced: out.counts[0],
         held: out.counts[1],
         obscured: out.counts[2],
@@ -820,8 +874,8 @@ impl<'a> AppearanceWork<'a> {
             methods: vec![(method, predictor)],
             current: Arc::new(std::sync::atomic::AtomicUsize::new(0)),
             shown: 0,
+            copy_from_next: method == Method::Copy && copy.is_none(),
             copy,
-            copy_from_next: false,
             scratch: Vec::new(),
             values: Vec::new(),
         }
@@ -884,7 +938,8 @@ impl<'a> AppearanceWork<'a> {
     }
 }
 
-fn progress_bar(total: Option<u64>) -> indicatif::ProgressBar {
+/// The progress bar of long runs (frames, fps, ETA), on stderr.
+pub fn progress_bar(total: Option<u64>) -> indicatif::ProgressBar {
     let pb = match total {
         Some(n) => indicatif::ProgressBar::new(n),
         None => indicatif::ProgressBar::new_spinner(),
