@@ -31,8 +31,10 @@ demo: build
 	./target/release/fat target --image samples/target.png --landmarks samples/target.pts -o $(DEMO_DIR)/target.fatt
 	./target/release/fat deidentify samples/clip.mp4 --landmarks samples/clip.csv --target $(DEMO_DIR)/target.fatt \
 		-o $(DEMO_DIR)/clip.deid.mp4 --side-by-side $(DEMO_DIR)/side_by_side.png --report $(DEMO_DIR)/report.json
+	./target/release/fat deidentify samples/clip.mp4 --target $(DEMO_DIR)/target.fatt -o $(DEMO_DIR)/clip.tracked.deid.mp4
 	@echo
 	@echo "demo: de-identified clip:   $(DEMO_DIR)/clip.deid.mp4"
+	@echo "demo: the same, landmarks tracked built in (no landmark file): $(DEMO_DIR)/clip.tracked.deid.mp4"
 	@echo "demo: source | output PNG:  $(DEMO_DIR)/side_by_side.png"
 	@echo "demo: run report (JSON):    $(DEMO_DIR)/report.json"
 
