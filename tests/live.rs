@@ -321,14 +321,27 @@ fn cli_live_explains_bad_input() {
             .arg(&target),
     );
     assert!(e.contains("/dev/video99"), "{e}");
+    // Two landmark sources: a usage error (exit 2), named.
+    let out = fat()
+        .args(["live", "--no-window", "--landmarks-from", "-", "-i"])
+        .arg(samples().join("clip.mp4"))
+        .arg("--landmarks")
+        .arg(samples().join("clip.csv"))
+        .arg("--target")
+        .arg(&target)
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{e}");
+    assert!(e.contains("cannot be used with"), "{e}");
     let e = run_err(
         fat()
-            .args(["live", "--no-window", "-i"])
+            .args(["live", "--no-window", "--ring", "0", "-i"])
             .arg(samples().join("clip.mp4"))
             .arg("--target")
             .arg(&target),
     );
-    assert!(e.contains("needs landmarks"), "{e}");
+    assert!(e.contains("--ring 0"), "{e}");
     let e = run_err(
         fat()
             .args([
