@@ -15,7 +15,7 @@ use fat::landmarks::LandmarkTrack;
 use fat::live::{self, Control, Display, LandmarkFeed, LiveConfig, LiveLandmarks};
 use fat::target::Target;
 
-fn sample_target() -> Target {
+fn sample_target_in_memory() -> Target {
     let s = samples();
     let photo = image::open(s.join("target.png")).unwrap().to_rgb8();
     let pts = fat::landmarks::read_shape(&s.join("target.pts")).unwrap();
@@ -32,7 +32,7 @@ fn config(landmarks: LiveLandmarks) -> LiveConfig {
         landmarks,
         landmark_wait: Duration::from_millis(20),
         min_confidence: 0.5,
-        target: sample_target(),
+        target: sample_target_in_memory(),
         method: None,
         composite: Default::default(),
         gate: Default::default(),
@@ -251,11 +251,7 @@ fn the_method_key_cycles_the_appearance_model() {
 #[test]
 fn cli_live_reads_json_landmarks_from_stdin_and_writes_the_report() {
     let dir = tempfile::tempdir().unwrap();
-    let target = make_target(
-        dir.path(),
-        &samples().join("target.png"),
-        &samples().join("target.pts"),
-    );
+    let target = sample_target(dir.path());
     let report = dir.path().join("live.json");
     let mut child = fat()
         .args(["live", "--no-window", "--realtime", "--max-frames", "20"])
@@ -302,11 +298,7 @@ fn cli_live_reads_json_landmarks_from_stdin_and_writes_the_report() {
 #[test]
 fn cli_live_explains_bad_input() {
     let dir = tempfile::tempdir().unwrap();
-    let target = make_target(
-        dir.path(),
-        &samples().join("target.png"),
-        &samples().join("target.pts"),
-    );
+    let target = sample_target(dir.path());
     let e = run_err(
         fat()
             .args([
@@ -377,11 +369,7 @@ fn the_output_device_is_a_camera_other_programs_can_read() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let target = make_target(
-        dir.path(),
-        &samples().join("target.png"),
-        &samples().join("target.pts"),
-    );
+    let target = sample_target(dir.path());
     let mut live = fat()
         .args([
             "live",
@@ -430,11 +418,7 @@ fn the_output_device_is_a_camera_other_programs_can_read() {
 #[test]
 fn a_missing_output_device_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
-    let target = make_target(
-        dir.path(),
-        &samples().join("target.png"),
-        &samples().join("target.pts"),
-    );
+    let target = sample_target(dir.path());
     let e = run_err(
         fat()
             .args(["live", "--no-window", "-i"])

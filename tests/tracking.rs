@@ -408,11 +408,7 @@ fn deidentify_and_live_track_the_face_when_no_landmarks_are_given() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let target = make_target(
-        dir.path(),
-        &samples().join("target.png"),
-        &samples().join("target.pts"),
-    );
+    let target = sample_target(dir.path());
     let out = dir.path().join("out.mp4");
     let report = dir.path().join("r.json");
     run_ok(
@@ -512,11 +508,7 @@ fn a_video_without_a_face_is_obscured_and_counted() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let target = make_target(
-        dir.path(),
-        &samples().join("target.png"),
-        &samples().join("target.pts"),
-    );
+    let target = sample_target(dir.path());
     let input = dir.path().join("noface.mp4");
     let st = Command::new("ffmpeg")
         .args([

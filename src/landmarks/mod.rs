@@ -94,6 +94,29 @@ pub struct LandmarkRow {
     pub points: Vec<Point>,
 }
 
+impl LandmarkRow {
+    /// What this row says, with rows of a lower confidence than `min_confidence` refused.
+    pub fn classify(&self, min_confidence: f64) -> FrameLandmarks {
+        if !self.success {
+            return FrameLandmarks::Failed;
+        }
+        if let Some(c) = self.confidence {
+            if c.is_nan() || c < min_confidence {
+                return FrameLandmarks::LowConfidence(c);
+            }
+        }
+        if self.points.len() != crate::N_POINTS
+            || self
+                .points
+                .iter()
+                .any(|p| !p[0].is_finite() || !p[1].is_finite())
+        {
+            return FrameLandmarks::Invalid;
+        }
+        FrameLandmarks::Good(self.points.clone())
+    }
+}
+
 /// What a landmark source says about one frame.
 #[derive(Debug, Clone, PartialEq)]
 pub enum FrameLandmarks {
@@ -129,24 +152,7 @@ impl LandmarkTrack {
         let Ok(i) = self.rows.binary_search_by_key(&frame, |r| r.frame) else {
             return FrameLandmarks::Missing;
         };
-        let row = &self.rows[i];
-        if !row.success {
-            return FrameLandmarks::Failed;
-        }
-        if let Some(c) = row.confidence {
-            if c.is_nan() || c < min_confidence {
-                return FrameLandmarks::LowConfidence(c);
-            }
-        }
-        if row.points.len() != crate::N_POINTS
-            || row
-                .points
-                .iter()
-                .any(|p| !p[0].is_finite() || !p[1].is_finite())
-        {
-            return FrameLandmarks::Invalid;
-        }
-        FrameLandmarks::Good(row.points.clone())
+        self.rows[i].classify(min_confidence)
     }
 
     /// The largest frame index that has a row, if any.

@@ -305,7 +305,7 @@ impl LandmarkFeed {
         let mut st = lock.lock().unwrap_or_else(|p| p.into_inner());
         loop {
             if let Some(row) = find(&st.rows, frame, t, interval) {
-                return classify(row, min_confidence);
+                return row.classify(min_confidence);
             }
             // A row for a later frame means this one's will not come.
             let passed = st.rows.back().is_some_and(|r| {
@@ -339,26 +339,6 @@ fn find(rows: &VecDeque<LandmarkRow>, frame: u64, t: f64, interval: f64) -> Opti
                 .is_some_and(|rt| (rt - t).abs() <= interval / 2.0)
         }
     })
-}
-
-fn classify(row: &LandmarkRow, min_confidence: f64) -> FrameLandmarks {
-    if !row.success {
-        return FrameLandmarks::Failed;
-    }
-    if let Some(c) = row.confidence {
-        if c.is_nan() || c < min_confidence {
-            return FrameLandmarks::LowConfidence(c);
-        }
-    }
-    if row.points.len() != crate::N_POINTS
-        || row
-            .points
-            .iter()
-            .any(|p| !p[0].is_finite() || !p[1].is_finite())
-    {
-        return FrameLandmarks::Invalid;
-    }
-    FrameLandmarks::Good(row.points.clone())
 }
 
 #[cfg(test)]

@@ -23,13 +23,13 @@ use ringbuf::traits::{Consumer, Observer, Producer, Split};
 use ringbuf::{HeapCons, HeapProd, HeapRb};
 
 use crate::appearance::{Predictor, Template};
-use crate::composite::{CompositeOptions, Compositor, FaceTexture};
+use crate::composite::CompositeOptions;
 use crate::landmarks::LandmarkTrack;
 use crate::pipeline::{
     composite_frame, map_stage, AppearanceWork, FaceStatus, Frame, LatencyStats, Method,
     PipelineError, RunReport, ShapeWork,
 };
-use crate::privacy::{Decision, Gate, GateConfig};
+use crate::privacy::{Decision, GateConfig};
 use crate::target::{ModelKind, Target};
 use crate::video::{Decoder, Encoder, EncoderSettings, VideoInfo};
 pub use feed::{FeedSpec, LandmarkFeed};
@@ -310,19 +310,14 @@ pub fn run(
     let method_names: Vec<String> = methods.iter().map(|(m, _)| method_name(*m)).collect();
     let current = Arc::new(AtomicUsize::new(start));
     let appearance_work = AppearanceWork::switchable(&template, methods, current.clone());
-    let texture = FaceTexture::new(&target.photo, &target.neutral, info.color);
-    let mut compositor = Compositor::new(
-        target.mesh.clone(),
-        template.clone(),
-        texture,
+    let (mut compositor, gate) = crate::pipeline::face_stages(
+        target,
+        &template,
+        info.color,
         config.composite,
-    )
-    .map_err(|e| PipelineError::Config(format!("target: {e}")))?;
-    // The flip test needs a frontal face on the mesh: the target's own neutral.
-    let gate = Gate::new(
-        config.gate.clone(),
-        Some((&target.mesh, neutral.as_deref().unwrap_or(&target.neutral))),
-    );
+        &config.gate,
+        neutral.as_deref(),
+    )?;
 
     let mut record = match &config.record {
         Some((path, settings)) => {

@@ -60,6 +60,26 @@ pub enum LandmarkSource {
     Tracker(crate::track::TrackerConfig),
 }
 
+/// The compositor and the privacy gate of a run. The gate's flip test needs a frontal face on the
+/// mesh: the source's neutral when known, else the target's.
+pub(crate) fn face_stages(
+    target: &Target,
+    template: &Template,
+    color: crate::frame::ColorSpec,
+    composite: CompositeOptions,
+    gate: &GateConfig,
+    neutral: Option<&[Point]>,
+) -> Result<(Compositor, Gate), PipelineError> {
+    let texture = FaceTexture::new(&target.photo, &target.neutral, color);
+    let compositor = Compositor::new(target.mesh.clone(), template.clone(), texture, composite)
+        .map_err(|e| PipelineError::Config(format!("target: {e}")))?;
+    let gate = Gate::new(
+        gate.clone(),
+        Some((&target.mesh, neutral.unwrap_or(&target.neutral))),
+    );
+    Ok((compositor, gate))
+}
+
 /// The built-in tracker's view of one frame, as the privacy gate reads landmarks.
 pub(crate) fn tracked_landmarks(tracker: &mut crate::track::Tracker, f: &Frame) -> FrameLandmarks {
     let img = &f.image;
@@ -516,18 +536,14 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     };
     let shape_work = ShapeWork::new(target, &template, neutral.as_deref())?;
     let appearance_work = AppearanceWork::fixed(&template, method, predictor, copy);
-    let texture = FaceTexture::new(&target.photo, &target.neutral, info.color);
-    let mut compositor = Compositor::new(
-        target.mesh.clone(),
-        template.clone(),
-        texture,
+    let (mut compositor, gate) = face_stages(
+        target,
+        &template,
+        info.color,
         config.composite,
-    )
-    .map_err(|e| PipelineError::Config(format!("target: {e}")))?;
-    let gate = Gate::new(
-        config.gate.clone(),
-        Some((&target.mesh, neutral.as_deref().unwrap_or(&target.neutral))),
-    );
+        &config.gate,
+        neutral.as_deref(),
+    )?;
 
     let encoder = match Encoder::create(&write_path, &decoder, &config.encoder) {
         Ok(e) => e,

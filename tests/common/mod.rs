@@ -121,6 +121,15 @@ pub fn make_target(dir: &Path, image: &Path, landmarks: &Path) -> PathBuf {
     out
 }
 
+/// The bundled sample target (`samples/target.png` and `.pts`) as a target file in `dir`.
+pub fn sample_target(dir: &Path) -> PathBuf {
+    make_target(
+        dir,
+        &samples().join("target.png"),
+        &samples().join("target.pts"),
+    )
+}
+
 /// Mean absolute luma difference of two images inside a box.
 pub fn mean_abs_diff_in(a: &Yuv420, b: &Yuv420, x0: usize, y0: usize, x1: usize, y1: usize) -> f64 {
     let (x1, y1) = (x1.min(a.width), y1.min(a.height));
