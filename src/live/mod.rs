@@ -228,23 +228,56 @@ impl Recent {
     }
 }
 
-/// The overlay's (and the status line's) figures.
-pub fn figure_lines(
+/// The figures of the last seconds: the latency lines, recomputed at most every `EVERY` (merging
+/// and reading the histograms is too much work to repeat for every frame).
+struct Figures {
     fps: f64,
-    dropped: u64,
-    stats: &LatencyStats,
-    method: &str,
-    obscured: bool,
-) -> Vec<String> {
+    lines: Vec<String>,
+    at: Option<Instant>,
+}
+
+impl Figures {
+    const EVERY: Duration = Duration::from_millis(250);
+
+    fn new() -> Figures {
+        Figures {
+            fps: 0.0,
+            lines: Vec::new(),
+            at: None,
+        }
+    }
+
+    /// The latency lines, fresh when the last ones are older than `EVERY` (or `force`).
+    fn refresh(&mut self, recent: &Recent, force: bool) {
+        if !force && self.at.is_some_and(|t| t.elapsed() < Self::EVERY) {
+            return;
+        }
+        let (fps, stats) = recent.window();
+        self.fps = fps;
+        self.lines = latency_lines(&stats);
+        self.at = Some(Instant::now());
+    }
+
+    /// The overlay: a status line, then the latency lines.
+    fn overlay(&self, dropped: u64, method: &str, obscured: bool) -> Vec<String> {
+        let mut lines = vec![format!(
+            "{:5.1} fps  dropped {dropped}  method {method}{}",
+            self.fps,
+            if obscured { "  [obscured]" } else { "" }
+        )];
+        lines.extend(self.lines.iter().cloned());
+        lines
+    }
+}
+
+/// End-to-end and per-stage p50/p99 as text lines.
+pub fn latency_lines(stats: &LatencyStats) -> Vec<String> {
     let e2e = stats.end_to_end();
     let stages = stats.stages();
-    let mut lines = vec![
-        format!(
-            "{fps:5.1} fps  dropped {dropped}  method {method}{}",
-            if obscured { "  [obscured]" } else { "" }
-        ),
-        format!("end to end p50 {:.1} p99 {:.1} ms", e2e.p50_ms, e2e.p99_ms),
-    ];
+    let mut lines = vec![format!(
+        "end to end p50 {:.1} p99 {:.1} ms",
+        e2e.p50_ms, e2e.p99_ms
+    )];
     let mut row = String::new();
     for (i, name) in crate::pipeline::STAGES.iter().enumerate() {
         let s = &stages[*name];
@@ -256,7 +289,6 @@ pub fn figure_lines(
             row.clear();
         }
     }
-    lines.push("stage p50/p99 ms (last 2 s)".into());
     lines
 }
 
@@ -469,6 +501,7 @@ pub fn run(
             timeline: Vec::new(),
         };
         let mut display = display;
+        let mut figures = Figures::new();
         let mut sink_err: Option<PipelineError> = None;
         let mut ended_by = "input ended".to_string();
         for mut f in rx_sink.iter() {
@@ -500,14 +533,9 @@ pub fn run(
                 .unwrap_or_default();
             let dropped = counters.dropped();
             if let Some(d) = display.as_deref_mut() {
-                let (fps, window) = sink.recent.window();
-                let lines = figure_lines(
-                    fps,
-                    dropped,
-                    &window,
-                    &method,
-                    f.status == FaceStatus::Obscured,
-                );
+                figures.refresh(&sink.recent, false);
+                let mut lines = figures.overlay(dropped, &method, f.status == FaceStatus::Obscured);
+                lines.push("stage p50/p99 ms (last 2 s)".into());
                 let controls = match d.show(source.as_ref(), &f.image, info.color, &lines) {
                     Ok(c) => c,
                     Err(e) => {
@@ -540,12 +568,11 @@ pub fn run(
             sink.take(&f, config.record_timeline);
             if config.print_status && sink.last_print.elapsed() >= Duration::from_secs(1) {
                 sink.last_print = Instant::now();
-                let (fps, window) = sink.recent.window();
-                let lines = figure_lines(fps, dropped, &window, &method, false);
+                figures.refresh(&sink.recent, true);
                 eprintln!(
                     "fat live {:6.1} s | {}",
                     started.elapsed().as_secs_f64(),
-                    lines[..lines.len() - 1].join(" | ")
+                    figures.overlay(dropped, &method, false).join(" | ")
                 );
             }
             f.original = source;
@@ -566,27 +593,16 @@ pub fn run(
         for f in rx_sink.iter() {
             drop(f);
         }
-        let mut first_err = sink_err;
-        for (h, name) in [
-            (h_cap.join(), "capture"),
-            (h_lm.join(), "landmarks"),
-            (h_shape.join(), "shape"),
-            (h_app.join(), "appearance"),
-            (h_comp.join(), "composite"),
-        ] {
-            match h {
-                Ok(Ok(())) => {}
-                Ok(Err(e)) => {
-                    first_err.get_or_insert(e);
-                }
-                Err(_) => {
-                    first_err.get_or_insert(PipelineError::Stage {
-                        stage: name,
-                        message: "the stage panicked".into(),
-                    });
-                }
-            }
-        }
+        let first_err = crate::pipeline::first_error(
+            sink_err,
+            [
+                (h_cap.join(), "capture"),
+                (h_lm.join(), "landmarks"),
+                (h_shape.join(), "shape"),
+                (h_app.join(), "appearance"),
+                (h_comp.join(), "composite"),
+            ],
+        );
         if quit.load(Ordering::SeqCst) && ended_by == "input ended" {
             ended_by = "interrupted".into();
         }

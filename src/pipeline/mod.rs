@@ -675,25 +675,16 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
                 r
             })
         };
-        let mut first_err: Option<PipelineError> = None;
-        let mut keep =
-            |r: std::thread::Result<Result<(), PipelineError>>, name: &'static str| match r {
-                Ok(Ok(())) => {}
-                Ok(Err(e)) => {
-                    first_err.get_or_insert(e);
-                }
-                Err(_) => {
-                    first_err.get_or_insert(PipelineError::Stage {
-                        stage: name,
-                        message: "the stage panicked".into(),
-                    });
-                }
-            };
-        keep(h_dec.join(), "decode");
-        keep(h_lm.join(), "landmarks");
-        keep(h_shape.join(), "shape");
-        keep(h_app.join(), "appearance");
-        keep(h_comp.join(), "composite");
+        let mut first_err = first_error(
+            None,
+            [
+                (h_dec.join(), "decode"),
+                (h_lm.join(), "landmarks"),
+                (h_shape.join(), "shape"),
+                (h_app.join(), "appearance"),
+                (h_comp.join(), "composite"),
+            ],
+        );
         let enc = h_enc.join();
         let enc_out = match enc {
             Ok(Ok(out)) => Some(out),
@@ -1038,6 +1029,26 @@ pub(crate) fn stage_span(stage: usize, frame: u64) -> tracing::span::EnteredSpan
         4 => tracing::trace_span!(target: "fat::frames", "composite", frame).entered(),
         _ => tracing::trace_span!(target: "fat::frames", "encode", frame).entered(),
     }
+}
+
+/// The first error of joined stages (after `first`, an error already met), a panic counting as one.
+pub(crate) fn first_error<const N: usize>(
+    first: Option<PipelineError>,
+    joined: [(std::thread::Result<Result<(), PipelineError>>, &'static str); N],
+) -> Option<PipelineError> {
+    let mut first = first;
+    for (r, stage) in joined {
+        let e = match r {
+            Ok(Ok(())) => continue,
+            Ok(Err(e)) => e,
+            Err(_) => PipelineError::Stage {
+                stage,
+                message: "the stage panicked".into(),
+            },
+        };
+        first.get_or_insert(e);
+    }
+    first
 }
 
 pub(crate) fn map_stage(
