@@ -351,6 +351,12 @@ pub fn run(
         neutral.as_deref(),
     )?;
 
+    // The device first: a recording is not started for a run that cannot begin.
+    let mut device = match &config.output_device {
+        Some(dev) => Some(open_output_device(dev, &info)?),
+        None => None,
+    };
+
     let mut record = match &config.record {
         Some((path, settings)) => {
             let settings = EncoderSettings {
@@ -362,11 +368,6 @@ pub fn run(
         }
         None => None,
     };
-    let mut device = match &config.output_device {
-        Some(dev) => Some(open_output_device(dev, &info)?),
-        None => None,
-    };
-
     let ring = HeapRb::<Box<Frame>>::new(config.ring.max(1));
     let (prod, cons) = ring.split();
     let (tx_recycle, rx_recycle) = bounded::<Box<Frame>>(config.ring + 16);
