@@ -56,7 +56,8 @@ pub enum LandmarkSource {
     /// A per-frame file, matched to decoded frames by frame number.
     Track(LandmarkTrack),
     /// Found in each frame by the built-in tracker (dlib), on the landmark stage's thread. The
-    /// source's neutral is then estimated from the frames as they come (the median shape of the accepted frames so far).
+    /// source's neutral is then estimated from the frames as they come (the median shape of the
+    /// accepted frames so far).
     Tracker(crate::track::TrackerConfig),
 }
 
