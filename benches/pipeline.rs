@@ -171,7 +171,6 @@ fn run_pipeline(clip: &Clip, out: &Path) -> f64 {
         side_by_side: None,
         progress: false,
         quit: Arc::new(AtomicBool::new(false)),
-        record_timeline: false,
     };
     let r = fat::pipeline::run(config).unwrap();
     r.frames as f64 / t0.elapsed().as_secs_f64()

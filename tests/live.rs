@@ -161,8 +161,6 @@ fn a_landmark_source_that_stops_fails_closed() {
     feed.close();
     let mut c = config(LiveLandmarks::Feed(feed));
     c.realtime = false;
-    c.max_frames = Some(60);
-    // No drops wanted here: keep every frame, so that each one's status can be checked.
     let mut d = SlowDisplay {
         delay: Duration::ZERO,
         shown: Vec::new(),
@@ -172,41 +170,42 @@ fn a_landmark_source_that_stops_fails_closed() {
     c.ring = 64;
     c.in_flight = 1;
     let r = live::run(c, Some(&mut d)).unwrap();
-    let shown = d.shown.len() as u64;
-    assert_eq!(r.run.frames, shown);
-    assert!(r.landmark_rows == Some(30));
-    // Frames after the rows ended (all but those the ring dropped) are held 3 frames, then obscured.
-    assert!(r.run.obscured >= 1, "{:?}", r.run);
-    assert!(r.run.replaced <= 30);
+    assert_eq!(r.run.frames, d.shown.len() as u64);
+    assert_eq!(r.landmark_rows, Some(30));
+    // Unpaced, the newest-frame policy drops frames; the gate sees those it is given. Of the frames
+    // shown, those with a row are replaced, the next 3 hold the last face, the rest are obscured.
+    let shown: Vec<u64> = r.run.timeline.iter().map(|(i, _)| *i).collect();
+    assert_eq!(shown.len() as u64, r.run.frames);
+    assert!(shown.windows(2).all(|w| w[0] < w[1]), "{shown:?}");
+    let with_rows = shown.iter().filter(|&&i| i < 30).count() as u64;
+    let after = r.run.frames - with_rows;
+    assert!(after > 3, "{shown:?}");
     assert_eq!(
-        r.run.replaced + r.run.held + r.run.obscured,
-        r.run.frames,
+        (r.run.replaced, r.run.held, r.run.obscured),
+        (with_rows, 3, after - 3),
         "{:?}",
-        r.run
+        r.run.rejected
     );
-    assert!(r.run.held <= 3);
-    // The last frames shown are obscured: the source's face region is no longer its face.
-    let src = {
-        let mut dec = fat::video::Decoder::open(&c_input(), None).unwrap();
-        let mut last = None;
-        while let Some(f) = dec.next_frame(None).unwrap() {
-            if f.index as usize == 59 {
-                last = Some(f.image);
-            }
-        }
-        last.unwrap()
-    };
-    let last = d.shown.last().unwrap();
-    let FacesBox { x0, y0, x1, y1 } = face_box(&track, 29);
-    let diff = mean_abs_diff_in(&src, last, x0, y0, x1, y1);
-    assert!(
-        diff > 8.0,
-        "the face region looks like the source (mean diff {diff:.1})"
-    );
-}
-
-fn c_input() -> String {
-    samples().join("clip.mp4").to_string_lossy().into_owned()
+    // Every obscured frame shown: the source's face region (where its face is in that very frame)
+    // is no longer its face.
+    let decoded = decode_all(&samples().join("clip.mp4"));
+    let obscured = shown
+        .iter()
+        .zip(&d.shown)
+        .skip_while(|(i, _)| **i < 30)
+        .skip(3);
+    let mut checked = 0;
+    for (&i, out) in obscured {
+        let FacesBox { x0, y0, x1, y1 } = face_box(&track, i);
+        let diff = mean_abs_diff_in(&decoded.frames[i as usize].1, out, x0, y0, x1, y1);
+        assert!(
+            diff > 8.0,
+            "frame {}: the face region looks like the source (mean diff {diff:.1})",
+            i + 1
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, after - 3);
 }
 
 struct FacesBox {

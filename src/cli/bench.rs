@@ -153,7 +153,6 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         side_by_side: None,
         progress: false,
         quit: Arc::new(AtomicBool::new(false)),
-        record_timeline: false,
     };
     let report = pipeline::run(config)?;
     let reference = fat::video::transcode_reference(

@@ -212,7 +212,6 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         side_by_side: a.side_by_side.clone(),
         progress: !quiet && super::stderr_is_terminal(),
         quit: super::interrupt_flag(),
-        record_timeline: false,
     };
     let report = pipeline::run(config).with_context(|| format!("de-identifying {}", a.input))?;
     eprintln!("fat: {}", report.summary_line());

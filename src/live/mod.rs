@@ -530,8 +530,7 @@ pub fn run(
             }
             let method = method_names
                 .get(current.load(Ordering::Relaxed) % method_names.len().max(1))
-                .cloned()
-                .unwrap_or_default();
+                .map_or("", String::as_str);
             let dropped = counters.dropped();
             if let Some(d) = display.as_deref_mut() {
                 figures.refresh(&sink.recent, false);
@@ -660,7 +659,6 @@ pub fn run(
                 .map(|r| r.0.clone())
                 .unwrap_or_default(),
             timeline: sink.timeline,
-            started: Some(started),
         },
         captured: counters.captured.load(Ordering::SeqCst),
         dropped_late: counters.late.load(Ordering::SeqCst),
@@ -778,12 +776,14 @@ fn capture(
     let mut clock: Option<Instant> = None;
     let mut next_index = 0u64;
     let mut late_run = 0u32;
+    let mut carry: Option<Box<Frame>> = None;
     let mut count = 0u64;
     loop {
         if quit.load(Ordering::SeqCst) || failed.load(Ordering::SeqCst) {
             return Ok(());
         }
-        let mut shell = recycle.try_recv().ok();
+        // A frame dropped here keeps its buffers for the next one.
+        let mut shell = carry.take().or_else(|| recycle.try_recv().ok());
         let recycled = shell.as_mut().map(|f| f.take_image());
         // Paced: wait until the next frame is due (at the average rate), then decode it, so that
         // decoding counts in its latency as it would for a camera frame.
@@ -840,6 +840,7 @@ fn capture(
                 // Behind the clock (decoding is too slow): drop, as a camera would.
                 late_run += 1;
                 counters.late.fetch_add(1, Ordering::Relaxed);
+                carry = Some(Frame::reuse(shell, decoded, None));
                 continue;
             }
             late_run = 0;
@@ -872,7 +873,7 @@ fn capture(
         });
         if let Err(f) = ring.try_push(frame) {
             counters.replaced.fetch_add(1, Ordering::Relaxed);
-            drop(f);
+            carry = Some(f);
         }
         if let Some(t) = selector.get() {
             t.unpark();

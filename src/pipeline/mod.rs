@@ -120,8 +120,6 @@ pub struct DeidentifyConfig {
     pub progress: bool,
     /// Set to stop the run early (Ctrl-C): the output is still finalized.
     pub quit: Arc<AtomicBool>,
-    /// Keep every frame's stage instants in the report.
-    pub record_timeline: bool,
 }
 
 /// What happened to the faces of a run, and how long it took.
@@ -149,11 +147,9 @@ pub struct RunReport {
     pub waits: BTreeMap<String, Summary>,
     pub end_to_end: Summary,
     pub output: String,
-    /// Every frame's stage instants (frame index, timings), when asked for; and the run's start.
+    /// Every frame's stage instants (frame index, timings), when asked for (live runs).
     #[serde(skip)]
     pub timeline: Vec<(u64, Timings)>,
-    #[serde(skip)]
-    pub started: Option<Instant>,
 }
 
 impl RunReport {
@@ -570,7 +566,6 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         None
     };
     let started = Instant::now();
-    let record_timeline = config.record_timeline;
 
     let mut tracker_stats: Option<crate::track::TrackStats> = None;
     let (tx_dec, rx_lm) = bounded::<Box<Frame>>(cap);
@@ -661,15 +656,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             let failed = failed.clone();
             let progress = progress.clone();
             s.spawn(move || {
-                let r = encode_stage(
-                    encoder,
-                    rx_enc,
-                    rx_tail,
-                    tx_recycle,
-                    &failed,
-                    progress,
-                    record_timeline,
-                );
+                let r = encode_stage(encoder, rx_enc, rx_tail, tx_recycle, &failed, progress);
                 if r.is_err() {
                     failed.store(true, Ordering::SeqCst);
                 }
@@ -754,8 +741,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         waits: out.stats.waits(),
         end_to_end: out.stats.end_to_end(),
         output: config.output.clone(),
-        timeline: out.timeline,
-        started: Some(started),
+        timeline: Vec::new(),
     })
 }
 
@@ -1117,7 +1103,6 @@ struct EncodeOutcome {
     rejected: BTreeMap<String, u64>,
     stats: LatencyStats,
     pairs: Vec<(Yuv420, Yuv420)>,
-    timeline: Vec<(u64, Timings)>,
 }
 
 fn encode_stage(
@@ -1127,7 +1112,6 @@ fn encode_stage(
     recycle: Sender<Box<Frame>>,
     failed: &AtomicBool,
     progress: Option<indicatif::ProgressBar>,
-    record_timeline: bool,
 ) -> Result<EncodeOutcome, PipelineError> {
     let mut out = EncodeOutcome {
         frames: 0,
@@ -1135,7 +1119,6 @@ fn encode_stage(
         rejected: BTreeMap::new(),
         stats: LatencyStats::default(),
         pairs: Vec::new(),
-        timeline: Vec::new(),
     };
     for mut f in rx {
         if failed.load(Ordering::SeqCst) {
@@ -1172,9 +1155,6 @@ fn encode_stage(
         f.timings.end(5);
         drop(span);
         out.stats.record(&f.timings);
-        if record_timeline {
-            out.timeline.push((f.index, f.timings));
-        }
         out.frames += 1;
         if let Some(pb) = &progress {
             pb.inc(1);
