@@ -534,7 +534,7 @@ pub fn run(
             let dropped = counters.dropped();
             if let Some(d) = display.as_deref_mut() {
                 figures.refresh(&sink.recent, false);
-                let mut lines = figures.overlay(dropped, &method, f.status == FaceStatus::Obscured);
+                let mut lines = figures.overlay(dropped, method, f.status == FaceStatus::Obscured);
                 lines.push("stage p50/p99 ms (last 2 s)".into());
                 let controls = match d.show(source.as_ref(), &f.image, info.color, &lines) {
                     Ok(c) => c,
@@ -572,7 +572,7 @@ pub fn run(
                 eprintln!(
                     "fat live {:6.1} s | {}",
                     started.elapsed().as_secs_f64(),
-                    figures.overlay(dropped, &method, false).join(" | ")
+                    figures.overlay(dropped, method, false).join(" | ")
                 );
             }
             f.original = source;
