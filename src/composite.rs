@@ -1779,3 +1779,16 @@ mod tests {
         }
     }
 }
+
+// TEMPORARY stub until the composite split lands (helper branch `composite`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ObscureStyle {
+    #[default]
+    Fill,
+    Pixelate,
+    Blur,
+}
+
+pub fn obscure_styled(frame: &mut Yuv420, region: Option<BBox>, _style: ObscureStyle) -> Option<BBox> {
+    obscure(frame, region)
+}

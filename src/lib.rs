@@ -20,6 +20,7 @@
 pub mod animate;
 pub mod appearance;
 pub mod composite;
+pub mod detect;
 pub mod container;
 pub mod frame;
 pub mod geometry;

@@ -1,21 +1,31 @@
-//! Privacy fails closed (DESIGN §8): the per-frame decision whether a frame's landmarks may be used to
-//! replace the face, whether the last good face is held, or whether the face region is obscured.
+//! Privacy fails closed (DESIGN §8): the per-face, per-frame decision whether a face's landmarks may be
+//! used to replace it, whether the last good face is held, or whether the face is obscured.
 //!
-//! A frame's landmarks are unusable when they are missing, failed, low-confidence or not finite (the
-//! [`FrameLandmarks`] classification), when they jump further than a face moves between two frames, or
-//! when the mesh on them is degenerate (many flipped triangles, a collapsed face). For up to
-//! `hold_frames` such frames the last good landmarks are used again ("held"); after that the frame is
-//! obscured: the last known face box, grown (more the longer the gap), or the whole frame when no face
-//! has been seen yet. An original face never reaches the output.
+//! One [`Gate`] follows one face (one face id). A frame's landmarks are unusable when they are missing,
+//! failed, low-confidence or not finite (the [`FrameLandmarks`] classification), when they jump further
+//! than a face moves between two frames, or when the mesh on them is degenerate (many flipped
+//! triangles, a collapsed face). Then:
+//! - the last good landmarks are used again ("held") for at most `hold_frames` frames (never more than
+//!   [`MAX_HOLD_FRAMES`]), and only while the face is not known to be elsewhere: when the landmark source
+//!   says where the face is now (a tracker's box, the rejected points themselves) and that is not where
+//!   the last good face was, nothing is held;
+//! - otherwise the face is obscured where it is now *and* where it was (both boxes, grown), or, when
+//!   its place is unknown, the last box grown more the longer the gap lasts; after a shot change
+//!   ([`Gate::cut`]) or before any face was seen, a face of unknown place obscures the whole frame.
 
 use crate::geometry::{face_scale, mean_displacement, BBox, Mesh};
 use crate::landmarks::FrameLandmarks;
 use crate::Point;
 
+/// The longest hold allowed: a third of a second at 30 fps. Longer holds draw a face where the real
+/// face may no longer be.
+pub const MAX_HOLD_FRAMES: u32 = 10;
+
 /// Settings of the privacy rule.
 #[derive(Debug, Clone)]
 pub struct GateConfig {
-    /// How many consecutive unusable frames keep the last good face before obscuring.
+    /// How many consecutive unusable frames keep the last good face before obscuring (at most
+    /// [`MAX_HOLD_FRAMES`]).
     pub hold_frames: u32,
     /// A frame whose landmarks moved by more than this fraction of the face's size (RMS radius) from
     /// the last accepted frame, and also from the previous frame, is a jump.
@@ -24,7 +34,7 @@ pub struct GateConfig {
     pub max_scale_change: f64,
     /// More than this fraction of flipped mesh triangles makes a shape degenerate.
     pub max_flipped: f64,
-    /// The obscured box is the last face box grown by this factor…
+    /// The obscured box is the face box grown by this factor…
     pub obscure_grow: f64,
     /// …plus this much per frame since the last good frame (the face may have moved).
     pub obscure_grow_per_frame: f64,
@@ -46,7 +56,27 @@ impl Default for GateConfig {
     }
 }
 
-/// Why a frame's own landmarks were not used.
+impl GateConfig {
+    /// Checks each value against its allowed range.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.hold_frames > MAX_HOLD_FRAMES {
+            return Err(format!(
+                "invalid hold_frames {} (expected 0 ..= {MAX_HOLD_FRAMES}: a longer hold draws the last face \
+                 where the real one may no longer be)",
+                self.hold_frames
+            ));
+        }
+        if !(self.obscure_grow >= 1.0 && self.obscure_grow <= 10.0) {
+            return Err(format!(
+                "invalid obscure_grow {} (expected 1 ..= 10)",
+                self.obscure_grow
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Why a face's own landmarks were not used in a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Rejection {
     Missing,
@@ -55,20 +85,49 @@ pub enum Rejection {
     Invalid,
     Jump,
     Degenerate,
+    /// The face is partly outside the frame: its visible part is obscured, not drawn.
+    Edge,
 }
 
-/// What to do with one frame.
+/// What is obscured.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Cover {
+    /// The whole frame (the face's place is unknown).
+    Frame,
+    /// These boxes (frame pixels, not clipped).
+    Boxes(Vec<BBox>),
+}
+
+/// What to do with one face in one frame.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Decision {
     /// Replace the face using this frame's own landmarks.
     Replace(Vec<Point>),
     /// Replace the face using the last good landmarks (this frame's were unusable).
     Hold(Vec<Point>, Rejection),
-    /// Obscure this region (`None`: the whole frame).
-    Obscure(Option<BBox>, Rejection),
+    /// Obscure.
+    Obscure(Cover, Rejection),
 }
 
-/// The privacy state machine, fed one frame at a time in order.
+impl Decision {
+    /// The landmarks the face is drawn with, if it is drawn.
+    pub fn shape(&self) -> Option<&[Point]> {
+        match self {
+            Decision::Replace(s) | Decision::Hold(s, _) => Some(s),
+            Decision::Obscure(..) => None,
+        }
+    }
+
+    /// Why the frame's own landmarks were not used, if they were not.
+    pub fn rejection(&self) -> Option<Rejection> {
+        match self {
+            Decision::Replace(_) => None,
+            Decision::Hold(_, r) | Decision::Obscure(_, r) => Some(*r),
+        }
+    }
+}
+
+/// The privacy state machine of one face, fed one frame at a time in order.
 #[derive(Debug, Clone)]
 pub struct Gate {
     config: GateConfig,
@@ -76,7 +135,19 @@ pub struct Gate {
     mesh: Option<(Mesh, Vec<f64>)>,
     last_good: Option<Vec<Point>>,
     prev_raw: Option<Vec<Point>>,
+    /// The frame's before `prev_raw`, for a steady motion's confirmation.
+    prev2_raw: Option<Vec<Point>>,
     since_good: u32,
+    /// A shot change happened since the last good frame.
+    cut: bool,
+}
+
+/// Where a steady motion from `a` to `b` puts the next frame's points.
+fn extrapolate(a: &[Point], b: &[Point]) -> Vec<Point> {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| [2.0 * q[0] - p[0], 2.0 * q[1] - p[1]])
+        .collect()
 }
 
 fn signed_area(s: &[Point], t: &[usize; 3]) -> f64 {
@@ -86,7 +157,9 @@ fn signed_area(s: &[Point], t: &[usize; 3]) -> f64 {
 
 impl Gate {
     /// A gate; with `mesh` and a `reference` shape on it, shapes whose triangles flip are rejected.
-    pub fn new(config: GateConfig, mesh: Option<(&Mesh, &[Point])>) -> Gate {
+    /// `config.hold_frames` is capped at [`MAX_HOLD_FRAMES`].
+    pub fn new(mut config: GateConfig, mesh: Option<(&Mesh, &[Point])>) -> Gate {
+        config.hold_frames = config.hold_frames.min(MAX_HOLD_FRAMES);
         let mesh = mesh.map(|(m, reference)| {
             let signs = m
                 .triangles
@@ -100,8 +173,23 @@ impl Gate {
             mesh,
             last_good: None,
             prev_raw: None,
+            prev2_raw: None,
             since_good: 0,
+            cut: false,
         }
+    }
+
+    /// A shot change: the last face says nothing about where the face is now, and the next good
+    /// landmarks are taken without the jump test.
+    pub fn cut(&mut self) {
+        self.cut = true;
+        self.prev_raw = None;
+        self.prev2_raw = None;
+    }
+
+    /// The last good landmarks, if any.
+    pub fn last_good(&self) -> Option<&[Point]> {
+        self.last_good.as_deref()
     }
 
     fn degenerate(&self, s: &[Point]) -> bool {
@@ -130,20 +218,30 @@ impl Gate {
             || mean_displacement(a, b) > self.config.max_jump * sa.max(sb)
     }
 
-    /// Decides one frame.
-    pub fn decide(&mut self, landmarks: FrameLandmarks) -> Decision {
-        let rejection = match landmarks {
+    /// Decides one frame. `region` is where the landmark source says the face is now, when it knows
+    /// it apart from the landmarks (a tracker's face box, a detection, the points of a rejected row).
+    pub fn decide(&mut self, landmarks: FrameLandmarks, region: Option<BBox>) -> Decision {
+        let (rejection, here) = match landmarks {
             FrameLandmarks::Good(points) => {
                 let raw_prev = self.prev_raw.replace(points.clone());
+                let raw_prev2 = std::mem::replace(&mut self.prev2_raw, raw_prev.clone());
                 if self.degenerate(&points) {
-                    Rejection::Degenerate
-                } else if let Some(last) = &self.last_good {
-                    // A jump from the last accepted face is accepted only when the previous frame
-                    // agrees with it: a real cut or a fast move persists, a tracker glitch does not.
+                    // Degenerate points do not say where the face is.
+                    (Rejection::Degenerate, region)
+                } else if let (Some(last), false) = (&self.last_good, self.cut) {
+                    // A jump from the last accepted face is accepted only when the previous frames
+                    // agree with it: a real cut or a fast move persists (the previous frame is
+                    // where this one is, or where a steady motion puts it), a tracker glitch does not.
                     let from_last = self.jumps(last, &points);
-                    let confirmed = raw_prev.as_ref().is_some_and(|p| !self.jumps(p, &points));
+                    let confirmed = raw_prev.as_ref().is_some_and(|p| {
+                        !self.jumps(p, &points)
+                            || raw_prev2
+                                .as_ref()
+                                .is_some_and(|q| !self.jumps(&extrapolate(q, p), &points))
+                    });
                     if from_last && !confirmed {
-                        Rejection::Jump
+                        // The face is where its points are: never held elsewhere.
+                        (Rejection::Jump, BBox::of(&points).or(region))
                     } else {
                         return self.accept(points);
                     }
@@ -151,30 +249,54 @@ impl Gate {
                     return self.accept(points);
                 }
             }
-            FrameLandmarks::Missing => Rejection::Missing,
-            FrameLandmarks::Failed => Rejection::Failed,
-            FrameLandmarks::LowConfidence(_) => Rejection::LowConfidence,
-            FrameLandmarks::Invalid => Rejection::Invalid,
+            FrameLandmarks::Missing => (Rejection::Missing, region),
+            FrameLandmarks::Failed => (Rejection::Failed, region),
+            FrameLandmarks::LowConfidence(_) => (Rejection::LowConfidence, region),
+            FrameLandmarks::Invalid => (Rejection::Invalid, region),
         };
         if !matches!(rejection, Rejection::Jump | Rejection::Degenerate) {
             self.prev_raw = None;
+            self.prev2_raw = None;
         }
         self.since_good = self.since_good.saturating_add(1);
-        match &self.last_good {
-            Some(last) if self.since_good <= self.config.hold_frames => {
-                Decision::Hold(last.clone(), rejection)
+        self.cover(rejection, here.filter(BBox::is_finite))
+    }
+
+    /// The decision for a frame whose own landmarks are not used: hold where the face still is,
+    /// else obscure where it is and where it was.
+    fn cover(&self, rejection: Rejection, here: Option<BBox>) -> Decision {
+        let last_box = self.last_good.as_deref().and_then(BBox::of);
+        // A jump knows where the face is now, and it is not where the last face was: covered, not held.
+        let may_hold = self.since_good <= self.config.hold_frames
+            && !self.cut
+            && !(rejection == Rejection::Jump && here.is_some());
+        if let (Some(last), Some(last_box), true) = (&self.last_good, last_box, may_hold) {
+            // Hold only while the face is where it was (or its place is not known otherwise).
+            if here.is_none_or(|h| last_box.grown(1.5).same_place(&h)) {
+                return Decision::Hold(last.clone(), rejection);
             }
-            Some(last) if !self.config.obscure_whole_frame => {
-                let grow = self.config.obscure_grow
-                    + self.config.obscure_grow_per_frame * self.since_good as f64;
-                Decision::Obscure(BBox::of(last).map(|b| b.grown(grow)), rejection)
-            }
-            _ => Decision::Obscure(None, rejection),
         }
+        if self.config.obscure_whole_frame {
+            return Decision::Obscure(Cover::Frame, rejection);
+        }
+        let grow = self.config.obscure_grow
+            + self.config.obscure_grow_per_frame * self.since_good.min(30) as f64;
+        let mut boxes = Vec::with_capacity(2);
+        if let Some(h) = here {
+            boxes.push(h.grown(self.config.obscure_grow));
+        }
+        match last_box {
+            Some(l) if !self.cut => boxes.push(l.grown(grow)),
+            // After a cut the old place says nothing; with no place known at all, the whole frame.
+            _ if boxes.is_empty() => return Decision::Obscure(Cover::Frame, rejection),
+            _ => {}
+        }
+        Decision::Obscure(Cover::Boxes(boxes), rejection)
     }
 
     fn accept(&mut self, points: Vec<Point>) -> Decision {
         self.since_good = 0;
+        self.cut = false;
         self.last_good = Some(points.clone());
         Decision::Replace(points)
     }
@@ -206,31 +328,36 @@ mod tests {
             None,
         );
         assert!(matches!(
-            g.decide(FrameLandmarks::Good(face(0.0, 50.0))),
+            g.decide(FrameLandmarks::Good(face(0.0, 50.0)), None),
             Decision::Replace(_)
         ));
         assert!(matches!(
-            g.decide(FrameLandmarks::Missing),
+            g.decide(FrameLandmarks::Missing, None),
             Decision::Hold(_, Rejection::Missing)
         ));
         assert!(matches!(
-            g.decide(FrameLandmarks::Invalid),
+            g.decide(FrameLandmarks::Invalid, None),
             Decision::Hold(_, Rejection::Invalid)
         ));
-        let Decision::Obscure(Some(b), Rejection::Failed) = g.decide(FrameLandmarks::Failed) else {
+        let Decision::Obscure(Cover::Boxes(b), Rejection::Failed) =
+            g.decide(FrameLandmarks::Failed, None)
+        else {
             panic!()
         };
+        let b = b[0];
         let face_box = BBox::of(&face(0.0, 50.0)).unwrap();
         assert!(
             b.x0 < face_box.x0 && b.x1 > face_box.x1 && b.y0 < face_box.y0 && b.y1 > face_box.y1
         );
         // The box keeps growing while the gap lasts.
-        let Decision::Obscure(Some(b2), _) = g.decide(FrameLandmarks::LowConfidence(0.1)) else {
+        let Decision::Obscure(Cover::Boxes(b2), _) = g.decide(FrameLandmarks::LowConfidence(0.1), None)
+        else {
             panic!()
         };
+        let b2 = b2[0];
         assert!(b2.width() > b.width());
         assert!(matches!(
-            g.decide(FrameLandmarks::Good(face(1.0, 50.0))),
+            g.decide(FrameLandmarks::Good(face(1.0, 50.0)), None),
             Decision::Replace(_)
         ));
     }
@@ -239,38 +366,118 @@ mod tests {
     fn without_any_good_frame_the_whole_frame_is_obscured() {
         let mut g = Gate::new(GateConfig::default(), None);
         assert_eq!(
-            g.decide(FrameLandmarks::Missing),
-            Decision::Obscure(None, Rejection::Missing)
+            g.decide(FrameLandmarks::Missing, None),
+            Decision::Obscure(Cover::Frame, Rejection::Missing)
         );
     }
 
     #[test]
     fn a_single_frame_jump_is_rejected_but_a_persistent_one_accepted() {
         let mut g = Gate::new(GateConfig::default(), None);
-        g.decide(FrameLandmarks::Good(face(0.0, 50.0)));
+        g.decide(FrameLandmarks::Good(face(0.0, 50.0)), None);
+        // A glitch: the landmarks jump. They are not used, and the face is covered where they put
+        // it and where it was (never held: the real face may be at either place).
         assert!(matches!(
-            g.decide(FrameLandmarks::Good(face(80.0, 50.0))),
-            Decision::Hold(_, Rejection::Jump)
+            g.decide(FrameLandmarks::Good(face(40.0, 50.0)), None),
+            Decision::Obscure(Cover::Boxes(b), Rejection::Jump) if b.len() == 2
         ));
         // Back to where it was: accepted (close to the last good face).
         assert!(matches!(
-            g.decide(FrameLandmarks::Good(face(1.0, 50.0))),
+            g.decide(FrameLandmarks::Good(face(1.0, 50.0)), None),
             Decision::Replace(_)
         ));
-        // A cut: the face moves and stays there. The first frame is held, the second accepted.
+        // A cut: the face moves far and stays there. The first frame covers both places (the real
+        // face is at the new one), the second is accepted.
+        let Decision::Obscure(Cover::Boxes(boxes), Rejection::Jump) =
+            g.decide(FrameLandmarks::Good(face(400.0, 50.0)), None)
+        else {
+            panic!("a far jump must not hold the face at the old place")
+        };
+        let new_box = BBox::of(&face(400.0, 50.0)).unwrap();
+        let old_box = BBox::of(&face(1.0, 50.0)).unwrap();
+        for must in [new_box, old_box] {
+            assert!(
+                boxes.iter().any(|b| b.intersection_area(&must) >= must.width() * must.height() - 1e-6),
+                "{must:?} not covered by {boxes:?}"
+            );
+        }
         assert!(matches!(
-            g.decide(FrameLandmarks::Good(face(200.0, 50.0))),
-            Decision::Hold(_, Rejection::Jump)
-        ));
-        assert!(matches!(
-            g.decide(FrameLandmarks::Good(face(201.0, 50.0))),
+            g.decide(FrameLandmarks::Good(face(401.0, 50.0)), None),
             Decision::Replace(_)
         ));
         // A sudden change of size is a jump too.
         assert!(matches!(
-            g.decide(FrameLandmarks::Good(face(201.0, 90.0))),
-            Decision::Hold(_, Rejection::Jump)
+            g.decide(FrameLandmarks::Good(face(401.0, 90.0)), None),
+            Decision::Obscure(_, Rejection::Jump)
         ));
+    }
+
+    #[test]
+    fn a_steady_fast_motion_is_accepted_after_two_frames() {
+        let mut g = Gate::new(GateConfig::default(), None);
+        let mut decisions = Vec::new();
+        // 30 px a frame, for a face of RMS radius about 52: each step is a "jump" from the last.
+        for k in 0..8 {
+            decisions.push(g.decide(FrameLandmarks::Good(face(30.0 * k as f64, 50.0)), None));
+        }
+        assert!(matches!(decisions[0], Decision::Replace(_)));
+        // Once two frames agree on the motion, every frame is taken as it is.
+        assert!(
+            decisions[3..].iter().all(|d| matches!(d, Decision::Replace(_))),
+            "{decisions:?}"
+        );
+        assert!(decisions.iter().all(|d| !matches!(d, Decision::Hold(..))));
+    }
+
+    #[test]
+    fn a_face_known_to_be_elsewhere_is_not_held_but_covered_in_both_places() {
+        let mut g = Gate::new(GateConfig::default(), None);
+        g.decide(FrameLandmarks::Good(face(0.0, 50.0)), None);
+        let elsewhere = BBox::of(&face(500.0, 50.0)).unwrap();
+        let Decision::Obscure(Cover::Boxes(boxes), Rejection::LowConfidence) =
+            g.decide(FrameLandmarks::LowConfidence(0.2), Some(elsewhere))
+        else {
+            panic!("held although the face is known to be elsewhere")
+        };
+        assert_eq!(boxes.len(), 2);
+        assert!(boxes[0].intersection_area(&elsewhere) >= elsewhere.width() * elsewhere.height() - 1e-6);
+        // Where it was: held.
+        let here = BBox::of(&face(2.0, 50.0)).unwrap();
+        assert!(matches!(
+            g.decide(FrameLandmarks::LowConfidence(0.2), Some(here)),
+            Decision::Hold(_, Rejection::LowConfidence)
+        ));
+    }
+
+    #[test]
+    fn after_a_cut_an_unknown_place_obscures_the_whole_frame_and_the_next_face_is_taken() {
+        let mut g = Gate::new(GateConfig::default(), None);
+        g.decide(FrameLandmarks::Good(face(0.0, 50.0)), None);
+        g.cut();
+        assert_eq!(
+            g.decide(FrameLandmarks::Missing, None),
+            Decision::Obscure(Cover::Frame, Rejection::Missing)
+        );
+        // The first face after the cut is accepted at once, wherever it is.
+        assert!(matches!(
+            g.decide(FrameLandmarks::Good(face(300.0, 80.0)), None),
+            Decision::Replace(_)
+        ));
+    }
+
+    #[test]
+    fn holds_are_capped() {
+        let cfg = GateConfig {
+            hold_frames: 100_000,
+            ..Default::default()
+        };
+        assert!(cfg.validate().unwrap_err().contains("0 ..= 10"));
+        let mut g = Gate::new(cfg, None);
+        g.decide(FrameLandmarks::Good(face(0.0, 50.0)), None);
+        let holds = (0..50)
+            .take_while(|_| matches!(g.decide(FrameLandmarks::Missing, None), Decision::Hold(..)))
+            .count();
+        assert_eq!(holds, MAX_HOLD_FRAMES as usize);
     }
 
     #[test]
@@ -282,17 +489,17 @@ mod tests {
         };
         let mut g = Gate::new(GateConfig::default(), Some((&mesh, &reference)));
         assert!(matches!(
-            g.decide(FrameLandmarks::Good(reference.clone())),
+            g.decide(FrameLandmarks::Good(reference.clone()), None),
             Decision::Replace(_)
         ));
         assert!(matches!(
-            g.decide(FrameLandmarks::Good(vec![[5.0, 5.0]; 66])),
+            g.decide(FrameLandmarks::Good(vec![[5.0, 5.0]; 66]), None),
             Decision::Hold(_, Rejection::Degenerate)
         ));
         // A mirrored face flips every triangle.
         let mirrored: Vec<Point> = reference.iter().map(|p| [200.0 - p[0], p[1]]).collect();
         assert!(matches!(
-            g.decide(FrameLandmarks::Good(mirrored)),
+            g.decide(FrameLandmarks::Good(mirrored), None),
             Decision::Hold(_, Rejection::Degenerate)
         ));
     }

@@ -32,10 +32,16 @@ fn config(landmarks: LiveLandmarks) -> LiveConfig {
         landmarks,
         landmark_wait: Duration::from_millis(20),
         min_confidence: 0.5,
-        target: sample_target_in_memory(),
+        targets: vec![sample_target_in_memory()],
+        others: Default::default(),
         method: None,
         composite: Default::default(),
         gate: Default::default(),
+        // The fails-closed tests count exactly what the landmarks say; the verifier is tested apart.
+        verify: fat::pipeline::VerifyConfig {
+            every: 0,
+            ..Default::default()
+        },
         record: None,
         output_device: None,
         ring: 4,

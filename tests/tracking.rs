@@ -503,8 +503,8 @@ fn deidentify_and_live_track_the_face_when_no_landmarks_are_given() {
 /// A video with no face: every frame is obscured (the tracker finds nothing, the gate fails closed),
 /// and the summary says how many frames had no face.
 #[test]
-fn a_video_without_a_face_is_obscured_and_counted() {
-    if !have_model("a_video_without_a_face_is_obscured_and_counted") {
+fn a_video_without_a_face_is_searched_every_frame_and_left_as_it_is() {
+    if !have_model("a_video_without_a_face_is_searched_every_frame_and_left_as_it_is") {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -537,14 +537,15 @@ fn a_video_without_a_face_is_obscured_and_counted() {
             .arg(&out),
     );
     let stderr = String::from_utf8_lossy(&o.stderr);
+    // The whole-frame search and the verifier looked at every frame and found no face: there is
+    // nothing to cover, and the frames are written as they are.
     assert!(
-        stderr.contains("12 obscured") && stderr.contains("no face found in 12"),
+        stderr.contains("12 without a face") && stderr.contains("0 faces"),
         "{stderr}"
     );
-    // With no face ever seen, the whole frame is filled: nothing of the input is left.
     let d = decode_all(&out);
     let f = &d.frames[6].1;
     let mean = f.y.iter().map(|&v| v as f64).sum::<f64>() / f.y.len() as f64;
     let var = f.y.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / f.y.len() as f64;
-    assert!(var < 30.0, "an obscured frame is flat (variance {var:.1})");
+    assert!(var > 300.0, "the test pattern is left (variance {var:.1})");
 }

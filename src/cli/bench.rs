@@ -26,7 +26,10 @@ pub struct Args {
     #[arg(long)]
     pub track: bool,
     #[command(flatten)]
-    pub tracking: super::landmarks::TrackArgs,
+    pub find: super::faces::FindArgs,
+    /// People in the synthetic clip (each replaced with the target).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=16))]
+    pub faces: u32,
     /// The target file (default with a synthetic clip: a synthetic target).
     #[arg(short, long)]
     pub target: Option<PathBuf>,
@@ -112,7 +115,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
             if !quiet {
                 eprintln!("fat: making a synthetic {w}x{h} clip of {frames} frames");
             }
-            super::synth::write_sample(dir.path(), frames, w, h, 1, 30, true)?;
+            super::synth::write_sample(dir.path(), frames, w, h, a.faces as usize, 1, 30, true)?;
             let photo = image::open(dir.path().join("target.png"))?.to_rgb8();
             let pts = fat::landmarks::read_shape(&dir.path().join("target.pts"))?;
             let t = match &a.target {
@@ -140,13 +143,20 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         encoder: settings.clone(),
         landmarks: match landmarks {
             Some(l) if !a.track => LandmarkSource::Track(LandmarkTrack::load(&l)?),
-            _ => LandmarkSource::Tracker(a.tracking.config(0.5)?),
+            _ => {
+                let (t, d) = a.find.tracker(0.5)?;
+                LandmarkSource::Tracker(t, d)
+            }
         },
         min_confidence: 0.5,
-        target,
+        targets: vec![target; a.faces as usize],
+        others: a.find.others(),
         method: None,
         composite: Default::default(),
         gate: Default::default(),
+        verify: a.find.verify(false)?,
+        look_behind: a.find.detect_every as usize,
+        frames_log: None,
         neutral_frame: None,
         channel_capacity: a.channel_capacity,
         max_frames: a.frames,

@@ -10,7 +10,7 @@ use fat::composite::CompositeOptions;
 use fat::landmarks::LandmarkTrack;
 use fat::pipeline::{self, DeidentifyConfig, LandmarkSource};
 use fat::privacy::GateConfig;
-use fat::target::{ModelKind, Target};
+use fat::target::ModelKind;
 use fat::video::EncoderSettings;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -51,8 +51,9 @@ pub struct FaceArgs {
     /// Landmark rows with a lower confidence count as missing.
     #[arg(long, default_value_t = 0.5)]
     pub min_confidence: f64,
-    /// Frames without usable landmarks that keep the last good face before the face is obscured.
-    #[arg(long, default_value_t = 3)]
+    /// Frames without usable landmarks that keep the last good face (where the face still is) before
+    /// the face is obscured (at most 10).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(0..=10))]
     pub hold_frames: u32,
     /// What is obscured when the face cannot be replaced.
     #[arg(long, value_enum, default_value_t = Obscure::Box)]
@@ -104,15 +105,18 @@ impl FaceArgs {
 pub struct Args {
     /// The input video: a file, a URL, or `-` for stdin.
     pub input: String,
-    /// Per-frame landmarks of the input (OpenFace 2.x CSV), matched to frames by frame number;
-    /// without it the built-in tracker (dlib) finds them.
+    /// Per-frame landmarks of the input (OpenFace 2.x CSV, one row per frame and face_id), matched
+    /// to frames by frame number and checked against the video; without it the built-in tracker
+    /// finds every face.
     #[arg(short, long)]
     pub landmarks: Option<PathBuf>,
     #[command(flatten)]
-    pub track: super::landmarks::TrackArgs,
-    /// The target file made by `fat target`.
+    pub find: super::faces::FindArgs,
+    /// A target file made by `fat target`. Give it several times for several people: faces take
+    /// the targets in order of first appearance and keep them; faces beyond them (every face, without
+    /// --target) are obscured (--others).
     #[arg(short, long)]
-    pub target: PathBuf,
+    pub target: Vec<PathBuf>,
     /// The output video, or `-` for stdout (then --format is needed).
     #[arg(short, long)]
     pub output: String,
@@ -155,6 +159,10 @@ pub struct Args {
     /// Write the run's summary as JSON.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// Write one CSV row per frame and face: frame, pts, face_id, status (replaced, held, obscured,
+    /// caught), and the box changed.
+    #[arg(long)]
+    pub frames_log: Option<PathBuf>,
 }
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
@@ -171,7 +179,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
     if a.neutral_frame == Some(0) {
         bail!("invalid --neutral-frame 0 (frames are numbered from 1, as in the landmark file)");
     }
-    let target = Target::load(&a.target)?;
+    let targets = super::faces::load_targets(&a.target)?;
     let landmarks = match &a.landmarks {
         Some(path) => {
             let track = LandmarkTrack::load(path)?;
@@ -182,9 +190,10 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         }
         None => {
             if !quiet {
-                eprintln!("fat: no --landmarks: tracking the face with dlib");
+                eprintln!("fat: no --landmarks: finding and tracking every face");
             }
-            LandmarkSource::Tracker(a.track.config(a.face.min_confidence)?)
+            let (t, d) = a.find.tracker(a.face.min_confidence)?;
+            LandmarkSource::Tracker(t, d)
         }
     };
     let config = DeidentifyConfig {
@@ -202,10 +211,14 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         },
         landmarks,
         min_confidence: a.face.min_confidence,
-        target,
+        targets,
+        others: a.find.others(),
         method: a.face.method(),
         composite: a.face.composite(),
         gate: a.face.gate(),
+        verify: a.find.verify(false)?,
+        look_behind: a.find.detect_every as usize,
+        frames_log: a.frames_log.clone(),
         neutral_frame: a.neutral_frame.map(|f| f - 1),
         channel_capacity: a.channel_capacity,
         max_frames: a.max_frames,

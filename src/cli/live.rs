@@ -8,7 +8,6 @@ use anyhow::{bail, Context};
 
 use fat::landmarks::LandmarkTrack;
 use fat::live::{self, FeedSpec, LandmarkFeed, LiveConfig, LiveLandmarks};
-use fat::target::Target;
 use fat::video::EncoderSettings;
 
 use super::deidentify::FaceArgs;
@@ -34,9 +33,10 @@ pub struct Args {
     /// Start the input again when it ends (files).
     #[arg(long = "loop")]
     pub looped: bool,
-    /// The target file made by `fat target`.
+    /// A target file made by `fat target`; several for several people (faces take them in order of
+    /// first appearance; the other faces are obscured, see --others).
     #[arg(short, long)]
-    pub target: PathBuf,
+    pub target: Vec<PathBuf>,
     /// A landmark file in step with the input (OpenFace CSV; row N is the input's frame N). Without
     /// it or --landmarks-from, the built-in tracker (dlib) finds the landmarks.
     #[arg(short, long, conflicts_with = "landmarks_from")]
@@ -47,7 +47,7 @@ pub struct Args {
     #[arg(long)]
     pub landmarks_from: Option<String>,
     #[command(flatten)]
-    pub track: super::landmarks::TrackArgs,
+    pub find: super::faces::FindArgs,
     /// How long (ms) a frame waits for its landmark row before going on without it.
     #[arg(long, default_value_t = 20)]
     pub landmark_wait_ms: u64,
@@ -113,7 +113,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
     if let Some(r) = &a.framerate {
         input_options.push(("framerate".to_string(), r.clone()));
     }
-    let target = Target::load(&a.target)?;
+    let targets = super::faces::load_targets(&a.target)?;
     let landmarks = match (&a.landmarks, &a.landmarks_from) {
         (Some(path), None) => {
             let track = LandmarkTrack::load(path)?;
@@ -126,7 +126,10 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
             let spec = FeedSpec::parse(spec).map_err(anyhow::Error::msg)?;
             LiveLandmarks::Feed(LandmarkFeed::open(&spec).map_err(anyhow::Error::msg)?)
         }
-        (None, None) => LiveLandmarks::Tracker(a.track.config(a.face.min_confidence)?),
+        (None, None) => {
+            let (t, d) = a.find.tracker(a.face.min_confidence)?;
+            LiveLandmarks::Tracker(t, d)
+        }
         (Some(_), Some(_)) => bail!("--landmarks and --landmarks-from exclude each other"),
     };
     let mut window = if a.no_window {
@@ -143,10 +146,12 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         landmarks,
         landmark_wait: Duration::from_millis(a.landmark_wait_ms),
         min_confidence: a.face.min_confidence,
-        target,
+        targets,
+        others: a.find.others(),
         method: a.face.method(),
         composite: a.face.composite(),
         gate: a.face.gate(),
+        verify: a.find.verify(true)?,
         record: a.record.clone().map(|path| {
             (
                 path,

@@ -3,6 +3,7 @@
 
 mod bench;
 mod deidentify;
+mod faces;
 mod landmarks;
 mod live;
 mod synth;

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 
 use fat::frame::{ColorSpec, Yuv420};
-use fat::landmarks::{to_paper66, write_openface_csv, write_pts, LandmarkRow};
+use fat::landmarks::{to_paper66, write_openface_csv_faces, write_pts, LandmarkRow};
 use fat::video::{Encoder, EncoderSettings, Rational};
 
 #[derive(Debug, clap::Args)]
@@ -32,6 +32,9 @@ pub struct Args {
     /// Seed of the random identities and motions.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// People in the sample clip (tiled side by side; each its own face_id in clip.csv).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=16))]
+    pub faces: u32,
 }
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
@@ -65,16 +68,20 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     let Some(dir) = a.sample else {
         bail!("nothing to do: give --sample DIR, or --subjects N -o DIR")
     };
-    write_sample(&dir, a.frames, a.width, a.height, a.seed, 25, quiet)?;
+    write_sample(&dir, a.frames, a.width, a.height, a.faces as usize, a.seed, 25, quiet)?;
     Ok(())
 }
 
 /// Writes a synthetic clip (`clip.mp4`, `clip.csv`) and target (`target.png`, `target.pts`) into `dir`.
+/// With several `faces`, the clip tiles that many synthetic people (a grid as square as it can be),
+/// each with its own `face_id` in the CSV.
+#[allow(clippy::too_many_arguments)]
 pub fn write_sample(
     dir: &std::path::Path,
     frames: usize,
     width: u32,
     height: u32,
+    faces: usize,
     seed: u64,
     fps: u32,
     quiet: bool,
@@ -88,13 +95,24 @@ pub fn write_sample(
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let fps = fps as f64;
-    let spec = fat::synth::ClipSpec {
-        width,
-        height,
-        frames,
-        fps,
-        seed,
-    };
+    let faces = faces.max(1);
+    let cols = (faces as f64).sqrt().ceil() as u32;
+    let grid_rows = (faces as u32).div_ceil(cols);
+    let (tw, th) = ((width / cols) & !1, (height / grid_rows) & !1);
+    if tw < 64 || th < 64 {
+        bail!("{faces} faces do not fit in {width}x{height} (each needs at least 64x64)");
+    }
+    let mut clips: Vec<_> = (0..faces)
+        .map(|k| {
+            fat::synth::clip(&fat::synth::ClipSpec {
+                width: if faces == 1 { width } else { tw },
+                height: if faces == 1 { height } else { th },
+                frames,
+                fps,
+                seed: seed + k as u64 * 7919,
+            })
+        })
+        .collect();
     let params = fat::video::VideoInfo::for_frames(
         width as usize,
         height as usize,
@@ -116,20 +134,39 @@ pub fn write_sample(
     };
     let mut encoder = Encoder::create_for(&clip_path.to_string_lossy(), &params, &settings)?;
     let mut rows = Vec::new();
-    for (i, (img, lm68)) in fat::synth::clip(&spec).enumerate() {
-        let yuv = Yuv420::from_rgb(&img, params.color);
+    for i in 0..frames {
+        let mut canvas = image::RgbImage::new(width, height);
+        for (k, clip) in clips.iter_mut().enumerate() {
+            let Some((img, lm68)) = clip.next() else {
+                bail!("the renderer ended early")
+            };
+            let (ox, oy) = if faces == 1 {
+                (0, 0)
+            } else {
+                ((k as u32 % cols) * tw, (k as u32 / cols) * th)
+            };
+            image::imageops::replace(&mut canvas, &img, ox as i64, oy as i64);
+            let points = to_paper66(&lm68).context("the renderer gave a wrong point count")?;
+            let points = points
+                .iter()
+                .map(|p| [p[0] + ox as f64, p[1] + oy as f64])
+                .collect();
+            rows.push((
+                k as i64,
+                LandmarkRow {
+                    frame: i as u64,
+                    timestamp: Some(i as f64 / fps),
+                    confidence: Some(0.98),
+                    success: true,
+                    points,
+                },
+            ));
+        }
+        let yuv = Yuv420::from_rgb(&canvas, params.color);
         encoder.write(yuv, Some(i as i64), Vec::new())?;
-        let points = to_paper66(&lm68).context("the renderer gave a wrong point count")?;
-        rows.push(LandmarkRow {
-            frame: i as u64,
-            timestamp: Some(i as f64 / fps),
-            confidence: Some(0.98),
-            success: true,
-            points,
-        });
     }
     encoder.finish()?;
-    write_openface_csv(&dir.join("clip.csv"), &rows)?;
+    write_openface_csv_faces(&dir.join("clip.csv"), &rows)?;
     let (photo, lm68) = fat::synth::target_photo(seed, 400, 480);
     photo
         .save(dir.join("target.png"))

@@ -83,6 +83,56 @@ impl BBox {
             y1: self.y1.max(o.y1),
         }
     }
+
+    /// The area of the overlap of two boxes (0 when they do not overlap).
+    pub fn intersection_area(&self, o: &BBox) -> f64 {
+        let iw = (self.x1.min(o.x1) - self.x0.max(o.x0)).max(0.0);
+        let ih = (self.y1.min(o.y1) - self.y0.max(o.y0)).max(0.0);
+        iw * ih
+    }
+
+    /// Whether all four sides are finite numbers.
+    pub fn is_finite(&self) -> bool {
+        [self.x0, self.y0, self.x1, self.y1]
+            .iter()
+            .all(|v| v.is_finite())
+    }
+
+    /// The part of the box inside a `width × height` frame (`[0, width] × [0, height]`), `None` when
+    /// nothing of it is inside or the box is not finite.
+    pub fn clipped(&self, width: usize, height: usize) -> Option<BBox> {
+        if !self.is_finite() {
+            return None;
+        }
+        let b = BBox {
+            x0: self.x0.max(0.0),
+            y0: self.y0.max(0.0),
+            x1: self.x1.min(width as f64),
+            y1: self.y1.min(height as f64),
+        };
+        (b.x0 < b.x1 && b.y0 < b.y1).then_some(b)
+    }
+
+    /// Whether the box lies inside a `width × height` frame with `margin` pixels to spare on every side.
+    pub fn inside(&self, width: usize, height: usize, margin: f64) -> bool {
+        self.is_finite()
+            && self.x0 >= margin
+            && self.y0 >= margin
+            && self.x1 <= width as f64 - margin
+            && self.y1 <= height as f64 - margin
+    }
+
+    /// Whether `o` is "the same place" as this box: `o`'s centre lies inside this box and their sizes
+    /// differ by less than a factor of 2.
+    pub fn same_place(&self, o: &BBox) -> bool {
+        let [cx, cy] = o.center();
+        let (a, b) = (self.width().max(self.height()), o.width().max(o.height()));
+        cx >= self.x0
+            && cx <= self.x1
+            && cy >= self.y0
+            && cy <= self.y1
+            && a.max(b) < 2.0 * a.min(b).max(1e-9)
+    }
 }
 
 /// The centroid of a set of points.

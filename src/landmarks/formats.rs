@@ -63,27 +63,27 @@ pub fn read_shape(path: &Path) -> Result<Vec<Point>, LandmarkError> {
 /// track (frame 0, success, no confidence).
 pub(super) fn load_track(path: &Path) -> Result<LandmarkTrack, LandmarkError> {
     let text = read_text(path)?;
-    let rows = match detect(&text) {
-        Kind::Csv => parse_openface_csv(path, &text)?,
+    let faces = match detect(&text) {
+        Kind::Csv => parse_openface_faces(path, &text)?,
         kind => {
             let points = if kind == Kind::Pts {
                 parse_pts(path, &text)?
             } else {
                 parse_ckplus(path, &text)?
             };
-            vec![LandmarkRow {
-                frame: 0,
-                timestamp: None,
-                confidence: None,
-                success: true,
-                points,
-            }]
+            vec![(
+                0,
+                LandmarkRow {
+                    frame: 0,
+                    timestamp: None,
+                    confidence: None,
+                    success: true,
+                    points,
+                },
+            )]
         }
     };
-    Ok(LandmarkTrack {
-        path: path.to_path_buf(),
-        rows,
-    })
+    Ok(LandmarkTrack::from_faces(path.to_path_buf(), faces))
 }
 
 /// Writes rows in the OpenFace 2.x layout `frame, face_id, timestamp, confidence, success, x_0..x_67,
@@ -93,17 +93,27 @@ pub(super) fn load_track(path: &Path) -> Result<LandmarkTrack, LandmarkError> {
 /// The layout has no "absent" value: a missing timestamp is written as `nan` (which reads back as
 /// `None`) and a missing confidence as `1` (which passes every threshold, as `None` does).
 pub fn write_openface_csv(path: &Path, rows: &[LandmarkRow]) -> Result<(), LandmarkError> {
+    let faces: Vec<(i64, LandmarkRow)> = rows.iter().map(|r| (0, r.clone())).collect();
+    write_openface_csv_faces(path, &faces)
+}
+
+/// Writes rows of several faces, (face_id, row), in the layout of [`write_openface_csv`], sorted by
+/// frame, then face; two rows of one frame and face are an error.
+pub fn write_openface_csv_faces(
+    path: &Path,
+    rows: &[(i64, LandmarkRow)],
+) -> Result<(), LandmarkError> {
     let format_err = |message: String| LandmarkError::Format {
         path: path.to_path_buf(),
         message,
     };
-    let mut order: Vec<&LandmarkRow> = rows.iter().collect();
-    order.sort_by_key(|r| r.frame);
+    let mut order: Vec<(i64, &LandmarkRow)> = rows.iter().map(|(id, r)| (*id, r)).collect();
+    order.sort_by_key(|(id, r)| (r.frame, *id));
     for pair in order.windows(2) {
-        if pair[0].frame == pair[1].frame {
+        if pair[0].1.frame == pair[1].1.frame && pair[0].0 == pair[1].0 {
             return Err(format_err(format!(
-                "two rows for frame {} (a CSV row per frame and face)",
-                pair[0].frame
+                "two rows for frame {} face {} (a CSV row per frame and face)",
+                pair[0].1.frame, pair[0].0
             )));
         }
     }
@@ -118,7 +128,7 @@ pub fn write_openface_csv(path: &Path, rows: &[LandmarkRow]) -> Result<(), Landm
     }
     line.push('\n');
     w.write_all(line.as_bytes()).map_err(|e| io_err(path, e))?;
-    for row in order {
+    for (id, row) in order {
         let points68 = match row.points.len() {
             66 => to_ibug68(&row.points),
             68 => row.points.clone(),
@@ -134,7 +144,7 @@ pub fn write_openface_csv(path: &Path, rows: &[LandmarkRow]) -> Result<(), Landm
             .checked_add(1)
             .ok_or_else(|| format_err(format!("frame {} too large", row.frame)))?;
         line.clear();
-        line.push_str(&format!("{frame1}, 0, "));
+        line.push_str(&format!("{frame1}, {id}, "));
         push_num(&mut line, row.timestamp.unwrap_or(f64::NAN), 3);
         line.push_str(", ");
         push_num(&mut line, row.confidence.unwrap_or(1.0), 4);
@@ -535,6 +545,15 @@ impl CsvLineParser {
 }
 
 fn parse_openface_csv(path: &Path, text: &str) -> Result<Vec<LandmarkRow>, LandmarkError> {
+    Ok(lowest_face_rows(path, parse_openface_faces(path, text)?))
+}
+
+/// Every row of an OpenFace CSV as (face_id, row), sorted by frame, then face; one row per frame
+/// and face (a repeated pair is an error naming both lines).
+fn parse_openface_faces(
+    path: &Path,
+    text: &str,
+) -> Result<Vec<(i64, LandmarkRow)>, LandmarkError> {
     let mut lines = numbered_lines(text);
     let header = match lines.next() {
         Some((_, h)) if !h.trim().is_empty() => h,
@@ -589,9 +608,15 @@ fn parse_openface_csv(path: &Path, text: &str) -> Result<Vec<LandmarkRow>, Landm
             ));
         }
     }
+    Ok(found.into_iter().map(|(_, face, _, row)| (face, row)).collect())
+}
+
+/// Keeps, of each frame, the row of the lowest `face_id` (rows sorted by frame, then face).
+fn lowest_face_rows(path: &Path, found: Vec<(i64, LandmarkRow)>) -> Vec<LandmarkRow> {
     let total = found.len();
     let mut rows: Vec<LandmarkRow> = Vec::with_capacity(total);
-    for (frame, _, _, row) in found {
+    for (_, row) in found {
+        let frame = row.frame;
         if rows.last().map(|r| r.frame) != Some(frame) {
             rows.push(row);
         }
@@ -603,7 +628,7 @@ fn parse_openface_csv(path: &Path, text: &str) -> Result<Vec<LandmarkRow>, Landm
             "rows of other faces ignored (the lowest face_id of each frame is kept)"
         );
     }
-    Ok(rows)
+    rows
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -8,10 +8,12 @@ use std::path::PathBuf;
 
 use crate::Point;
 
+pub mod check;
 pub mod formats;
 
 pub use formats::{
-    read_ckplus, read_openface_csv, read_pts, read_shape, write_openface_csv, write_pts,
+    read_ckplus, read_openface_csv, read_pts, read_shape, write_openface_csv,
+    write_openface_csv_faces, write_pts,
     CsvLineParser,
 };
 
@@ -132,12 +134,31 @@ pub enum FrameLandmarks {
     Invalid,
 }
 
-/// All rows of a per-frame landmark file, indexed by frame.
+/// All rows of a per-frame landmark file, indexed by frame, face by face.
 #[derive(Debug, Clone)]
 pub struct LandmarkTrack {
     pub path: PathBuf,
     /// Rows sorted by frame; at most one per frame (with several faces, the lowest `face_id`).
     pub rows: Vec<LandmarkRow>,
+    /// Every face of the file (its `face_id`, and its rows sorted by frame), by increasing id.
+    pub faces: Vec<FaceRows>,
+}
+
+/// The rows of one `face_id`.
+#[derive(Debug, Clone)]
+pub struct FaceRows {
+    pub id: i64,
+    pub rows: Vec<LandmarkRow>,
+}
+
+/// What a landmark file says about one face in one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FaceLandmarks {
+    pub id: i64,
+    pub landmarks: FrameLandmarks,
+    /// The box of the row's points when they are all finite, also for a row that is not usable
+    /// (failed, low confidence): where the face is, as far as the file knows.
+    pub region: Option<crate::geometry::BBox>,
 }
 
 impl LandmarkTrack {
@@ -147,16 +168,58 @@ impl LandmarkTrack {
         formats::load_track(path)
     }
 
-    /// The landmarks for a 0-based frame index, classified with `min_confidence`.
+    /// A track from (face_id, row) pairs sorted by frame, then face.
+    pub fn from_faces(path: PathBuf, found: Vec<(i64, LandmarkRow)>) -> LandmarkTrack {
+        let mut rows: Vec<LandmarkRow> = Vec::new();
+        let mut faces: Vec<FaceRows> = Vec::new();
+        for (id, row) in found {
+            if rows.last().map(|r| r.frame) != Some(row.frame) {
+                rows.push(row.clone());
+            }
+            match faces.iter_mut().find(|f| f.id == id) {
+                Some(f) => f.rows.push(row),
+                None => faces.push(FaceRows { id, rows: vec![row] }),
+            }
+        }
+        faces.sort_by_key(|f| f.id);
+        LandmarkTrack { path, rows, faces }
+    }
+
+    /// A one-face track from rows sorted by frame (face id 0).
+    pub fn from_rows(path: PathBuf, rows: Vec<LandmarkRow>) -> LandmarkTrack {
+        LandmarkTrack::from_faces(path, rows.into_iter().map(|r| (0, r)).collect())
+    }
+
+    /// The landmarks for a 0-based frame index, classified with `min_confidence` (the lowest
+    /// `face_id` of the frame).
     pub fn get(&self, frame: u64, min_confidence: f64) -> FrameLandmarks {
-        let Ok(i) = self.rows.binary_search_by_key(&frame, |r| r.frame) else {
-            return FrameLandmarks::Missing;
-        };
-        self.rows[i].classify(min_confidence)
+        row_at(&self.rows, frame).map_or(FrameLandmarks::Missing, |r| r.classify(min_confidence))
+    }
+
+    /// Every face that has a row in this frame, by increasing id.
+    pub fn faces_at(&self, frame: u64, min_confidence: f64) -> Vec<FaceLandmarks> {
+        self.faces
+            .iter()
+            .filter_map(|f| {
+                let row = row_at(&f.rows, frame)?;
+                let region = crate::geometry::BBox::of(&row.points);
+                Some(FaceLandmarks {
+                    id: f.id,
+                    landmarks: row.classify(min_confidence),
+                    region,
+                })
+            })
+            .collect()
     }
 
     /// The largest frame index that has a row, if any.
     pub fn last_frame(&self) -> Option<u64> {
         self.rows.last().map(|r| r.frame)
     }
+}
+
+fn row_at(rows: &[LandmarkRow], frame: u64) -> Option<&LandmarkRow> {
+    rows.binary_search_by_key(&frame, |r| r.frame)
+        .ok()
+        .map(|i| &rows[i])
 }

@@ -13,7 +13,6 @@
 
 pub mod feed;
 
-use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -22,14 +21,17 @@ use crossbeam_channel::{bounded, Receiver, Sender};
 use ringbuf::traits::{Consumer, Observer, Producer, Split};
 use ringbuf::{HeapCons, HeapProd, HeapRb};
 
-use crate::appearance::{Predictor, Template};
+use crate::appearance::Predictor;
 use crate::composite::CompositeOptions;
 use crate::landmarks::LandmarkTrack;
+use crate::composite::ObscureStyle;
+use crate::landmarks::{FaceLandmarks, FrameLandmarks};
 use crate::pipeline::{
-    composite_frame, map_stage, AppearanceWork, FaceStatus, Frame, LatencyStats, Method,
-    PipelineError, RunReport, ShapeWork,
+    map_stage, AppearanceStage, CompositeStage, FaceStatus, Frame, LandmarkWork, LatencyStats,
+    Method, Observed, PipelineError, RunReport, ShapeStage, Tally, TargetKit, VerifyConfig,
+    VerifyStage, ENCODE,
 };
-use crate::privacy::{Decision, GateConfig};
+use crate::privacy::GateConfig;
 use crate::target::{ModelKind, Target};
 use crate::video::{Decoder, Encoder, EncoderSettings, VideoInfo};
 pub use feed::{FeedSpec, LandmarkFeed};
@@ -40,15 +42,14 @@ pub enum LiveLandmarks {
     File(LandmarkTrack),
     /// Lines from another process (see [`feed`]).
     Feed(LandmarkFeed),
-    /// The built-in tracker (dlib), on the landmark stage's thread.
-    Tracker(crate::track::TrackerConfig),
+    /// The built-in multi-face tracker, on the landmark stage's thread.
+    Tracker(crate::track::MultiTrackerConfig, crate::detect::DetectorConfig),
 }
 
-/// A live run's landmark source, opened.
+/// A live run's landmark source, opened: a file or the tracker (as offline), or a feed (one face).
 enum Source {
-    File(LandmarkTrack),
+    Offline(crate::pipeline::Source),
     Feed(LandmarkFeed),
-    Tracker(Box<crate::track::Tracker>),
 }
 
 /// What the sink asks of the run, from the window's keys.
@@ -88,12 +89,17 @@ pub struct LiveConfig {
     /// How long the landmark stage waits for a frame's row before going on without it.
     pub landmark_wait: Duration,
     pub min_confidence: f64,
-    pub target: Target,
-    /// The appearance model to start with (the target's default when `None`); the window's `m` key
-    /// cycles through personal, generic, copy and direct.
+    /// The targets, handed to the faces in order of first appearance; the other faces are obscured
+    /// in the `others` style.
+    pub targets: Vec<Target>,
+    pub others: ObscureStyle,
+    /// The appearance model to start with (the first target's default when `None`); the window's
+    /// `m` key cycles through personal, generic, copy and direct (what each target has).
     pub method: Option<Method>,
     pub composite: CompositeOptions,
     pub gate: GateConfig,
+    /// The check of composited frames (live: every few frames).
+    pub verify: VerifyConfig,
     /// Record the output here (low-latency settings are applied).
     pub record: Option<(String, EncoderSettings)>,
     /// A v4l2loopback device to write the output to (a virtual camera).
@@ -315,41 +321,76 @@ pub fn run(
             config.input, info.width, info.height
         )));
     }
-    let target = &config.target;
-    let template = Template::new(&target.template_shape, &target.mesh, target.template_size);
-    let neutral = match &config.landmarks {
-        LiveLandmarks::File(track) => Some(crate::pipeline::track_neutral(
+    let neutrals = match &config.landmarks {
+        LiveLandmarks::File(track) => Some(crate::pipeline::setup::file_neutrals(
             track,
             config.min_confidence,
+            None,
         )?),
-        LiveLandmarks::Feed(_) | LiveLandmarks::Tracker(_) => None,
+        LiveLandmarks::Feed(_) | LiveLandmarks::Tracker(..) => None,
     };
     let feed = match &config.landmarks {
         LiveLandmarks::Feed(f) => Some(f.clone()),
         _ => None,
     };
     let mut source = match config.landmarks {
-        LiveLandmarks::File(t) => Source::File(t),
+        LiveLandmarks::File(track) => {
+            crate::landmarks::check::check_geometry(&track, info.width, info.height)
+                .map_err(|e| PipelineError::Config(e.to_string()))?;
+            Source::Offline(crate::pipeline::Source::File {
+                track,
+                min_confidence: config.min_confidence,
+            })
+        }
         LiveLandmarks::Feed(f) => Source::Feed(f),
-        LiveLandmarks::Tracker(c) => Source::Tracker(Box::new(
-            crate::track::Tracker::new(c)
-                .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?,
-        )),
+        LiveLandmarks::Tracker(tc, dc) => {
+            let finder = crate::detect::open(&dc)
+                .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
+            let t = crate::track::MultiTracker::new(tc, finder)
+                .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
+            Source::Offline(crate::pipeline::Source::Tracker(Box::new(t)))
+        }
     };
     let mut tracker_stats: Option<crate::track::TrackStats> = None;
-    let shape_work = ShapeWork::new(target, &template, neutral.as_deref())?;
-    let (methods, start) = methods_of(target, config.method)?;
-    let method_names: Vec<String> = methods.iter().map(|(m, _)| method_name(*m)).collect();
+    // The methods to cycle: the first target's; the other targets take the same method when they
+    // have it, and direct warp when they do not.
+    let (first_methods, start) = match config.targets.first() {
+        Some(t) => methods_of(t, config.method)?,
+        None => (vec![(Method::Model(ModelKind::Direct), Predictor::zero(0, 2 * crate::N_POINTS))], 0),
+    };
+    let method_names: Vec<String> = first_methods.iter().map(|(m, _)| method_name(*m)).collect();
+    let kits: Vec<TargetKit> = config
+        .targets
+        .iter()
+        .map(|t| {
+            let methods = first_methods
+                .iter()
+                .map(|(m, _)| {
+                    let p = crate::pipeline::setup::predictor_for(t, *m)
+                        .unwrap_or_else(|_| Predictor::zero(0, 2 * crate::N_POINTS));
+                    (*m, p)
+                })
+                .collect();
+            TargetKit::new(t.clone(), info.color, methods)
+        })
+        .collect();
     let current = Arc::new(AtomicUsize::new(start));
-    let appearance_work = AppearanceWork::switchable(&template, methods, current.clone());
-    let (mut compositor, gate) = crate::pipeline::face_stages(
-        target,
-        &template,
-        info.color,
-        config.composite,
-        &config.gate,
-        neutral.as_deref(),
-    )?;
+    let first_neutral = neutrals.as_ref().and_then(|n| n.values().next().cloned());
+    let forget_after = match &source {
+        Source::Offline(crate::pipeline::Source::Tracker(_)) => 1,
+        _ => 30,
+    };
+    let work = LandmarkWork::new(
+        config.gate.clone(),
+        crate::pipeline::setup::gate_mesh(&config.targets, first_neutral.as_deref())?,
+        kits.len(),
+        forget_after,
+        true,
+    );
+    let mut shape = ShapeStage::new(&kits, neutrals);
+    let mut appearance = AppearanceStage::new(&kits, current.clone(), Default::default());
+    let mut composite = CompositeStage::new(&kits, config.composite, config.others, info.color);
+    let mut verify = VerifyStage::new(&config.verify)?;
 
     // The device first: a recording is not started for a run that cannot begin.
     let mut device = match &config.output_device {
@@ -374,7 +415,8 @@ pub fn run(
     let (tx_lm, rx_shape) = bounded::<Box<Frame>>(1);
     let (tx_shape, rx_app) = bounded::<Box<Frame>>(1);
     let (tx_app, rx_comp) = bounded::<Box<Frame>>(1);
-    let (tx_comp, rx_sink) = bounded::<Box<Frame>>(1);
+    let (tx_comp, rx_ver) = bounded::<Box<Frame>>(1);
+    let (tx_ver, rx_sink) = bounded::<Box<Frame>>(1);
 
     let quit = config.quit.clone();
     let failed = Arc::new(AtomicBool::new(false));
@@ -435,7 +477,7 @@ pub fn run(
             let interval = 1.0 / info.frame_rate.map_or(30.0, |r| r.as_f64()).max(1.0);
             s.spawn(move || {
                 let _ = selector.set(std::thread::current());
-                let mut gate = gate;
+                let mut work = work;
                 select_stage(
                     cons,
                     tx_lm,
@@ -446,58 +488,58 @@ pub fn run(
                     &counters,
                     max_in_flight,
                     |f: &mut Frame| {
-                        let (frame, t) = (f.index, f.time);
-                        let lm = match &mut source {
-                            Source::File(track) => track.get(frame, min_conf),
-                            Source::Feed(feed) => feed.get(frame, t, interval, wait, min_conf),
-                            Source::Tracker(tr) => crate::pipeline::tracked_landmarks(tr, f),
+                        work.detect_cut(f);
+                        let seen = match &mut source {
+                            Source::Offline(s) => s.observe(f, &work),
+                            Source::Feed(feed) => {
+                                let lm = feed.get(f.index, f.time, interval, wait, min_conf);
+                                let complete = lm != FrameLandmarks::Missing;
+                                Observed {
+                                    faces: complete
+                                        .then(|| FaceLandmarks {
+                                            id: 0,
+                                            landmarks: lm,
+                                            region: None,
+                                        })
+                                        .into_iter()
+                                        .collect(),
+                                    complete,
+                                }
+                            }
                         };
-                        f.decision = Some(gate.decide(lm));
+                        work.decide(f, seen);
                     },
                 );
-                if let Source::Tracker(t) = &source {
-                    *tracker_stats = Some(t.stats());
+                if let Source::Offline(crate::pipeline::Source::Tracker(t)) = &source {
+                    *tracker_stats = Some(t.tracker_stats());
                 }
                 Ok::<(), PipelineError>(())
             })
         };
+        let (shape, appearance, composite, verify) =
+            (&mut shape, &mut appearance, &mut composite, &mut verify);
         let h_shape = {
             let failed = failed.clone();
-            s.spawn(move || {
-                let mut work = shape_work;
-                map_stage(2, rx_shape, tx_shape, &failed, |f| {
-                    work.apply(f);
-                    Ok(())
-                })
-            })
+            s.spawn(move || map_stage(2, rx_shape, tx_shape, &failed, |f| shape.apply(f)))
         };
         let h_app = {
             let failed = failed.clone();
-            s.spawn(move || {
-                let mut work = appearance_work;
-                map_stage(3, rx_app, tx_app, &failed, |f| {
-                    work.apply(f);
-                    Ok(())
-                })
-            })
+            s.spawn(move || map_stage(3, rx_app, tx_app, &failed, |f| appearance.apply(f)))
         };
         let h_comp = {
             let failed = failed.clone();
-            s.spawn(move || {
-                map_stage(4, rx_comp, tx_comp, &failed, |f| {
-                    composite_frame(&mut compositor, f);
-                    Ok(())
-                })
-            })
+            s.spawn(move || map_stage(4, rx_comp, tx_comp, &failed, |f| composite.apply(f)))
+        };
+        let h_ver = {
+            let failed = failed.clone();
+            s.spawn(move || map_stage(5, rx_ver, tx_ver, &failed, |f| verify.apply(f)))
         };
 
         // The sink, on this thread.
         let mut sink = SinkState {
             stats: LatencyStats::default(),
             recent: Recent::new(Duration::from_secs(1)),
-            frames: 0,
-            counts: [0; 3],
-            rejected: BTreeMap::new(),
+            tally: Tally::default(),
             last_print: Instant::now(),
             timeline: Vec::new(),
         };
@@ -506,7 +548,7 @@ pub fn run(
         let mut sink_err: Option<PipelineError> = None;
         let mut ended_by = "input ended".to_string();
         for mut f in rx_sink.iter() {
-            f.timings.start(5);
+            f.timings.start(ENCODE);
             let source = f.original.take();
             if let Some(enc) = &mut record {
                 let image = f.take_image();
@@ -534,7 +576,7 @@ pub fn run(
             let dropped = counters.dropped();
             if let Some(d) = display.as_deref_mut() {
                 figures.refresh(&sink.recent, false);
-                let mut lines = figures.overlay(dropped, method, f.status == FaceStatus::Obscured);
+                let mut lines = figures.overlay(dropped, method, f.status() == Some(FaceStatus::Obscured));
                 lines.push("stage p50/p99 ms (last 2 s)".into());
                 let controls = match d.show(source.as_ref(), &f.image, info.color, &lines) {
                     Ok(c) => c,
@@ -563,7 +605,7 @@ pub fn run(
                 }
                 want_source.store(d.wants_source(), Ordering::Relaxed);
             }
-            f.timings.end(5);
+            f.timings.end(ENCODE);
             counters.in_flight.fetch_sub(1, Ordering::SeqCst);
             sink.take(&f, config.record_timeline);
             if config.print_status && sink.last_print.elapsed() >= Duration::from_secs(1) {
@@ -577,7 +619,7 @@ pub fn run(
             }
             f.original = source;
             let _ = tx_recycle.try_send(f);
-            if config.max_frames.is_some_and(|m| sink.frames >= m) {
+            if config.max_frames.is_some_and(|m| sink.tally.frames >= m) {
                 ended_by = "frame limit".into();
                 quit.store(true, Ordering::SeqCst);
             }
@@ -601,6 +643,7 @@ pub fn run(
                 (h_shape.join(), "shape"),
                 (h_app.join(), "appearance"),
                 (h_comp.join(), "composite"),
+                (h_ver.join(), "verify"),
             ],
         );
         if quit.load(Ordering::SeqCst) && ended_by == "input ended" {
@@ -636,16 +679,22 @@ pub fn run(
     };
     Ok(LiveReport {
         run: RunReport {
-            frames: sink.frames,
+            frames: sink.tally.frames,
             dropped: counters.dropped(),
             tracker: tracker_stats,
-            replaced: sink.counts[0],
-            held: sink.counts[1],
-            obscured: sink.counts[2],
-            rejected: sink.rejected,
+            replaced: sink.tally.replaced,
+            held: sink.tally.held,
+            obscured: sink.tally.obscured,
+            no_face: sink.tally.no_face,
+            whole_frame: sink.tally.whole_frame,
+            verifier_caught: sink.tally.caught,
+            verifier_caught_frames: sink.tally.caught_frames,
+            faces: sink.tally.faces_by_id(),
+            rejected: sink.tally.rejected.clone(),
+            cuts: sink.tally.cuts,
             interrupted: ended_by == "interrupted" || ended_by == "quit",
             wall_s,
-            fps: sink.frames as f64 / wall_s.max(1e-9),
+            fps: sink.tally.frames as f64 / wall_s.max(1e-9),
             method: method_names
                 .get(current.load(Ordering::Relaxed) % method_names.len().max(1))
                 .cloned()
@@ -712,9 +761,7 @@ impl Counters {
 struct SinkState {
     stats: LatencyStats,
     recent: Recent,
-    frames: u64,
-    counts: [u64; 3],
-    rejected: BTreeMap<String, u64>,
+    tally: Tally,
     last_print: Instant,
     timeline: Vec<(u64, crate::pipeline::Timings)>,
 }
@@ -726,18 +773,8 @@ impl SinkState {
             self.timeline.push((f.index, f.timings));
         }
         self.recent.record(f);
-        self.frames += 1;
-        match f.status {
-            FaceStatus::Replaced => self.counts[0] += 1,
-            FaceStatus::Held => self.counts[1] += 1,
-            FaceStatus::Obscured => self.counts[2] += 1,
-        }
-        if let Some(Decision::Hold(_, r) | Decision::Obscure(_, r)) = &f.decision {
-            *self
-                .rejected
-                .entry(format!("{r:?}").to_lowercase())
-                .or_default() += 1;
-        }
+        // Counting cannot fail without a frames log.
+        let _ = self.tally.take(f);
     }
 }
 

@@ -8,14 +8,18 @@ use hdrhistogram::Histogram;
 use serde::Serialize;
 
 /// The stages of the pipeline, in order (DESIGN §1).
-pub const STAGES: [&str; 6] = [
+pub const STAGES: [&str; 7] = [
     "decode",
     "landmarks",
     "shape",
     "appearance",
     "composite",
+    "verify",
     "encode",
 ];
+
+/// The index of the last stage (the encoder offline, the sink live) in [`STAGES`].
+pub const ENCODE: usize = STAGES.len() - 1;
 
 /// When a stage took a frame and when it released it.
 #[derive(Debug, Clone, Copy)]
@@ -178,8 +182,9 @@ mod tests {
         let t0 = Instant::now();
         let at = |ms: u64| t0 + Duration::from_millis(ms);
         let mut t = Timings::default();
-        // decode 0..2, landmarks 5..6, shape 6..10, appearance 10..11, composite 12..15, encode 15..20
-        let spans = [(0, 2), (5, 6), (6, 10), (10, 11), (12, 15), (15, 20)];
+        // decode 0..2, landmarks 5..6, shape 6..10, appearance 10..11, composite 12..14,
+        // verify 14..15, encode 15..20
+        let spans = [(0, 2), (5, 6), (6, 10), (10, 11), (12, 14), (14, 15), (15, 20)];
         for (i, (a, b)) in spans.iter().enumerate() {
             t.0[i] = Some(StageTiming {
                 took: at(*a),

@@ -56,7 +56,8 @@
 
 pub mod dlib;
 mod euro;
-mod resample;
+pub mod multi;
+pub(crate) mod resample;
 mod shape;
 
 use std::path::{Path, PathBuf};
@@ -64,6 +65,7 @@ use std::sync::{Arc, Mutex, Weak};
 
 pub use dlib::{Detection, FaceDetector, Gray, ShapeModel};
 pub use euro::{OneEuro, OneEuroParams, ShapeFilter};
+pub use multi::{MultiTracker, MultiTrackerConfig};
 pub use shape::{implied_rect, iou, shape_residual};
 
 use crate::geometry::BBox;
@@ -409,13 +411,48 @@ impl Tracker {
     /// Never fails: a buffer of the wrong size or a dlib failure gives a frame without landmarks,
     /// counted in [`TrackStats::errors`] and logged.
     pub fn track(&mut self, luma: &[u8], width: usize, height: usize, t: f64) -> TrackResult {
+        self.track_with(luma, width, height, t, None)
+    }
+
+    /// One frame, following a face that someone else finds: the tracker never searches the frame
+    /// itself. It follows its face from frame to frame; with no face followed it starts from `seed`
+    /// (a face box in frame pixels, from any detector: the crop check re-finds dlib's own rectangle
+    /// in it), and with no seed either the frame has no landmarks. Used by [`MultiTracker`].
+    pub fn follow(
+        &mut self,
+        luma: &[u8],
+        width: usize,
+        height: usize,
+        t: f64,
+        seed: Option<BBox>,
+    ) -> TrackResult {
+        self.track_with(luma, width, height, t, Some(seed))
+    }
+
+    /// The face box of the face followed, if any (the rectangle implied by its last landmarks).
+    pub fn face_box(&self) -> Option<BBox> {
+        let mean = self.model.mean_shape();
+        self.face
+            .as_ref()
+            .and_then(|f| implied_rect(mean, &f.points))
+            .map(|(r, _)| r)
+    }
+
+    fn track_with(
+        &mut self,
+        luma: &[u8],
+        width: usize,
+        height: usize,
+        t: f64,
+        external: Option<Option<BBox>>,
+    ) -> TrackResult {
         self.stats.frames += 1;
         let frame = self.stats.frames;
         let img = match width.checked_mul(height) {
             Some(n) if luma.len() == n => Gray::new(luma, width, height, width),
             _ => None,
         };
-        let result = match img.map(|img| self.step(img, t)) {
+        let result = match img.map(|img| self.step(img, t, external)) {
             Some(Ok(r)) => r,
             Some(Err(e)) => self.fail(format_args!("frame {frame} (1-based): {e}")),
             None => self.fail(format_args!(
@@ -454,7 +491,14 @@ impl Tracker {
         }
     }
 
-    fn step(&mut self, img: Gray<'_>, t: f64) -> Result<TrackResult, TrackError> {
+    /// `external`: `None` to search the frame as configured, `Some(seed)` to never search (see
+    /// [`Tracker::follow`]).
+    fn step(
+        &mut self,
+        img: Gray<'_>,
+        t: f64,
+        external: Option<Option<BBox>>,
+    ) -> Result<TrackResult, TrackError> {
         let model = self.model.clone();
         let mean = model.mean_shape();
         let predicted = self
@@ -464,10 +508,37 @@ impl Tracker {
             .map(|(r, _)| r);
         let since = self.face.as_ref().map_or(0, |f| f.since_search);
         let due = self.config.redetect_every > 0 && since + 1 >= self.config.redetect_every;
-        let searched = predicted.is_none() || due;
+        let searched = external.is_none() && (predicted.is_none() || due);
         let mut rect = predicted;
         let mut score = None;
         let mut detected = false;
+        if let (None, Some(Some(seed))) = (predicted, external) {
+            // A face found by another detector: dlib's own rectangle for it, from the crop check.
+            if !plausible_rect(&seed, img.width(), img.height()) {
+                return Ok(TrackResult::none());
+            }
+            let side = seed.width().max(seed.height()) * 0.8;
+            let [cx, cy] = seed.center();
+            let square = BBox {
+                x0: cx - side / 2.0,
+                y0: cy - side / 2.0 + 0.05 * side,
+                x1: cx + side / 2.0,
+                y1: cy + side / 2.0 + 0.05 * side,
+            };
+            match self.check_detection(img, &square)? {
+                Some(d) => {
+                    rect = Some(d.rect);
+                    score = Some(d.score);
+                    detected = true;
+                }
+                None => {
+                    return Ok(TrackResult {
+                        face_box: Some(seed),
+                        ..TrackResult::none()
+                    })
+                }
+            }
+        }
         if searched {
             let found = self.search(img)?;
             let frame = self.stats.frames;
@@ -576,6 +647,15 @@ impl Tracker {
     /// The detector's score for the face in `rect`: the best detection overlapping it in a crop
     /// around it, `None` when there is none.
     fn check(&mut self, img: Gray<'_>, rect: &BBox) -> Result<Option<f64>, TrackError> {
+        Ok(self.check_detection(img, rect)?.map(|d| d.score))
+    }
+
+    /// The best detection overlapping `rect` in a crop around it (see [`Tracker::check`]).
+    fn check_detection(
+        &mut self,
+        img: Gray<'_>,
+        rect: &BBox,
+    ) -> Result<Option<Detection>, TrackError> {
         self.stats.checks += 1;
         let side = rect.width();
         if !(side.is_finite() && side >= 1.0) {
@@ -592,7 +672,7 @@ impl Tracker {
             cy + 0.5 + half,
         ];
         let found = self.detect_region(img, region, n, n, CHECK_THRESHOLD)?;
-        Ok(best_overlap(&found, rect).map(|i| found[i].score))
+        Ok(best_overlap(&found, rect).map(|i| found[i]))
     }
 
     /// Detects in `region` (pixel edges) of `img` resampled to `dw × dh`; detections in frame pixels.

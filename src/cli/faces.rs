@@ -1,0 +1,149 @@
+//! Flags shared by `fat deidentify`, `fat live` and `fat bench`: how every face is found (the
+//! built-in multi-face tracker and its detector), how the faces without a target are obscured, and
+//! the verifier that checks each composited frame.
+
+use std::path::PathBuf;
+
+use anyhow::bail;
+use clap::ValueEnum;
+
+use fat::composite::ObscureStyle;
+use fat::detect::{DetectorConfig, DetectorKind};
+use fat::pipeline::VerifyConfig;
+use fat::target::Target;
+use fat::track::{MultiTrackerConfig, OneEuroParams, TrackerConfig};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Others {
+    /// A flat fill of the face's region (nothing of the face survives).
+    Fill,
+    /// A coarse mosaic (about six blocks across the face).
+    Pixelate,
+    /// A strong blur. Blurred faces can still be re-identified by face recognition: use it only
+    /// where the look matters more than the guarantee.
+    Blur,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Detector {
+    /// CenterFace (an ONNX network through OpenCV): small and turned faces.
+    Centerface,
+    /// dlib's HOG frontal face detector: frontal faces of 80 px and up at the search scale.
+    Hog,
+}
+
+/// How faces are found and checked.
+#[derive(Debug, clap::Args)]
+pub struct FindArgs {
+    /// The whole-frame face detector of the built-in tracker.
+    #[arg(long, value_enum, default_value_t = Detector::Hog)]
+    pub detector: Detector,
+    /// The smallest face (its width in pixels) that the whole-frame search must find; smaller values
+    /// find smaller faces and cost more.
+    #[arg(long, default_value_t = fat::detect::DEFAULT_MIN_FACE)]
+    pub min_face: f64,
+    /// Search the whole frame for faces every N frames (offline, a face found is also covered in
+    /// the N frames before it).
+    #[arg(long, default_value_t = 5)]
+    pub detect_every: u32,
+    /// Check every N-th composited frame with an independent face detector and obscure any face fat
+    /// did not draw (0 = off; default 1 offline, 3 live).
+    #[arg(long)]
+    pub verify_every: Option<u32>,
+    /// The smallest face (width in pixels) that the verifier must catch; smaller is slower.
+    #[arg(long, default_value_t = 320.0)]
+    pub verify_min_face: f64,
+    /// The tracked landmarks as found, without temporal smoothing.
+    #[arg(long, alias = "no-smoothing")]
+    pub no_landmark_smoothing: bool,
+    /// The dlib 68-point model (default: $FAT_DLIB_MODEL, else
+    /// /usr/share/dlib/shape_predictor_68_face_landmarks.dat from libdlib-data).
+    #[arg(long)]
+    pub dlib_model: Option<PathBuf>,
+    /// How the faces without a target are obscured.
+    #[arg(long, value_enum, default_value_t = Others::Fill)]
+    pub others: Others,
+}
+
+impl FindArgs {
+    fn detector(&self) -> DetectorConfig {
+        DetectorConfig {
+            kind: match self.detector {
+                Detector::Centerface => DetectorKind::CenterFace,
+                Detector::Hog => DetectorKind::Hog,
+            },
+            model: None,
+            min_face: self.min_face,
+            threshold: fat::detect::default_threshold(match self.detector {
+                Detector::Centerface => DetectorKind::CenterFace,
+                Detector::Hog => DetectorKind::Hog,
+            }),
+        }
+    }
+
+    /// The multi-face tracker's and its detector's settings, checked.
+    pub fn tracker(
+        &self,
+        min_confidence: f64,
+    ) -> anyhow::Result<(MultiTrackerConfig, DetectorConfig)> {
+        if !(1..=300).contains(&self.detect_every) {
+            bail!(
+                "invalid --detect-every {} (expected 1 ..= 300 frames)",
+                self.detect_every
+            );
+        }
+        let tracker = TrackerConfig {
+            model: self
+                .dlib_model
+                .clone()
+                .unwrap_or_else(fat::track::default_model_path),
+            min_confidence,
+            smoothing: (!self.no_landmark_smoothing).then(OneEuroParams::default),
+            ..TrackerConfig::default()
+        };
+        tracker.validate()?;
+        let detector = self.detector();
+        detector.validate()?;
+        Ok((
+            MultiTrackerConfig {
+                tracker,
+                detect_every: self.detect_every,
+                ..MultiTrackerConfig::default()
+            },
+            detector,
+        ))
+    }
+
+    /// The verifier's settings (`live`: checked every 3rd frame by default).
+    pub fn verify(&self, live: bool) -> anyhow::Result<VerifyConfig> {
+        let every = self.verify_every.unwrap_or(if live { 3 } else { 1 });
+        let mut config = VerifyConfig {
+            every,
+            ..VerifyConfig::default()
+        };
+        config.detector.min_face = self.verify_min_face;
+        if !(16.0..=4096.0).contains(&self.verify_min_face) {
+            bail!(
+                "invalid --verify-min-face {} (expected 16 ..= 4096 pixels)",
+                self.verify_min_face
+            );
+        }
+        Ok(config)
+    }
+
+    pub fn others(&self) -> ObscureStyle {
+        match self.others {
+            Others::Fill => ObscureStyle::Fill,
+            Others::Pixelate => ObscureStyle::Pixelate,
+            Others::Blur => ObscureStyle::Blur,
+        }
+    }
+}
+
+/// Loads the targets of `--target` (given once per target, in the order faces take them).
+pub fn load_targets(paths: &[PathBuf]) -> anyhow::Result<Vec<Target>> {
+    paths
+        .iter()
+        .map(|p| Target::load(p).map_err(anyhow::Error::from))
+        .collect()
+}

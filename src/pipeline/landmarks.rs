@@ -1,0 +1,330 @@
+//! The landmark stage: which faces a frame has, where they are, and the privacy decision for each
+//! (DESIGN §8).
+//!
+//! A landmark source ([`Source`]: a file, the built-in multi-face tracker, or a live feed) says what
+//! it knows of each face in a frame ([`Observed`]). [`LandmarkWork`] keeps one privacy [`Gate`] per
+//! face id, hands out targets in order of first appearance (a face keeps its target while it is
+//! followed; faces beyond the targets have none and are obscured), forgets faces that have been gone
+//! for a while, and detects shot changes ([`ShotDetector`]), after which every gate and the tracker
+//! start afresh. The offline stage keeps a short look-behind buffer of frames, so that a face first
+//! seen in frame t is also covered in the frames before it that are still in the buffer.
+
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
+
+use crate::geometry::{BBox, Mesh};
+use crate::landmarks::{FaceLandmarks, FrameLandmarks, LandmarkTrack};
+use crate::privacy::{Cover, Decision, Gate, GateConfig, Rejection};
+use crate::track::MultiTracker;
+use crate::Point;
+
+use super::Frame;
+
+/// What a landmark source knows of one frame.
+#[derive(Debug, Clone, Default)]
+pub struct Observed {
+    /// The faces it saw (usable or not).
+    pub faces: Vec<FaceLandmarks>,
+    /// Whether the source looked at this frame at all. A file without a row for the frame, or a
+    /// feed whose row did not come, knows nothing: with no face known yet the whole frame is
+    /// obscured. A tracker that found no face did look.
+    pub complete: bool,
+}
+
+/// Where the landmarks of each frame come from.
+pub(crate) enum Source {
+    File {
+        track: LandmarkTrack,
+        min_confidence: f64,
+    },
+    Tracker(Box<MultiTracker>),
+}
+
+impl Source {
+    /// What the source says of frame `f` (the tracker needs to know which faces want landmarks).
+    pub(crate) fn observe(&mut self, f: &Frame, work: &LandmarkWork) -> Observed {
+        match self {
+            Source::File {
+                track,
+                min_confidence,
+            } => {
+                let faces = track.faces_at(f.index, *min_confidence);
+                Observed {
+                    complete: !faces.is_empty(),
+                    faces,
+                }
+            }
+            Source::Tracker(t) => {
+                if f.cut {
+                    t.cut();
+                }
+                let faces = t.track(&f.image, f.time, &|id| work.wants_landmarks(id));
+                Observed {
+                    faces,
+                    complete: true,
+                }
+            }
+        }
+    }
+}
+
+/// Detects shot changes from the difference of consecutive frames' coarse luma (16×9 block means):
+/// a cut changes most blocks at once, a moving face a few.
+#[derive(Debug, Default)]
+pub(crate) struct ShotDetector {
+    prev: Vec<f32>,
+    cur: Vec<f32>,
+}
+
+impl ShotDetector {
+    const BX: usize = 16;
+    const BY: usize = 9;
+    /// Mean absolute difference of the block means (grey levels) above which a frame is a cut.
+    const THRESHOLD: f32 = 24.0;
+
+    /// Whether `img` starts a new shot (never the first frame).
+    pub(crate) fn is_cut(&mut self, luma: &[u8], width: usize, height: usize) -> bool {
+        self.cur.clear();
+        self.cur.resize(Self::BX * Self::BY, 0.0);
+        if width < Self::BX || height < Self::BY || luma.len() < width * height {
+            return false;
+        }
+        // Every 4th pixel of every 4th row is plenty for block means.
+        let mut counts = vec![0u32; Self::BX * Self::BY];
+        for y in (0..height).step_by(4) {
+            let by = y * Self::BY / height;
+            let row = &luma[y * width..(y + 1) * width];
+            for x in (0..width).step_by(4) {
+                let i = by * Self::BX + x * Self::BX / width;
+                self.cur[i] += row[x] as f32;
+                counts[i] += 1;
+            }
+        }
+        for (v, &n) in self.cur.iter_mut().zip(&counts) {
+            *v /= n.max(1) as f32;
+        }
+        let cut = self.prev.len() == self.cur.len()
+            && self
+                .prev
+                .iter()
+                .zip(&self.cur)
+                .map(|(a, b)| (a - b).abs())
+                .sum::<f32>()
+                / self.cur.len() as f32
+                > Self::THRESHOLD;
+        std::mem::swap(&mut self.prev, &mut self.cur);
+        cut
+    }
+}
+
+/// A face that the stage knows.
+struct Known {
+    gate: Gate,
+    target: Option<usize>,
+    /// Consecutive frames in which the source said nothing of it.
+    absent: u32,
+}
+
+/// The per-face privacy decisions and target assignment (see the module docs).
+pub(crate) struct LandmarkWork {
+    config: GateConfig,
+    /// The mesh and a frontal reference shape on it, for the gates' flip test.
+    mesh: (Mesh, Vec<Point>),
+    faces: BTreeMap<i64, Known>,
+    free_targets: BTreeSet<usize>,
+    /// A face the source has said nothing of for this many frames is forgotten (its target freed).
+    forget_after: u32,
+    shots: Option<ShotDetector>,
+    /// Ids first seen in the last frame decided, with their region.
+    new_faces: Vec<(i64, Option<BBox>)>,
+}
+
+impl LandmarkWork {
+    /// `targets` targets to hand out; `detect_cuts` turns the shot-change detector on.
+    pub(crate) fn new(
+        config: GateConfig,
+        mesh: (Mesh, Vec<Point>),
+        targets: usize,
+        forget_after: u32,
+        detect_cuts: bool,
+    ) -> LandmarkWork {
+        LandmarkWork {
+            config,
+            mesh,
+            faces: BTreeMap::new(),
+            free_targets: (0..targets).collect(),
+            forget_after: forget_after.max(1),
+            shots: detect_cuts.then(ShotDetector::default),
+            new_faces: Vec::new(),
+        }
+    }
+
+    /// Whether face `id` needs landmarks: it has a target, or would get one if it were new.
+    pub(crate) fn wants_landmarks(&self, id: i64) -> bool {
+        match self.faces.get(&id) {
+            Some(k) => k.target.is_some(),
+            None => !self.free_targets.is_empty(),
+        }
+    }
+
+    /// Marks a shot change in `f` (before its landmarks are observed), when there is one.
+    pub(crate) fn detect_cut(&mut self, f: &mut Frame) {
+        if let Some(s) = &mut self.shots {
+            f.cut = s.is_cut(&f.image.y, f.image.width, f.image.height);
+        }
+        if f.cut {
+            for k in self.faces.values_mut() {
+                k.gate.cut();
+            }
+        }
+    }
+
+    /// Decides every face of `f` from what the source saw, filling `f.faces`.
+    pub(crate) fn decide(&mut self, f: &mut Frame, seen: Observed) {
+        self.new_faces.clear();
+        let mut present = BTreeSet::new();
+        for obs in seen.faces {
+            present.insert(obs.id);
+            if !self.faces.contains_key(&obs.id) {
+                let target = self.free_targets.pop_first();
+                let gate = Gate::new(self.config.clone(), Some((&self.mesh.0, &self.mesh.1)));
+                self.faces.insert(
+                    obs.id,
+                    Known {
+                        gate,
+                        target,
+                        absent: 0,
+                    },
+                );
+                self.new_faces.push((obs.id, obs.region));
+            }
+            let Some(k) = self.faces.get_mut(&obs.id) else {
+                continue;
+            };
+            k.absent = 0;
+            let d = k.gate.decide(obs.landmarks, obs.region);
+            f.push_face(obs.id, k.target, d);
+        }
+        // Faces the source said nothing of: missing, until forgotten.
+        let mut forgotten = Vec::new();
+        for (&id, k) in self.faces.iter_mut().filter(|(id, _)| !present.contains(id)) {
+            k.absent += 1;
+            if k.absent > self.forget_after {
+                forgotten.push(id);
+                continue;
+            }
+            let d = k.gate.decide(FrameLandmarks::Missing, None);
+            f.push_face(id, k.target, d);
+        }
+        for id in forgotten {
+            if let Some(t) = self.faces.remove(&id).and_then(|k| k.target) {
+                self.free_targets.insert(t);
+            }
+        }
+        if !seen.complete && self.faces.is_empty() {
+            // The source knows nothing of this frame and no face has been seen: fail closed.
+            f.whole_frame = Some(Rejection::Missing);
+        }
+        if f
+            .faces
+            .iter()
+            .any(|s| matches!(s.decision, Decision::Obscure(Cover::Frame, _)))
+        {
+            f.whole_frame
+                .get_or_insert(f.faces.iter().find_map(|s| s.decision.rejection()).unwrap_or(Rejection::Missing));
+        }
+    }
+
+    /// Ids first seen in the last frame decided, with where they were.
+    pub(crate) fn new_faces(&self) -> &[(i64, Option<BBox>)] {
+        &self.new_faces
+    }
+
+    /// The target of a known face.
+    pub(crate) fn target_of(&self, id: i64) -> Option<usize> {
+        self.faces.get(&id).and_then(|k| k.target)
+    }
+}
+
+/// The offline look-behind: frames wait here for `depth` frames, so that a face first seen in a frame
+/// is also covered in the frames before it (it may have been there, unseen: a detection runs every
+/// few frames).
+pub(crate) struct LookBehind {
+    depth: usize,
+    /// The frames waiting, with the number of the shot each belongs to.
+    frames: VecDeque<(u64, Box<Frame>)>,
+    shot: u64,
+}
+
+impl LookBehind {
+    pub(crate) fn new(depth: usize) -> LookBehind {
+        LookBehind {
+            depth,
+            frames: VecDeque::with_capacity(depth + 1),
+            shot: 0,
+        }
+    }
+
+    /// Takes a decided frame; covers the faces first seen in it in the frames waiting (of the same
+    /// shot); returns the frame that leaves the buffer, if one does.
+    pub(crate) fn push(&mut self, f: Box<Frame>, work: &LandmarkWork) -> Option<Box<Frame>> {
+        if f.cut {
+            self.shot += 1;
+        }
+        for &(id, region) in work.new_faces() {
+            let Some(region) = region.filter(BBox::is_finite) else {
+                continue;
+            };
+            for (shot, earlier) in self.frames.iter_mut() {
+                if *shot != self.shot || earlier.faces.iter().any(|s| s.id == id) {
+                    continue;
+                }
+                let cover = Cover::Boxes(vec![region.grown(2.2)]);
+                earlier.push_face(
+                    id,
+                    work.target_of(id),
+                    Decision::Obscure(cover, Rejection::Missing),
+                );
+            }
+        }
+        self.frames.push_back((self.shot, f));
+        if self.frames.len() > self.depth {
+            self.frames.pop_front().map(|(_, f)| f)
+        } else {
+            None
+        }
+    }
+
+    /// The frames left, in order (end of stream).
+    pub(crate) fn drain(&mut self) -> impl Iterator<Item = Box<Frame>> + '_ {
+        self.frames.drain(..).map(|(_, f)| f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cut_is_detected_and_a_moving_face_is_not() {
+        let (w, h) = (160, 90);
+        let mut img = vec![60u8; w * h];
+        let mut s = ShotDetector::default();
+        assert!(!s.is_cut(&img, w, h), "the first frame is no cut");
+        // A bright square moving by a few pixels: no cut.
+        for step in 0..5 {
+            img.iter_mut().for_each(|p| *p = 60);
+            for y in 30..60 {
+                for x in (40 + 4 * step)..(70 + 4 * step) {
+                    img[y * w + x] = 220;
+                }
+            }
+            assert!(!s.is_cut(&img, w, h), "step {step}");
+        }
+        // Another scene: most of the frame changes.
+        for (i, p) in img.iter_mut().enumerate() {
+            *p = if (i / w) < h / 2 { 200 } else { 10 };
+        }
+        assert!(s.is_cut(&img, w, h));
+        assert!(!s.is_cut(&img, w, h), "the same frame again");
+    }
+}

@@ -1,0 +1,280 @@
+//! What a run did, counted from the frames as they leave the pipeline: per frame and per face
+//! (replaced, held, obscured, caught by the verifier), the reasons, the per-frame evidence log
+//! (`--frames-log`), the report and its one-line summary.
+
+use std::collections::BTreeMap;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use super::stats::{Summary, Timings, STAGES};
+use super::{FaceStatus, Frame, PipelineError};
+use crate::geometry::BBox;
+
+/// Frames of one face by what was done to it.
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq, Eq)]
+pub struct FaceCounts {
+    pub replaced: u64,
+    pub held: u64,
+    pub obscured: u64,
+    /// Frames of this face's in which the verifier also caught a face (of any id) not drawn by fat.
+    pub caught: u64,
+}
+
+/// What happened to the faces of a run, and how long it took.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    /// Frames written (or shown).
+    pub frames: u64,
+    /// Frames dropped to keep the delay bounded (live runs; offline nothing is dropped).
+    pub dropped: u64,
+    /// Frames by their worst face: obscured when any face (or the whole frame) was obscured, else
+    /// held when any was held, else replaced; frames without any face are `no_face`.
+    pub replaced: u64,
+    pub held: u64,
+    pub obscured: u64,
+    pub no_face: u64,
+    /// Frames filled whole (no face place known).
+    pub whole_frame: u64,
+    /// Faces the verifier found in composited frames that fat had not drawn or obscured (and then
+    /// obscured), and the frames they were in.
+    pub verifier_caught: u64,
+    pub verifier_caught_frames: u64,
+    /// Frames per face id.
+    pub faces: BTreeMap<String, FaceCounts>,
+    /// Faces whose own landmarks were unusable, by reason (face-frames).
+    pub rejected: BTreeMap<String, u64>,
+    /// Shot changes detected.
+    pub cuts: u64,
+    /// The built-in tracker's counters (frames with no face, searches, …), when it found the landmarks.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tracker: Option<crate::track::TrackStats>,
+    pub interrupted: bool,
+    pub wall_s: f64,
+    pub fps: f64,
+    pub method: String,
+    /// Time inside each stage.
+    pub stages: BTreeMap<String, Summary>,
+    /// Time waiting in the channel before each stage.
+    pub waits: BTreeMap<String, Summary>,
+    pub end_to_end: Summary,
+    pub output: String,
+    /// Every frame's stage instants (frame index, timings), when asked for (live runs).
+    #[serde(skip)]
+    pub timeline: Vec<(u64, Timings)>,
+}
+
+impl RunReport {
+    /// The one-line summary printed at the end of a run.
+    pub fn summary_line(&self) -> String {
+        let stages: Vec<String> = STAGES
+            .iter()
+            .map(|s| format!("{s} {:.2}", self.stages.get(*s).map_or(0.0, |v| v.mean_ms)))
+            .collect();
+        let faces: Vec<String> = self
+            .faces
+            .iter()
+            .map(|(id, c)| format!("face {id}: {}/{}/{}", c.replaced, c.held, c.obscured))
+            .collect();
+        format!(
+            "{} frames ({:.1} fps): {} replaced, {} held, {} obscured, {} without a face; {} face{} \
+             (replaced/held/obscured frames){}{}; verifier caught {}{}{}; mean ms per stage: {}",
+            self.frames,
+            self.fps,
+            self.replaced,
+            self.held,
+            self.obscured,
+            self.no_face,
+            self.faces.len(),
+            if self.faces.len() == 1 { "" } else { "s" },
+            if faces.is_empty() {
+                String::new()
+            } else {
+                format!(" {}", faces.join(", "))
+            },
+            if self.cuts > 0 {
+                format!(", {} cuts", self.cuts)
+            } else {
+                String::new()
+            },
+            self.verifier_caught,
+            self.tracker
+                .map(|t| format!(", tracker lost a face in {} frames", t.no_face))
+                .unwrap_or_default(),
+            if self.interrupted {
+                " (interrupted)"
+            } else {
+                ""
+            },
+            stages.join(", ")
+        )
+    }
+}
+
+/// The per-frame evidence (`--frames-log`): `frame,pts,face_id,status,x0,y0,x1,y1`, one row per frame
+/// and face, and one per face the verifier caught (no face id). The box is what fat changed for that
+/// face (inside the frame), empty when nothing was (a face wholly outside it).
+pub struct FramesLog {
+    path: PathBuf,
+    out: std::io::BufWriter<std::fs::File>,
+}
+
+impl FramesLog {
+    pub fn create(path: &Path) -> Result<FramesLog, PipelineError> {
+        let err = |source| PipelineError::Output {
+            path: path.to_path_buf(),
+            source,
+        };
+        let file = std::fs::File::create(path).map_err(err)?;
+        let mut out = std::io::BufWriter::new(file);
+        writeln!(out, "frame,pts,face_id,status,x0,y0,x1,y1").map_err(err)?;
+        Ok(FramesLog {
+            path: path.to_path_buf(),
+            out,
+        })
+    }
+
+    fn row(&mut self, f: &Frame, id: Option<i64>, status: &str, b: Option<BBox>) -> Result<(), PipelineError> {
+        let pts = f.pts.map(|p| p.to_string()).unwrap_or_default();
+        let id = id.map(|i| i.to_string()).unwrap_or_default();
+        let b = b.map_or(",,,".to_string(), |b| {
+            format!("{:.0},{:.0},{:.0},{:.0}", b.x0, b.y0, b.x1, b.y1)
+        });
+        writeln!(self.out, "{},{pts},{id},{status},{b}", f.index + 1).map_err(|source| {
+            PipelineError::Output {
+                path: self.path.clone(),
+                source,
+            }
+        })
+    }
+
+    fn frame(&mut self, f: &Frame) -> Result<(), PipelineError> {
+        for s in &f.faces {
+            self.row(f, Some(s.id), s.status.name(), super::verify::union_of(&s.touched))?;
+        }
+        if f.faces.is_empty() && f.whole_frame.is_some() {
+            let all = BBox {
+                x0: 0.0,
+                y0: 0.0,
+                x1: f.image.width as f64,
+                y1: f.image.height as f64,
+            };
+            self.row(f, None, "obscured", Some(all))?;
+        }
+        for c in &f.caught {
+            self.row(f, None, "caught", Some(*c))?;
+        }
+        Ok(())
+    }
+
+    /// Flushes the log (its errors are the run's).
+    pub fn finish(mut self) -> Result<(), PipelineError> {
+        self.out.flush().map_err(|source| PipelineError::Output {
+            path: self.path.clone(),
+            source,
+        })
+    }
+}
+
+/// Counts frames and faces as they leave the pipeline (offline: the encoder; live: the sink).
+#[derive(Default)]
+pub struct Tally {
+    pub frames: u64,
+    pub replaced: u64,
+    pub held: u64,
+    pub obscured: u64,
+    pub no_face: u64,
+    pub whole_frame: u64,
+    pub caught: u64,
+    pub caught_frames: u64,
+    pub cuts: u64,
+    pub faces: BTreeMap<i64, FaceCounts>,
+    pub rejected: BTreeMap<String, u64>,
+    pub log: Option<FramesLog>,
+}
+
+impl Tally {
+    /// Counts one frame (its image must be the composited one, before it is encoded).
+    pub fn take(&mut self, f: &Frame) -> Result<(), PipelineError> {
+        self.frames += 1;
+        match f.status() {
+            Some(FaceStatus::Replaced) => self.replaced += 1,
+            Some(FaceStatus::Held) => self.held += 1,
+            Some(FaceStatus::Obscured) => self.obscured += 1,
+            None => self.no_face += 1,
+        }
+        self.whole_frame += f.whole_frame.is_some() as u64;
+        self.cuts += f.cut as u64;
+        self.caught += f.caught.len() as u64;
+        self.caught_frames += (!f.caught.is_empty()) as u64;
+        for s in &f.faces {
+            let c = self.faces.entry(s.id).or_default();
+            match s.status {
+                FaceStatus::Replaced => c.replaced += 1,
+                FaceStatus::Held => c.held += 1,
+                FaceStatus::Obscured => c.obscured += 1,
+            }
+            c.caught += (!f.caught.is_empty()) as u64;
+            if let Some(r) = s.rejection() {
+                *self
+                    .rejected
+                    .entry(format!("{r:?}").to_lowercase())
+                    .or_default() += 1;
+            }
+        }
+        if let (Some(r), true) = (f.whole_frame, f.faces.is_empty()) {
+            *self
+                .rejected
+                .entry(format!("{r:?}").to_lowercase())
+                .or_default() += 1;
+        }
+        if let Some(log) = &mut self.log {
+            log.frame(f)?;
+        }
+        Ok(())
+    }
+
+    /// The report's face fields.
+    pub fn faces_by_id(&self) -> BTreeMap<String, FaceCounts> {
+        self.faces.iter().map(|(k, v)| (k.to_string(), *v)).collect()
+    }
+}
+
+/// Writes rows of `source | output` images, each scaled to at most 640 px wide.
+pub fn write_side_by_side(
+    path: &Path,
+    pairs: &[(crate::frame::Yuv420, crate::frame::Yuv420)],
+    spec: crate::frame::ColorSpec,
+) -> Result<(), PipelineError> {
+    if pairs.is_empty() {
+        return Ok(());
+    }
+    let (w0, h0) = (pairs[0].0.width as u32, pairs[0].0.height as u32);
+    let scale = (640.0 / w0 as f64).min(1.0);
+    let (w, h) = (
+        ((w0 as f64 * scale) as u32).max(1),
+        ((h0 as f64 * scale) as u32).max(1),
+    );
+    let mut sheet = image::RgbImage::from_pixel(
+        2 * w + 8,
+        pairs.len() as u32 * (h + 8),
+        image::Rgb([255, 255, 255]),
+    );
+    for (row, (a, b)) in pairs.iter().enumerate() {
+        for (col, img) in [a, b].iter().enumerate() {
+            let rgb = img.to_rgb(spec);
+            let small = image::imageops::resize(&rgb, w, h, image::imageops::FilterType::Triangle);
+            image::imageops::replace(
+                &mut sheet,
+                &small,
+                (col as u32 * (w + 8)) as i64,
+                (row as u32 * (h + 8)) as i64,
+            );
+        }
+    }
+    sheet.save(path).map_err(|e| PipelineError::Output {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(e.to_string()),
+    })
+}

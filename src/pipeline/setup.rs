@@ -1,0 +1,271 @@
+//! What a run prepares before its first frame: each target's kit (template, texture, appearance
+//! models), the source neutrals of a landmark file (per face id), the Copy baseline's neutral, and the
+//! check that a landmark file fits the video (DESIGN §8: a file for another resolution, scale or
+//! offset is refused before anything is written).
+
+use std::collections::BTreeMap;
+
+use crate::animate::CopyAppearance;
+use crate::appearance::{Predictor, Template};
+use crate::composite::FaceTexture;
+use crate::detect::{DetectorConfig, DetectorKind};
+use crate::frame::ColorSpec;
+use crate::geometry::Mesh;
+use crate::landmarks::check::{check_detections, check_geometry, SampledFrame};
+use crate::landmarks::{FrameLandmarks, LandmarkTrack};
+use crate::target::{ModelKind, Target};
+use crate::video::Decoder;
+use crate::Point;
+
+use super::{Method, PipelineError};
+
+/// One target, ready for the per-frame work.
+pub(crate) struct TargetKit {
+    pub target: Target,
+    pub template: Template,
+    pub texture: FaceTexture,
+    /// The appearance methods (one offline; live runs switch between several).
+    pub methods: Vec<(Method, Predictor)>,
+}
+
+impl TargetKit {
+    /// A kit with the given methods (see [`methods_for`]).
+    pub(crate) fn new(
+        target: Target,
+        color: ColorSpec,
+        methods: Vec<(Method, Predictor)>,
+    ) -> TargetKit {
+        let template = Template::new(&target.template_shape, &target.mesh, target.template_size);
+        let texture = FaceTexture::new(&target.photo, &target.neutral, color);
+        TargetKit {
+            target,
+            template,
+            texture,
+            methods,
+        }
+    }
+}
+
+/// The predictor of `method` for `target`, with an error naming the target when it has none.
+pub(crate) fn predictor_for(target: &Target, method: Method) -> Result<Predictor, PipelineError> {
+    match method {
+        Method::Model(kind) => target.predictor(kind).cloned().ok_or_else(|| {
+            PipelineError::Config(format!(
+                "the target file of {} has no {} model (build it with `fat target --model`)",
+                target.name,
+                format!("{kind:?}").to_lowercase()
+            ))
+        }),
+        Method::Copy => Ok(Predictor::zero(0, 2 * crate::N_POINTS)),
+    }
+}
+
+/// The method of a run: the one asked for, else the first target's default.
+pub(crate) fn run_method(targets: &[Target], asked: Option<Method>) -> Method {
+    asked.unwrap_or_else(|| {
+        Method::Model(targets.first().map_or(ModelKind::Direct, |t| t.default_kind()))
+    })
+}
+
+/// The mesh and a frontal reference shape for the privacy gates' flip test: the first target's
+/// mesh on the source's neutral when known, else the target's neutral; with no target, a mesh on the
+/// reference face.
+pub(crate) fn gate_mesh(
+    targets: &[Target],
+    neutral: Option<&[Point]>,
+) -> Result<(Mesh, Vec<Point>), PipelineError> {
+    match targets.first() {
+        Some(t) => Ok((
+            t.mesh.clone(),
+            neutral.map_or_else(|| t.neutral.clone(), <[Point]>::to_vec),
+        )),
+        None => {
+            let reference = crate::geometry::reference::neutral_66();
+            let mesh = Mesh::from_shape(&reference)
+                .map_err(|e| PipelineError::Config(format!("reference mesh: {e}")))?;
+            Ok((mesh, neutral.map_or(reference, <[Point]>::to_vec)))
+        }
+    }
+}
+
+/// The good shapes of one face of a track.
+fn good_shapes(rows: &[crate::landmarks::LandmarkRow], min_confidence: f64) -> Vec<Vec<Point>> {
+    rows.iter()
+        .filter_map(|r| match r.classify(min_confidence) {
+            FrameLandmarks::Good(p) => Some(p),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The median shape of a list of shapes (at most 400 of them, evenly spread).
+fn median_shape(good: &[Vec<Point>]) -> Option<Vec<Point>> {
+    if good.is_empty() {
+        return None;
+    }
+    let step = good.len().div_ceil(400);
+    let sample: Vec<&[Point]> = good.iter().step_by(step).map(|v| v.as_slice()).collect();
+    crate::geometry::pose::estimate_neutral(&sample)
+}
+
+/// The source neutral of every face of a landmark file: its landmarks in `frame` when given and
+/// usable there, else the median shape of its good rows. Faces without a good row have none.
+pub(crate) fn file_neutrals(
+    track: &LandmarkTrack,
+    min_confidence: f64,
+    frame: Option<u64>,
+) -> Result<BTreeMap<i64, Vec<Point>>, PipelineError> {
+    let mut out = BTreeMap::new();
+    if let Some(f) = frame {
+        let at: Vec<_> = track.faces_at(f, min_confidence);
+        let mut any = false;
+        for face in at {
+            if let FrameLandmarks::Good(p) = face.landmarks {
+                out.insert(face.id, p);
+                any = true;
+            }
+        }
+        if !any {
+            return Err(PipelineError::Config(format!(
+                "--neutral-frame {}: that frame has no usable landmarks in {}",
+                f + 1,
+                track.path.display()
+            )));
+        }
+    }
+    for face in &track.faces {
+        if out.contains_key(&face.id) {
+            continue;
+        }
+        if let Some(n) = median_shape(&good_shapes(&face.rows, min_confidence)) {
+            out.insert(face.id, n);
+        }
+    }
+    if out.is_empty() {
+        return Err(PipelineError::Config(format!(
+            "{}: no frame has usable landmarks (success = 1, confidence >= {min_confidence}, finite)",
+            track.path.display()
+        )));
+    }
+    Ok(out)
+}
+
+/// The good frame of face `id` whose shape is nearest its neutral (after a similarity on all points).
+fn nearest_to_neutral(
+    track: &LandmarkTrack,
+    id: i64,
+    min_confidence: f64,
+    neutral: &[Point],
+) -> Option<u64> {
+    let face = track.faces.iter().find(|f| f.id == id)?;
+    let mut best: Option<(f64, u64)> = None;
+    for r in &face.rows {
+        if let FrameLandmarks::Good(p) = r.classify(min_confidence) {
+            if let Some(s) = crate::geometry::Similarity::fit(&p, neutral, None) {
+                let d = crate::geometry::mean_displacement(&s.apply_all(&p), neutral);
+                if best.is_none_or(|(bd, _)| d < bd) {
+                    best = Some((d, r.frame));
+                }
+            }
+        }
+    }
+    best.map(|b| b.1)
+}
+
+/// The Copy baseline's neutral appearance of the file's first face: decodes the input up to its
+/// neutral frame.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn copy_source(
+    input: &str,
+    input_format: Option<&str>,
+    track: &LandmarkTrack,
+    min_confidence: f64,
+    neutral_frame: Option<u64>,
+    neutrals: &BTreeMap<i64, Vec<Point>>,
+    template: &Template,
+) -> Result<BTreeMap<i64, CopyAppearance>, PipelineError> {
+    if input == "-" {
+        return Err(PipelineError::Config(
+            "--method copy reads the neutral frame first, so it needs an input file, not stdin"
+                .into(),
+        ));
+    }
+    let Some((&id, neutral)) = neutrals.iter().next() else {
+        return Ok(BTreeMap::new());
+    };
+    let index = neutral_frame
+        .or_else(|| nearest_to_neutral(track, id, min_confidence, neutral))
+        .ok_or_else(|| {
+            PipelineError::Config("no frame with usable landmarks for the Copy baseline's neutral".into())
+        })?;
+    let shape = track
+        .faces_at(index, min_confidence)
+        .into_iter()
+        .find(|f| f.id == id)
+        .and_then(|f| match f.landmarks {
+            FrameLandmarks::Good(p) => Some(p),
+            _ => None,
+        })
+        .ok_or_else(|| {
+            PipelineError::Config(format!("frame {} has no usable landmarks", index + 1))
+        })?;
+    let mut d = Decoder::open(input, input_format)?;
+    while let Some(f) = d.next_frame(None)? {
+        if f.index == index {
+            let c = CopyAppearance::new(template, &f.image, &shape).ok_or_else(|| {
+                PipelineError::Config(format!("frame {}: the face is outside the frame", index + 1))
+            })?;
+            return Ok(BTreeMap::from([(id, c)]));
+        }
+    }
+    Err(PipelineError::Config(format!(
+        "the input ends before frame {}",
+        index + 1
+    )))
+}
+
+/// Frames sampled for the detection check: every 15th of the first 75.
+const SAMPLED: [u64; 5] = [0, 15, 30, 45, 60];
+
+/// Checks a landmark file against the video before the run: its geometry against the frame size, and
+/// (for an input that can be read twice, not stdin) its faces against a face detector on a few of the
+/// first frames.
+pub(crate) fn check_track(
+    track: &LandmarkTrack,
+    input: &str,
+    input_format: Option<&str>,
+    width: usize,
+    height: usize,
+) -> Result<(), PipelineError> {
+    check_geometry(track, width, height).map_err(|e| PipelineError::Config(e.to_string()))?;
+    if input == "-" {
+        return Ok(());
+    }
+    // Faces of a twelfth of the frame's height and up (60 px at 720p); the search takes a few ms.
+    let detector = DetectorConfig {
+        kind: DetectorKind::Hog,
+        model: None,
+        min_face: (height as f64 / 12.0).clamp(40.0, 400.0),
+        threshold: 0.0,
+    };
+    let mut finder = crate::detect::open(&detector)
+        .map_err(|e| PipelineError::Config(format!("landmark check: {e}")))?;
+    let mut d = Decoder::open(input, input_format)?;
+    let mut samples = Vec::new();
+    while let Some(f) = d.next_frame(None)? {
+        if SAMPLED.contains(&f.index) {
+            let faces = finder
+                .find(&f.image)
+                .map_err(|e| PipelineError::Config(format!("landmark check: {e}")))?;
+            samples.push(SampledFrame {
+                frame: f.index,
+                faces: faces.into_iter().map(|b| b.rect).collect(),
+            });
+        }
+        if f.index >= *SAMPLED.last().unwrap_or(&0) {
+            break;
+        }
+    }
+    tracing::debug!(?samples, "landmark check: faces found in the sampled frames");
+    check_detections(track, &samples, width, height).map_err(|e| PipelineError::Config(e.to_string()))
+}

@@ -1,0 +1,412 @@
+//! Every face of a video, each with a stable id: the built-in landmark source when no landmark file
+//! is given (DESIGN §8, "every face, not the main one").
+//!
+//! A whole-frame [`FaceFinder`] searches every [`MultiTrackerConfig::detect_every`] frames (and on
+//! the first frame and after a shot change). A detection that is not a face already followed starts
+//! a new face with the next id. Faces whose landmarks are wanted (the ones with a target) are followed
+//! frame by frame by their own [`Tracker`] (shape predictor and crop check, no search of its own);
+//! the others are followed by their detection box alone, which is all that obscuring them needs, and
+//! is much cheaper. A face that no search finds for [`MultiTrackerConfig::forget_after`] frames is
+//! dropped. After a cut the faces found first take the ids of the faces of the previous shot, in
+//! order, so that a face keeps its target across cuts of the same scene.
+//!
+//! Each frame gives one [`FaceLandmarks`] per face followed: its landmarks (or why there are none)
+//! and its region, where the face is as far as the tracker knows, which the privacy gate covers when
+//! the landmarks are not usable.
+
+use std::sync::Arc;
+
+use super::{ShapeModel, Tracker, TrackerConfig};
+use crate::detect::{FaceBox, FaceFinder};
+use crate::frame::Yuv420;
+use crate::geometry::BBox;
+use crate::landmarks::{to_paper66, FaceLandmarks, FrameLandmarks};
+
+/// The multi-face tracker's settings.
+#[derive(Debug, Clone)]
+pub struct MultiTrackerConfig {
+    /// The per-face tracker's settings (its `redetect_every` and `face` are not used: the
+    /// whole-frame search is this tracker's).
+    pub tracker: TrackerConfig,
+    /// Search the whole frame every this many frames (1 = every frame).
+    pub detect_every: u32,
+    /// Drop a face that no search has found for this many frames.
+    pub forget_after: u32,
+}
+
+impl Default for MultiTrackerConfig {
+    fn default() -> Self {
+        MultiTrackerConfig {
+            tracker: TrackerConfig::default(),
+            detect_every: 5,
+            forget_after: 30,
+        }
+    }
+}
+
+/// One face followed.
+struct Followed {
+    id: i64,
+    /// The last box a search gave, and the frame of that search.
+    found: BBox,
+    found_at: u64,
+    /// The per-face tracker, for faces whose landmarks are wanted.
+    tracker: Option<Tracker>,
+    /// This frame's region (updated every frame).
+    region: BBox,
+}
+
+/// Counters of the multi-face tracker.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct MultiStats {
+    /// Frames tracked.
+    pub frames: u64,
+    /// Whole-frame searches.
+    pub searches: u64,
+    /// Faces started (ids handed out).
+    pub faces: u64,
+    /// Frames where a face with a tracker had no landmarks.
+    pub no_landmarks: u64,
+}
+
+/// Follows every face of a video (see the module docs).
+pub struct MultiTracker {
+    config: MultiTrackerConfig,
+    model: Arc<ShapeModel>,
+    finder: Box<dyn FaceFinder>,
+    faces: Vec<Followed>,
+    next_id: i64,
+    /// Ids of the faces before a cut, for the faces found after it.
+    reuse: Vec<i64>,
+    frame: u64,
+    search_now: bool,
+    stats: MultiStats,
+    per_face: super::TrackStats,
+}
+
+impl MultiTracker {
+    /// A tracker with `finder` as its whole-frame search.
+    pub fn new(
+        config: MultiTrackerConfig,
+        finder: Box<dyn FaceFinder>,
+    ) -> Result<MultiTracker, super::TrackError> {
+        config.tracker.validate()?;
+        if config.detect_every == 0 || config.forget_after == 0 {
+            return Err(super::TrackError::Config(format!(
+                "invalid detect_every {} / forget_after {} (expected >= 1)",
+                config.detect_every, config.forget_after
+            )));
+        }
+        let model = ShapeModel::shared(&config.tracker.model)?;
+        Ok(MultiTracker {
+            config,
+            model,
+            finder,
+            faces: Vec::new(),
+            next_id: 0,
+            reuse: Vec::new(),
+            frame: 0,
+            search_now: true,
+            stats: MultiStats::default(),
+            per_face: super::TrackStats::default(),
+        })
+    }
+
+    pub fn stats(&self) -> MultiStats {
+        self.stats
+    }
+
+    /// The per-face trackers' counters, summed (trackers of faces dropped included).
+    pub fn tracker_stats(&self) -> super::TrackStats {
+        let mut s = self.per_face;
+        for f in &self.faces {
+            if let Some(t) = &f.tracker {
+                add_stats(&mut s, &t.stats());
+            }
+        }
+        s
+    }
+
+    /// A shot change: every face is forgotten (their ids wait for the faces of the new shot) and the
+    /// next frame is searched.
+    pub fn cut(&mut self) {
+        self.reuse = self.faces.iter().map(|f| f.id).collect();
+        for f in self.faces.drain(..) {
+            if let Some(t) = &f.tracker {
+                add_stats(&mut self.per_face, &t.stats());
+            }
+        }
+        self.search_now = true;
+    }
+
+    /// Whether the next frame will be searched.
+    pub fn searches_next(&self) -> bool {
+        self.search_now || self.frame.is_multiple_of(self.config.detect_every as u64)
+    }
+
+    /// One frame (in display order; `t` its time in seconds). `wants_landmarks(id)` says which faces
+    /// need landmarks (the others are followed by their box).
+    pub fn track(
+        &mut self,
+        img: &Yuv420,
+        t: f64,
+        wants_landmarks: &dyn Fn(i64) -> bool,
+    ) -> Vec<FaceLandmarks> {
+        let search = self.searches_next();
+        self.frame += 1;
+        self.search_now = false;
+        let found: Option<Vec<FaceBox>> = search.then(|| {
+            self.stats.searches += 1;
+            match self.finder.find(img) {
+                Ok(f) => f,
+                Err(e) => {
+                    tracing::warn!("frame {}: {e}; searched again next frame", self.frame);
+                    self.search_now = true;
+                    Vec::new()
+                }
+            }
+        });
+        self.stats.frames += 1;
+        let frame = self.frame;
+        let mut out = Vec::with_capacity(self.faces.len() + 1);
+        // Faces already followed.
+        for f in &mut self.faces {
+            let since = (frame - f.found_at) as f64;
+            let wanted = wants_landmarks(f.id);
+            if wanted && f.tracker.is_none() {
+                f.tracker = Tracker::with_model(self.config.tracker.clone(), self.model.clone()).ok();
+            }
+            let landmarks = match &mut f.tracker {
+                Some(tr) if wanted => {
+                    let seed = tr.face_box().is_none().then_some(f.found);
+                    let r = tr.follow(&img.y, img.width, img.height, t, seed);
+                    match r.points68.as_deref().and_then(to_paper66) {
+                        Some(p) => {
+                            if let Some(b) = BBox::of(&p) {
+                                f.region = b;
+                            }
+                            FrameLandmarks::Good(p)
+                        }
+                        None => {
+                            self.stats.no_landmarks += 1;
+                            f.region = r.face_box.unwrap_or(f.found).grown(1.0 + 0.1 * since);
+                            FrameLandmarks::LowConfidence(r.confidence)
+                        }
+                    }
+                }
+                _ => {
+                    f.region = f.found.grown(1.0 + 0.1 * since);
+                    FrameLandmarks::Missing
+                }
+            };
+            out.push(FaceLandmarks {
+                id: f.id,
+                landmarks,
+                region: Some(f.region),
+            });
+        }
+        let Some(found) = found else {
+            return out;
+        };
+        // Match the search's faces to the faces followed; the rest are new faces.
+        let mut taken = vec![false; self.faces.len()];
+        let mut new_faces = Vec::new();
+        for d in &found {
+            let best = (0..self.faces.len())
+                .filter(|&i| !taken[i])
+                .filter(|&i| {
+                    let f = &self.faces[i];
+                    f.region.grown(1.3).same_place(&d.rect) || d.rect.grown(1.3).same_place(&f.region)
+                })
+                .max_by(|&a, &b| {
+                    let o = |i: usize| self.faces[i].region.intersection_area(&d.rect);
+                    o(a).total_cmp(&o(b))
+                });
+            match best {
+                Some(i) => {
+                    taken[i] = true;
+                    self.faces[i].found = d.rect;
+                    self.faces[i].found_at = frame;
+                }
+                None => new_faces.push(*d),
+            }
+        }
+        // Drop faces that no search has found for long.
+        let forget = self.config.forget_after as u64;
+        let per_face = &mut self.per_face;
+        self.faces.retain(|f| {
+            let keep = frame - f.found_at < forget;
+            if !keep {
+                if let Some(t) = &f.tracker {
+                    add_stats(per_face, &t.stats());
+                }
+            }
+            keep
+        });
+        // Larger faces first: after a cut they take the earlier ids.
+        new_faces.sort_by(|a, b| {
+            (b.rect.width() * b.rect.height()).total_cmp(&(a.rect.width() * a.rect.height()))
+        });
+        for d in new_faces {
+            let id = if self.reuse.is_empty() {
+                self.next_id += 1;
+                self.next_id - 1
+            } else {
+                self.reuse.remove(0)
+            };
+            self.stats.faces += 1;
+            let mut f = Followed {
+                id,
+                found: d.rect,
+                found_at: frame,
+                tracker: None,
+                region: d.rect,
+            };
+            let mut landmarks = FrameLandmarks::Missing;
+            if wants_landmarks(id) {
+                if let Ok(mut tr) =
+                    Tracker::with_model(self.config.tracker.clone(), self.model.clone())
+                {
+                    let r = tr.follow(&img.y, img.width, img.height, t, Some(d.rect));
+                    if let Some(p) = r.points68.as_deref().and_then(to_paper66) {
+                        if let Some(b) = BBox::of(&p) {
+                            f.region = b.union(&d.rect);
+                        }
+                        landmarks = FrameLandmarks::Good(p);
+                    } else {
+                        self.stats.no_landmarks += 1;
+                        landmarks = FrameLandmarks::LowConfidence(r.confidence);
+                    }
+                    f.tracker = Some(tr);
+                }
+            }
+            out.push(FaceLandmarks {
+                id,
+                landmarks,
+                region: Some(f.region),
+            });
+            self.faces.push(f);
+        }
+        if self.next_id <= self.reuse.iter().copied().max().unwrap_or(-1) {
+            self.next_id = self.reuse.iter().copied().max().unwrap_or(-1) + 1;
+        }
+        self.reuse.clear();
+        out
+    }
+}
+
+fn add_stats(a: &mut super::TrackStats, b: &super::TrackStats) {
+    a.frames += b.frames;
+    a.no_face += b.no_face;
+    a.detections += b.detections;
+    a.checks += b.checks;
+    a.acquisitions += b.acquisitions;
+    a.losses += b.losses;
+    a.errors += b.errors;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::detect::{DetectError, FaceFinder};
+
+    /// A finder that returns fixed boxes per call.
+    struct Scripted(Vec<Vec<BBox>>, usize);
+
+    impl FaceFinder for Scripted {
+        fn find(&mut self, _img: &Yuv420) -> Result<Vec<FaceBox>, DetectError> {
+            let i = self.1.min(self.0.len() - 1);
+            self.1 += 1;
+            Ok(self.0[i]
+                .iter()
+                .map(|&rect| FaceBox { rect, score: 1.0 })
+                .collect())
+        }
+        fn min_face(&self, _: usize, _: usize) -> f64 {
+            48.0
+        }
+        fn name(&self) -> &'static str {
+            "scripted"
+        }
+    }
+
+    fn b(x: f64, y: f64, s: f64) -> BBox {
+        BBox {
+            x0: x,
+            y0: y,
+            x1: x + s,
+            y1: y + s,
+        }
+    }
+
+    fn tracker(script: Vec<Vec<BBox>>, every: u32) -> Option<MultiTracker> {
+        let config = MultiTrackerConfig {
+            detect_every: every,
+            forget_after: 6,
+            ..Default::default()
+        };
+        if !config.tracker.model.exists() {
+            eprintln!("skipped: no dlib model at {}", config.tracker.model.display());
+            return None;
+        }
+        Some(MultiTracker::new(config, Box::new(Scripted(script, 0))).unwrap())
+    }
+
+    #[test]
+    fn faces_get_stable_ids_and_boxes_between_searches() {
+        let Some(mut mt) = tracker(
+            vec![
+                vec![b(100.0, 100.0, 60.0), b(400.0, 100.0, 60.0)],
+                vec![b(402.0, 101.0, 60.0), b(103.0, 100.0, 60.0)],
+            ],
+            3,
+        ) else {
+            return;
+        };
+        let img = Yuv420::new(640, 360);
+        let none = |_: i64| false;
+        let f0 = mt.track(&img, 0.0, &none);
+        assert_eq!(f0.iter().map(|f| f.id).collect::<Vec<_>>(), vec![0, 1]);
+        // Between searches the boxes are kept (grown), ids the same.
+        for k in 1..3 {
+            let f = mt.track(&img, k as f64 / 30.0, &none);
+            assert_eq!(f.len(), 2);
+            let r = f[0].region.unwrap();
+            assert!(r.width() > 60.0 && r.same_place(&b(100.0, 100.0, 60.0)));
+        }
+        // The next search lists them in another order: matched by place, not order.
+        let f3 = mt.track(&img, 0.1, &none);
+        assert_eq!(f3.len(), 2);
+        let right = f3.iter().find(|f| f.id == 1).unwrap();
+        assert!(right.region.unwrap().x0 > 300.0);
+        assert_eq!(mt.stats().faces, 2);
+    }
+
+    #[test]
+    fn a_face_no_search_finds_is_forgotten_and_after_a_cut_ids_are_reused() {
+        let Some(mut mt) = tracker(
+            vec![vec![b(100.0, 100.0, 60.0)], vec![]],
+            1,
+        ) else {
+            return;
+        };
+        let img = Yuv420::new(640, 360);
+        let none = |_: i64| false;
+        assert_eq!(mt.track(&img, 0.0, &none).len(), 1);
+        for _ in 0..6 {
+            mt.track(&img, 0.0, &none);
+        }
+        assert!(mt.track(&img, 0.0, &none).is_empty(), "forgotten");
+        // A cut with a face followed: the face of the new shot takes its id.
+        let Some(mut mt) = tracker(vec![vec![b(100.0, 100.0, 60.0)], vec![b(300.0, 50.0, 90.0)]], 100)
+        else {
+            return;
+        };
+        assert_eq!(mt.track(&img, 0.0, &none)[0].id, 0);
+        mt.cut();
+        let after = mt.track(&img, 0.0, &none);
+        assert_eq!(after.len(), 1);
+        assert_eq!(after[0].id, 0);
+        assert!(after[0].region.unwrap().x0 > 250.0);
+    }
+}
