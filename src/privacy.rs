@@ -279,14 +279,19 @@ impl Gate {
         if self.config.obscure_whole_frame {
             return Decision::Obscure(Cover::Frame, rejection);
         }
-        let grow = self.config.obscure_grow
-            + self.config.obscure_grow_per_frame * self.since_good.min(30) as f64;
+        // The face may have moved since: more the longer the gap, up to 3 face boxes.
+        let grow = (self.config.obscure_grow
+            + self.config.obscure_grow_per_frame * self.since_good as f64)
+            .min(3.0);
         let mut boxes = Vec::with_capacity(2);
         if let Some(h) = here {
             boxes.push(h.grown(self.config.obscure_grow));
         }
+        // Where the face was matters while its place is unknown, and for the first frames after it
+        // was seen elsewhere (a jump may be a glitch): then the known place suffices.
+        let recent = self.since_good <= self.config.hold_frames + 1;
         match last_box {
-            Some(l) if !self.cut => boxes.push(l.grown(grow)),
+            Some(l) if !self.cut && (here.is_none() || recent) => boxes.push(l.grown(grow)),
             // After a cut the old place says nothing; with no place known at all, the whole frame.
             _ if boxes.is_empty() => return Decision::Obscure(Cover::Frame, rejection),
             _ => {}

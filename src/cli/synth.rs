@@ -177,8 +177,10 @@ pub fn write_sample(
     )?;
     if !quiet {
         eprintln!(
-            "fat: wrote {} frames to {} and a target photo to {}",
-            rows.len(),
+            "fat: wrote {} frames ({} face{}) to {} and a target photo to {}",
+            frames,
+            faces,
+            if faces == 1 { "" } else { "s" },
             clip_path.display(),
             dir.join("target.png").display()
         );

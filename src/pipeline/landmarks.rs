@@ -57,7 +57,12 @@ impl Source {
                 if f.cut {
                     t.cut();
                 }
-                let faces = t.track(&f.image, f.time, &|id| work.wants_landmarks(id));
+                let faces = t.track(
+                    &f.image,
+                    f.time,
+                    &|id| work.wants_landmarks(id),
+                    work.free_targets(),
+                );
                 Observed {
                     faces,
                     complete: true,
@@ -166,6 +171,11 @@ impl LandmarkWork {
         }
     }
 
+    /// How many targets are free for faces not seen yet.
+    pub(crate) fn free_targets(&self) -> usize {
+        self.free_targets.len()
+    }
+
     /// Marks a shot change in `f` (before its landmarks are observed), when there is one.
     pub(crate) fn detect_cut(&mut self, f: &mut Frame) {
         if let Some(s) = &mut self.shots {
@@ -181,6 +191,17 @@ impl LandmarkWork {
     /// Decides every face of `f` from what the source saw, filling `f.faces`.
     pub(crate) fn decide(&mut self, f: &mut Frame, seen: Observed) {
         self.new_faces.clear();
+        if f.cut && seen.complete {
+            // A new shot that the source looked at: the faces of the last shot that it does not see
+            // in this one are gone (their targets go to the faces of the new shot).
+            let ids: BTreeSet<i64> = seen.faces.iter().map(|o| o.id).collect();
+            let gone: Vec<i64> = self.faces.keys().copied().filter(|id| !ids.contains(id)).collect();
+            for id in gone {
+                if let Some(t) = self.faces.remove(&id).and_then(|k| k.target) {
+                    self.free_targets.insert(t);
+                }
+            }
+        }
         let mut present = BTreeSet::new();
         for obs in seen.faces {
             present.insert(obs.id);

@@ -145,12 +145,14 @@ impl MultiTracker {
     }
 
     /// One frame (in display order; `t` its time in seconds). `wants_landmarks(id)` says which faces
-    /// need landmarks (the others are followed by their box).
+    /// followed need landmarks (the others are followed by their box); of the faces new in this
+    /// frame, the first `new_with_landmarks` (largest first) get them.
     pub fn track(
         &mut self,
         img: &Yuv420,
         t: f64,
         wants_landmarks: &dyn Fn(i64) -> bool,
+        new_with_landmarks: usize,
     ) -> Vec<FaceLandmarks> {
         let search = self.searches_next();
         self.frame += 1;
@@ -189,13 +191,14 @@ impl MultiTracker {
                         }
                         None => {
                             self.stats.no_landmarks += 1;
-                            f.region = r.face_box.unwrap_or(f.found).grown(1.0 + 0.1 * since);
+                            f.region = r.face_box.unwrap_or(f.found).grown(1.0 + (0.1 * since).min(0.5));
                             FrameLandmarks::LowConfidence(r.confidence)
                         }
                     }
                 }
                 _ => {
-                    f.region = f.found.grown(1.0 + 0.1 * since);
+                    // Followed by its box alone: grown for the motion since the search, up to 1.5x.
+                    f.region = f.found.grown(1.0 + (0.1 * since).min(0.5));
                     FrameLandmarks::Missing
                 }
             };
@@ -208,6 +211,7 @@ impl MultiTracker {
         let Some(found) = found else {
             return out;
         };
+        tracing::debug!(frame, ?found, "multi-face tracker: search");
         // Match the search's faces to the faces followed; the rest are new faces.
         let mut taken = vec![false; self.faces.len()];
         let mut new_faces = Vec::new();
@@ -247,6 +251,7 @@ impl MultiTracker {
         new_faces.sort_by(|a, b| {
             (b.rect.width() * b.rect.height()).total_cmp(&(a.rect.width() * a.rect.height()))
         });
+        let mut with_landmarks = new_with_landmarks;
         for d in new_faces {
             let id = if self.reuse.is_empty() {
                 self.next_id += 1;
@@ -263,7 +268,8 @@ impl MultiTracker {
                 region: d.rect,
             };
             let mut landmarks = FrameLandmarks::Missing;
-            if wants_landmarks(id) {
+            if with_landmarks > 0 {
+                with_landmarks -= 1;
                 if let Ok(mut tr) =
                     Tracker::with_model(self.config.tracker.clone(), self.model.clone())
                 {
@@ -365,17 +371,17 @@ mod tests {
         };
         let img = Yuv420::new(640, 360);
         let none = |_: i64| false;
-        let f0 = mt.track(&img, 0.0, &none);
+        let f0 = mt.track(&img, 0.0, &none, 0);
         assert_eq!(f0.iter().map(|f| f.id).collect::<Vec<_>>(), vec![0, 1]);
         // Between searches the boxes are kept (grown), ids the same.
         for k in 1..3 {
-            let f = mt.track(&img, k as f64 / 30.0, &none);
+            let f = mt.track(&img, k as f64 / 30.0, &none, 0);
             assert_eq!(f.len(), 2);
             let r = f[0].region.unwrap();
             assert!(r.width() > 60.0 && r.same_place(&b(100.0, 100.0, 60.0)));
         }
         // The next search lists them in another order: matched by place, not order.
-        let f3 = mt.track(&img, 0.1, &none);
+        let f3 = mt.track(&img, 0.1, &none, 0);
         assert_eq!(f3.len(), 2);
         let right = f3.iter().find(|f| f.id == 1).unwrap();
         assert!(right.region.unwrap().x0 > 300.0);
@@ -392,19 +398,19 @@ mod tests {
         };
         let img = Yuv420::new(640, 360);
         let none = |_: i64| false;
-        assert_eq!(mt.track(&img, 0.0, &none).len(), 1);
+        assert_eq!(mt.track(&img, 0.0, &none, 0).len(), 1);
         for _ in 0..6 {
-            mt.track(&img, 0.0, &none);
+            mt.track(&img, 0.0, &none, 0);
         }
-        assert!(mt.track(&img, 0.0, &none).is_empty(), "forgotten");
+        assert!(mt.track(&img, 0.0, &none, 0).is_empty(), "forgotten");
         // A cut with a face followed: the face of the new shot takes its id.
         let Some(mut mt) = tracker(vec![vec![b(100.0, 100.0, 60.0)], vec![b(300.0, 50.0, 90.0)]], 100)
         else {
             return;
         };
-        assert_eq!(mt.track(&img, 0.0, &none)[0].id, 0);
+        assert_eq!(mt.track(&img, 0.0, &none, 0)[0].id, 0);
         mt.cut();
-        let after = mt.track(&img, 0.0, &none);
+        let after = mt.track(&img, 0.0, &none, 0);
         assert_eq!(after.len(), 1);
         assert_eq!(after[0].id, 0);
         assert!(after[0].region.unwrap().x0 > 250.0);
