@@ -20,8 +20,8 @@
 pub mod animate;
 pub mod appearance;
 pub mod composite;
-pub mod detect;
 pub mod container;
+pub mod detect;
 pub mod frame;
 pub mod geometry;
 pub mod landmarks;

@@ -350,7 +350,8 @@ mod tests {
             b.x0 < face_box.x0 && b.x1 > face_box.x1 && b.y0 < face_box.y0 && b.y1 > face_box.y1
         );
         // The box keeps growing while the gap lasts.
-        let Decision::Obscure(Cover::Boxes(b2), _) = g.decide(FrameLandmarks::LowConfidence(0.1), None)
+        let Decision::Obscure(Cover::Boxes(b2), _) =
+            g.decide(FrameLandmarks::LowConfidence(0.1), None)
         else {
             panic!()
         };
@@ -397,7 +398,9 @@ mod tests {
         let old_box = BBox::of(&face(1.0, 50.0)).unwrap();
         for must in [new_box, old_box] {
             assert!(
-                boxes.iter().any(|b| b.intersection_area(&must) >= must.width() * must.height() - 1e-6),
+                boxes
+                    .iter()
+                    .any(|b| b.intersection_area(&must) >= must.width() * must.height() - 1e-6),
                 "{must:?} not covered by {boxes:?}"
             );
         }
@@ -423,7 +426,9 @@ mod tests {
         assert!(matches!(decisions[0], Decision::Replace(_)));
         // Once two frames agree on the motion, every frame is taken as it is.
         assert!(
-            decisions[3..].iter().all(|d| matches!(d, Decision::Replace(_))),
+            decisions[3..]
+                .iter()
+                .all(|d| matches!(d, Decision::Replace(_))),
             "{decisions:?}"
         );
         assert!(decisions.iter().all(|d| !matches!(d, Decision::Hold(..))));
@@ -440,7 +445,9 @@ mod tests {
             panic!("held although the face is known to be elsewhere")
         };
         assert_eq!(boxes.len(), 2);
-        assert!(boxes[0].intersection_area(&elsewhere) >= elsewhere.width() * elsewhere.height() - 1e-6);
+        assert!(
+            boxes[0].intersection_area(&elsewhere) >= elsewhere.width() * elsewhere.height() - 1e-6
+        );
         // Where it was: held.
         let here = BBox::of(&face(2.0, 50.0)).unwrap();
         assert!(matches!(

@@ -68,7 +68,16 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     let Some(dir) = a.sample else {
         bail!("nothing to do: give --sample DIR, or --subjects N -o DIR")
     };
-    write_sample(&dir, a.frames, a.width, a.height, a.faces as usize, a.seed, 25, quiet)?;
+    write_sample(
+        &dir,
+        a.frames,
+        a.width,
+        a.height,
+        a.faces as usize,
+        a.seed,
+        25,
+        quiet,
+    )?;
     Ok(())
 }
 

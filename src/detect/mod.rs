@@ -92,7 +92,10 @@ pub fn default_threshold(kind: DetectorKind) -> f64 {
 
 /// The CenterFace model file.
 pub fn default_model_path() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/models/centerface.onnx"))
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/models/centerface.onnx"
+    ))
 }
 
 /// A finder for `config`.
@@ -141,8 +144,13 @@ impl FaceFinder for HogFinder {
         let found = if dw == w && dh == h {
             self.detector.detect(gray, self.threshold)
         } else {
-            self.resampler
-                .resample(gray, [0.0, 0.0, w as f64, h as f64], dw, dh, &mut self.scratch);
+            self.resampler.resample(
+                gray,
+                [0.0, 0.0, w as f64, h as f64],
+                dw,
+                dh,
+                &mut self.scratch,
+            );
             let small = Gray::new(&self.scratch, dw, dh, dw)
                 .ok_or_else(|| DetectError::Backend("resampled frame".into()))?;
             self.detector.detect(small, self.threshold)

@@ -83,9 +83,8 @@ pub fn check_geometry(
                     .iter()
                     .copied()
                     .max_by(|a, b| {
-                        let d = |p: &[f64; 2]| {
-                            (p[0] - w / 2.0).abs() / w + (p[1] - h / 2.0).abs() / h
-                        };
+                        let d =
+                            |p: &[f64; 2]| (p[0] - w / 2.0).abs() / w + (p[1] - h / 2.0).abs() / h;
                         d(a).total_cmp(&d(b))
                     })
                     .unwrap_or([0.0, 0.0]);
@@ -95,7 +94,9 @@ pub fn check_geometry(
     }
     let hint = looks_like(extent, width, height)
         .map(|(a, b)| {
-            format!(" These landmarks look like {a}x{b} coordinates; the video is {width}x{height}.")
+            format!(
+                " These landmarks look like {a}x{b} coordinates; the video is {width}x{height}."
+            )
         })
         .unwrap_or_default();
     if let Some((frame, id, p)) = first_far {

@@ -550,10 +550,7 @@ fn parse_openface_csv(path: &Path, text: &str) -> Result<Vec<LandmarkRow>, Landm
 
 /// Every row of an OpenFace CSV as (face_id, row), sorted by frame, then face; one row per frame
 /// and face (a repeated pair is an error naming both lines).
-fn parse_openface_faces(
-    path: &Path,
-    text: &str,
-) -> Result<Vec<(i64, LandmarkRow)>, LandmarkError> {
+fn parse_openface_faces(path: &Path, text: &str) -> Result<Vec<(i64, LandmarkRow)>, LandmarkError> {
     let mut lines = numbered_lines(text);
     let header = match lines.next() {
         Some((_, h)) if !h.trim().is_empty() => h,
@@ -608,7 +605,10 @@ fn parse_openface_faces(
             ));
         }
     }
-    Ok(found.into_iter().map(|(_, face, _, row)| (face, row)).collect())
+    Ok(found
+        .into_iter()
+        .map(|(_, face, _, row)| (face, row))
+        .collect())
 }
 
 /// Keeps, of each frame, the row of the lowest `face_id` (rows sorted by frame, then face).

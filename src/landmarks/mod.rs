@@ -13,8 +13,7 @@ pub mod formats;
 
 pub use formats::{
     read_ckplus, read_openface_csv, read_pts, read_shape, write_openface_csv,
-    write_openface_csv_faces, write_pts,
-    CsvLineParser,
+    write_openface_csv_faces, write_pts, CsvLineParser,
 };
 
 /// Errors of the landmark readers. Messages start with the file and line.
@@ -178,7 +177,10 @@ impl LandmarkTrack {
             }
             match faces.iter_mut().find(|f| f.id == id) {
                 Some(f) => f.rows.push(row),
-                None => faces.push(FaceRows { id, rows: vec![row] }),
+                None => faces.push(FaceRows {
+                    id,
+                    rows: vec![row],
+                }),
             }
         }
         faces.sort_by_key(|f| f.id);

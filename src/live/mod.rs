@@ -23,8 +23,8 @@ use ringbuf::{HeapCons, HeapProd, HeapRb};
 
 use crate::appearance::Predictor;
 use crate::composite::CompositeOptions;
-use crate::landmarks::LandmarkTrack;
 use crate::composite::ObscureStyle;
+use crate::landmarks::LandmarkTrack;
 use crate::landmarks::{FaceLandmarks, FrameLandmarks};
 use crate::pipeline::{
     map_stage, AppearanceStage, CompositeStage, FaceStatus, Frame, LandmarkWork, LatencyStats,
@@ -43,7 +43,10 @@ pub enum LiveLandmarks {
     /// Lines from another process (see [`feed`]).
     Feed(LandmarkFeed),
     /// The built-in multi-face tracker, on the landmark stage's thread.
-    Tracker(crate::track::MultiTrackerConfig, crate::detect::DetectorConfig),
+    Tracker(
+        crate::track::MultiTrackerConfig,
+        crate::detect::DetectorConfig,
+    ),
 }
 
 /// A live run's landmark source, opened: a file or the tracker (as offline), or a feed (one face).
@@ -356,7 +359,13 @@ pub fn run(
     // have it, and direct warp when they do not.
     let (first_methods, start) = match config.targets.first() {
         Some(t) => methods_of(t, config.method)?,
-        None => (vec![(Method::Model(ModelKind::Direct), Predictor::zero(0, 2 * crate::N_POINTS))], 0),
+        None => (
+            vec![(
+                Method::Model(ModelKind::Direct),
+                Predictor::zero(0, 2 * crate::N_POINTS),
+            )],
+            0,
+        ),
     };
     let method_names: Vec<String> = first_methods.iter().map(|(m, _)| method_name(*m)).collect();
     let kits: Vec<TargetKit> = config
@@ -576,7 +585,8 @@ pub fn run(
             let dropped = counters.dropped();
             if let Some(d) = display.as_deref_mut() {
                 figures.refresh(&sink.recent, false);
-                let mut lines = figures.overlay(dropped, method, f.status() == Some(FaceStatus::Obscured));
+                let mut lines =
+                    figures.overlay(dropped, method, f.status() == Some(FaceStatus::Obscured));
                 lines.push("stage p50/p99 ms (last 2 s)".into());
                 let controls = match d.show(source.as_ref(), &f.image, info.color, &lines) {
                     Ok(c) => c,

@@ -66,7 +66,9 @@ impl<'a> CompositeStage<'a> {
     pub(crate) fn apply(&mut self, f: &mut Frame) -> Result<(), String> {
         let (w, h) = (f.image.width, f.image.height);
         if f.cut {
-            self.compositors.values_mut().for_each(|(_, c)| c.reset_color());
+            self.compositors
+                .values_mut()
+                .for_each(|(_, c)| c.reset_color());
         }
         if f.whole_frame.is_none() {
             self.draw(f).map_err(|e| e.to_string())?;
@@ -130,7 +132,8 @@ impl<'a> CompositeStage<'a> {
                 Some(touched) => slot.touched.push(touched),
                 None => {
                     // The face could not be drawn: fail closed.
-                    let cover = src_box.map_or(Cover::Frame, |b| Cover::Boxes(vec![b.grown(FACE_GROW)]));
+                    let cover =
+                        src_box.map_or(Cover::Frame, |b| Cover::Boxes(vec![b.grown(FACE_GROW)]));
                     slot.decision = Decision::Obscure(cover, Rejection::Degenerate);
                     slot.status = FaceStatus::Obscured;
                 }
@@ -142,7 +145,11 @@ impl<'a> CompositeStage<'a> {
     /// Obscures every face marked obscured.
     fn obscure(&mut self, f: &mut Frame) {
         let mut whole = None;
-        for slot in f.faces.iter_mut().filter(|s| s.status == FaceStatus::Obscured) {
+        for slot in f
+            .faces
+            .iter_mut()
+            .filter(|s| s.status == FaceStatus::Obscured)
+        {
             // Faces without a target in the chosen style; a face that should have been drawn, flat.
             let style = if slot.target.is_none() {
                 self.others

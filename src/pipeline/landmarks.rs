@@ -206,7 +206,11 @@ impl LandmarkWork {
         }
         // Faces the source said nothing of: missing, until forgotten.
         let mut forgotten = Vec::new();
-        for (&id, k) in self.faces.iter_mut().filter(|(id, _)| !present.contains(id)) {
+        for (&id, k) in self
+            .faces
+            .iter_mut()
+            .filter(|(id, _)| !present.contains(id))
+        {
             k.absent += 1;
             if k.absent > self.forget_after {
                 forgotten.push(id);
@@ -224,13 +228,16 @@ impl LandmarkWork {
             // The source knows nothing of this frame and no face has been seen: fail closed.
             f.whole_frame = Some(Rejection::Missing);
         }
-        if f
-            .faces
+        if f.faces
             .iter()
             .any(|s| matches!(s.decision, Decision::Obscure(Cover::Frame, _)))
         {
-            f.whole_frame
-                .get_or_insert(f.faces.iter().find_map(|s| s.decision.rejection()).unwrap_or(Rejection::Missing));
+            f.whole_frame.get_or_insert(
+                f.faces
+                    .iter()
+                    .find_map(|s| s.decision.rejection())
+                    .unwrap_or(Rejection::Missing),
+            );
         }
     }
 

@@ -77,7 +77,10 @@ pub enum LandmarkSource {
     /// Every face found and followed by the built-in tracker (whole-frame detection every few
     /// frames, dlib's landmarks for the faces with a target), on the landmark stage's thread. The
     /// sources' neutrals are then estimated from the frames as they come.
-    Tracker(crate::track::MultiTrackerConfig, crate::detect::DetectorConfig),
+    Tracker(
+        crate::track::MultiTrackerConfig,
+        crate::detect::DetectorConfig,
+    ),
 }
 
 /// The appearance model of a run.
@@ -379,7 +382,11 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     let mut kits = Vec::with_capacity(config.targets.len());
     for t in &config.targets {
         let predictor = setup::predictor_for(t, method)?;
-        kits.push(TargetKit::new(t.clone(), info.color, vec![(method, predictor)]));
+        kits.push(TargetKit::new(
+            t.clone(),
+            info.color,
+            vec![(method, predictor)],
+        ));
     }
     let copy = match (method, &source, &neutrals, kits.first()) {
         (Method::Copy, Source::File { track, .. }, Some(n), Some(kit)) => setup::copy_source(

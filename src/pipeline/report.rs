@@ -135,7 +135,13 @@ impl FramesLog {
         })
     }
 
-    fn row(&mut self, f: &Frame, id: Option<i64>, status: &str, b: Option<BBox>) -> Result<(), PipelineError> {
+    fn row(
+        &mut self,
+        f: &Frame,
+        id: Option<i64>,
+        status: &str,
+        b: Option<BBox>,
+    ) -> Result<(), PipelineError> {
         let pts = f.pts.map(|p| p.to_string()).unwrap_or_default();
         let id = id.map(|i| i.to_string()).unwrap_or_default();
         let b = b.map_or(",,,".to_string(), |b| {
@@ -151,7 +157,12 @@ impl FramesLog {
 
     fn frame(&mut self, f: &Frame) -> Result<(), PipelineError> {
         for s in &f.faces {
-            self.row(f, Some(s.id), s.status.name(), super::verify::union_of(&s.touched))?;
+            self.row(
+                f,
+                Some(s.id),
+                s.status.name(),
+                super::verify::union_of(&s.touched),
+            )?;
         }
         if f.faces.is_empty() && f.whole_frame.is_some() {
             let all = BBox {
@@ -237,7 +248,10 @@ impl Tally {
 
     /// The report's face fields.
     pub fn faces_by_id(&self) -> BTreeMap<String, FaceCounts> {
-        self.faces.iter().map(|(k, v)| (k.to_string(), *v)).collect()
+        self.faces
+            .iter()
+            .map(|(k, v)| (k.to_string(), *v))
+            .collect()
     }
 }
 

@@ -63,7 +63,11 @@ pub(crate) fn predictor_for(target: &Target, method: Method) -> Result<Predictor
 /// The method of a run: the one asked for, else the first target's default.
 pub(crate) fn run_method(targets: &[Target], asked: Option<Method>) -> Method {
     asked.unwrap_or_else(|| {
-        Method::Model(targets.first().map_or(ModelKind::Direct, |t| t.default_kind()))
+        Method::Model(
+            targets
+                .first()
+                .map_or(ModelKind::Direct, |t| t.default_kind()),
+        )
     })
 }
 
@@ -196,7 +200,9 @@ pub(crate) fn copy_source(
     let index = neutral_frame
         .or_else(|| nearest_to_neutral(track, id, min_confidence, neutral))
         .ok_or_else(|| {
-            PipelineError::Config("no frame with usable landmarks for the Copy baseline's neutral".into())
+            PipelineError::Config(
+                "no frame with usable landmarks for the Copy baseline's neutral".into(),
+            )
         })?;
     let shape = track
         .faces_at(index, min_confidence)
@@ -213,7 +219,10 @@ pub(crate) fn copy_source(
     while let Some(f) = d.next_frame(None)? {
         if f.index == index {
             let c = CopyAppearance::new(template, &f.image, &shape).ok_or_else(|| {
-                PipelineError::Config(format!("frame {}: the face is outside the frame", index + 1))
+                PipelineError::Config(format!(
+                    "frame {}: the face is outside the frame",
+                    index + 1
+                ))
             })?;
             return Ok(BTreeMap::from([(id, c)]));
         }
@@ -266,6 +275,10 @@ pub(crate) fn check_track(
             break;
         }
     }
-    tracing::debug!(?samples, "landmark check: faces found in the sampled frames");
-    check_detections(track, &samples, width, height).map_err(|e| PipelineError::Config(e.to_string()))
+    tracing::debug!(
+        ?samples,
+        "landmark check: faces found in the sampled frames"
+    );
+    check_detections(track, &samples, width, height)
+        .map_err(|e| PipelineError::Config(e.to_string()))
 }

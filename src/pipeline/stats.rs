@@ -184,7 +184,15 @@ mod tests {
         let mut t = Timings::default();
         // decode 0..2, landmarks 5..6, shape 6..10, appearance 10..11, composite 12..14,
         // verify 14..15, encode 15..20
-        let spans = [(0, 2), (5, 6), (6, 10), (10, 11), (12, 14), (14, 15), (15, 20)];
+        let spans = [
+            (0, 2),
+            (5, 6),
+            (6, 10),
+            (10, 11),
+            (12, 14),
+            (14, 15),
+            (15, 20),
+        ];
         for (i, (a, b)) in spans.iter().enumerate() {
             t.0[i] = Some(StageTiming {
                 took: at(*a),

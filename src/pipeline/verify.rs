@@ -97,7 +97,11 @@ impl VerifyStage {
             }
             let region = d.rect.grown(CAUGHT_GROW);
             if let Some(t) = obscure_styled(&mut f.image, Some(region), ObscureStyle::Fill) {
-                tracing::debug!("frame {}: verifier caught a face at {:?}", f.index + 1, d.rect);
+                tracing::debug!(
+                    "frame {}: verifier caught a face at {:?}",
+                    f.index + 1,
+                    d.rect
+                );
                 f.caught.push(t);
             }
         }

@@ -174,7 +174,8 @@ impl MultiTracker {
             let since = (frame - f.found_at) as f64;
             let wanted = wants_landmarks(f.id);
             if wanted && f.tracker.is_none() {
-                f.tracker = Tracker::with_model(self.config.tracker.clone(), self.model.clone()).ok();
+                f.tracker =
+                    Tracker::with_model(self.config.tracker.clone(), self.model.clone()).ok();
             }
             let landmarks = match &mut f.tracker {
                 Some(tr) if wanted => {
@@ -216,7 +217,8 @@ impl MultiTracker {
                 .filter(|&i| !taken[i])
                 .filter(|&i| {
                     let f = &self.faces[i];
-                    f.region.grown(1.3).same_place(&d.rect) || d.rect.grown(1.3).same_place(&f.region)
+                    f.region.grown(1.3).same_place(&d.rect)
+                        || d.rect.grown(1.3).same_place(&f.region)
                 })
                 .max_by(|&a, &b| {
                     let o = |i: usize| self.faces[i].region.intersection_area(&d.rect);
@@ -346,7 +348,10 @@ mod tests {
             ..Default::default()
         };
         if !config.tracker.model.exists() {
-            eprintln!("skipped: no dlib model at {}", config.tracker.model.display());
+            eprintln!(
+                "skipped: no dlib model at {}",
+                config.tracker.model.display()
+            );
             return None;
         }
         Some(MultiTracker::new(config, Box::new(Scripted(script, 0))).unwrap())
@@ -384,10 +389,7 @@ mod tests {
 
     #[test]
     fn a_face_no_search_finds_is_forgotten_and_after_a_cut_ids_are_reused() {
-        let Some(mut mt) = tracker(
-            vec![vec![b(100.0, 100.0, 60.0)], vec![]],
-            1,
-        ) else {
+        let Some(mut mt) = tracker(vec![vec![b(100.0, 100.0, 60.0)], vec![]], 1) else {
             return;
         };
         let img = Yuv420::new(640, 360);
@@ -398,8 +400,10 @@ mod tests {
         }
         assert!(mt.track(&img, 0.0, &none).is_empty(), "forgotten");
         // A cut with a face followed: the face of the new shot takes its id.
-        let Some(mut mt) = tracker(vec![vec![b(100.0, 100.0, 60.0)], vec![b(300.0, 50.0, 90.0)]], 100)
-        else {
+        let Some(mut mt) = tracker(
+            vec![vec![b(100.0, 100.0, 60.0)], vec![b(300.0, 50.0, 90.0)]],
+            100,
+        ) else {
             return;
         };
         assert_eq!(mt.track(&img, 0.0, &none)[0].id, 0);

@@ -1,0 +1,417 @@
+//! Tests of the whole render, and the fixtures the other files' tests share: a synthetic face on a
+//! smooth, colourful photo, and seeded noise frames.
+
+use super::*;
+use crate::appearance::testutil::{delaunay, synthetic_face, LIPS};
+use rand::{Rng, SeedableRng};
+
+const SPEC: ColorSpec = ColorSpec {
+    matrix: crate::frame::ColorMatrix::Bt709,
+    range: crate::frame::ColorRange::Limited,
+};
+
+/// A smooth, colourful photo with a face at `neutral`.
+fn photo(w: u32, h: u32) -> image::RgbImage {
+    image::RgbImage::from_fn(w, h, |x, y| {
+        let (x, y) = (x as f64, y as f64);
+        image::Rgb([
+            (150.0 + 60.0 * (x * 0.05).sin()) as u8,
+            (110.0 + 50.0 * (y * 0.07).cos()) as u8,
+            (90.0 + 40.0 * ((x + y) * 0.03).sin()) as u8,
+        ])
+    })
+}
+
+/// A compositor for the face of [`photo`], its neutral shape, and the photo in YUV.
+pub(super) struct Setup {
+    pub(super) comp: Compositor,
+    pub(super) neutral: Vec<Point>,
+    pub(super) tex: Yuv420,
+}
+
+pub(super) fn setup(options: CompositeOptions) -> Setup {
+    let neutral = synthetic_face([80.0, 80.0], 1.2);
+    let mesh = delaunay(&neutral);
+    let template = Template::try_new(&neutral, &mesh, 48).unwrap();
+    let texture = FaceTexture::new(&photo(160, 160), &neutral, SPEC);
+    let tex = texture.image.clone();
+    let comp = Compositor::new(mesh, template, texture, options).unwrap();
+    Setup { comp, neutral, tex }
+}
+
+/// Hard edge, no colour match, no mouth from the source, no smoothing.
+pub(super) fn raw() -> CompositeOptions {
+    CompositeOptions {
+        feather: 0.0,
+        color_match: false,
+        mouth_from_source: false,
+        color_smoothing: 0.0,
+    }
+}
+
+/// Pixel centres at least `margin` px inside the convex polygon `ring`.
+pub(super) fn inside(ring: &[Point], p: Point, margin: f64) -> bool {
+    let c = crate::geometry::centroid(ring);
+    (0..ring.len()).all(|i| {
+        let (a, b) = (ring[i], ring[(i + 1) % ring.len()]);
+        let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
+        let len = (ex * ex + ey * ey).sqrt();
+        let s = ((p[0] - a[0]) * ey - (p[1] - a[1]) * ex) / len;
+        let sc = (c[0] - a[0]) * ey - (c[1] - a[1]) * ex;
+        s * sc.signum() > margin
+    })
+}
+
+/// Seeded uniform noise in all three planes.
+pub(super) fn noise_frame(w: usize, h: usize, seed: u64) -> Yuv420 {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut f = Yuv420::new(w, h);
+    f.y.iter_mut()
+        .chain(f.u.iter_mut())
+        .chain(f.v.iter_mut())
+        .for_each(|v| *v = rng.gen());
+    f
+}
+
+#[test]
+fn identity_render_reproduces_the_photo() {
+    let mut s = setup(raw());
+    let mut frame = noise_frame(160, 160, 1);
+    let bb = s
+        .comp
+        .render(
+            &mut frame,
+            None,
+            &s.neutral.clone(),
+            None,
+            MouthSource::None,
+        )
+        .unwrap();
+    assert!(bb.x0 >= 0.0 && bb.x1 <= 160.0);
+    let ring = &s.neutral[..24];
+    let mut n = 0;
+    for y in 0..160 {
+        for x in 0..160 {
+            if inside(ring, [x as f64, y as f64], 0.5) {
+                // Identity affine: samples fall on pixel centres, exact up to f32 rounding.
+                assert!(
+                    (frame.y[y * 160 + x] as i32 - s.tex.y[y * 160 + x] as i32).abs() <= 1,
+                    "{x},{y}"
+                );
+                n += 1;
+            }
+            let (cx, cy) = (x / 2, y / 2);
+            if x % 2 == 0
+                && y % 2 == 0
+                && inside(ring, [2.0 * cx as f64 + 0.5, 2.0 * cy as f64 + 0.5], 0.5)
+            {
+                let i = cy * 80 + cx;
+                assert!((frame.u[i] as i32 - s.tex.u[i] as i32).abs() <= 1);
+                assert!((frame.v[i] as i32 - s.tex.v[i] as i32).abs() <= 1);
+            }
+        }
+    }
+    assert!(n > 7000, "{n}");
+}
+
+#[test]
+fn pixels_outside_the_box_are_untouched_and_no_holes_inside() {
+    let mut s = setup(CompositeOptions::default());
+    let (w, h) = (301, 203); // odd sizes: chroma planes have a half block at the edge
+    let orig = noise_frame(w, h, 2);
+    let mut frame = orig.clone();
+    let out: Vec<Point> = s
+        .neutral
+        .iter()
+        .map(|p| [p[0] * 1.3 + 60.0, p[1] * 1.1 + 5.0])
+        .collect();
+    let src: Vec<Point> = out.iter().map(|p| [p[0] + 3.0, p[1] - 2.0]).collect();
+    let delta = GrayF32 {
+        width: 60,
+        height: 70,
+        data: vec![5.0; 4200],
+    };
+    let bb = s
+        .comp
+        .render(
+            &mut frame,
+            Some(&src),
+            &out,
+            Some(&delta),
+            MouthSource::SameFrame(&src),
+        )
+        .unwrap();
+    let (x0, y0, x1, y1) = (
+        bb.x0 as usize,
+        bb.y0 as usize,
+        bb.x1 as usize,
+        bb.y1 as usize,
+    );
+    for y in 0..h {
+        for x in 0..w {
+            if !(x0..x1).contains(&x) || !(y0..y1).contains(&y) {
+                assert_eq!(frame.y[y * w + x], orig.y[y * w + x], "{x},{y}");
+            }
+        }
+    }
+    let cw = frame.chroma_width();
+    for cy in 0..frame.chroma_height() {
+        for cx in 0..cw {
+            if !(x0 / 2..x1.div_ceil(2)).contains(&cx) || !(y0 / 2..y1.div_ceil(2)).contains(&cy) {
+                assert_eq!(frame.u[cy * cw + cx], orig.u[cy * cw + cx]);
+                assert_eq!(frame.v[cy * cw + cx], orig.v[cy * cw + cx]);
+            }
+        }
+    }
+    // Deep inside, the frame is replaced by the smooth face: no noise pixel survives (a hole).
+    let ring: Vec<Point> = out[..24].to_vec();
+    let feather = 0.06 * 1.3 * 96.0;
+    for y in 0..h {
+        for x in 1..w - 1 {
+            let q = [x as f64, y as f64];
+            if inside(&ring, q, feather + 2.0) && !inside(&out[LIPS], q, -3.0) {
+                let (a, b, c) = (
+                    frame.y[y * w + x - 1] as i32,
+                    frame.y[y * w + x] as i32,
+                    frame.y[y * w + x + 1] as i32,
+                );
+                assert!((2 * b - a - c).abs() < 30, "rough at {x},{y}: {a} {b} {c}");
+            }
+        }
+    }
+}
+
+#[test]
+fn constant_delta_raises_luma_inside() {
+    let mut s = setup(raw());
+    let mut base = Yuv420::new(160, 160);
+    s.comp
+        .render(&mut base, None, &s.neutral.clone(), None, MouthSource::None)
+        .unwrap();
+    let mut lifted = Yuv420::new(160, 160);
+    let t = s.comp.template().clone();
+    let mut delta = GrayF32::new(1, 1);
+    t.to_image(&vec![12.0; t.d()], &mut delta);
+    s.comp
+        .render(
+            &mut lifted,
+            None,
+            &s.neutral.clone(),
+            Some(&delta),
+            MouthSource::None,
+        )
+        .unwrap();
+    let ring = &s.neutral[..24];
+    let mut n = 0;
+    for y in 0..160 {
+        for x in 0..160 {
+            // The template image is zero outside its mask: stay 3 px (> 1 template px) inside.
+            if inside(ring, [x as f64, y as f64], 3.0) && base.y[y * 160 + x] < 230 {
+                let d = lifted.y[y * 160 + x] as i32 - base.y[y * 160 + x] as i32;
+                assert!((d - 12).abs() <= 1, "{x},{y}: {d}");
+                n += 1;
+            }
+        }
+    }
+    assert!(n > 5000);
+    assert_eq!(base.u, lifted.u, "ΔY must not touch chroma");
+}
+
+#[test]
+fn partial_and_degenerate_faces_do_not_panic() {
+    let mut s = setup(CompositeOptions::default());
+    let n = s.neutral.clone();
+    let mut frame = noise_frame(100, 90, 3);
+    for (dx, dy) in [
+        (-60.0, 0.0),
+        (0.0, -70.0),
+        (40.0, 30.0),
+        (-79.0, -79.0),
+        (15.0, 10.0),
+    ] {
+        let out: Vec<Point> = n.iter().map(|p| [p[0] + dx, p[1] + dy]).collect();
+        let b = s
+            .comp
+            .render(
+                &mut frame,
+                Some(&out),
+                &out,
+                None,
+                MouthSource::SameFrame(&out),
+            )
+            .unwrap();
+        assert!(b.x0 >= 0.0 && b.y0 >= 0.0 && b.x1 <= 100.0 && b.y1 <= 90.0);
+    }
+    let orig = frame.clone();
+    let far: Vec<Point> = n.iter().map(|p| [p[0] + 1000.0, p[1]]).collect();
+    let same = vec![[50.0, 50.0]; n.len()];
+    let mut nan = n.clone();
+    nan[7] = [f64::NAN, 3.0];
+    let huge: Vec<Point> = n.iter().map(|p| [p[0] * 1e12, p[1] * 1e12]).collect();
+    let line: Vec<Point> = n.iter().map(|p| [p[0], 40.0]).collect();
+    for out in [&far, &same, &nan, &huge, &n[..10].to_vec(), &line] {
+        assert!(s
+            .comp
+            .render(
+                &mut frame,
+                Some(out),
+                out,
+                None,
+                MouthSource::SameFrame(out)
+            )
+            .is_none());
+    }
+    assert_eq!(frame, orig, "a refused render touched the frame");
+    // Bad side inputs are ignored, not fatal.
+    let d = GrayF32 {
+        width: 0,
+        height: 0,
+        data: vec![],
+    };
+    assert!(s
+        .comp
+        .render(
+            &mut frame,
+            Some(&nan),
+            &n,
+            Some(&d),
+            MouthSource::SameFrame(&nan)
+        )
+        .is_some());
+    let tiny = Yuv420::new(1, 1);
+    assert!(s
+        .comp
+        .render(
+            &mut frame,
+            Some(&same),
+            &n,
+            None,
+            MouthSource::Image(&tiny, &n)
+        )
+        .is_some());
+}
+
+/// A larger scene for looking at: `cargo test --lib composite -- --ignored --nocapture`.
+fn big_scene(
+    frame_w: usize,
+    frame_h: usize,
+    face_scale: f64,
+) -> (Compositor, Yuv420, Vec<Point>, Vec<Point>, GrayF32) {
+    let neutral = synthetic_face([256.0, 256.0], 3.5);
+    let mesh = delaunay(&neutral);
+    let template = Template::try_new(&neutral, &mesh, 128).unwrap();
+    let texture = FaceTexture::new(&photo(512, 512), &neutral, SPEC);
+    let comp =
+        Compositor::new(mesh, template.clone(), texture, CompositeOptions::default()).unwrap();
+    let mut frame = Yuv420::new(frame_w, frame_h);
+    for y in 0..frame_h {
+        for x in 0..frame_w {
+            frame.y[y * frame_w + x] = (60 + (x / 8 + y / 8) % 2 * 80) as u8;
+        }
+    }
+    frame.u.fill(100);
+    frame.v.fill(150);
+    let (c, sn) = (0.15f64.cos(), 0.15f64.sin());
+    let center = [frame_w as f64 / 2.0, frame_h as f64 / 2.0];
+    let out: Vec<Point> = synthetic_face([0.0, 0.0], face_scale)
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            // Open the mouth a little: the lower lip points move down.
+            let p = if LIPS.contains(&i) && p[1] > 25.0 * face_scale {
+                [p[0], p[1] * 1.2]
+            } else {
+                *p
+            };
+            [
+                center[0] + c * p[0] - sn * p[1],
+                center[1] + sn * p[0] + c * p[1],
+            ]
+        })
+        .collect();
+    let mut delta = GrayF32::new(1, 1);
+    let vals: Vec<f32> = template
+        .pixels
+        .iter()
+        .map(|&p| 25.0 * ((p as usize % template.width) as f32 * 0.2).sin().max(0.0))
+        .collect();
+    template.to_image(&vals, &mut delta);
+    (comp, frame, out.clone(), out, delta)
+}
+
+#[test]
+#[ignore]
+fn render_png_for_inspection() {
+    let (mut comp, mut frame, out, src, delta) = big_scene(640, 480, 3.2);
+    comp.render(
+        &mut frame,
+        Some(&src),
+        &out,
+        Some(&delta),
+        MouthSource::SameFrame(&src),
+    )
+    .unwrap();
+    let path = std::env::temp_dir().join("fat_composite.png");
+    let rgb = frame.to_rgb(SPEC);
+    rgb.save(&path).unwrap();
+    // The jaw edge, 4× nearest-neighbour, to look for seams.
+    let crop = image::imageops::crop_imm(&rgb, 200, 300, 140, 110).to_image();
+    let zoom = image::imageops::resize(&crop, 560, 440, image::imageops::FilterType::Nearest);
+    zoom.save(std::env::temp_dir().join("fat_composite_jaw.png"))
+        .unwrap();
+    // A flat photo with a hard edge: a hole or a double blend on a shared edge would show.
+    let (mut comp, mut frame, out, src, _) = big_scene(640, 480, 3.2);
+    comp.texture.image.y.fill(180);
+    comp.texture.image.u.fill(128);
+    comp.texture.image.v.fill(128);
+    comp.options = raw();
+    comp.render(&mut frame, Some(&src), &out, None, MouthSource::None)
+        .unwrap();
+    let flat = std::env::temp_dir().join("fat_composite_flat.png");
+    frame.to_rgb(SPEC).save(&flat).unwrap();
+    eprintln!("wrote {} (+ _jaw, _flat)", path.display());
+}
+
+#[test]
+#[ignore]
+fn render_timing_500px_face_1080p() {
+    let (mut comp, frame, out, src, delta) = big_scene(1920, 1080, 5.0);
+    let mut f = frame.clone();
+    for (name, opts, with_delta) in [
+        ("default + ΔY", CompositeOptions::default(), true),
+        ("default", CompositeOptions::default(), false),
+        (
+            "default, hard edge",
+            CompositeOptions {
+                feather: 0.0,
+                ..CompositeOptions::default()
+            },
+            false,
+        ),
+        ("hard edge, no colour, no mouth", raw(), false),
+    ] {
+        comp.options = opts;
+        // The machine is shared: report the best of 10 batches of 10 (and the median).
+        let mut bb = None;
+        let mut times: Vec<f64> = (0..10)
+            .map(|_| {
+                let t0 = std::time::Instant::now();
+                for _ in 0..10 {
+                    bb = comp.render(
+                        &mut f,
+                        Some(&src),
+                        &out,
+                        with_delta.then_some(&delta),
+                        MouthSource::SameFrame(&src),
+                    );
+                }
+                t0.elapsed().as_secs_f64() / 10.0 * 1e3
+            })
+            .collect();
+        times.sort_by(f64::total_cmp);
+        eprintln!(
+            "render ({name}): best {:.3} ms, median {:.3} ms per frame, box {:?}",
+            times[0], times[5], bb
+        );
+    }
+}

@@ -1,0 +1,479 @@
+//! The warp itself (DESIGN §4, "Resolution"): the photo is drawn triangle by triangle straight into
+//! the frame's YUV 4:2:0 planes, never through the small template, and the predicted luminance change
+//! ΔY, smooth and upsampled from the template, is added to luma only. One affine map per triangle and
+//! plane; every pixel is sampled bilinearly and blended with the feathered mask. This is the hot loop
+//! of compositing, so the common case (source inside the image, alpha exactly 1) runs in fixed point
+//! without clamps or blending.
+
+use super::mask::Mask;
+use crate::appearance::raster::{for_each_span, Clip};
+use crate::appearance::template::bilinear;
+use crate::appearance::GrayF32;
+use crate::frame::Yuv420;
+use crate::geometry::Mesh;
+use crate::Point;
+
+/// What a set of triangles is drawn from: an image, the shape's points in it, and the per-channel
+/// (Y, Cb, Cr) colour map `value · gain + bias`.
+pub(super) struct Source<'a> {
+    pub(super) view: View<'a>,
+    pub(super) points: &'a [Point],
+    pub(super) gain: [f32; 3],
+    pub(super) bias: [f32; 3],
+}
+
+/// Draws every triangle of `mesh` at `out_shape` into `frame`, within the even box `bx`
+/// (`[x0, y0, x1, y1]`, luma px), blended with `mask`: the mouth triangles from `mouth` when there
+/// is one (as they are, without ΔY), the others from `photo` plus ΔY when `delta` gives it (a template
+/// image and the template shape it is drawn on). `dq` is scratch for ΔY in fixed point.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn warp_face(
+    frame: &mut Yuv420,
+    bx: [usize; 4],
+    mesh: &Mesh,
+    out_shape: &[Point],
+    photo: &Source,
+    mouth: Option<&Source>,
+    delta: Option<(&GrayF32, &[Point])>,
+    dq: &mut Vec<i16>,
+    mask: &Mask,
+) {
+    let (fw, cw) = (frame.width, frame.chroma_width());
+    let [x0, y0, x1, y1] = bx;
+    let luma_clip = Clip {
+        x0: x0 as i64,
+        y0: y0 as i64,
+        x1: x1 as i64,
+        y1: y1 as i64,
+    };
+    let chroma_clip = Clip {
+        x0: (x0 / 2) as i64,
+        y0: (y0 / 2) as i64,
+        x1: x1.div_ceil(2) as i64,
+        y1: y1.div_ceil(2) as i64,
+    };
+    let to_chroma = |p: Point, o: [f64; 2]| [(p[0] - o[0] - 0.5) / 2.0, (p[1] - o[1] - 0.5) / 2.0];
+    let delta_y = delta.map(|(d, _)| d);
+
+    dq.clear();
+    if let Some(d) = delta_y {
+        dq.extend(
+            d.data
+                .iter()
+                .map(|v| (v * 16.0).round().clamp(-2047.0, 2047.0) as i16),
+        );
+    }
+    for (j, t) in mesh.triangles.iter().enumerate() {
+        let dest = [out_shape[t[0]], out_shape[t[1]], out_shape[t[2]]];
+        let (source, delta) = match mouth {
+            Some(m) if mesh.mouth[j] => (m, None),
+            _ => (photo, delta),
+        };
+        let (view, src_pts) = (&source.view, source.points);
+        let src = [src_pts[t[0]], src_pts[t[1]], src_pts[t[2]]];
+        let off = [view.ox as f64, view.oy as f64];
+        let Some(m) = Affine::between(dest, src.map(|p| [p[0] - off[0], p[1] - off[1]])) else {
+            continue;
+        };
+        let tmpl = delta.and_then(|(d, ts)| {
+            Affine::between(dest, [ts[t[0]], ts[t[1]], ts[t[2]]]).map(|a| (d, a))
+        });
+        draw(
+            &mut frame.y,
+            fw,
+            luma_clip,
+            dest,
+            Sampler {
+                plane: view.y,
+                w: view.w,
+                h: view.h,
+                map: m,
+            },
+            source.gain[0],
+            source.bias[0],
+            tmpl,
+            dq,
+            mask,
+            (1.0, 0.0),
+        );
+        let dest_c = dest.map(|p| to_chroma(p, [0.0, 0.0]));
+        let Some(mc) = Affine::between(dest_c, src.map(|p| to_chroma(p, off))) else {
+            continue;
+        };
+        for (plane, sp, c) in [(&mut frame.u, view.u, 1), (&mut frame.v, view.v, 2)] {
+            let s = Sampler {
+                plane: sp,
+                w: view.cw,
+                h: view.ch,
+                map: mc,
+            };
+            draw(
+                plane,
+                cw,
+                chroma_clip,
+                dest_c,
+                s,
+                source.gain[c],
+                source.bias[c],
+                None,
+                &[],
+                mask,
+                (2.0, 0.5),
+            );
+        }
+    }
+}
+
+/// A read-only YUV image placed at luma offset (ox, oy) (even) of the coordinate frame it samples.
+pub(super) struct View<'a> {
+    y: &'a [u8],
+    u: &'a [u8],
+    v: &'a [u8],
+    w: usize,
+    h: usize,
+    cw: usize,
+    ch: usize,
+    ox: usize,
+    oy: usize,
+}
+
+impl<'a> View<'a> {
+    pub(super) fn of(img: &'a Yuv420, ox: usize, oy: usize) -> View<'a> {
+        View {
+            y: &img.y,
+            u: &img.u,
+            v: &img.v,
+            w: img.width,
+            h: img.height,
+            cw: img.chroma_width(),
+            ch: img.chroma_height(),
+            ox,
+            oy,
+        }
+    }
+
+    /// [`View::of`] for an image whose planes might not match its size.
+    pub(super) fn checked(img: &'a Yuv420, ox: usize, oy: usize) -> Option<View<'a>> {
+        let v = View::of(img, ox, oy);
+        (v.w > 0
+            && v.h > 0
+            && v.y.len() >= v.w * v.h
+            && v.u.len() >= v.cw * v.ch
+            && v.v.len() >= v.cw * v.ch)
+            .then_some(v)
+    }
+}
+
+/// (x, y) ↦ (a x + b y + c, d x + e y + f).
+#[derive(Debug, Clone, Copy)]
+struct Affine([f64; 6]);
+
+impl Affine {
+    /// The affine map taking triangle `from` onto triangle `to` (None when `from` is degenerate).
+    fn between(from: [Point; 3], to: [Point; 3]) -> Option<Affine> {
+        let (a1, a2) = (
+            [from[1][0] - from[0][0], from[1][1] - from[0][1]],
+            [from[2][0] - from[0][0], from[2][1] - from[0][1]],
+        );
+        let det = a1[0] * a2[1] - a2[0] * a1[1];
+        if det.is_nan() || det.abs() <= 1e-9 {
+            return None;
+        }
+        // Inverse of [a1 a2] (columns).
+        let inv = [a2[1] / det, -a2[0] / det, -a1[1] / det, a1[0] / det];
+        let (b1, b2) = (
+            [to[1][0] - to[0][0], to[1][1] - to[0][1]],
+            [to[2][0] - to[0][0], to[2][1] - to[0][1]],
+        );
+        let m = [
+            b1[0] * inv[0] + b2[0] * inv[2],
+            b1[0] * inv[1] + b2[0] * inv[3],
+            b1[1] * inv[0] + b2[1] * inv[2],
+            b1[1] * inv[1] + b2[1] * inv[3],
+        ];
+        let c = to[0][0] - m[0] * from[0][0] - m[1] * from[0][1];
+        let f = to[0][1] - m[2] * from[0][0] - m[3] * from[0][1];
+        let out = Affine([m[0], m[1], c, m[2], m[3], f]);
+        out.0.iter().all(|v| v.is_finite()).then_some(out)
+    }
+
+    #[inline]
+    fn apply(&self, x: f64, y: f64) -> [f64; 2] {
+        let m = &self.0;
+        [m[0] * x + m[1] * y + m[2], m[3] * x + m[4] * y + m[5]]
+    }
+}
+
+/// A plane and the map from destination pixels to its sample coordinates.
+struct Sampler<'a> {
+    plane: &'a [u8],
+    w: usize,
+    h: usize,
+    map: Affine,
+}
+
+/// Rasterizes `dest` (in this plane's pixel coordinates) into `dst`, blending
+/// `(sample + ΔY)·gain + bias` over the existing pixels with the mask's alpha. `to_luma` = (s, o)
+/// maps this plane's coordinates to luma ones (s·x + o) for the mask lookup.
+///
+/// Each span is split where the mask is exactly 1 (most of the face), which skips the mask lookup and
+/// the blend there; a triangle whose source lies inside the sampled image skips the border clamps.
+#[allow(clippy::too_many_arguments)]
+fn draw(
+    dst: &mut [u8],
+    stride: usize,
+    clip: Clip,
+    dest: [Point; 3],
+    src: Sampler,
+    gain: f32,
+    bias: f32,
+    delta: Option<(&GrayF32, Affine)>,
+    dq: &[i16],
+    mask: &Mask,
+    to_luma: (f64, f64),
+) {
+    if src.w < 2 || src.h < 2 || src.plane.len() < src.w * src.h {
+        return;
+    }
+    // Source positions of the pixel centres lie in the source triangle (up to rounding).
+    let interior = |pts: [[f64; 2]; 3], w: usize, h: usize| {
+        pts.iter().all(|p| {
+            w < 16384
+                && h < 16384
+                && p[0] >= 0.05
+                && p[1] >= 0.05
+                && p[0] <= w as f64 - 1.05
+                && p[1] <= h as f64 - 1.05
+        })
+    };
+    let src_tri = dest.map(|p| src.map.apply(p[0], p[1]));
+    // Fixed-point steps need moderate scales (a sliver can map onto a huge source region).
+    let moderate = |a: &Affine| {
+        [a.0[0], a.0[1], a.0[3], a.0[4]]
+            .iter()
+            .all(|v| v.abs() < 64.0)
+    };
+    let fast = interior(src_tri, src.w, src.h)
+        && moderate(&src.map)
+        && delta.is_none_or(|(d, tm)| {
+            d.data.len() >= d.width * d.height
+                && moderate(&tm)
+                && interior(dest.map(|p| tm.apply(p[0], p[1])), d.width, d.height)
+        });
+    let m = src.map.0;
+    let mut ctx = Run {
+        sdx: m[0] as f32,
+        sdy: m[3] as f32,
+        sdxq: fixed(m[0]),
+        sdyq: fixed(m[3]),
+        gain,
+        bias,
+        ..Run::default()
+    };
+    if let Some((_, tm)) = delta {
+        (ctx.tdx, ctx.tdy) = (tm.0[0] as f32, tm.0[3] as f32);
+        (ctx.tdxq, ctx.tdyq) = (fixed(tm.0[0]), fixed(tm.0[3]));
+    }
+    let empty = GrayF32 {
+        width: 0,
+        height: 0,
+        data: Vec::new(),
+    };
+    let d_img = delta.map_or(&empty, |(d, _)| d);
+    for_each_span(dest, clip, 1, |y, xs, xe| {
+        let yf = y as f64;
+        let [sx0, sy0] = src.map.apply(xs as f64, yf);
+        (ctx.sx0, ctx.sy0) = (sx0 as f32, sy0 as f32);
+        (ctx.sxq, ctx.syq) = (fixed(sx0), fixed(sy0));
+        if let Some((_, tm)) = delta {
+            let [tx0, ty0] = tm.apply(xs as f64, yf);
+            (ctx.tx0, ctx.ty0) = (tx0 as f32, ty0 as f32);
+            (ctx.txq, ctx.tyq) = (fixed(tx0), fixed(ty0));
+        }
+        let (ax0, ay0, adx) = mask.row(
+            xs as f64 * to_luma.0 + to_luma.1,
+            yf * to_luma.0 + to_luma.1,
+            to_luma.0,
+        );
+        (ctx.auq, ctx.adq) = (fixed(ax0 as f64), fixed(adx as f64));
+        if mask.on {
+            let v = ay0.clamp(0.0, (mask.ny - 1) as f32);
+            let j0 = (v as i32 as usize).min(mask.ny - 2);
+            (ctx.ar0, ctx.ar1, ctx.afy) = (j0 * mask.nx, (j0 + 1) * mask.nx, v - j0 as f32);
+        }
+        // The sub-span where alpha is exactly 1, as offsets from xs.
+        let (lo, hi) = mask.full_span_of_row(to_luma.0 > 1.5, y);
+        let n = xe - xs;
+        let to_k = |x: f64| ((x - to_luma.1) / to_luma.0 - xs as f64).clamp(0.0, n as f64);
+        let (a, b) = if lo <= hi {
+            (
+                to_k(lo).ceil() as usize,
+                (to_k(hi).floor() as usize + 1).min(n),
+            )
+        } else {
+            (0, 0)
+        };
+        let (a, b) = if a < b { (a, b) } else { (n, n) };
+        let row = &mut dst[y * stride + xs..y * stride + xe];
+        let p = src.plane;
+        match (delta.is_some(), fast) {
+            (false, false) => {
+                ctx.go::<false, true, false>(p, src.w, src.h, d_img, dq, mask, row, 0, a);
+                ctx.go::<false, false, false>(p, src.w, src.h, d_img, dq, mask, row, a, b);
+                ctx.go::<false, true, false>(p, src.w, src.h, d_img, dq, mask, row, b, n);
+            }
+            (false, true) => {
+                ctx.go::<false, true, true>(p, src.w, src.h, d_img, dq, mask, row, 0, a);
+                ctx.go::<false, false, true>(p, src.w, src.h, d_img, dq, mask, row, a, b);
+                ctx.go::<false, true, true>(p, src.w, src.h, d_img, dq, mask, row, b, n);
+            }
+            (true, false) => {
+                ctx.go::<true, true, false>(p, src.w, src.h, d_img, dq, mask, row, 0, a);
+                ctx.go::<true, false, false>(p, src.w, src.h, d_img, dq, mask, row, a, b);
+                ctx.go::<true, true, false>(p, src.w, src.h, d_img, dq, mask, row, b, n);
+            }
+            (true, true) => {
+                ctx.go::<true, true, true>(p, src.w, src.h, d_img, dq, mask, row, 0, a);
+                ctx.go::<true, false, true>(p, src.w, src.h, d_img, dq, mask, row, a, b);
+                ctx.go::<true, true, true>(p, src.w, src.h, d_img, dq, mask, row, b, n);
+            }
+        }
+    });
+}
+
+/// The per-row state of [`draw`]: start positions and per-pixel steps of the source, the template
+/// and the mask, and the colour map. The `q` fields are the same positions in 16.16 fixed point for
+/// the unclamped path, where integer stepping and 8-bit weights are about twice as fast as floats.
+#[derive(Default, Clone, Copy)]
+struct Run {
+    sx0: f32,
+    sy0: f32,
+    sdx: f32,
+    sdy: f32,
+    sxq: i32,
+    syq: i32,
+    sdxq: i32,
+    sdyq: i32,
+    tx0: f32,
+    ty0: f32,
+    tdx: f32,
+    tdy: f32,
+    txq: i32,
+    tyq: i32,
+    tdxq: i32,
+    tdyq: i32,
+    /// Mask column position and step (16.16).
+    auq: i32,
+    adq: i32,
+    /// Mask row offsets (top, bottom) and vertical weight for this row.
+    ar0: usize,
+    ar1: usize,
+    afy: f32,
+    gain: f32,
+    bias: f32,
+}
+
+/// 16.16 fixed point.
+const Q: f64 = 65536.0;
+
+/// `v` in 16.16 fixed point, rounded (by hand: `f64::round` is a library call without SSE4.1, and
+/// this runs once per span).
+#[inline(always)]
+fn fixed(v: f64) -> i32 {
+    let q = v * Q;
+    (q + 0.5f64.copysign(q)) as i32
+}
+
+impl Run {
+    /// Pixels `k0..k1` of `row`. DELTA: add ΔY; MASK: blend with the mask's alpha (else alpha = 1);
+    /// FAST: positions are known to be inside the images, skip the clamps.
+    #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+    #[inline(always)]
+    fn go<const DELTA: bool, const MASK: bool, const FAST: bool>(
+        &self,
+        p: &[u8],
+        w: usize,
+        h: usize,
+        d: &GrayF32,
+        dq: &[i16],
+        mask: &Mask,
+        row: &mut [u8],
+        k0: usize,
+        k1: usize,
+    ) {
+        let mut xq = self.sxq.wrapping_add((k0 as i32).wrapping_mul(self.sdxq));
+        let mut yq = self.syq.wrapping_add((k0 as i32).wrapping_mul(self.sdyq));
+        let mut txq = self.txq.wrapping_add((k0 as i32).wrapping_mul(self.tdxq));
+        let mut tyq = self.tyq.wrapping_add((k0 as i32).wrapping_mul(self.tdyq));
+        let mut uq = self.auq.wrapping_add((k0 as i32).wrapping_mul(self.adq));
+        let (mut cell, mut a0, mut slope) = (usize::MAX, 0.0f32, 0.0f32);
+        for k in k0..k1 {
+            let kf = k as f32;
+            let mut val = if FAST {
+                let (xi, yi) = ((xq >> 16) as usize, (yq >> 16) as usize);
+                let (fx, fy) = ((xq >> 8) & 0xff, (yq >> 8) & 0xff);
+                xq = xq.wrapping_add(self.sdxq);
+                yq = yq.wrapping_add(self.sdyq);
+                let i = yi * w + xi;
+                let (r0, r1) = (&p[i..i + 2], &p[i + w..i + w + 2]);
+                let top = ((r0[0] as i32) << 8) + (r0[1] as i32 - r0[0] as i32) * fx;
+                let bot = ((r1[0] as i32) << 8) + (r1[1] as i32 - r1[0] as i32) * fx;
+                ((top << 8) + (bot - top) * fy) as f32 * (1.0 / 65536.0)
+            } else {
+                bilinear(p, w, h, self.sx0 + kf * self.sdx, self.sy0 + kf * self.sdy)
+            };
+            if DELTA {
+                let (tx, ty) = (self.tx0 + kf * self.tdx, self.ty0 + kf * self.tdy);
+                val += if FAST && dq.len() == d.data.len() {
+                    // ΔY in 12.4 fixed point with 8-bit weights, as the photo: a third of the
+                    // float path's cost, and ΔY is smooth and well within ±128 levels.
+                    let (xi, yi) = ((txq >> 16) as usize, (tyq >> 16) as usize);
+                    let (fx, fy) = ((txq >> 8) & 0xff, (tyq >> 8) & 0xff);
+                    txq = txq.wrapping_add(self.tdxq);
+                    tyq = tyq.wrapping_add(self.tdyq);
+                    let i = yi * d.width + xi;
+                    let (r0, r1) = (&dq[i..i + 2], &dq[i + d.width..i + d.width + 2]);
+                    let top = ((r0[0] as i32) << 8) + (r0[1] as i32 - r0[0] as i32) * fx;
+                    let bot = ((r1[0] as i32) << 8) + (r1[1] as i32 - r1[0] as i32) * fx;
+                    ((top << 8) + (bot - top) * fy) as f32 * (1.0 / (65536.0 * 16.0))
+                } else if FAST {
+                    let (xi, yi) = ((txq >> 16) as usize, (tyq >> 16) as usize);
+                    let (fx, fy) = (
+                        (txq & 0xffff) as f32 * (1.0 / 65536.0),
+                        (tyq & 0xffff) as f32 * (1.0 / 65536.0),
+                    );
+                    txq = txq.wrapping_add(self.tdxq);
+                    tyq = tyq.wrapping_add(self.tdyq);
+                    let i = yi * d.width + xi;
+                    let (r0, r1) = (&d.data[i..i + 2], &d.data[i + d.width..i + d.width + 2]);
+                    let top = r0[0] + fx * (r0[1] - r0[0]);
+                    let bot = r1[0] + fx * (r1[1] - r1[0]);
+                    top + fy * (bot - top)
+                } else {
+                    bilinear(&d.data, d.width, d.height, tx, ty)
+                };
+            }
+            val = val * self.gain + self.bias;
+            if MASK {
+                // Along a row alpha is linear within each mask cell: refetch only on a new cell.
+                let uqc = uq.max(0);
+                uq = uq.wrapping_add(self.adq);
+                let i0 = ((uqc >> 16) as usize).min(mask.nx - 2);
+                if i0 != cell {
+                    cell = i0;
+                    let (r0, r1) = (
+                        &mask.data[self.ar0 + i0..self.ar0 + i0 + 2],
+                        &mask.data[self.ar1 + i0..self.ar1 + i0 + 2],
+                    );
+                    a0 = r0[0] + self.afy * (r1[0] - r0[0]);
+                    slope = r0[1] + self.afy * (r1[1] - r0[1]) - a0;
+                }
+                let fu = ((uqc - ((i0 as i32) << 16)) as f32 * (1.0 / 65536.0)).min(1.0);
+                let alpha = a0 + fu * slope;
+                let o = row[k] as f32;
+                val = o + alpha * (val - o);
+            }
+            row[k] = (val + 0.5).clamp(0.0, 255.0) as i32 as u8;
+        }
+    }
+}
