@@ -12,8 +12,10 @@
 //!
 //! This file holds the [`Compositor`] and the order of one render; each step has its own file: the
 //! colour statistics and match (`colour.rs`), the feathered hull mask (`mask.rs`), the source's mouth
-//! interior (`mouth.rs`), the warp into the planes (`warp.rs`), and obscuring (`obscure.rs`).
+//! interior (`mouth.rs`), the warp into the planes (`warp.rs`), and obscuring (`obscure.rs`, with its
+//! blur in `blur.rs`).
 
+mod blur;
 mod colour;
 mod mask;
 mod mouth;
