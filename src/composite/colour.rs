@@ -75,7 +75,12 @@ pub fn face_stats(img: &Yuv420, shape: &[Point], mesh: &Mesh) -> Option<ColorSta
     let bb = BBox::of(shape)?;
     let (w, h) = (img.width, img.height);
     let cw = img.chroma_width();
-    if w == 0 || h == 0 || img.y.len() < w * h || img.u.len() < cw * img.chroma_height() {
+    if w == 0
+        || h == 0
+        || img.y.len() < w * h
+        || img.u.len() < cw * img.chroma_height()
+        || img.v.len() < cw * img.chroma_height()
+    {
         return None;
     }
     if bb.width().max(bb.height()) > 64.0 * (w.max(h) as f64) {

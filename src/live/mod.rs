@@ -504,14 +504,15 @@ pub fn run(
                                 let lm = feed.get(f.index, f.time, interval, wait, min_conf);
                                 let complete = lm != FrameLandmarks::Missing;
                                 Observed {
-                                    faces: complete
-                                        .then(|| FaceLandmarks {
+                                    faces: if complete {
+                                        vec![FaceLandmarks {
                                             id: 0,
                                             landmarks: lm,
                                             region: None,
-                                        })
-                                        .into_iter()
-                                        .collect(),
+                                        }]
+                                    } else {
+                                        Vec::new()
+                                    },
                                     complete,
                                 }
                             }

@@ -195,7 +195,12 @@ impl LandmarkWork {
             // A new shot that the source looked at: the faces of the last shot that it does not see
             // in this one are gone (their targets go to the faces of the new shot).
             let ids: BTreeSet<i64> = seen.faces.iter().map(|o| o.id).collect();
-            let gone: Vec<i64> = self.faces.keys().copied().filter(|id| !ids.contains(id)).collect();
+            let gone: Vec<i64> = self
+                .faces
+                .keys()
+                .copied()
+                .filter(|id| !ids.contains(id))
+                .collect();
             for id in gone {
                 if let Some(t) = self.faces.remove(&id).and_then(|k| k.target) {
                     self.free_targets.insert(t);

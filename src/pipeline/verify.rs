@@ -70,7 +70,7 @@ impl VerifyStage {
             return Ok(());
         };
         self.seen += 1;
-        if f.whole_frame.is_some() || (self.seen - 1) % self.every != 0 {
+        if f.whole_frame.is_some() || !(self.seen - 1).is_multiple_of(self.every) {
             return Ok(());
         }
         let found = match finder.find(&f.image) {

@@ -192,7 +192,10 @@ impl MultiTracker {
                         }
                         None => {
                             self.stats.no_landmarks += 1;
-                            f.region = r.face_box.unwrap_or(f.found).grown(1.0 + (0.1 * since).min(0.5));
+                            f.region = r
+                                .face_box
+                                .unwrap_or(f.found)
+                                .grown(1.0 + (0.1 * since).min(0.5));
                             FrameLandmarks::LowConfidence(r.confidence)
                         }
                     }
