@@ -1,10 +1,19 @@
-//! Compiles the C++ shim over dlib (`src/track/shim.cpp`) and links dlib (Debian: `libdlib-dev`).
+//! Compiles the C++ shims: over dlib (`src/track/shim.cpp`, Debian: `libdlib-dev`) and over OpenCV's
+//! DNN module (`src/detect/centerface.cpp`, Debian: `libopencv-dnn-dev`).
 //!
 //! dlib's detector and shape predictor are header templates instantiated in the shim, so the shim is
 //! always optimized, also in debug builds: unoptimized, the detector is some 20 times slower.
+//!
+//! Only OpenCV's `dnn` and `core` libraries are linked. Debian's `libopencv-dnn-dev` ships no
+//! `opencv4.pc` (only the `libopencv-dev` metapackage, which pulls in all of OpenCV, does), so when
+//! pkg-config does not know `opencv4` the headers and libraries are taken from Debian's standard
+//! places.
+
+use std::path::{Path, PathBuf};
 
 fn main() {
     println!("cargo:rerun-if-changed=src/track/shim.cpp");
+    println!("cargo:rerun-if-changed=src/detect/centerface.cpp");
     println!("cargo:rerun-if-changed=build.rs");
 
     let dlib = match pkg_config::Config::new()
@@ -32,4 +41,45 @@ fn main() {
         build.include(dir);
     }
     build.compile("fat_dlib_shim");
+
+    let opencv_include = opencv();
+    cc::Build::new()
+        .cpp(true)
+        .file("src/detect/centerface.cpp")
+        .flag_if_supported("-std=c++14")
+        .include(opencv_include)
+        .opt_level(2)
+        .debug(false)
+        .compile("fat_centerface_shim");
+    // After the shim, so that the linker resolves its symbols from these.
+    println!("cargo:rustc-link-lib=opencv_dnn");
+    println!("cargo:rustc-link-lib=opencv_core");
+}
+
+/// OpenCV's include directory; also emits the library search path.
+fn opencv() -> PathBuf {
+    let probed = pkg_config::Config::new()
+        .atleast_version("4.0")
+        .cargo_metadata(false)
+        .probe("opencv4");
+    if let Ok(lib) = probed {
+        for dir in &lib.link_paths {
+            println!("cargo:rustc-link-search=native={}", dir.display());
+        }
+        if let Some(dir) = lib
+            .include_paths
+            .iter()
+            .find(|d| d.join("opencv2/dnn.hpp").is_file())
+        {
+            return dir.clone();
+        }
+    }
+    let debian = Path::new("/usr/include/opencv4");
+    if debian.join("opencv2/dnn.hpp").is_file() {
+        return debian.to_path_buf();
+    }
+    panic!(
+        "fat needs OpenCV's DNN module (4.x) for its face detector: no opencv4 in pkg-config and no \
+         /usr/include/opencv4/opencv2/dnn.hpp\nOn Debian/Ubuntu: apt-get install libopencv-dnn-dev"
+    );
 }

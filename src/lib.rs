@@ -21,6 +21,7 @@ pub mod animate;
 pub mod appearance;
 pub mod composite;
 pub mod container;
+pub mod detect;
 pub mod frame;
 pub mod geometry;
 pub mod landmarks;

@@ -56,7 +56,7 @@
 
 pub mod dlib;
 mod euro;
-mod resample;
+pub(crate) mod resample;
 mod shape;
 
 use std::path::{Path, PathBuf};
