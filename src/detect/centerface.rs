@@ -119,7 +119,12 @@ impl Net {
             backend: "CenterFace (OpenCV DNN)",
             message,
         };
-        if width == 0 || height == 0 || width % 32 != 0 || height % 32 != 0 || width > 1 << 16 {
+        if width == 0
+            || height == 0
+            || !width.is_multiple_of(32)
+            || !height.is_multiple_of(32)
+            || width > 1 << 16
+        {
             return Err(bad(format!(
                 "input {width}x{height} (expected positive multiples of 32)"
             )));

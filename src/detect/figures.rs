@@ -99,6 +99,9 @@ impl Tally {
     }
 }
 
+/// Tallies indexed `[finder][set or threshold][size]`.
+type Grid = Vec<Vec<Vec<Tally>>>;
+
 /// A finder under measurement: its label and the threshold it is scored at.
 type Entry = (String, Box<dyn FaceFinder>, f64);
 
@@ -106,25 +109,33 @@ type Entry = (String, Box<dyn FaceFinder>, f64);
 type Sets<'a> = [(&'a str, &'a [Source], &'a [usize]); 3];
 
 /// Tallies `[finder][set][size]` at each finder's threshold, and `[finder][threshold][size]` over
-/// all sets; `frames` frames per set and size.
+/// all sets; `faces` faces (or all the set has) per set and size, picked evenly from the set, the
+/// same ones at each size.
 fn measure(
     finders: &mut [Entry],
     sets: &Sets<'_>,
     sizes: &[f64],
-    frames: usize,
+    faces: usize,
     thresholds: &[f64],
-) -> (Vec<Vec<Vec<Tally>>>, Vec<Vec<Vec<Tally>>>) {
+) -> (Grid, Grid) {
     let mut by_set = vec![vec![vec![Tally::default(); sizes.len()]; sets.len()]; finders.len()];
     let mut by_th =
         vec![vec![vec![Tally::default(); sizes.len()]; thresholds.len()]; finders.len()];
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     for (si, &size) in sizes.iter().enumerate() {
         for (ki, (_, sources, layouts)) in sets.iter().enumerate() {
-            let mut next = 0;
-            for i in 0..frames {
-                let n = layouts[i % layouts.len()];
-                let n = if 4.0 * size > H as f64 { n.min(2) } else { n };
-                let (frame, gt) = scene(sources, &mut next, n, size, &mut rng);
+            let n = faces.min(sources.len());
+            let picked: Vec<&Source> = (0..n).map(|i| &sources[i * sources.len() / n]).collect();
+            let (mut next, mut i) = (0, 0);
+            while next < n {
+                let per_frame = layouts[i % layouts.len()].min(n - next);
+                let per_frame = if 4.0 * size > H as f64 {
+                    per_frame.min(2)
+                } else {
+                    per_frame
+                };
+                let (frame, gt) = scene(&picked, &mut next, per_frame, size, &mut rng);
+                i += 1;
                 for (fi, (_, finder, th)) in finders.iter_mut().enumerate() {
                     let found = finder.find(&frame).unwrap();
                     by_set[fi][ki][si].add(score(&found, &gt, *th), gt.len());
@@ -230,7 +241,7 @@ fn detector_figures() {
         ("turned Obama", &turned, &[1]),
     ];
     let thresholds = [0.3, 0.4, 0.5, 0.6, 0.7];
-    let (by_set, by_th) = measure(&mut finders, &sets, &SIZES, 20, &thresholds);
+    let (by_set, by_th) = measure(&mut finders, &sets, &SIZES, 60, &thresholds);
     for (ki, (set, _, _)) in sets.iter().enumerate() {
         println!("\nRecall, {set} faces, by face width in a 1280x720 frame:\n");
         table_header("finder", &SIZES, "false boxes / frame");
@@ -249,7 +260,7 @@ fn detector_figures() {
     }
     // Empty frames, the clips' own frames (faces about 300 px, unscaled), and the cost.
     let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let (two, _) = scene(&london, &mut 0, 2, 96.0, &mut rng);
+    let (two, _) = scene(&[&london[0], &london[1]], &mut 0, 2, 96.0, &mut rng);
     println!(
         "\nNo face (20 cluttered backgrounds), the Obama clips' own 1280x720 frames (20), cost:\n"
     );
@@ -296,7 +307,7 @@ fn detector_limits() {
     let mut finders: Vec<Entry> = vec![(format!("CenterFace {w}x{h}"), Box::new(cf), 0.4)];
     let sizes = [36.0, 38.0, 40.0, 42.0, 44.0, 46.0, 48.0, 52.0];
     let thresholds = [0.3, 0.4, 0.5, 0.6];
-    let (by_set, by_th) = measure(&mut finders, &sets, &sizes, 40, &thresholds);
+    let (by_set, by_th) = measure(&mut finders, &sets, &sizes, usize::MAX, &thresholds);
     let px: Vec<String> = sizes.iter().map(|f| format!("{:.1}", f * s)).collect();
     println!(
         "\nCenterFace at {w}x{h} (faces in its input: {} px):\n",
@@ -314,8 +325,8 @@ fn detector_limits() {
         Box::new(Hog::new(48.0, 0.0).unwrap().with_scale(1.0)),
         0.0,
     )];
-    let sizes = [48.0, 52.0, 56.0, 60.0, 64.0, 72.0, 80.0];
-    let (by_set, _) = measure(&mut finders, &sets, &sizes, 20, &[]);
+    let sizes = [48.0, 52.0, 56.0, 60.0, 64.0, 72.0];
+    let (by_set, _) = measure(&mut finders, &sets, &sizes, usize::MAX, &[]);
     println!("\nHOG at 1280x720 (unscaled):\n");
     table_header("set", &sizes, "false boxes / frame");
     for (ki, (set, _, _)) in sets.iter().enumerate() {

@@ -2,9 +2,10 @@
 //! no model file) on the frame's luma, resampled so that a face of `min_face` frame pixels is
 //! [`HOG_INPUT_FACE`] pixels wide in the image searched.
 //!
-//! dlib's sliding window is 80x80 pixels; smaller faces are not found at all, so small faces need
-//! an upscaled frame (1.7 times for 48-px faces), which makes HOG slower than CenterFace for the
-//! same smallest face, and it finds frontal faces only (`docs/detectors.md`).
+//! dlib's sliding window is 80x80 pixels (its face box, brows to chin, is some 70 of them, the face
+//! about 60 ear to ear); smaller faces are not found at all, so small faces need an upscaled frame
+//! (4/3 for 48-px faces at any frame size), which makes HOG slower than CenterFace for the same
+//! smallest face, and it finds frontal faces only (`docs/detectors.md`).
 
 use super::{DetectError, FaceBox, FaceFinder, Scaled};
 use crate::frame::Yuv420;
@@ -13,8 +14,9 @@ use crate::track::resample::Resampler;
 use crate::track::{FaceDetector, Gray};
 
 /// The face width (ear to ear, pixels of the searched image) that the search scale is chosen for:
-/// by the measurements in `docs/detectors.md`, faces of this width and up are found.
-pub const HOG_INPUT_FACE: f64 = 80.0;
+/// by the measurements in `docs/detectors.md`, every face of 60 px and up is found (99% of 56-px
+/// faces, half of 48-px ones).
+pub const HOG_INPUT_FACE: f64 = 64.0;
 
 pub struct Hog {
     detector: FaceDetector,

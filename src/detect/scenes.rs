@@ -136,22 +136,12 @@ pub(super) fn paste(
     let half = side as f64 / (2.0 * k);
     let region = [cx - half, cy - half, cx + half, cy + half];
     let mut buf = Vec::new();
-    let planes: [(&[u8], &mut Vec<u8>, usize, usize, usize); 3] = [
+    // (source plane, frame plane, source width and height, subsampling)
+    let (cw, ch) = (src.img.chroma_width(), src.img.chroma_height());
+    let planes = [
         (&src.img.y, &mut frame.y, src.img.width, src.img.height, 1),
-        (
-            &src.img.u,
-            &mut frame.u,
-            src.img.chroma_width(),
-            src.img.chroma_height(),
-            2,
-        ),
-        (
-            &src.img.v,
-            &mut frame.v,
-            src.img.chroma_width(),
-            src.img.chroma_height(),
-            2,
-        ),
+        (&src.img.u, &mut frame.u, cw, ch, 2),
+        (&src.img.v, &mut frame.v, cw, ch, 2),
     ];
     for (data, dst, w, h, sub) in planes {
         let g = Gray::new(data, w, h, w).expect("a plane");
@@ -177,7 +167,7 @@ pub(super) fn paste(
 /// A frame of `n` faces (1, 2 or 4: one per cell of a 1x1, 2x1 or 2x2 grid), the faces taken in
 /// turn from `sources` starting at `*next`.
 pub(super) fn scene(
-    sources: &[Source],
+    sources: &[&Source],
     next: &mut usize,
     n: usize,
     size: f64,
@@ -195,8 +185,8 @@ pub(super) fn scene(
     let mut gt = Vec::new();
     for i in 0..n {
         let (x, y) = ((i % cols) * cw, (i / cols) * ch);
-        let ax = x + rng.gen_range(0..=cw - side) & !1;
-        let ay = y + rng.gen_range(0..=ch - side) & !1;
+        let ax = (x + rng.gen_range(0..=cw - side)) & !1;
+        let ay = (y + rng.gen_range(0..=ch - side)) & !1;
         gt.push(paste(
             &mut frame,
             &sources[*next % sources.len()],

@@ -143,12 +143,12 @@ fn a_missing_or_bad_model_says_so() {
 #[test]
 fn input_sizes_follow_min_face() {
     let hog = Hog::new(48.0, 0.0).unwrap();
-    assert_eq!(hog.input_size(1280, 720), (2133, 1200));
+    assert_eq!(hog.input_size(1280, 720), (1707, 960));
     assert!((hog.min_face(1280, 720) - 48.0).abs() < 0.1);
     // Upscaling stops at twice the frame, and the finder says what it then finds.
     let hog = Hog::new(12.0, 0.0).unwrap();
     assert_eq!(hog.input_size(1280, 720), (2560, 1440));
-    assert_eq!(hog.min_face(1280, 720), 40.0);
+    assert_eq!(hog.min_face(1280, 720), 32.0);
     let Some(m) = model("input_sizes_follow_min_face") else {
         return;
     };
