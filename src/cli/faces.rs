@@ -36,11 +36,11 @@ pub enum Detector {
 #[derive(Debug, clap::Args)]
 pub struct FindArgs {
     /// The whole-frame face detector of the built-in tracker.
-    #[arg(long, value_enum, default_value_t = Detector::Hog)]
+    #[arg(long, value_enum, default_value_t = Detector::Centerface)]
     pub detector: Detector,
     /// The smallest face (its width in pixels) that the whole-frame search must find; smaller values
     /// find smaller faces and cost more.
-    #[arg(long, default_value_t = fat::detect::DEFAULT_MIN_FACE)]
+    #[arg(long, default_value_t = 48.0)]
     pub min_face: f64,
     /// Search the whole frame for faces every N frames (offline, a face found is also covered in
     /// the N frames before it).
@@ -67,17 +67,13 @@ pub struct FindArgs {
 
 impl FindArgs {
     fn detector(&self) -> DetectorConfig {
+        let kind = match self.detector {
+            Detector::Centerface => DetectorKind::CenterFace,
+            Detector::Hog => DetectorKind::Hog,
+        };
         DetectorConfig {
-            kind: match self.detector {
-                Detector::Centerface => DetectorKind::CenterFace,
-                Detector::Hog => DetectorKind::Hog,
-            },
-            model: None,
             min_face: self.min_face,
-            threshold: fat::detect::default_threshold(match self.detector {
-                Detector::Centerface => DetectorKind::CenterFace,
-                Detector::Hog => DetectorKind::Hog,
-            }),
+            ..DetectorConfig::new(kind)
         }
     }
 
