@@ -434,9 +434,7 @@ fn odd_sized_input_is_a_clear_error() {
         .arg(&odd)
         .status();
     if !made.is_ok_and(|s| s.success()) {
-        eprintln!(
-            "odd_sized_input_is_a_clear_error: skipped: the ffmpeg command line is not available"
-        );
+        skip("odd_sized_input_is_a_clear_error: skipped: the ffmpeg command line is not available");
         return;
     }
     let target = sample_target(dir.path());

@@ -6,6 +6,8 @@
 //! The window reads DISPLAY from the process environment, which all test threads share, so every test
 //! here holds `X_LOCK` for its whole run.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Mutex, MutexGuard};
@@ -40,7 +42,7 @@ impl Xvfb {
     /// message) when Xvfb is not installed.
     fn start() -> Option<Xvfb> {
         if !on_path("Xvfb") {
-            eprintln!("skipping: Xvfb not installed");
+            common::skip("skipping: Xvfb not installed");
             return None;
         }
         let screen = format!("{}x{}x24", SCREEN.0, SCREEN.1);
@@ -315,7 +317,7 @@ fn keys_typed_into_the_window_toggle_the_view_cycle_save_and_quit() {
     let _guard = lock();
     let Some(x) = Xvfb::start() else { return };
     if !on_path("xdotool") {
-        eprintln!("skipping: xdotool not installed");
+        common::skip("skipping: xdotool not installed");
         return;
     }
     let spec = ColorSpec::default();

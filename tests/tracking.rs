@@ -22,10 +22,10 @@ fn have_model(test: &str) -> bool {
     if path.is_file() {
         true
     } else {
-        eprintln!(
+        skip(&format!(
             "{test}: skipped: the dlib model {} is absent (apt-get install libdlib-data)",
             path.display()
-        );
+        ));
         false
     }
 }

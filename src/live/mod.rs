@@ -346,7 +346,9 @@ pub fn run(
             })
         }
         LiveLandmarks::Feed(f) => Source::Feed(f),
-        LiveLandmarks::Tracker(tc, dc) => {
+        LiveLandmarks::Tracker(mut tc, dc) => {
+            // Live, frames do not wait for a whole-frame search.
+            tc.background = true;
             let finder = crate::detect::open(&dc)
                 .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
             let t = crate::track::MultiTracker::new(tc, finder)

@@ -17,7 +17,7 @@
 use std::sync::Arc;
 
 use super::{ShapeModel, Tracker, TrackerConfig};
-use crate::detect::{FaceBox, FaceFinder};
+use crate::detect::FaceFinder;
 use crate::frame::Yuv420;
 use crate::geometry::BBox;
 use crate::landmarks::{to_paper66, FaceLandmarks, FrameLandmarks};
@@ -32,6 +32,9 @@ pub struct MultiTrackerConfig {
     pub detect_every: u32,
     /// Drop a face that no search has found for this many frames.
     pub forget_after: u32,
+    /// Search on a thread of its own (live runs): the frames do not wait for a search, whose faces
+    /// arrive a few frames later.
+    pub background: bool,
 }
 
 impl Default for MultiTrackerConfig {
@@ -40,6 +43,7 @@ impl Default for MultiTrackerConfig {
             tracker: TrackerConfig::default(),
             detect_every: 5,
             forget_after: 30,
+            background: false,
         }
     }
 }
@@ -54,6 +58,12 @@ struct Followed {
     tracker: Option<Tracker>,
     /// This frame's region (updated every frame).
     region: BBox,
+}
+
+/// The whole-frame search: on the caller's thread, or on its own.
+enum Finder {
+    Here(Box<dyn FaceFinder>),
+    Background(super::background::Background),
 }
 
 /// Counters of the multi-face tracker.
@@ -73,13 +83,15 @@ pub struct MultiStats {
 pub struct MultiTracker {
     config: MultiTrackerConfig,
     model: Arc<ShapeModel>,
-    finder: Box<dyn FaceFinder>,
+    finder: Finder,
     faces: Vec<Followed>,
     next_id: i64,
     /// Ids of the faces before a cut, for the faces found after it.
     reuse: Vec<i64>,
     frame: u64,
     search_now: bool,
+    /// The next frame is the first of a shot.
+    after_cut: bool,
     stats: MultiStats,
     per_face: super::TrackStats,
 }
@@ -98,6 +110,11 @@ impl MultiTracker {
             )));
         }
         let model = ShapeModel::shared(&config.tracker.model)?;
+        let finder = if config.background {
+            Finder::Background(super::background::Background::new(finder))
+        } else {
+            Finder::Here(finder)
+        };
         Ok(MultiTracker {
             config,
             model,
@@ -107,6 +124,7 @@ impl MultiTracker {
             reuse: Vec::new(),
             frame: 0,
             search_now: true,
+            after_cut: true,
             stats: MultiStats::default(),
             per_face: super::TrackStats::default(),
         })
@@ -130,6 +148,7 @@ impl MultiTracker {
     /// A shot change: every face is forgotten (their ids wait for the faces of the new shot) and the
     /// next frame is searched.
     pub fn cut(&mut self) {
+        self.after_cut = true;
         self.reuse = self.faces.iter().map(|f| f.id).collect();
         for f in self.faces.drain(..) {
             if let Some(t) = &f.tracker {
@@ -157,17 +176,42 @@ impl MultiTracker {
         let search = self.searches_next();
         self.frame += 1;
         self.search_now = false;
-        let found: Option<Vec<FaceBox>> = search.then(|| {
-            self.stats.searches += 1;
-            match self.finder.find(img) {
-                Ok(f) => f,
-                Err(e) => {
-                    tracing::warn!("frame {}: {e}; searched again next frame", self.frame);
-                    self.search_now = true;
-                    Vec::new()
+        let (found, failed) = match &mut self.finder {
+            Finder::Here(finder) => match search.then(|| {
+                self.stats.searches += 1;
+                finder.find(img)
+            }) {
+                Some(Ok(f)) => (Some(f), None),
+                Some(Err(e)) => (Some(Vec::new()), Some(e)),
+                None => (None, None),
+            },
+            Finder::Background(bg) => {
+                // The first frame of a shot waits for its search: no face is shown before it.
+                let first = std::mem::take(&mut self.after_cut);
+                let mut done = if first { bg.wait() } else { bg.poll() };
+                if first && bg.submit(self.frame, img) {
+                    self.stats.searches += 1;
+                    done = bg.wait();
+                }
+                if search && !first {
+                    if bg.idle() && bg.submit(self.frame, img) {
+                        self.stats.searches += 1;
+                    } else {
+                        // A search is still running: this frame's is taken by the next one.
+                        self.search_now = true;
+                    }
+                }
+                match done {
+                    Some((_, Ok(f))) => (Some(f), None),
+                    Some((_, Err(e))) => (Some(Vec::new()), Some(e)),
+                    None => (None, None),
                 }
             }
-        });
+        };
+        if let Some(e) = failed {
+            tracing::warn!("frame {}: {e}; searched again next frame", self.frame);
+            self.search_now = true;
+        }
         self.stats.frames += 1;
         let frame = self.frame;
         let mut out = Vec::with_capacity(self.faces.len() + 1);
@@ -319,7 +363,7 @@ fn add_stats(a: &mut super::TrackStats, b: &super::TrackStats) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detect::{DetectError, FaceFinder};
+    use crate::detect::{DetectError, FaceBox, FaceFinder};
 
     /// A finder that returns fixed boxes per call.
     struct Scripted(Vec<Vec<BBox>>, usize);
@@ -357,10 +401,15 @@ mod tests {
             ..Default::default()
         };
         if !config.tracker.model.exists() {
-            eprintln!(
+            let msg = format!(
                 "skipped: no dlib model at {}",
                 config.tracker.model.display()
             );
+            assert!(
+                std::env::var("FAT_REQUIRE_ALL").as_deref() != Ok("1"),
+                "{msg} (FAT_REQUIRE_ALL=1)"
+            );
+            eprintln!("{msg}");
             return None;
         }
         Some(MultiTracker::new(config, Box::new(Scripted(script, 0))).unwrap())

@@ -66,13 +66,23 @@ pub fn samples() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("samples")
 }
 
+/// Says that a test skips, or fails it when `FAT_REQUIRE_ALL=1` (CI, where nothing may skip).
+pub fn skip(message: &str) {
+    if std::env::var("FAT_REQUIRE_ALL").as_deref() == Ok("1") {
+        panic!("{message} (FAT_REQUIRE_ALL=1: nothing may skip)");
+    }
+    eprintln!("{message}");
+}
+
 /// The real data folder, or `None` (after saying so) when it is absent.
 pub fn shared_data(test: &str) -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
     if p.join("obama/s01.mp4").exists() && p.join("london/001_neutral.jpg").exists() {
         Some(p)
     } else {
-        eprintln!("{test}: skipped: ../shared/data (real face data) is not present");
+        skip(&format!(
+            "{test}: skipped: ../shared/data (real face data) is not present"
+        ));
         None
     }
 }
