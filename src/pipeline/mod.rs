@@ -359,7 +359,11 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
                 Some(neutrals),
             )
         }
-        LandmarkSource::Tracker(tc, dc) => {
+        LandmarkSource::Tracker(mut tc, dc) => {
+            // The search runs beside the per-frame tracking, at most `look_behind / 2` frames
+            // behind: a face it finds is still covered in every frame since it appeared.
+            tc.background = true;
+            tc.max_lag = Some((config.look_behind / 2).max(1) as u32);
             if config.neutral_frame.is_some() {
                 return Err(PipelineError::Config(
                     "--neutral-frame needs a landmark file (--landmarks); with the built-in tracker \

@@ -19,6 +19,8 @@ pub(crate) struct Background {
     rx: Receiver<Found>,
     spare: Option<Yuv420>,
     busy: bool,
+    /// The frame number of the search running.
+    started: u64,
     handle: Option<JoinHandle<()>>,
 }
 
@@ -42,8 +44,14 @@ impl Background {
             rx,
             spare: None,
             busy: false,
+            started: 0,
             handle,
         }
+    }
+
+    /// The frame number of the search running, if one is.
+    pub(crate) fn running(&self) -> Option<u64> {
+        self.busy.then_some(self.started)
     }
 
     /// Whether no search is running.
@@ -70,6 +78,7 @@ impl Background {
         match &self.tx {
             Some(tx) if tx.send((frame, copy)).is_ok() => {
                 self.busy = true;
+                self.started = frame;
                 true
             }
             _ => false,

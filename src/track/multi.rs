@@ -32,9 +32,12 @@ pub struct MultiTrackerConfig {
     pub detect_every: u32,
     /// Drop a face that no search has found for this many frames.
     pub forget_after: u32,
-    /// Search on a thread of its own (live runs): the frames do not wait for a search, whose faces
-    /// arrive a few frames later.
+    /// Search on a thread of its own: the frames do not wait for a search, whose faces arrive a few
+    /// frames later (faces found are matched to the faces followed then).
     pub background: bool,
+    /// With `background`, a search may lag behind the frames by at most this many frames: then the
+    /// frame waits for it (offline runs, whose look-behind covers that many frames; `None` live).
+    pub max_lag: Option<u32>,
 }
 
 impl Default for MultiTrackerConfig {
@@ -44,6 +47,7 @@ impl Default for MultiTrackerConfig {
             detect_every: 5,
             forget_after: 30,
             background: false,
+            max_lag: None,
         }
     }
 }
@@ -188,7 +192,11 @@ impl MultiTracker {
             Finder::Background(bg) => {
                 // The first frame of a shot waits for its search: no face is shown before it.
                 let first = std::mem::take(&mut self.after_cut);
-                let mut done = if first { bg.wait() } else { bg.poll() };
+                let late = match (bg.running(), self.config.max_lag) {
+                    (Some(k), Some(lag)) => self.frame - k >= lag as u64,
+                    _ => false,
+                };
+                let mut done = if first || late { bg.wait() } else { bg.poll() };
                 if first && bg.submit(self.frame, img) {
                     self.stats.searches += 1;
                     done = bg.wait();
