@@ -205,14 +205,14 @@ fn detector_figures() {
     let hog_rule = Hog::new(48.0, 0.0).unwrap();
     let (hw, hh) = hog_rule.input_size(W, H);
     let mut finders: Vec<Entry> = vec![
-        ("CenterFace 320x192".into(), Box::new(cf(0.25)), 0.4),
-        ("CenterFace 480x288".into(), Box::new(cf(0.375)), 0.4),
+        ("CenterFace 320x192".into(), Box::new(cf(0.25)), 0.5),
+        ("CenterFace 480x288".into(), Box::new(cf(0.375)), 0.5),
         (
             format!("CenterFace {rw}x{rh} (default)"),
             Box::new(rule),
-            0.4,
+            0.5,
         ),
-        ("CenterFace 640x384".into(), Box::new(cf(0.5)), 0.4),
+        ("CenterFace 640x384".into(), Box::new(cf(0.5)), 0.5),
         ("HOG 480x270".into(), Box::new(hog(0.375)), 0.0),
         ("HOG 640x360".into(), Box::new(hog(0.5)), 0.0),
         ("HOG 960x540".into(), Box::new(hog(0.75)), 0.0),
@@ -232,7 +232,7 @@ fn detector_figures() {
             scaled,
             threshold: 0.3,
         };
-        finders.push((format!("CenterFace {w}x{h}, colour"), Box::new(f), 0.4));
+        finders.push((format!("CenterFace {w}x{h}, colour"), Box::new(f), 0.5));
     }
     let (london, obama, turned) = data(&dir);
     let sets: Sets<'_> = [
@@ -264,24 +264,33 @@ fn detector_figures() {
     println!(
         "\nNo face (20 cluttered backgrounds), the Obama clips' own 1280x720 frames (20), cost:\n"
     );
-    println!("| finder | false boxes, no face | found, own frames | false boxes, own frames | ms / frame, min (median) |");
+    println!(
+        "| finder | false boxes, no face | found, own frames | false boxes, own frames \
+         (CenterFace at 0.4) | ms / frame, min (median) |"
+    );
     println!("|---|---|---|---|---|");
     for (name, finder, th) in finders.iter_mut() {
-        let (mut empty, mut own) = (Tally::default(), Tally::default());
+        let (mut empty, mut own, mut own_low) = Default::default();
+        let low = if name.starts_with("CenterFace") {
+            0.4
+        } else {
+            *th
+        };
         for i in 0..20 {
-            empty.add(
-                score(&finder.find(&background(&mut rng)).unwrap(), &[], *th),
-                0,
-            );
+            let found = finder.find(&background(&mut rng)).unwrap();
+            Tally::add(&mut empty, score(&found, &[], *th), 0);
             let src = &obama[i * obama.len() / 20];
-            own.add(score(&finder.find(&src.img).unwrap(), &[src.face], *th), 1);
+            let found = finder.find(&src.img).unwrap();
+            Tally::add(&mut own, score(&found, &[src.face], *th), 1);
+            Tally::add(&mut own_low, score(&found, &[src.face], low), 1);
         }
         let (min, median) = timing(finder.as_mut(), &two);
         println!(
-            "| {name} | {} | {} | {} | {min:.1} ({median:.1}) |",
+            "| {name} | {} | {} | {} ({}) | {min:.1} ({median:.1}) |",
             empty.fp,
             own.recall(),
-            own.fp
+            own.fp,
+            own_low.fp
         );
     }
 }
@@ -304,7 +313,7 @@ fn detector_limits() {
     let cf = CenterFace::open(&model, 48.0, 0.3).unwrap();
     let s = super::CENTERFACE_INPUT_FACE / cf.min_face(W, H);
     let (w, h) = cf.input_size(W, H);
-    let mut finders: Vec<Entry> = vec![(format!("CenterFace {w}x{h}"), Box::new(cf), 0.4)];
+    let mut finders: Vec<Entry> = vec![(format!("CenterFace {w}x{h}"), Box::new(cf), 0.5)];
     let sizes = [36.0, 38.0, 40.0, 42.0, 44.0, 46.0, 48.0, 52.0];
     let thresholds = [0.3, 0.4, 0.5, 0.6];
     let (by_set, by_th) = measure(&mut finders, &sets, &sizes, usize::MAX, &thresholds);
@@ -315,7 +324,7 @@ fn detector_limits() {
     );
     table_header("set, threshold", &sizes, "false boxes / frame");
     for (ki, (set, _, _)) in sets.iter().enumerate() {
-        row(&format!("{set}, 0.4"), &by_set[0][ki]);
+        row(&format!("{set}, 0.5"), &by_set[0][ki]);
     }
     for (ti, th) in thresholds.iter().enumerate() {
         row(&format!("all, {th}"), &by_th[0][ti]);

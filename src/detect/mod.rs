@@ -95,7 +95,7 @@ pub struct DetectorConfig {
     pub model: Option<PathBuf>,
     /// The width in frame pixels (ear to ear) of the smallest face that must be found.
     pub min_face: f64,
-    /// The score a face must exceed: CenterFace's heatmap peak in (0, 1), default 0.4; dlib's HOG
+    /// The score a face must exceed: CenterFace's heatmap peak in (0, 1), default 0.5; dlib's HOG
     /// score in [-1, 3], default 0.
     pub threshold: f64,
 }
@@ -121,7 +121,7 @@ impl DetectorConfig {
             model: None,
             min_face: 48.0,
             threshold: match kind {
-                DetectorKind::CenterFace => 0.4,
+                DetectorKind::CenterFace => 0.5,
                 DetectorKind::Hog => 0.0,
             },
         }
