@@ -6,10 +6,10 @@
 //! sub-cell offset and five landmarks. Boxes are decoded here as deface decodes them (centre
 //! `(cell + offset + 0.5) · 4`, size `exp(scale) · 4`), then overlapping ones are suppressed.
 //!
-//! [`CenterFace`] feeds it the frame's luma, replicated into the three channels (no colour
-//! conversion; on faces of at least 18 px in the network's input, grey finds the same faces as colour,
-//! `docs/detectors.md`), downscaled so that a face of `min_face` frame pixels is
-//! [`CENTERFACE_INPUT_FACE`] pixels wide in the network's input.
+//! [`CenterFace`] feeds it the frame's luma, replicated into the three channels, downscaled so that
+//! a face of `min_face` frame pixels is [`CENTERFACE_INPUT_FACE`] pixels wide in the network's
+//! input. Grey needs no colour conversion and, from faces of 20 px in the input up, finds every face
+//! that colour finds; colour does better only below that (`docs/detectors.md`).
 
 use std::ffi::{c_char, c_int, c_long, CString};
 use std::path::{Path, PathBuf};
@@ -20,9 +20,9 @@ use crate::frame::Yuv420;
 use crate::geometry::BBox;
 use crate::track::resample::Resampler;
 
-/// The face width (pixels of the network's input) that the input scale is chosen for: by the
-/// measurements in `docs/detectors.md`, faces of this width and up are found (every face of 20 px and
-/// up at threshold 0.5; some of 16).
+/// The face width (ear to ear, pixels of the network's input) that the input scale is chosen for:
+/// by the measurements in `docs/detectors.md`, at threshold 0.5 every face of 19.6 px and up is
+/// found (99% of 18.7-px faces, 66% of 15-px ones).
 pub const CENTERFACE_INPUT_FACE: f64 = 20.0;
 
 /// Overlap (IoU) above which the weaker of two boxes is dropped (deface's value).

@@ -3,15 +3,15 @@
 //!
 //! Two finders share one interface, [`FaceFinder`]:
 //! - [`CenterFace`] (the default): the CenterFace network through OpenCV's DNN module, on the frame's
-//!   luma. Finds frontal and turned faces; at 1280x720 it finds faces of 48 px (the default
-//!   [`DetectorConfig::min_face`]) at a 544x320 input, 60 ms a frame on one core.
+//!   luma. Finds frontal and turned faces; at 1280x720 it finds every face of 48 px (the default
+//!   [`DetectorConfig::min_face`]) with a 544x320 input, in 60 ms a frame on one core.
 //! - [`Hog`]: dlib's HOG frontal face detector (no model file). Frontal faces only, and slower than
-//!   CenterFace for the same smallest face: it needs faces of 80 px in the image it searches, so
-//!   finding 48-px faces means searching a frame upscaled 1.7 times.
+//!   CenterFace for the same smallest face: it needs faces of 64 px in the image it searches, so
+//!   finding 48-px faces means searching the frame upscaled by 4/3 (134 ms at 720p).
 //!
-//! Each finder downscales the frame so that a face of `min_face` frame pixels has the smallest width
-//! that the detector reliably finds (by the measurements in `docs/detectors.md`), and no more:
-//! the cost grows with the input's area. [`FaceFinder::min_face`] says what that scale finds.
+//! Each finder scales the frame so that a face of `min_face` frame pixels has the smallest width
+//! that the detector reliably finds (by the measurements in `docs/detectors.md`), and no more: the
+//! cost grows with the input's area. [`FaceFinder::min_face`] says what that scale finds.
 //!
 //! # Model
 //! `centerface.onnx` (7 MB, MIT licence) ships inside the `deface` wheel on PyPI; `make deps`

@@ -189,7 +189,7 @@ pub(super) fn scene(
         let ay = (y + rng.gen_range(0..=ch - side)) & !1;
         gt.push(paste(
             &mut frame,
-            &sources[*next % sources.len()],
+            sources[*next % sources.len()],
             size,
             (ax, ay),
             &mut rs,
