@@ -507,6 +507,8 @@ fn fat_live_opens_its_window_under_xvfb_and_quits_on_q() {
         (900..=980).contains(&wide),
         "the window is not on screen ({wide} lit pixels across the middle row)"
     );
+    // Let it play for a moment (at 24 fps, about 20 frames) before quitting.
+    std::thread::sleep(Duration::from_millis(800));
     if on_path("xdotool") {
         let status = Command::new("xdotool")
             .args([
