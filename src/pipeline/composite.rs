@@ -22,6 +22,17 @@ use super::{FaceStatus, Frame, PipelineError};
 /// span brows to chin: the forehead and hair above them, and the ears, are inside it).
 pub(crate) const FACE_GROW: f64 = 1.8;
 
+/// The region obscured for a face known by its landmarks (brows to chin, jaw to jaw): the box grown
+/// [`FACE_GROW`] times about its centre, and half its height more upwards (the forehead and the hair
+/// above the brows).
+pub(crate) fn head(b: BBox) -> BBox {
+    let g = b.grown(FACE_GROW);
+    BBox {
+        y0: g.y0 - 0.5 * b.height(),
+        ..g
+    }
+}
+
 /// The composite stage of a run: one compositor per face drawn (its colour match follows that face).
 pub(crate) struct CompositeStage<'a> {
     kits: &'a [TargetKit],
@@ -109,8 +120,8 @@ impl<'a> CompositeStage<'a> {
             let inside = |b: Option<BBox>| b.is_some_and(|b| b.grown(1.1).inside(w, h, 0.0));
             if !inside(src_box) || !inside(out_box) {
                 let cover = match (src_box, out_box) {
-                    (Some(a), Some(b)) => Cover::Boxes(vec![a.grown(FACE_GROW), b]),
-                    (Some(a), None) => Cover::Boxes(vec![a.grown(FACE_GROW)]),
+                    (Some(a), Some(b)) => Cover::Boxes(vec![head(a), b]),
+                    (Some(a), None) => Cover::Boxes(vec![head(a)]),
                     _ => Cover::Frame,
                 };
                 let slot = &mut f.faces[i];
@@ -132,8 +143,7 @@ impl<'a> CompositeStage<'a> {
                 Some(touched) => slot.touched.push(touched),
                 None => {
                     // The face could not be drawn: fail closed.
-                    let cover =
-                        src_box.map_or(Cover::Frame, |b| Cover::Boxes(vec![b.grown(FACE_GROW)]));
+                    let cover = src_box.map_or(Cover::Frame, |b| Cover::Boxes(vec![head(b)]));
                     slot.decision = Decision::Obscure(cover, Rejection::Degenerate);
                     slot.status = FaceStatus::Obscured;
                 }
@@ -164,7 +174,7 @@ impl<'a> CompositeStage<'a> {
                 Decision::Obscure(Cover::Boxes(b), _) => b.clone(),
                 // A face seen well that has no target.
                 Decision::Replace(p) | Decision::Hold(p, _) => match BBox::of(p) {
-                    Some(b) => vec![b.grown(FACE_GROW)],
+                    Some(b) => vec![head(b)],
                     None => {
                         whole.get_or_insert(Rejection::Invalid);
                         continue;
