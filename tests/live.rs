@@ -436,3 +436,60 @@ fn a_missing_output_device_is_a_clear_error() {
     );
     assert!(e.contains("v4l2loopback"), "{e}");
 }
+
+/// Live, every face is found by the tracker and every one is handled: two people, one target; the
+/// second is obscured in every frame shown, the first replaced, both from the first frame.
+#[test]
+fn live_tracker_handles_every_face() {
+    let model = fat::track::default_model_path();
+    if !model.is_file() {
+        skip(&format!(
+            "live_tracker_handles_every_face: skipped: no dlib model at {}",
+            model.display()
+        ));
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    run_ok(
+        fat()
+            .args([
+                "synth", "--faces", "2", "--width", "960", "--height", "360", "--frames", "30",
+            ])
+            .arg("--sample")
+            .arg(d.join("s")),
+    );
+    let t = d.join("t.fatt");
+    run_ok(
+        fat()
+            .arg("target")
+            .arg("--image")
+            .arg(samples().join("target.png"))
+            .arg("--landmarks")
+            .arg(samples().join("target.pts"))
+            .arg("-o")
+            .arg(&t),
+    );
+    let report = d.join("live.json");
+    run_ok(
+        fat()
+            .args(["live", "--realtime", "--no-window", "-i"])
+            .arg(d.join("s/clip.mp4"))
+            .arg("--target")
+            .arg(&t)
+            .arg("--report")
+            .arg(&report),
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let shown = v["frames"].as_u64().unwrap();
+    assert!(shown >= 25, "{v}");
+    assert_eq!(
+        v["no_face"].as_u64(),
+        Some(0),
+        "a frame shown before its faces were found: {v}"
+    );
+    assert_eq!(v["faces"]["0"]["replaced"].as_u64(), Some(shown), "{v}");
+    assert_eq!(v["faces"]["1"]["obscured"].as_u64(), Some(shown), "{v}");
+    assert_eq!(v["faces"].as_object().unwrap().len(), 2, "{v}");
+}
