@@ -217,9 +217,9 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         composite: a.face.composite(),
         gate: a.face.gate(),
         verify: a.find.verify(false)?,
-        // A face first found is covered in the frames before it: the search interval, and as much
-        // again for a search still running in the background.
-        look_behind: 2 * a.find.detect_every as usize,
+        // A face first found is covered in the frames before it: the search interval, and twice
+        // as much again for a search running in the background (it may lag by that).
+        look_behind: 5 * a.find.detect_every as usize,
         frames_log: a.frames_log.clone(),
         neutral_frame: a.neutral_frame.map(|f| f - 1),
         channel_capacity: a.channel_capacity,

@@ -42,8 +42,9 @@ pub struct FindArgs {
     /// find smaller faces and cost more.
     #[arg(long, default_value_t = 48.0)]
     pub min_face: f64,
-    /// Search the whole frame for faces every N frames (offline, a face found is also covered in
-    /// the N frames before it).
+    /// Search the whole frame for faces every N frames (offline, the search runs beside the
+    /// tracking, up to 2N frames behind, and a face found is also covered in the 5N frames before
+    /// it).
     #[arg(long, default_value_t = 5)]
     pub detect_every: u32,
     /// Check every N-th composited frame with an independent face detector and obscure any face fat

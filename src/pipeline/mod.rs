@@ -360,10 +360,16 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             )
         }
         LandmarkSource::Tracker(mut tc, dc) => {
-            // The search runs beside the per-frame tracking, at most `look_behind / 2` frames
-            // behind: a face it finds is still covered in every frame since it appeared.
+            // The search runs beside the per-frame tracking, at most `max_lag` frames behind. A face
+            // that appears at frame t is in the next search, submitted by t + detect_every + max_lag
+            // (a due search waits for the one running), whose result comes by another max_lag
+            // frames: a look-behind of detect_every + 2 max_lag frames covers it from frame t.
             tc.background = true;
-            tc.max_lag = Some((config.look_behind / 2).max(1) as u32);
+            let lag = config
+                .look_behind
+                .saturating_sub(tc.detect_every as usize)
+                / 2;
+            tc.max_lag = Some(lag.max(1) as u32);
             if config.neutral_frame.is_some() {
                 return Err(PipelineError::Config(
                     "--neutral-frame needs a landmark file (--landmarks); with the built-in tracker \
