@@ -42,7 +42,6 @@ pub(crate) use appearance::AppearanceStage;
 pub(crate) use composite::CompositeStage;
 pub use frame::{FaceSlot, FaceStatus, Frame};
 pub(crate) use landmarks::{LandmarkWork, LookBehind, Observed, Source};
-#[allow(unused_imports)]
 pub use report::{write_side_by_side, FaceCounts, FramesLog, RunReport, Tally};
 pub(crate) use setup::TargetKit;
 pub(crate) use shape::ShapeStage;
@@ -330,74 +329,21 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         )));
     }
     let method = setup::run_method(&config.targets, config.method);
-    let (source, neutrals) = match config.landmarks {
-        LandmarkSource::Track(track) => {
-            setup::check_track(
-                &track,
-                &config.input,
-                config.input_format.as_deref(),
-                info.width,
-                info.height,
-            )?;
-            if let (Some(last), Some(n)) = (track.last_frame(), info.frames) {
-                if last + 1 < n {
-                    tracing::warn!(
-                        "{} has landmarks up to frame {} but the video has {n} frames: the frames after it \
-                         have no landmarks and their faces will be held, then obscured",
-                        track.path.display(),
-                        last + 1
-                    );
-                }
-            }
-            let neutrals =
-                setup::file_neutrals(&track, config.min_confidence, config.neutral_frame)?;
-            (
-                Source::File {
-                    track,
-                    min_confidence: config.min_confidence,
-                },
-                Some(neutrals),
-            )
-        }
-        LandmarkSource::Tracker(mut tc, dc) => {
-            // The search runs beside the per-frame tracking, at most `max_lag` frames behind. A face
-            // that appears at frame t is in the next search, submitted by t + detect_every + max_lag
-            // (a due search waits for the one running), whose result comes by another max_lag
-            // frames: a look-behind of detect_every + 2 max_lag frames covers it from frame t.
-            tc.background = true;
-            let lag = config
-                .look_behind
-                .saturating_sub(tc.detect_every as usize)
-                / 2;
-            tc.max_lag = Some(lag.max(1) as u32);
-            if config.neutral_frame.is_some() {
-                return Err(PipelineError::Config(
-                    "--neutral-frame needs a landmark file (--landmarks); with the built-in tracker \
-                     the neutral is estimated from the frames as they come"
-                        .into(),
-                ));
-            }
-            let finder = crate::detect::open(&dc)
-                .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
-            let t = crate::track::MultiTracker::new(tc, finder)
-                .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
-            (Source::Tracker(Box::new(t)), None)
-        }
-    };
+    let (source, neutrals) = setup::open_source(
+        config.landmarks,
+        &config.input,
+        config.input_format.as_deref(),
+        &info,
+        config.min_confidence,
+        config.neutral_frame,
+        config.look_behind,
+    )?;
     let forget_after = match &source {
         Source::File { .. } => 30,
         // The tracker waits for its own searches before it drops a face.
         Source::Tracker(_) => 1,
     };
-    let mut kits = Vec::with_capacity(config.targets.len());
-    for t in &config.targets {
-        let predictor = setup::predictor_for(t, method)?;
-        kits.push(TargetKit::new(
-            t.clone(),
-            info.color,
-            vec![(method, predictor)],
-        ));
-    }
+    let kits = setup::kits(&config.targets, method, info.color)?;
     let copy = match (method, &source, &neutrals, kits.first()) {
         (Method::Copy, Source::File { track, .. }, Some(n), Some(kit)) => setup::copy_source(
             &config.input,

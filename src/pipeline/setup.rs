@@ -17,7 +17,10 @@ use crate::target::{ModelKind, Target};
 use crate::video::Decoder;
 use crate::Point;
 
-use super::{Method, PipelineError};
+use super::{LandmarkSource, Method, PipelineError, Source};
+
+/// The source neutral of each face id of a landmark file.
+pub(crate) type Neutrals = BTreeMap<i64, Vec<Point>>;
 
 /// One target, ready for the per-frame work.
 pub(crate) struct TargetKit {
@@ -281,4 +284,76 @@ pub(crate) fn check_track(
     );
     check_detections(track, &samples, width, height)
         .map_err(|e| PipelineError::Config(e.to_string()))
+}
+
+/// Opens the landmark source of a run: a landmark file, checked against the video (and the source
+/// neutrals of its faces), or the multi-face tracker with its search beside the tracking.
+pub(crate) fn open_source(
+    landmarks: LandmarkSource,
+    input: &str,
+    input_format: Option<&str>,
+    info: &crate::video::VideoInfo,
+    min_confidence: f64,
+    neutral_frame: Option<u64>,
+    look_behind: usize,
+) -> Result<(Source, Option<Neutrals>), PipelineError> {
+    Ok(match landmarks {
+        LandmarkSource::Track(track) => {
+            check_track(&track, input, input_format, info.width, info.height)?;
+            if let (Some(last), Some(n)) = (track.last_frame(), info.frames) {
+                if last + 1 < n {
+                    tracing::warn!(
+                        "{} has landmarks up to frame {} but the video has {n} frames: the frames after it \
+                         have no landmarks and their faces will be held, then obscured",
+                        track.path.display(),
+                        last + 1
+                    );
+                }
+            }
+            let neutrals = file_neutrals(&track, min_confidence, neutral_frame)?;
+            (
+                Source::File {
+                    track,
+                    min_confidence,
+                },
+                Some(neutrals),
+            )
+        }
+        LandmarkSource::Tracker(mut tc, dc) => {
+            // The search runs beside the per-frame tracking, at most `max_lag` frames behind. A face
+            // that appears at frame t is in the next search, submitted by t + detect_every + max_lag
+            // (a due search waits for the one running), whose result comes by another max_lag
+            // frames: a look-behind of detect_every + 2 max_lag frames covers it from frame t.
+            tc.background = true;
+            let lag = look_behind.saturating_sub(tc.detect_every as usize) / 2;
+            tc.max_lag = Some(lag.max(1) as u32);
+            if neutral_frame.is_some() {
+                return Err(PipelineError::Config(
+                    "--neutral-frame needs a landmark file (--landmarks); with the built-in tracker \
+                     the neutral is estimated from the frames as they come"
+                        .into(),
+                ));
+            }
+            let finder = crate::detect::open(&dc)
+                .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
+            let t = crate::track::MultiTracker::new(tc, finder)
+                .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
+            (Source::Tracker(Box::new(t)), None)
+        }
+    })
+}
+
+/// The kits of the targets, for one method.
+pub(crate) fn kits(
+    targets: &[Target],
+    method: Method,
+    color: ColorSpec,
+) -> Result<Vec<TargetKit>, PipelineError> {
+    targets
+        .iter()
+        .map(|t| {
+            let predictor = predictor_for(t, method)?;
+            Ok(TargetKit::new(t.clone(), color, vec![(method, predictor)]))
+        })
+        .collect()
 }
