@@ -15,6 +15,7 @@ fn main() {
     println!("cargo:rerun-if-changed=src/track/shim.cpp");
     println!("cargo:rerun-if-changed=src/detect/centerface.cpp");
     println!("cargo:rerun-if-changed=build.rs");
+    println!("cargo:rerun-if-changed=src/shim_status.h");
 
     let dlib = match pkg_config::Config::new()
         .atleast_version("19.0")

@@ -30,6 +30,7 @@ pub mod model;
 pub mod pipeline;
 pub mod preview;
 pub mod privacy;
+mod shim_status;
 pub mod synth;
 pub mod target;
 pub mod track;

@@ -223,11 +223,12 @@ impl Gate {
     pub fn decide(&mut self, landmarks: FrameLandmarks, region: Option<BBox>) -> Decision {
         let (rejection, here) = match landmarks {
             FrameLandmarks::Good(points) => {
+                // The raw frames move back by one: this frame, then the previous, then the one before.
                 let raw_prev = self.prev_raw.replace(points.clone());
-                let raw_prev2 = std::mem::replace(&mut self.prev2_raw, raw_prev.clone());
-                if self.degenerate(&points) {
+                let raw_prev2 = self.prev2_raw.take();
+                let rejected = if self.degenerate(&points) {
                     // Degenerate points do not say where the face is.
-                    (Rejection::Degenerate, region)
+                    Some((Rejection::Degenerate, region))
                 } else if let (Some(last), false) = (&self.last_good, self.cut) {
                     // A jump from the last accepted face is accepted only when the previous frames
                     // agree with it: a real cut or a fast move persists (the previous frame is
@@ -239,14 +240,16 @@ impl Gate {
                                 .as_ref()
                                 .is_some_and(|q| !self.jumps(&extrapolate(q, p), &points))
                     });
-                    if from_last && !confirmed {
-                        // The face is where its points are: never held elsewhere.
-                        (Rejection::Jump, BBox::of(&points).or(region))
-                    } else {
-                        return self.accept(points);
-                    }
+                    // The face is where its points are: never held elsewhere.
+                    (from_last && !confirmed)
+                        .then(|| (Rejection::Jump, BBox::of(&points).or(region)))
                 } else {
-                    return self.accept(points);
+                    None
+                };
+                self.prev2_raw = raw_prev;
+                match rejected {
+                    Some(r) => r,
+                    None => return self.accept(points),
                 }
             }
             FrameLandmarks::Missing => (Rejection::Missing, region),

@@ -78,18 +78,7 @@ struct Case {
 }
 
 fn target(dir: &Path, name: &str, image: &Path, pts: &Path) -> PathBuf {
-    let out = dir.join(format!("{name}.fatt"));
-    run_ok(
-        fat()
-            .arg("target")
-            .arg("--image")
-            .arg(image)
-            .arg("--landmarks")
-            .arg(pts)
-            .arg("-o")
-            .arg(&out),
-    );
-    out
+    make_named_target(dir, name, image, pts)
 }
 
 /// Runs `body` on the synthetic case and, when the real data is present, on the real one; each

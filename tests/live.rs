@@ -459,17 +459,7 @@ fn live_tracker_handles_every_face() {
             .arg("--sample")
             .arg(d.join("s")),
     );
-    let t = d.join("t.fatt");
-    run_ok(
-        fat()
-            .arg("target")
-            .arg("--image")
-            .arg(samples().join("target.png"))
-            .arg("--landmarks")
-            .arg(samples().join("target.pts"))
-            .arg("-o")
-            .arg(&t),
-    );
+    let t = sample_target(d);
     let report = d.join("live.json");
     run_ok(
         fat()

@@ -8,24 +8,6 @@ use std::path::Path;
 
 use common::*;
 
-/// The mean absolute luma difference between two frames inside a box.
-fn mad(
-    a: &fat::frame::Yuv420,
-    b: &fat::frame::Yuv420,
-    x0: usize,
-    y0: usize,
-    x1: usize,
-    y1: usize,
-) -> f64 {
-    let mut s = 0.0;
-    for y in y0..y1 {
-        for x in x0..x1 {
-            s += (a.y[y * a.width + x] as f64 - b.y[y * b.width + x] as f64).abs();
-        }
-    }
-    s / ((x1 - x0) * (y1 - y0)) as f64
-}
-
 /// Keeps only the rows of face_id 0 of a multi-face OpenFace CSV.
 fn only_face_0(src: &Path, dst: &Path) {
     let text = std::fs::read_to_string(src).unwrap();
@@ -51,17 +33,7 @@ fn a_face_the_landmark_file_does_not_know_is_caught_by_the_verifier() {
             .args(["--frames", "12", "--seed", "4", "--sample"])
             .arg(d.join("s")),
     );
-    let t = d.join("t.fatt");
-    run_ok(
-        fat()
-            .arg("target")
-            .arg("--image")
-            .arg(samples().join("target.png"))
-            .arg("--landmarks")
-            .arg(samples().join("target.pts"))
-            .arg("-o")
-            .arg(&t),
-    );
+    let t = sample_target(d);
     let csv = d.join("one.csv");
     only_face_0(&d.join("s/clip.csv"), &csv);
     let input = d.join("s/clip.mp4");
@@ -90,14 +62,14 @@ fn a_face_the_landmark_file_does_not_know_is_caught_by_the_verifier() {
     let o = decode_all(&out);
     // Face 1's inner face (the middle of the right tile) changed in every frame.
     for (i, (a, b)) in src.frames.iter().zip(&o.frames).enumerate() {
-        let m = mad(&a.1, &b.1, 640, 120, 760, 240);
+        let m = mean_abs_diff_in(&a.1, &b.1, 640, 120, 760, 240);
         assert!(m > 12.0, "frame {i}: face 1 left (mean difference {m:.1})");
     }
     // Without the verifier, the face the file does not know is left as it is.
     let (out, json) = run("unchecked", "0");
     assert_eq!(json["verifier_caught"].as_u64(), Some(0), "{json}");
     let o = decode_all(&out);
-    let m = mad(&src.frames[6].1, &o.frames[6].1, 640, 120, 760, 240);
+    let m = mean_abs_diff_in(&src.frames[6].1, &o.frames[6].1, 640, 120, 760, 240);
     assert!(
         m < 4.0,
         "without the verifier nothing covers face 1 (difference {m:.1})"

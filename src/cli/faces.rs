@@ -11,7 +11,7 @@ use fat::composite::ObscureStyle;
 use fat::detect::{DetectorConfig, DetectorKind};
 use fat::pipeline::VerifyConfig;
 use fat::target::Target;
-use fat::track::{MultiTrackerConfig, OneEuroParams, TrackerConfig};
+use fat::track::MultiTrackerConfig;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Others {
@@ -89,15 +89,11 @@ impl FindArgs {
                 self.detect_every
             );
         }
-        let tracker = TrackerConfig {
-            model: self
-                .dlib_model
-                .clone()
-                .unwrap_or_else(fat::track::default_model_path),
+        let tracker = super::landmarks::tracker_config(
+            self.dlib_model.as_deref(),
+            self.no_landmark_smoothing,
             min_confidence,
-            smoothing: (!self.no_landmark_smoothing).then(OneEuroParams::default),
-            ..TrackerConfig::default()
-        };
+        );
         tracker.validate()?;
         let detector = self.detector();
         detector.validate()?;

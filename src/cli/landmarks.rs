@@ -48,19 +48,32 @@ impl TrackArgs {
             );
         }
         let config = TrackerConfig {
-            model: self
-                .dlib_model
-                .clone()
-                .unwrap_or_else(fat::track::default_model_path),
             face: self.face,
             detect_size: self.detect_size,
             redetect_every: self.redetect_every,
-            min_confidence,
-            smoothing: (!self.no_landmark_smoothing).then(OneEuroParams::default),
-            ..TrackerConfig::default()
+            ..tracker_config(
+                self.dlib_model.as_deref(),
+                self.no_landmark_smoothing,
+                min_confidence,
+            )
         };
         config.validate()?;
         Ok(config)
+    }
+}
+
+/// The tracker's model, smoothing and confidence from the flags that `fat landmarks`, `deidentify`,
+/// `live` and `bench` share; the rest as [`TrackerConfig::default`].
+pub fn tracker_config(
+    dlib_model: Option<&std::path::Path>,
+    no_smoothing: bool,
+    min_confidence: f64,
+) -> TrackerConfig {
+    TrackerConfig {
+        model: dlib_model.map_or_else(fat::track::default_model_path, |p| p.to_path_buf()),
+        min_confidence,
+        smoothing: (!no_smoothing).then(OneEuroParams::default),
+        ..TrackerConfig::default()
     }
 }
 

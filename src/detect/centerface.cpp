@@ -17,6 +17,8 @@
 #include <string>
 #include <vector>
 
+#include "../shim_status.h"
+
 #include <opencv2/core.hpp>
 #include <opencv2/dnn.hpp>
 
@@ -28,26 +30,7 @@ struct fat_centerface {
     std::vector<cv::String> outputs;
 };
 
-extern "C" {
-
-enum {
-    FAT_CF_OK = 0,
-    FAT_CF_ERR_IO = 1,
-    FAT_CF_ERR_FORMAT = 2,
-    FAT_CF_ERR_ARGUMENT = 3,
-    FAT_CF_ERR_OTHER = 4,
-};
-
-}  // extern "C"
-
 namespace {
-
-void put_message(char* buf, size_t len, const std::string& msg) {
-    if (buf == nullptr || len == 0) return;
-    size_t n = msg.size() < len - 1 ? msg.size() : len - 1;
-    std::memcpy(buf, msg.data(), n);
-    buf[n] = '\0';
-}
 
 // The network's outputs as deface names them: heatmap (1 channel), scale (2: log height, log width),
 // offset (2: y, x) and landmarks (10: y, x for each of 5 points), all at a quarter of the input size.
@@ -75,7 +58,7 @@ int fat_centerface_new(const char* path, fat_centerface** out, char* err, size_t
         std::ifstream in(path, std::ios::binary);
         if (!in) {
             put_message(err, err_len, "cannot open the file");
-            return FAT_CF_ERR_IO;
+            return FAT_ERR_IO;
         }
         auto cf = new fat_centerface();
         try {
@@ -90,7 +73,7 @@ int fat_centerface_new(const char* path, fat_centerface** out, char* err, size_t
                     put_message(err, err_len,
                                 std::string("not the CenterFace network (no output named ") +
                                     name + ")");
-                    return FAT_CF_ERR_FORMAT;
+                    return FAT_ERR_FORMAT;
                 }
                 cf->outputs.emplace_back(name);
             }
@@ -99,16 +82,16 @@ int fat_centerface_new(const char* path, fat_centerface** out, char* err, size_t
             throw;
         }
         *out = cf;
-        return FAT_CF_OK;
+        return FAT_OK;
     } catch (const cv::Exception& e) {
         put_message(err, err_len, std::string("OpenCV cannot read it: ") + e.what());
-        return FAT_CF_ERR_FORMAT;
+        return FAT_ERR_FORMAT;
     } catch (const std::exception& e) {
         put_message(err, err_len, e.what());
-        return FAT_CF_ERR_OTHER;
+        return FAT_ERR_OTHER;
     } catch (...) {
         put_message(err, err_len, "unknown C++ exception");
-        return FAT_CF_ERR_OTHER;
+        return FAT_ERR_OTHER;
     }
 }
 
@@ -127,12 +110,12 @@ int fat_centerface_run(fat_centerface* cf, const unsigned char* data, long width
             height % 32 != 0 || stride < width || (channels != 1 && channels != 3) ||
             (channels == 3 && plane_stride < stride * height)) {
             put_message(err, err_len, "invalid image (sizes must be positive multiples of 32)");
-            return FAT_CF_ERR_ARGUMENT;
+            return FAT_ERR_ARGUMENT;
         }
         const size_t cells = static_cast<size_t>(width / 4) * static_cast<size_t>(height / 4);
         if (cap < 15 * cells) {
             put_message(err, err_len, "output buffer too small");
-            return FAT_CF_ERR_ARGUMENT;
+            return FAT_ERR_ARGUMENT;
         }
         if (width != cf->width || height != cf->height) {
             if (cf->width != 0) cf->net = build(cf->model);
@@ -161,18 +144,18 @@ int fat_centerface_run(fat_centerface* cf, const unsigned char* data, long width
                 m.size[3] != width / 4 || m.type() != CV_32F || !m.isContinuous()) {
                 put_message(err, err_len,
                             std::string("output ") + OUTPUTS[i] + " has an unexpected shape");
-                return FAT_CF_ERR_FORMAT;
+                return FAT_ERR_FORMAT;
             }
             std::memcpy(out + at, m.ptr<float>(), CHANNELS[i] * cells * sizeof(float));
             at += CHANNELS[i] * cells;
         }
-        return FAT_CF_OK;
+        return FAT_OK;
     } catch (const std::exception& e) {
         put_message(err, err_len, e.what());
-        return FAT_CF_ERR_OTHER;
+        return FAT_ERR_OTHER;
     } catch (...) {
         put_message(err, err_len, "unknown C++ exception");
-        return FAT_CF_ERR_OTHER;
+        return FAT_ERR_OTHER;
     }
 }
 

@@ -11,6 +11,7 @@
 //! input. Grey needs no colour conversion and, from faces of 20 px in the input up, finds every face
 //! that colour finds; colour does better only below that (`docs/detectors.md`).
 
+use crate::shim_status::{message, ERR_LEN, FAT_ERR_FORMAT, FAT_ERR_IO, FAT_OK};
 use std::ffi::{c_char, c_int, c_long, CString};
 use std::path::{Path, PathBuf};
 use std::ptr::NonNull;
@@ -32,10 +33,6 @@ const NMS_IOU: f64 = 0.3;
 struct RawCenterFace {
     _opaque: [u8; 0],
 }
-
-const FAT_CF_OK: c_int = 0;
-const FAT_CF_ERR_IO: c_int = 1;
-const FAT_CF_ERR_FORMAT: c_int = 2;
 
 extern "C" {
     fn fat_centerface_new(
@@ -59,14 +56,6 @@ extern "C" {
         err: *mut c_char,
         err_len: usize,
     ) -> c_int;
-}
-
-/// Room for the shim's error messages.
-const ERR_LEN: usize = 512;
-
-fn message(buf: &[u8]) -> String {
-    let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
-    String::from_utf8_lossy(&buf[..end]).into_owned()
 }
 
 /// The loaded network and the buffer its outputs are copied into.
@@ -96,12 +85,12 @@ impl Net {
             fat_centerface_new(c_path.as_ptr(), &mut raw, err.as_mut_ptr().cast(), ERR_LEN)
         };
         match (status, NonNull::new(raw)) {
-            (FAT_CF_OK, Some(raw)) => Ok(Net {
+            (FAT_OK, Some(raw)) => Ok(Net {
                 raw,
                 maps: Vec::new(),
             }),
-            (FAT_CF_ERR_IO, _) => Err(model_err(format!("cannot read: {}", message(&err)))),
-            (FAT_CF_ERR_FORMAT, _) => Err(model_err(message(&err))),
+            (FAT_ERR_IO, _) => Err(model_err(format!("cannot read: {}", message(&err)))),
+            (FAT_ERR_FORMAT, _) => Err(model_err(message(&err))),
             _ => Err(model_err(format!("loading failed: {}", message(&err)))),
         }
     }
@@ -157,7 +146,7 @@ impl Net {
                 ERR_LEN,
             )
         };
-        if status != FAT_CF_OK {
+        if status != FAT_OK {
             return Err(bad(message(&err)));
         }
         Ok(Maps {

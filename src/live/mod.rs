@@ -356,7 +356,7 @@ pub fn run(
             Source::Offline(crate::pipeline::Source::Tracker(Box::new(t)))
         }
     };
-    let mut tracker_stats: Option<crate::track::TrackStats> = None;
+    let mut tracker_stats = None;
     // The methods to cycle: the first target's; the other targets take the same method when they
     // have it, and direct warp when they do not.
     let (first_methods, start) = match config.targets.first() {
@@ -396,11 +396,10 @@ pub fn run(
         crate::pipeline::setup::gate_mesh(&config.targets, first_neutral.as_deref())?,
         kits.len(),
         forget_after,
-        true,
     );
     let mut shape = ShapeStage::new(&kits, neutrals);
     let mut appearance = AppearanceStage::new(&kits, current.clone(), Default::default());
-    let mut composite = CompositeStage::new(&kits, config.composite, config.others, info.color);
+    let mut composite = CompositeStage::new(&kits, config.composite, config.others);
     let mut verify = VerifyStage::new(&config.verify)?;
 
     // The device first: a recording is not started for a run that cannot begin.
@@ -523,7 +522,7 @@ pub fn run(
                     },
                 );
                 if let Source::Offline(crate::pipeline::Source::Tracker(t)) = &source {
-                    *tracker_stats = Some(t.tracker_stats());
+                    *tracker_stats = Some((t.tracker_stats(), t.stats()));
                 }
                 Ok::<(), PipelineError>(())
             })
@@ -692,35 +691,25 @@ pub fn run(
     };
     Ok(LiveReport {
         run: RunReport {
-            frames: sink.tally.frames,
             dropped: counters.dropped(),
-            tracker: tracker_stats,
-            replaced: sink.tally.replaced,
-            held: sink.tally.held,
-            obscured: sink.tally.obscured,
-            no_face: sink.tally.no_face,
-            whole_frame: sink.tally.whole_frame,
-            verifier_caught: sink.tally.caught,
-            verifier_caught_frames: sink.tally.caught_frames,
-            faces: sink.tally.faces_by_id(),
-            rejected: sink.tally.rejected.clone(),
-            cuts: sink.tally.cuts,
+            tracker: tracker_stats.map(|(t, _)| t),
+            face_search: tracker_stats.map(|(_, s)| s),
             interrupted: ended_by == "interrupted" || ended_by == "quit",
-            wall_s,
-            fps: sink.tally.frames as f64 / wall_s.max(1e-9),
-            method: method_names
-                .get(current.load(Ordering::Relaxed) % method_names.len().max(1))
-                .cloned()
-                .unwrap_or_default(),
-            stages: sink.stats.stages(),
-            waits: sink.stats.waits(),
-            end_to_end: sink.stats.end_to_end(),
-            output: config
-                .record
-                .as_ref()
-                .map(|r| r.0.clone())
-                .unwrap_or_default(),
             timeline: sink.timeline,
+            ..RunReport::new(
+                &sink.tally,
+                &sink.stats,
+                wall_s,
+                method_names
+                    .get(current.load(Ordering::Relaxed) % method_names.len().max(1))
+                    .cloned()
+                    .unwrap_or_default(),
+                config
+                    .record
+                    .as_ref()
+                    .map(|r| r.0.clone())
+                    .unwrap_or_default(),
+            )
         },
         captured: counters.captured.load(Ordering::SeqCst),
         dropped_late: counters.late.load(Ordering::SeqCst),

@@ -11,7 +11,6 @@
 use std::collections::BTreeMap;
 
 use crate::composite::{obscure_styled, CompositeOptions, Compositor, MouthSource, ObscureStyle};
-use crate::frame::ColorSpec;
 use crate::geometry::BBox;
 use crate::privacy::{Cover, Decision, Rejection};
 
@@ -39,7 +38,6 @@ pub(crate) struct CompositeStage<'a> {
     options: CompositeOptions,
     others: ObscureStyle,
     compositors: BTreeMap<i64, (usize, Compositor)>,
-    _color: ColorSpec,
 }
 
 impl<'a> CompositeStage<'a> {
@@ -47,14 +45,12 @@ impl<'a> CompositeStage<'a> {
         kits: &'a [TargetKit],
         options: CompositeOptions,
         others: ObscureStyle,
-        color: ColorSpec,
     ) -> CompositeStage<'a> {
         CompositeStage {
             kits,
             options,
             others,
             compositors: BTreeMap::new(),
-            _color: color,
         }
     }
 

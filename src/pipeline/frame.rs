@@ -71,10 +71,7 @@ impl FaceSlot {
 
     /// Why this face's own landmarks were not used in this frame, if they were not.
     pub fn rejection(&self) -> Option<Rejection> {
-        if self.status == FaceStatus::Obscured && self.target.is_some() {
-            // Drawn faces that fell back to obscuring say why in their decision.
-            return Some(self.decision.rejection().unwrap_or(Rejection::Degenerate));
-        }
+        // A face that could not be drawn says why in its decision, which the later stages replace.
         self.decision.rejection()
     }
 }

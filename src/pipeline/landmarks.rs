@@ -78,6 +78,7 @@ impl Source {
 pub(crate) struct ShotDetector {
     prev: Vec<f32>,
     cur: Vec<f32>,
+    counts: Vec<u32>,
 }
 
 impl ShotDetector {
@@ -94,7 +95,9 @@ impl ShotDetector {
             return false;
         }
         // Every 4th pixel of every 4th row is plenty for block means.
-        let mut counts = vec![0u32; Self::BX * Self::BY];
+        let counts = &mut self.counts;
+        counts.clear();
+        counts.resize(Self::BX * Self::BY, 0);
         for y in (0..height).step_by(4) {
             let by = y * Self::BY / height;
             let row = &luma[y * width..(y + 1) * width];
@@ -104,7 +107,7 @@ impl ShotDetector {
                 counts[i] += 1;
             }
         }
-        for (v, &n) in self.cur.iter_mut().zip(&counts) {
+        for (v, &n) in self.cur.iter_mut().zip(counts.iter()) {
             *v /= n.max(1) as f32;
         }
         let cut = self.prev.len() == self.cur.len()
@@ -138,19 +141,19 @@ pub(crate) struct LandmarkWork {
     free_targets: BTreeSet<usize>,
     /// A face the source has said nothing of for this many frames is forgotten (its target freed).
     forget_after: u32,
-    shots: Option<ShotDetector>,
+    shots: ShotDetector,
     /// Ids first seen in the last frame decided, with their region.
     new_faces: Vec<(i64, Option<BBox>)>,
 }
 
 impl LandmarkWork {
-    /// `targets` targets to hand out; `detect_cuts` turns the shot-change detector on.
+    /// `targets` targets to hand out; a face the source says nothing of for `forget_after` frames
+    /// is forgotten.
     pub(crate) fn new(
         config: GateConfig,
         mesh: (Mesh, Vec<Point>),
         targets: usize,
         forget_after: u32,
-        detect_cuts: bool,
     ) -> LandmarkWork {
         LandmarkWork {
             config,
@@ -158,7 +161,7 @@ impl LandmarkWork {
             faces: BTreeMap::new(),
             free_targets: (0..targets).collect(),
             forget_after: forget_after.max(1),
-            shots: detect_cuts.then(ShotDetector::default),
+            shots: ShotDetector::default(),
             new_faces: Vec::new(),
         }
     }
@@ -178,9 +181,7 @@ impl LandmarkWork {
 
     /// Marks a shot change in `f` (before its landmarks are observed), when there is one.
     pub(crate) fn detect_cut(&mut self, f: &mut Frame) {
-        if let Some(s) = &mut self.shots {
-            f.cut = s.is_cut(&f.image.y, f.image.width, f.image.height);
-        }
+        f.cut = self.shots.is_cut(&f.image.y, f.image.width, f.image.height);
         if f.cut {
             for k in self.faces.values_mut() {
                 k.gate.cut();
@@ -251,19 +252,9 @@ impl LandmarkWork {
             }
         }
         if !seen.complete && self.faces.is_empty() {
-            // The source knows nothing of this frame and no face has been seen: fail closed.
+            // The source knows nothing of this frame and no face has been seen: fail closed. (A
+            // face whose own place is unknown, `Cover::Frame`, is filled whole by the composite.)
             f.whole_frame = Some(Rejection::Missing);
-        }
-        if f.faces
-            .iter()
-            .any(|s| matches!(s.decision, Decision::Obscure(Cover::Frame, _)))
-        {
-            f.whole_frame.get_or_insert(
-                f.faces
-                    .iter()
-                    .find_map(|s| s.decision.rejection())
-                    .unwrap_or(Rejection::Missing),
-            );
         }
     }
 

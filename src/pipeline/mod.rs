@@ -362,7 +362,6 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         setup::gate_mesh(&config.targets, first_neutral.as_deref())?,
         kits.len(),
         forget_after,
-        true,
     );
     let mut verify = VerifyStage::new(&config.verify)?;
     let mut tally = Tally::default();
@@ -394,7 +393,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     let current = Arc::new(AtomicUsize::new(0));
     let mut shape = ShapeStage::new(&kits, neutrals);
     let mut appearance = AppearanceStage::new(&kits, current, copy);
-    let mut composite = CompositeStage::new(&kits, config.composite, config.others, info.color);
+    let mut composite = CompositeStage::new(&kits, config.composite, config.others);
 
     let mut tracker_stats = None;
     let (tx_dec, rx_lm) = bounded::<Box<Frame>>(cap);
@@ -437,7 +436,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             s.spawn(move || {
                 let (r, source) = landmark_stage(rx_lm, tx_lm, &failed, source, work, look_behind);
                 if let Source::Tracker(t) = &source {
-                    *tracker_stats = Some(t.tracker_stats());
+                    *tracker_stats = Some((t.tracker_stats(), t.stats()));
                 }
                 stop(r)
             })
@@ -515,31 +514,17 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     if let Some(path) = &config.side_by_side {
         write_side_by_side(path, &out.pairs, info.color)?;
     }
-    let wall_s = started.elapsed().as_secs_f64();
-    let t = &out.tally;
     Ok(RunReport {
-        frames: t.frames,
-        dropped: 0,
-        replaced: t.replaced,
-        held: t.held,
-        obscured: t.obscured,
-        no_face: t.no_face,
-        whole_frame: t.whole_frame,
-        verifier_caught: t.caught,
-        verifier_caught_frames: t.caught_frames,
-        faces: t.faces_by_id(),
-        rejected: t.rejected.clone(),
-        cuts: t.cuts,
-        tracker: tracker_stats,
+        tracker: tracker_stats.map(|(t, _)| t),
+        face_search: tracker_stats.map(|(_, s)| s),
         interrupted: quit.load(Ordering::SeqCst),
-        wall_s,
-        fps: t.frames as f64 / wall_s.max(1e-9),
-        method: method.name(),
-        stages: out.stats.stages(),
-        waits: out.stats.waits(),
-        end_to_end: out.stats.end_to_end(),
-        output: config.output.clone(),
-        timeline: Vec::new(),
+        ..RunReport::new(
+            &out.tally,
+            &out.stats,
+            started.elapsed().as_secs_f64(),
+            method.name(),
+            config.output.clone(),
+        )
     })
 }
 

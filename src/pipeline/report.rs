@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::stats::{Summary, Timings, STAGES};
+use super::stats::{LatencyStats, Summary, Timings, STAGES};
 use super::{FaceStatus, Frame, PipelineError};
 use crate::geometry::BBox;
 
@@ -47,9 +47,13 @@ pub struct RunReport {
     pub rejected: BTreeMap<String, u64>,
     /// Shot changes detected.
     pub cuts: u64,
-    /// The built-in tracker's counters (frames with no face, searches, …), when it found the landmarks.
+    /// The built-in tracker's counters, when it found the landmarks: the per-face trackers' (frames
+    /// where a followed face had no landmarks, crop checks, …) and the whole-frame search's
+    /// (`searches`, `faces` started).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tracker: Option<crate::track::TrackStats>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub face_search: Option<crate::track::multi::MultiStats>,
     pub interrupted: bool,
     pub wall_s: f64,
     pub fps: f64,
@@ -66,6 +70,42 @@ pub struct RunReport {
 }
 
 impl RunReport {
+    /// The report of `tally` and `stats` over `wall_s` seconds; the counters that only some runs
+    /// have (dropped frames, the tracker's, the timeline) are empty.
+    pub fn new(
+        tally: &Tally,
+        stats: &LatencyStats,
+        wall_s: f64,
+        method: String,
+        output: String,
+    ) -> RunReport {
+        RunReport {
+            frames: tally.frames,
+            dropped: 0,
+            replaced: tally.replaced,
+            held: tally.held,
+            obscured: tally.obscured,
+            no_face: tally.no_face,
+            whole_frame: tally.whole_frame,
+            verifier_caught: tally.caught,
+            verifier_caught_frames: tally.caught_frames,
+            faces: tally.faces_by_id(),
+            rejected: tally.rejected.clone(),
+            cuts: tally.cuts,
+            tracker: None,
+            face_search: None,
+            interrupted: false,
+            wall_s,
+            fps: tally.frames as f64 / wall_s.max(1e-9),
+            method,
+            stages: stats.stages(),
+            waits: stats.waits(),
+            end_to_end: stats.end_to_end(),
+            output,
+            timeline: Vec::new(),
+        }
+    }
+
     /// The one-line summary printed at the end of a run.
     pub fn summary_line(&self) -> String {
         let stages: Vec<String> = STAGES
@@ -246,8 +286,8 @@ impl Tally {
         Ok(())
     }
 
-    /// The report's face fields.
-    pub fn faces_by_id(&self) -> BTreeMap<String, FaceCounts> {
+    /// Counts by face id, keyed as strings (JSON object keys).
+    fn faces_by_id(&self) -> BTreeMap<String, FaceCounts> {
         self.faces
             .iter()
             .map(|(k, v)| (k.to_string(), *v))

@@ -54,11 +54,6 @@ impl Background {
         self.busy.then_some(self.started)
     }
 
-    /// Whether no search is running.
-    pub(crate) fn idle(&self) -> bool {
-        !self.busy
-    }
-
     /// Starts a search of a copy of `img` (frame number `frame`); false when one is running.
     pub(crate) fn submit(&mut self, frame: u64, img: &Yuv420) -> bool {
         if self.busy {

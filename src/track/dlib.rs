@@ -4,6 +4,7 @@
 //! The shim catches every C++ exception and returns a status with a message, so nothing unwinds
 //! across the boundary; here each status becomes a [`TrackError`].
 
+use crate::shim_status::{message, ERR_LEN, FAT_ERR_FORMAT, FAT_ERR_IO, FAT_OK};
 use std::ffi::{c_char, c_int, c_long, CString};
 use std::path::{Path, PathBuf};
 use std::ptr::NonNull;
@@ -32,10 +33,6 @@ struct RawRect {
     score: f64,
     sub_detector: c_int,
 }
-
-const FAT_OK: c_int = 0;
-const FAT_ERR_IO: c_int = 1;
-const FAT_ERR_FORMAT: c_int = 2;
 
 extern "C" {
     fn fat_shape_model_load(
@@ -83,14 +80,6 @@ extern "C" {
         err: *mut c_char,
         err_len: usize,
     ) -> c_int;
-}
-
-/// Room for the shim's error messages.
-const ERR_LEN: usize = 512;
-
-fn message(buf: &[u8]) -> String {
-    let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
-    String::from_utf8_lossy(&buf[..end]).into_owned()
 }
 
 /// A borrowed 8-bit grayscale image: `height` rows of `width` samples, `stride` bytes apart.

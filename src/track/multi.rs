@@ -163,7 +163,7 @@ impl MultiTracker {
     }
 
     /// Whether the next frame will be searched.
-    pub fn searches_next(&self) -> bool {
+    fn searches_next(&self) -> bool {
         self.search_now || self.frame.is_multiple_of(self.config.detect_every as u64)
     }
 
@@ -202,7 +202,7 @@ impl MultiTracker {
                     done = bg.wait();
                 }
                 if search && !first {
-                    if bg.idle() && bg.submit(self.frame, img) {
+                    if bg.submit(self.frame, img) {
                         self.stats.searches += 1;
                     } else {
                         // A search is still running: this frame's is taken by the next one.

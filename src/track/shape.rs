@@ -70,9 +70,7 @@ pub fn shape_residual(mean_unit: &[Point], points: &[Point]) -> f64 {
 
 /// Intersection over union of two boxes (0 when either is empty).
 pub fn iou(a: &BBox, b: &BBox) -> f64 {
-    let iw = (a.x1.min(b.x1) - a.x0.max(b.x0)).max(0.0);
-    let ih = (a.y1.min(b.y1) - a.y0.max(b.y0)).max(0.0);
-    let inter = iw * ih;
+    let inter = a.intersection_area(b);
     let union = a.width() * a.height() + b.width() * b.height() - inter;
     if union > 0.0 {
         inter / union

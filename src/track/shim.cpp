@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include "../shim_status.h"
+
 #include <dlib/image_processing.h>
 #include <dlib/image_processing/frontal_face_detector.h>
 
@@ -62,24 +64,9 @@ struct fat_rect {
     int sub_detector;
 };
 
-enum {
-    FAT_OK = 0,
-    FAT_ERR_IO = 1,
-    FAT_ERR_FORMAT = 2,
-    FAT_ERR_ARGUMENT = 3,
-    FAT_ERR_OTHER = 4,
-};
-
 }  // extern "C"
 
 namespace {
-
-void put_message(char* buf, size_t len, const std::string& msg) {
-    if (buf == nullptr || len == 0) return;
-    size_t n = msg.size() < len - 1 ? msg.size() : len - 1;
-    std::memcpy(buf, msg.data(), n);
-    buf[n] = '\0';
-}
 
 // dlib builds its detector from a serialized copy compiled into the library, which takes about half a
 // second; copies of a built one are cheap. (A function-local static is initialized once, thread-safely;

@@ -117,7 +117,12 @@ pub fn decode_all(path: &Path) -> Decoded {
 
 /// Builds a target file from a photo and its landmarks into `dir`.
 pub fn make_target(dir: &Path, image: &Path, landmarks: &Path) -> PathBuf {
-    let out = dir.join("target.fatt");
+    make_named_target(dir, "target", image, landmarks)
+}
+
+/// Builds `dir/NAME.fatt` from a photo and its landmarks.
+pub fn make_named_target(dir: &Path, name: &str, image: &Path, landmarks: &Path) -> PathBuf {
+    let out = dir.join(format!("{name}.fatt"));
     run_ok(
         fat()
             .arg("target")
