@@ -17,7 +17,7 @@ use fat::track::MultiTrackerConfig;
 pub enum Others {
     /// A flat fill of the face's region (nothing of the face survives).
     Fill,
-    /// A coarse mosaic (about six blocks across the face).
+    /// A coarse mosaic (six blocks across the obscured region, about three across the face).
     Pixelate,
     /// A strong blur. Blurred faces can still be re-identified by face recognition: use it only
     /// where the look matters more than the guarantee.

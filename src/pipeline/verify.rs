@@ -29,7 +29,8 @@ impl Default for VerifyConfig {
                 kind: crate::detect::DetectorKind::Hog,
                 model: None,
                 // dlib's HOG sized for faces of 320 px: a 256-px-wide search of a 1280-px frame
-                // (about 3 ms), which finds every frontal face of about 300 px and up.
+                // (its stage took 7.9 ms p50 at 720p, sharing the cores with x264), which finds every
+                // frontal face of about 300 px and up.
                 min_face: 320.0,
                 threshold: 0.0,
             },
