@@ -11,7 +11,6 @@
 //! 24  …  payload
 //! ```
 
-use std::io::Write;
 use std::path::Path;
 
 /// Why a file's framing was rejected. The file formats turn these into their own errors, which name
@@ -82,17 +81,13 @@ pub fn unwrap<'a>(
     Ok(payload)
 }
 
-/// Writes `bytes` to `path` through a temporary name in the same folder and a rename, so that a
-/// failed write never leaves a file that looks complete.
+/// Writes `bytes` to `path` safely (see [`crate::outfile`]): a regular file through a temporary name
+/// in the same folder and a rename, so that a failed write never leaves a file that looks complete.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = crate::pipeline::partial_path(path);
-    let written =
-        std::fs::File::create(&tmp).and_then(|mut f| f.write_all(bytes).and_then(|_| f.sync_all()));
-    if let Err(e) = written.and_then(|_| std::fs::rename(&tmp, path)) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e);
-    }
-    Ok(())
+    crate::outfile::write_bytes(path, bytes, &[]).map_err(|e| match e {
+        crate::outfile::OutError::Io { source, .. } => source,
+        other => std::io::Error::other(other.to_string()),
+    })
 }
 
 #[cfg(test)]

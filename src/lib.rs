@@ -27,6 +27,7 @@ pub mod geometry;
 pub mod landmarks;
 pub mod live;
 pub mod model;
+pub mod outfile;
 pub mod pipeline;
 pub mod preview;
 pub mod privacy;
@@ -35,6 +36,7 @@ pub mod synth;
 pub mod target;
 pub mod track;
 pub mod video;
+pub mod warnings;
 
 /// A 2-D point in pixel coordinates: `[x, y]`, x to the right, y down.
 pub type Point = [f64; 2];

@@ -1,7 +1,8 @@
 //! The `fat` command line: parse (clap), validate into the library's configs, run, print errors.
 //!
 //! Errors are printed with their whole chain of causes; a broken pipe on stdout (e.g. `| head`) is not
-//! an error. Exit codes: 0 success, 1 error, 2 usage error (clap), 130 interrupted by Ctrl-C.
+//! an error. Exit codes: 0 success, 1 error (with `--strict`, also any warning), 2 usage error (clap),
+//! 130 interrupted by Ctrl-C.
 
 mod cli;
 
@@ -22,7 +23,19 @@ fn main() -> ExitCode {
             return ExitCode::from(1);
         }
     };
+    let strict = args.strict;
     match cli::run(args) {
+        Ok(code) if strict && code == ExitCode::SUCCESS && fat::warnings::count() > 0 => {
+            let n = fat::warnings::count();
+            eprintln!(
+                "fat: error: --strict: {n} warning{} (the result is not quite what was asked for):",
+                if n == 1 { "" } else { "s" }
+            );
+            for m in fat::warnings::messages() {
+                eprintln!("  {m}");
+            }
+            ExitCode::from(1)
+        }
         Ok(code) => code,
         Err(err) => {
             if is_broken_pipe(&err) {
@@ -82,6 +95,10 @@ fn init_tracing(
         }
         None => (None, None),
     };
-    tracing_subscriber::registry().with(fmt).with(chrome).init();
+    tracing_subscriber::registry()
+        .with(fmt)
+        .with(chrome)
+        .with(fat::warnings::Counter)
+        .init();
     Ok(guard)
 }

@@ -88,6 +88,16 @@ fn pin_to_cores(n: usize) -> anyhow::Result<()> {
 }
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
+    if a.frames == Some(0) {
+        bail!("invalid --frames 0: a benchmark needs at least 1 frame (default: 150 synthetic)");
+    }
+    let inputs: Vec<&std::path::Path> = [a.input.as_deref().map(std::path::Path::new)]
+        .into_iter()
+        .flatten()
+        .chain(a.target.as_deref())
+        .chain(a.landmarks.as_deref())
+        .collect();
+    super::check_outputs(&[("--json", a.json.as_deref())], &inputs)?;
     if let Some(n) = a.cores {
         pin_to_cores(n)?;
     }
@@ -219,8 +229,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
             "end_to_end": ms(&report.end_to_end),
             "stages": stages,
         });
-        std::fs::write(p, serde_json::to_string_pretty(&j)?)
-            .with_context(|| format!("writing {}", p.display()))?;
+        fat::outfile::write_bytes(p, serde_json::to_string_pretty(&j)?.as_bytes(), &inputs)?;
     }
     if let Some(p) = &a.trace {
         // The spans were recorded through `tracing` (main.rs installs the Chrome layer); the file is

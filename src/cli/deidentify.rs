@@ -1,6 +1,6 @@
 //! `fat deidentify`: the main job.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
@@ -179,6 +179,18 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
     if a.neutral_frame == Some(0) {
         bail!("invalid --neutral-frame 0 (frames are numbered from 1, as in the landmark file)");
     }
+    let mut inputs: Vec<&Path> = vec![Path::new(&a.input)];
+    inputs.extend(a.target.iter().map(PathBuf::as_path));
+    inputs.extend(a.landmarks.as_deref());
+    super::check_outputs(
+        &[
+            ("-o", Some(Path::new(&a.output))),
+            ("--report", a.report.as_deref()),
+            ("--frames-log", a.frames_log.as_deref()),
+            ("--side-by-side", a.side_by_side.as_deref()),
+        ],
+        &inputs,
+    )?;
     let targets = super::faces::load_targets(&a.target)?;
     let landmarks = match &a.landmarks {
         Some(path) => {
@@ -232,7 +244,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
     eprintln!("fat: {}", report.summary_line());
     if let Some(path) = &a.report {
         let json = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, json)
+        fat::outfile::write_bytes(path, json.as_bytes(), &inputs)
             .with_context(|| format!("writing the report {}", path.display()))?;
     }
     if report.interrupted {

@@ -108,18 +108,16 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
             a.min_confidence
         );
     }
+    // Fail before the work, not after it, when the output cannot be written; never over the video.
+    super::check_outputs(
+        &[("-o", Some(a.output.as_path()))],
+        &[std::path::Path::new(&a.input)],
+    )?;
     let config = a.track.config(a.min_confidence)?;
     let mut decoder = Decoder::open(&a.input, a.input_format.as_deref())
         .with_context(|| format!("opening {}", a.input))?;
     let mut tracker = Tracker::new(config)?;
-    // Fail before the work, not after it, when the output cannot be written.
-    std::fs::File::create(&a.output).with_context(|| format!("creating {}", a.output.display()))?;
-    let result = track_all(&a, quiet, &mut decoder, &mut tracker);
-    if result.is_err() {
-        // No half-written file that looks like a result.
-        let _ = std::fs::remove_file(&a.output);
-    }
-    result
+    track_all(&a, quiet, &mut decoder, &mut tracker)
 }
 
 fn track_all(

@@ -113,6 +113,20 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
     if let Some(r) = &a.framerate {
         input_options.push(("framerate".to_string(), r.clone()));
     }
+    let mut inputs: Vec<&std::path::Path> = vec![std::path::Path::new(&a.input)];
+    inputs.extend(a.target.iter().map(PathBuf::as_path));
+    inputs.extend(a.landmarks.as_deref());
+    super::check_outputs(
+        &[
+            ("--record", a.record.as_deref().map(std::path::Path::new)),
+            ("--report", a.report.as_deref()),
+            (
+                "--output-device",
+                a.output_device.as_deref().map(std::path::Path::new),
+            ),
+        ],
+        &inputs,
+    )?;
     let targets = super::faces::load_targets(&a.target)?;
     let landmarks = match (&a.landmarks, &a.landmarks_from) {
         (Some(path), None) => {
@@ -184,8 +198,12 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
     );
     if let Some(path) = &a.report {
         let json = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, json)
+        fat::outfile::write_bytes(path, json.as_bytes(), &inputs)
             .with_context(|| format!("writing the report {}", path.display()))?;
+    }
+    if report.ended_by == "interrupted" {
+        // Ctrl-C, as in `fat deidentify`: the recording is complete up to the interruption.
+        return Ok(ExitCode::from(130));
     }
     Ok(ExitCode::SUCCESS)
 }

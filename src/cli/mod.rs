@@ -28,6 +28,10 @@ pub struct Cli {
     /// No progress bar and only errors on stderr (the summary line is still printed).
     #[arg(short, long, global = true)]
     pub quiet: bool,
+    /// Fail (exit 1) when the run warned: a truncated input, surplus landmark rows, a frame filled
+    /// because a check failed … (the output is still written; the warnings are listed at the end).
+    #[arg(long, global = true)]
+    pub strict: bool,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -76,12 +80,45 @@ pub fn interrupt_flag() -> Arc<AtomicBool> {
     let q = quit.clone();
     let _ = ctrlc::set_handler(move || {
         if q.swap(true, Ordering::SeqCst) {
-            eprintln!("fat: interrupted again, exiting without finalizing");
+            let removed = fat::outfile::remove_temporaries();
+            eprintln!(
+                "fat: interrupted again, exiting without finalizing{}",
+                if removed > 0 {
+                    " (the unfinished output was removed)"
+                } else {
+                    ""
+                }
+            );
             std::process::exit(130);
         }
         eprintln!("fat: interrupted; finishing the frames in flight and finalizing the output (Ctrl-C again to abort)");
     });
     quit
+}
+
+/// Checks every output of a command before its work starts (see `fat::outfile::check`): each can be
+/// written, none is an input, and no two are the same file. `outputs` pairs each with its flag.
+pub fn check_outputs(
+    outputs: &[(&str, Option<&std::path::Path>)],
+    inputs: &[&std::path::Path],
+) -> anyhow::Result<()> {
+    let given: Vec<(&str, &std::path::Path)> = outputs
+        .iter()
+        .filter_map(|(flag, p)| p.map(|p| (*flag, p)))
+        .collect();
+    for (i, (flag, path)) in given.iter().enumerate() {
+        fat::outfile::check(path, inputs).map_err(|e| anyhow::anyhow!("{flag}: {e}"))?;
+        for (other_flag, other) in &given[..i] {
+            let stdout = *path == std::path::Path::new("-");
+            if (stdout && *other == *path) || (!stdout && fat::outfile::same_file(path, other)) {
+                anyhow::bail!(
+                    "{flag} and {other_flag} are the same file {}: give each its own path",
+                    path.display()
+                );
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Whether stderr is a terminal (progress bars only there).

@@ -37,6 +37,19 @@ pub struct Args {
 }
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
+    let inputs: Vec<&std::path::Path> = [Some(a.image.as_path()), a.landmarks.as_deref()]
+        .into_iter()
+        .flatten()
+        .chain(a.model.as_deref())
+        .chain(a.dlib_model.as_deref())
+        .collect();
+    super::check_outputs(
+        &[
+            ("-o", Some(a.output.as_path())),
+            ("--save-landmarks", a.save_landmarks.as_deref()),
+        ],
+        &inputs,
+    )?;
     let photo = image::open(&a.image)
         .with_context(|| format!("reading the photo {}", a.image.display()))?
         .to_rgb8();

@@ -117,8 +117,7 @@ pub fn write_openface_csv_faces(
             )));
         }
     }
-    let file = std::fs::File::create(path).map_err(|e| io_err(path, e))?;
-    let mut w = std::io::BufWriter::new(file);
+    let mut w: Vec<u8> = Vec::new();
     let mut line = String::with_capacity(2048);
     line.push_str("frame, face_id, timestamp, confidence, success");
     for axis in ["x", "y"] {
@@ -158,7 +157,15 @@ pub fn write_openface_csv_faces(
         line.push('\n');
         w.write_all(line.as_bytes()).map_err(|e| io_err(path, e))?;
     }
-    w.flush().map_err(|e| io_err(path, e))
+    write_out(path, &w)
+}
+
+/// Writes a finished file safely (a temporary name and a rename; FIFOs and devices directly).
+fn write_out(path: &Path, bytes: &[u8]) -> Result<(), LandmarkError> {
+    crate::outfile::write_bytes(path, bytes, &[]).map_err(|e| match e {
+        crate::outfile::OutError::Io { source, .. } => io_err(path, source),
+        other => io_err(path, std::io::Error::other(other.to_string())),
+    })
 }
 
 /// Writes an iBUG `.pts` file of 68 points (66 are converted with [`to_ibug68`]) with 3 decimals.
@@ -189,7 +196,7 @@ pub fn write_pts(path: &Path, points66: &[Point]) -> Result<(), LandmarkError> {
         text.push_str(&format!("{:.3} {:.3}\n", p[0], p[1]));
     }
     text.push_str("}\n");
-    std::fs::write(path, text).map_err(|e| io_err(path, e))
+    write_out(path, text.as_bytes())
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@
 
 pub mod feed;
 
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -26,6 +27,7 @@ use crate::composite::CompositeOptions;
 use crate::composite::ObscureStyle;
 use crate::landmarks::LandmarkTrack;
 use crate::landmarks::{FaceLandmarks, FrameLandmarks};
+use crate::outfile::OutFile;
 use crate::pipeline::{
     map_stage, AppearanceStage, CompositeStage, FaceStatus, Frame, LandmarkWork, LatencyStats,
     Method, Observed, PipelineError, RunReport, ShapeStage, Tally, TargetKit, VerifyConfig,
@@ -415,7 +417,10 @@ pub fn run(
                 copy_audio: false,
                 ..settings.clone()
             };
-            Some(Encoder::create(path, &decoder, &settings)?)
+            let file = OutFile::begin(Path::new(path), &[Path::new(&config.input)])?;
+            let enc = Encoder::create(&file.path().to_string_lossy(), &decoder, &settings)
+                .map_err(|e| e.naming(path))?;
+            Some((enc, file))
         }
         None => None,
     };
@@ -561,7 +566,7 @@ pub fn run(
         for mut f in rx_sink.iter() {
             f.timings.start(ENCODE);
             let source = f.original.take();
-            if let Some(enc) = &mut record {
+            if let Some((enc, _)) = &mut record {
                 let image = f.take_image();
                 match enc.write(image, f.pts, Vec::new()) {
                     Ok(img) => f.image = img,
@@ -669,14 +674,16 @@ pub fn run(
     let (sink, ended_by) = match result {
         Ok(v) => v,
         Err(e) => {
-            if let Some(enc) = record.take() {
+            if let Some((enc, _file)) = record.take() {
+                // Dropping the file removes the partial recording.
                 enc.abandon();
             }
             return Err(e);
         }
     };
-    if let Some(enc) = record.take() {
+    if let Some((enc, file)) = record.take() {
         enc.finish()?;
+        file.commit()?;
     }
     if let Some(dev) = device.take() {
         dev.finish()?;

@@ -34,6 +34,7 @@ use crossbeam_channel::{bounded, Receiver, Sender};
 
 use crate::composite::{CompositeOptions, ObscureStyle};
 use crate::landmarks::LandmarkTrack;
+use crate::outfile::OutFile;
 use crate::privacy::GateConfig;
 use crate::target::{ModelKind, Target};
 use crate::video::{Decoder, Encoder, EncoderSettings, Passthrough, VideoError};
@@ -61,6 +62,8 @@ pub enum PipelineError {
         stage: &'static str,
         message: String,
     },
+    #[error(transparent)]
+    OutFile(#[from] crate::outfile::OutError),
     #[error("output {path}: {source}")]
     Output {
         path: PathBuf,
@@ -147,19 +150,7 @@ pub(crate) fn stdin_hint(e: VideoError) -> PipelineError {
     ))
 }
 
-/// The name under which an output is written until it is complete: a hidden file in the same folder,
-/// with the same extension (so the container can still be guessed from it).
-pub fn partial_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "output".into());
-    let (stem, ext) = match name.rfind('.') {
-        Some(i) if i > 0 => (&name[..i], &name[i..]),
-        _ => (name.as_str(), ""),
-    };
-    path.with_file_name(format!(".{stem}.partial-{}{ext}", std::process::id()))
-}
+pub use crate::outfile::partial_path;
 
 fn stage_err(stage: &'static str) -> impl Fn(String) -> PipelineError {
     move |message| PipelineError::Stage { stage, message }
@@ -288,28 +279,17 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         .gate
         .validate()
         .map_err(|e| PipelineError::Config(format!("privacy: {e}")))?;
-    let to_stdout = config.output == "-";
-    if !to_stdout && config.input != "-" {
-        let same = match (
-            std::fs::canonicalize(&config.input),
-            std::fs::canonicalize(&config.output),
-        ) {
-            (Ok(a), Ok(b)) => a == b,
-            _ => false,
-        };
-        if same {
-            return Err(PipelineError::Config(format!(
-                "the output {} is the input: choose another output path (the input is never overwritten)",
-                config.output
-            )));
-        }
+    let input = Path::new(&config.input);
+    let inputs = [input];
+    let out_file = OutFile::begin(Path::new(&config.output), &inputs)?;
+    let also = [input, Path::new(&config.output)];
+    for p in [&config.frames_log, &config.side_by_side]
+        .into_iter()
+        .flatten()
+    {
+        crate::outfile::check(p, &also)?;
     }
-    let final_path = PathBuf::from(&config.output);
-    let write_path = if to_stdout {
-        "-".to_string()
-    } else {
-        partial_path(&final_path).to_string_lossy().into_owned()
-    };
+    let write_path = out_file.path().to_string_lossy().into_owned();
 
     let pipe_hint = |e: VideoError| -> PipelineError {
         if config.input == "-" {
@@ -338,6 +318,10 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         config.neutral_frame,
         config.look_behind,
     )?;
+    let rows_up_to = match &source {
+        Source::File { track, .. } => track.rows.iter().map(|r| r.frame + 1).max(),
+        Source::Tracker(_) => None,
+    };
     let forget_after = match &source {
         Source::File { .. } => 30,
         // The tracker waits for its own searches before it drops a face.
@@ -369,15 +353,8 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         tally.log = Some(FramesLog::create(p)?);
     }
 
-    let encoder = match Encoder::create(&write_path, &decoder, &config.encoder) {
-        Ok(e) => e,
-        Err(e) => {
-            if !to_stdout {
-                let _ = std::fs::remove_file(&write_path);
-            }
-            return Err(e.into());
-        }
-    };
+    let encoder = Encoder::create(&write_path, &decoder, &config.encoder)
+        .map_err(|e| e.naming(&config.output))?;
 
     let cap = config.channel_capacity.max(1);
     let quit = config.quit.clone();
@@ -496,20 +473,20 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     if let Some(pb) = &progress {
         pb.finish_and_clear();
     }
-    let out = match result {
-        Ok(out) => out,
-        Err(e) => {
-            if !to_stdout {
-                let _ = std::fs::remove_file(&write_path);
-            }
-            return Err(e);
+    // On an error `out_file` drops here and removes the partial output.
+    let out = result?;
+    out_file.commit()?;
+    let interrupted = quit.load(Ordering::SeqCst);
+    if let Some(rows) = rows_up_to.filter(|r| *r > out.tally.frames) {
+        if !interrupted && config.max_frames.is_none_or(|m| m > out.tally.frames) {
+            tracing::warn!(
+                "the landmark file has rows up to frame {rows}, but {} has {} frames: the rows after \
+                 frame {} were not used (is the file made for another video, or the video cut short?)",
+                config.input,
+                out.tally.frames,
+                out.tally.frames
+            );
         }
-    };
-    if !to_stdout {
-        std::fs::rename(&write_path, &final_path).map_err(|source| PipelineError::Output {
-            path: final_path.clone(),
-            source,
-        })?;
     }
     if let Some(path) = &config.side_by_side {
         write_side_by_side(path, &out.pairs, info.color)?;
@@ -517,7 +494,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     Ok(RunReport {
         tracker: tracker_stats.map(|(t, _)| t),
         face_search: tracker_stats.map(|(_, s)| s),
-        interrupted: quit.load(Ordering::SeqCst),
+        interrupted,
         ..RunReport::new(
             &out.tally,
             &out.stats,
@@ -531,20 +508,6 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn partial_path_keeps_folder_and_extension() {
-        let p = partial_path(Path::new("/tmp/x/out.deid.mp4"));
-        assert_eq!(p.parent(), Some(Path::new("/tmp/x")));
-        let name = p.file_name().unwrap().to_string_lossy().into_owned();
-        assert!(
-            name.starts_with(".out.deid.partial-") && name.ends_with(".mp4"),
-            "{name}"
-        );
-        assert!(partial_path(Path::new("noext"))
-            .to_string_lossy()
-            .contains(".noext.partial-"));
-    }
 
     #[test]
     fn side_by_side_frames_spread_over_the_clip() {

@@ -64,6 +64,9 @@ pub struct RunReport {
     pub waits: BTreeMap<String, Summary>,
     pub end_to_end: Summary,
     pub output: String,
+    /// The run's warnings (the first few), as logged: a non-empty list means the result is not
+    /// quite what was asked for (`--strict` makes that an error).
+    pub warnings: Vec<String>,
     /// Every frame's stage instants (frame index, timings), when asked for (live runs).
     #[serde(skip)]
     pub timeline: Vec<(u64, Timings)>,
@@ -102,6 +105,7 @@ impl RunReport {
             waits: stats.waits(),
             end_to_end: stats.end_to_end(),
             output,
+            warnings: crate::warnings::messages(),
             timeline: Vec::new(),
         }
     }
@@ -157,20 +161,30 @@ impl RunReport {
 /// face (inside the frame), empty when nothing was (a face wholly outside it).
 pub struct FramesLog {
     path: PathBuf,
+    file: crate::outfile::OutFile,
     out: std::io::BufWriter<std::fs::File>,
 }
 
 impl FramesLog {
+    /// Starts the log at `path` (through a temporary name, renamed by [`FramesLog::finish`]).
     pub fn create(path: &Path) -> Result<FramesLog, PipelineError> {
         let err = |source| PipelineError::Output {
             path: path.to_path_buf(),
             source,
         };
-        let file = std::fs::File::create(path).map_err(err)?;
-        let mut out = std::io::BufWriter::new(file);
+        let file = crate::outfile::OutFile::begin(path, &[])?;
+        let mut out = std::io::BufWriter::new(
+            if file.is_direct() {
+                std::fs::OpenOptions::new().write(true).open(file.path())
+            } else {
+                std::fs::File::create(file.path())
+            }
+            .map_err(err)?,
+        );
         writeln!(out, "frame,pts,face_id,status,x0,y0,x1,y1").map_err(err)?;
         Ok(FramesLog {
             path: path.to_path_buf(),
+            file,
             out,
         })
     }
@@ -219,12 +233,14 @@ impl FramesLog {
         Ok(())
     }
 
-    /// Flushes the log (its errors are the run's).
+    /// Flushes the log and gives it its final name (its errors are the run's).
     pub fn finish(mut self) -> Result<(), PipelineError> {
         self.out.flush().map_err(|source| PipelineError::Output {
             path: self.path.clone(),
             source,
-        })
+        })?;
+        drop(self.out);
+        Ok(self.file.commit()?)
     }
 }
 
@@ -327,8 +343,5 @@ pub fn write_side_by_side(
             );
         }
     }
-    sheet.save(path).map_err(|e| PipelineError::Output {
-        path: path.to_path_buf(),
-        source: std::io::Error::other(e.to_string()),
-    })
+    Ok(crate::outfile::save_image(path, &sheet, &[])?)
 }

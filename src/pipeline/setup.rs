@@ -124,6 +124,15 @@ pub(crate) fn file_neutrals(
 ) -> Result<BTreeMap<i64, Vec<Point>>, PipelineError> {
     let mut out = BTreeMap::new();
     if let Some(f) = frame {
+        let last = track.rows.iter().map(|r| r.frame + 1).max().unwrap_or(0);
+        if f >= last {
+            return Err(PipelineError::Config(format!(
+                "--neutral-frame {}: {} has rows for frames 1 to {last} only: choose a frame in \
+                 1..={last} where the face is neutral",
+                f + 1,
+                track.path.display()
+            )));
+        }
         let at: Vec<_> = track.faces_at(f, min_confidence);
         let mut any = false;
         for face in at {

@@ -325,10 +325,19 @@ impl Decoder {
             Ok(()) => {}
             Err(ffmpeg::Error::Eof) => {
                 self.state = State::Draining;
-                return self
-                    .decoder
-                    .send_eof()
-                    .map_err(|e| self.decode_err(format!("flushing: {e}")));
+                // SAFETY: the pointer is only compared, never dereferenced.
+                if super::log::take_ended_early(unsafe { self.input.as_ptr() }) {
+                    tracing::warn!(
+                        "video {}: the input ended early (cut short or truncated): the output \
+                         ends where the input was cut",
+                        self.path
+                    );
+                }
+                return match self.decoder.send_eof() {
+                    // A truncated last packet: what was decoded before it stands.
+                    Ok(()) | Err(ffmpeg::Error::InvalidData) => Ok(()),
+                    Err(e) => Err(self.decode_err(format!("flushing: {e}"))),
+                };
             }
             Err(ffmpeg::Error::Other {
                 errno: ffmpeg::error::EAGAIN,

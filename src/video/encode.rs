@@ -33,7 +33,9 @@ pub struct EncoderSettings {
     pub format: Option<String>,
     /// Copy the input's audio streams.
     pub copy_audio: bool,
-    /// Low-latency settings (zerolatency tune, no B-frames) for live use.
+    /// Live use: low latency (zerolatency tune, no B-frames), and a container that stays playable
+    /// up to its last second or so if the process is killed (fragmented MP4/MOV, a fragment at least
+    /// every second; Matroska clusters of at most a second; every packet flushed).
     pub low_latency: bool,
 }
 
@@ -77,6 +79,27 @@ pub struct TranscodeStats {
 
 /// mov-family muxers, which must fragment to write to a pipe.
 const MOV_MUXERS: [&str; 8] = ["mov", "mp4", "3gp", "3g2", "psp", "ipod", "ismv", "f4v"];
+
+/// The muxer's options: a mov-family muxer fragments when it cannot seek (a pipe) and, live, always;
+/// live outputs are written in pieces of at most a second and flushed packet by packet, so that a
+/// recording killed at any moment still plays up to its last second or so.
+fn header_options(muxer: &str, seekable: bool, settings: &EncoderSettings) -> Dictionary<'static> {
+    let mut opts = Dictionary::new();
+    let mov = MOV_MUXERS.contains(&muxer);
+    if mov && (!seekable || settings.low_latency) {
+        opts.set("movflags", "frag_keyframe+empty_moov+default_base_moof");
+    }
+    if settings.low_latency {
+        if mov {
+            opts.set("frag_duration", "1000000");
+        }
+        if muxer == "matroska" || muxer == "webm" {
+            opts.set("cluster_time_limit", "1000");
+        }
+        opts.set("flush_packets", "1");
+    }
+    opts
+}
 
 /// An open output. Dropping it without [`Encoder::finish`] leaves an unfinished file.
 pub struct Encoder {
@@ -160,6 +183,16 @@ impl Encoder {
                 settings.codec
             )));
         }
+        if let Some(mut formats) = codec.video().ok().and_then(|v| v.formats()) {
+            if !formats.any(|f| f == Pixel::YUV420P || f == Pixel::YUVJ420P) {
+                return Err(enc_err(format!(
+                    "the encoder {:?} does not take 4:2:0 YUV frames, which fat writes: choose one \
+                     that does (libx264, libx265, libvpx-vp9, libaom-av1, mpeg4, mjpeg, ffv1 …; \
+                     `ffmpeg -h encoder=NAME` lists an encoder's pixel formats)",
+                    settings.codec
+                )));
+            }
+        }
         let mut enc = codec::Context::new_with_codec(codec)
             .encoder()
             .video()
@@ -199,11 +232,23 @@ impl Encoder {
             enc.set_max_b_frames(0);
             opts.set("tune", "zerolatency");
         }
+        if codec.id() == codec::Id::MJPEG && tags.range != color::Range::JPEG {
+            // MJPEG is full range by the standard; the input's limited range is kept and tagged.
+            enc.compliance(codec::Compliance::Unofficial);
+        }
+        let x264_like = matches!(
+            settings.codec.as_str(),
+            "libx264" | "libx265" | "libx264rgb"
+        );
         let encoder = enc.open_as_with(codec, opts).map_err(|e| {
-            enc_err(format!(
-                "cannot open {} (preset {:?}, crf {}): {e}",
-                settings.codec, settings.preset, settings.crf
-            ))
+            enc_err(if x264_like {
+                format!(
+                    "cannot open {} (preset {:?}, crf {}): {e}",
+                    settings.codec, settings.preset, settings.crf
+                )
+            } else {
+                format!("cannot open the encoder {}: {e}", settings.codec)
+            })
         })?;
 
         let video_index = {
@@ -237,11 +282,8 @@ impl Encoder {
             }
         }
 
-        let mut header_opts = Dictionary::new();
-        if MOV_MUXERS.contains(&output.format().name()) && !ffi::output_is_seekable(&output) {
-            header_opts.set("movflags", "frag_keyframe+empty_moov+default_base_moof");
-        }
         let muxer = output.format().name().to_string();
+        let header_opts = header_options(&muxer, ffi::output_is_seekable(&output), settings);
         output.write_header_with(header_opts).map_err(|e| {
             enc_err(format!(
                 "cannot write the {muxer} header: {e}{}",

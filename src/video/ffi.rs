@@ -23,6 +23,7 @@ pub(super) fn init() {
         // `init` only registers devices and sets up error strings; it cannot fail on FFmpeg >= 5.
         let _ = ffmpeg::init();
         ffmpeg::log::set_level(ffmpeg::log::Level::Error);
+        super::log::install();
     });
 }
 
@@ -135,7 +136,7 @@ pub(super) fn open_output(url: &str, format: Option<&str>) -> Result<Output, Str
     if r < 0 || ctx.is_null() {
         return Err(match format {
             Some(f) => format!("unknown output format {f:?}"),
-            None => "cannot guess the container from the file name (give a format)".to_string(),
+            None => "cannot guess the container from the file name: give one (-f, --format: mp4, matroska, mpegts …)".to_string(),
         });
     }
     // SAFETY: `ctx` was just allocated with a muxer (`oformat` is set).

@@ -9,6 +9,7 @@
 pub mod decode;
 pub mod encode;
 mod ffi;
+mod log;
 pub mod probe;
 
 pub use decode::{DecodedFrame, Decoder, Passthrough};
@@ -34,6 +35,20 @@ pub enum VideoError {
     Encode { path: String, message: String },
     #[error("video {path}: {message}")]
     Other { path: String, message: String },
+}
+
+impl VideoError {
+    /// The same error, naming `shown` instead of the path it was raised on (an output written under a
+    /// temporary name is reported under its final one).
+    pub fn naming(mut self, shown: &str) -> VideoError {
+        let (VideoError::Open { path, .. }
+        | VideoError::NoVideo { path }
+        | VideoError::Decode { path, .. }
+        | VideoError::Encode { path, .. }
+        | VideoError::Other { path, .. }) = &mut self;
+        *path = shown.to_string();
+        self
+    }
 }
 
 /// A rational number (FFmpeg's `AVRational`), kept exact.
