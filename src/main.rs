@@ -12,11 +12,12 @@ use clap::Parser;
 
 fn main() -> ExitCode {
     let args = cli::Cli::parse();
-    let trace = match &args.command {
-        cli::Command::Bench(b) => b.trace.clone(),
-        _ => None,
+    let (trace, inputs) = match &args.command {
+        cli::Command::Bench(b) => (b.trace.clone(), b.inputs()),
+        _ => (None, Vec::new()),
     };
-    let _flush = match init_tracing(args.verbose, args.quiet, trace.as_deref()) {
+    let inputs: Vec<&std::path::Path> = inputs.iter().map(|p| p.as_path()).collect();
+    let _flush = match init_tracing(args.verbose, args.quiet, trace.as_deref(), &inputs) {
         Ok(guard) => guard,
         Err(e) => {
             eprintln!("fat: error: {e}");
@@ -63,6 +64,7 @@ fn init_tracing(
     verbose: u8,
     quiet: bool,
     trace: Option<&std::path::Path>,
+    inputs: &[&std::path::Path],
 ) -> Result<Option<tracing_chrome::FlushGuard>, String> {
     use tracing_subscriber::layer::SubscriberExt;
     use tracing_subscriber::util::SubscriberInitExt;
@@ -84,6 +86,7 @@ fn init_tracing(
     let (chrome, guard) = match trace {
         Some(path) => {
             // Fail before the run, not after it, when the file cannot be written.
+            fat::outfile::check(path, inputs).map_err(|e| format!("--trace: {e}"))?;
             std::fs::File::create(path).map_err(|e| format!("--trace {}: {e}", path.display()))?;
             let (layer, guard) = tracing_chrome::ChromeLayerBuilder::new()
                 .file(path)

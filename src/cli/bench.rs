@@ -60,6 +60,20 @@ pub struct Args {
     pub trace: Option<PathBuf>,
 }
 
+impl Args {
+    /// The files the benchmark reads, which no output of it may overwrite.
+    pub fn inputs(&self) -> Vec<PathBuf> {
+        [
+            self.input.as_ref().map(PathBuf::from),
+            self.target.clone(),
+            self.landmarks.clone(),
+        ]
+        .into_iter()
+        .flatten()
+        .collect()
+    }
+}
+
 fn ms(s: &Summary) -> serde_json::Value {
     json!({"p50_ms": s.p50_ms, "p95_ms": s.p95_ms, "p99_ms": s.p99_ms, "max_ms": s.max_ms, "mean_ms": s.mean_ms})
 }
@@ -91,12 +105,8 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     if a.frames == Some(0) {
         bail!("invalid --frames 0: a benchmark needs at least 1 frame (default: 150 synthetic)");
     }
-    let inputs: Vec<&std::path::Path> = [a.input.as_deref().map(std::path::Path::new)]
-        .into_iter()
-        .flatten()
-        .chain(a.target.as_deref())
-        .chain(a.landmarks.as_deref())
-        .collect();
+    let owned = a.inputs();
+    let inputs: Vec<&std::path::Path> = owned.iter().map(PathBuf::as_path).collect();
     super::check_outputs(&[("--json", a.json.as_deref())], &inputs)?;
     if let Some(n) = a.cores {
         pin_to_cores(n)?;

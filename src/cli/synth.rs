@@ -141,7 +141,9 @@ pub fn write_sample(
         copy_audio: false,
         ..EncoderSettings::default()
     };
-    let mut encoder = Encoder::create_for(&clip_path.to_string_lossy(), &params, &settings)?;
+    let file = fat::outfile::OutFile::begin(&clip_path, &[])?;
+    let mut encoder = Encoder::create_for(&file.path().to_string_lossy(), &params, &settings)
+        .map_err(|e| e.naming(&clip_path.to_string_lossy()))?;
     let mut rows = Vec::new();
     for i in 0..frames {
         let mut canvas = image::RgbImage::new(width, height);
@@ -175,11 +177,10 @@ pub fn write_sample(
         encoder.write(yuv, Some(i as i64), Vec::new())?;
     }
     encoder.finish()?;
+    file.commit()?;
     write_openface_csv_faces(&dir.join("clip.csv"), &rows)?;
     let (photo, lm68) = fat::synth::target_photo(seed, 400, 480);
-    photo
-        .save(dir.join("target.png"))
-        .context("writing target.png")?;
+    fat::outfile::save_image(&dir.join("target.png"), &photo, &[])?;
     write_pts(
         &dir.join("target.pts"),
         &to_paper66(&lm68).context("wrong point count")?,

@@ -167,6 +167,7 @@ fn search(folds: usize, rank: Option<usize>, fixed: [Option<f64>; 4]) -> anyhow:
 }
 
 pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
+    super::check_outputs(&[("-o", Some(a.output.as_path()))], &[&a.fit.dataset])?;
     check(
         a.fit.template_size,
         a.fit.folds,
@@ -228,6 +229,12 @@ pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
 }
 
 pub fn run_eval(a: EvalArgs, quiet: bool) -> anyhow::Result<()> {
+    super::check_outputs(&[("--json", a.json.as_deref())], &[&a.fit.dataset])?;
+    if let Some(dir) = &a.figures {
+        if dir.exists() && !dir.is_dir() {
+            anyhow::bail!("--figures {}: not a folder", dir.display());
+        }
+    }
     check(
         a.fit.template_size,
         a.fit.folds,
@@ -273,8 +280,8 @@ pub fn run_eval(a: EvalArgs, quiet: bool) -> anyhow::Result<()> {
         h.rank, h.ridge, h.personal_ridge, h.shape_bandwidth, h.appearance_bandwidth
     );
     if let Some(p) = &a.json {
-        std::fs::write(p, serde_json::to_string_pretty(&result.to_json())?)
-            .with_context(|| format!("writing {}", p.display()))?;
+        let json = serde_json::to_string_pretty(&result.to_json())?;
+        fat::outfile::write_bytes(p, json.as_bytes(), &[&a.fit.dataset])?;
     }
     if let Some(dir) = &a.figures {
         fat::model::figures::write(dir, &result, &d)

@@ -143,6 +143,12 @@ impl Renderer {
 }
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
+    let inputs: Vec<&std::path::Path> = [&a.source, &a.landmarks, &a.target]
+        .into_iter()
+        .map(PathBuf::as_path)
+        .chain(a.source_neutral.as_deref())
+        .collect();
+    super::check_outputs(&[("-o", Some(a.output.as_path()))], &inputs)?;
     let target = Target::load(&a.target)?;
     let spec = ColorSpec::default();
     use super::deidentify::Method as M;
@@ -167,9 +173,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         let mut r = Renderer::new(&target, &neutral, spec, kind)?;
         let mut out = r.base.clone();
         r.render(&source, Some(&shape), &mut out)?;
-        out.to_rgb(spec)
-            .save(&a.output)
-            .with_context(|| format!("writing {}", a.output.display()))?;
+        fat::outfile::save_image(&a.output, &out.to_rgb(spec), &inputs)?;
         if !quiet {
             eprintln!("fat: wrote {}", a.output.display());
         }
@@ -212,8 +216,10 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         copy_audio: false,
         ..EncoderSettings::default()
     };
-    let tmp = fat::pipeline::partial_path(&a.output);
-    let mut encoder = Encoder::create_for(&tmp.to_string_lossy(), &params, &settings)?;
+    let file = fat::outfile::OutFile::begin(&a.output, &inputs)?;
+    let shown = a.output.to_string_lossy();
+    let mut encoder = Encoder::create_for(&file.path().to_string_lossy(), &params, &settings)
+        .map_err(|e| e.naming(&shown))?;
     let mut out = r.base.clone();
     let mut frames = 0u64;
     let result = (|| -> anyhow::Result<()> {
@@ -229,11 +235,9 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         encoder.finish()?;
         Ok(())
     })();
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e);
-    }
-    std::fs::rename(&tmp, &a.output).with_context(|| format!("writing {}", a.output.display()))?;
+    // On an error `file` drops and removes the partial output.
+    result?;
+    file.commit()?;
     if !quiet {
         eprintln!("fat: wrote {} ({frames} frames)", a.output.display());
     }

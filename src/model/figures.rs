@@ -153,12 +153,9 @@ pub fn grid(result: &EvalResult, data: &Dataset, rows: usize) -> RgbImage {
 /// Writes `fig4_rae.png`, `fig5_grid.png` and `figures.txt` into `dir`.
 pub fn write(dir: &Path, result: &EvalResult, data: &Dataset) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
-    let err = |e: image::ImageError| std::io::Error::other(e.to_string());
-    rae_plot(result)
-        .save(dir.join("fig4_rae.png"))
-        .map_err(err)?;
-    grid(result, data, 6)
-        .save(dir.join("fig5_grid.png"))
+    let err = |e: crate::outfile::OutError| std::io::Error::other(e.to_string());
+    crate::outfile::save_image(&dir.join("fig4_rae.png"), &rae_plot(result), &[]).map_err(err)?;
+    crate::outfile::save_image(&dir.join("fig5_grid.png"), &grid(result, data, 6), &[])
         .map_err(err)?;
     let mut txt = String::from(
         "fig4_rae.png: per-image RAE (y from 0 to 2; grid lines at 0.5 and 1.5, the direct warp is 1) over the\n\
@@ -169,5 +166,5 @@ pub fn write(dir: &Path, result: &EvalResult, data: &Dataset) -> std::io::Result
     }
     txt += "fig5_grid.png: columns: source expression (the Copy source) | target neutral | Copy | Generic | \
             Personal | the target's real expression; one row per test subject (its most expressive image).\n";
-    std::fs::write(dir.join("figures.txt"), txt)
+    crate::outfile::write_bytes(&dir.join("figures.txt"), txt.as_bytes(), &[]).map_err(err)
 }
