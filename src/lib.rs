@@ -31,6 +31,8 @@ pub mod pipeline;
 pub mod preview;
 pub mod privacy;
 mod shim_status;
+#[cfg(test)]
+mod test_env;
 pub mod synth;
 pub mod target;
 pub mod track;

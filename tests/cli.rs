@@ -64,7 +64,7 @@ fn deidentifies_the_sample_clip_keeping_frames_and_timestamps() {
             );
         }
     }
-    assert!(image::open(&sbs).is_ok(), "side-by-side PNG");
+    check_side_by_side(&sbs, &input, &output);
     // The face changed: the centre of the frame (where the sample face is) differs from the input,
     // while a corner (background) does not.
     let (a, b) = (&input.frames[10].1, &output.frames[10].1);
@@ -86,6 +86,55 @@ fn deidentifies_the_sample_clip_keeping_frames_and_timestamps() {
             .all(|n| !n.to_string_lossy().contains("partial")),
         "{names:?}"
     );
+}
+
+/// The side-by-side sheet (`write_side_by_side`): four rows, frames spread over the clip (for 90
+/// frames 11, 33, 55 and 77), each source | output at the video's size (it is under 640 px wide)
+/// with an 8-px white gutter. The left pane is the input frame, the right one the output frame, and
+/// the two differ in the face but not in the background.
+fn check_side_by_side(path: &std::path::Path, input: &Decoded, output: &Decoded) {
+    let sheet = image::open(path).expect("side-by-side PNG").to_rgb8();
+    let (w, h) = (input.frames[0].1.width as u32, input.frames[0].1.height as u32);
+    assert_eq!(sheet.dimensions(), (2 * w + 8, 4 * (h + 8)), "sheet size");
+    let track = fat::landmarks::LandmarkTrack::load(&samples().join("clip.csv")).unwrap();
+    let spec = fat::frame::ColorSpec::default();
+    // Mean absolute RGB difference of a pane of the sheet and an image, over a box.
+    let pane_diff = |px: u32, py: u32, img: &image::RgbImage, b: (usize, usize, usize, usize)| {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for y in b.1 as u32..b.3 as u32 {
+            for x in b.0 as u32..b.2 as u32 {
+                let (p, q) = (sheet.get_pixel(px + x, py + y), img.get_pixel(x, y));
+                sum += (0..3)
+                    .map(|c| (p[c] as f64 - q[c] as f64).abs())
+                    .sum::<f64>();
+                n += 3;
+            }
+        }
+        sum / n.max(1) as f64
+    };
+    for (row, frame) in [11usize, 33, 55, 77].into_iter().enumerate() {
+        let y0 = row as u32 * (h + 8);
+        let src = input.frames[frame].1.to_rgb(spec);
+        let out = output.frames[frame].1.to_rgb(spec);
+        let all = (0, 0, w as usize, h as usize);
+        let face = face_box(&track, frame as u64, 1.0, w as usize, h as usize);
+        let corner = (0, 0, w as usize / 8, h as usize / 8);
+        // Each pane is its frame (the output pane from the frame before encoding: within its noise).
+        let left = pane_diff(0, y0, &src, all);
+        let right = pane_diff(w + 8, y0, &out, all);
+        assert!(left < 1.5, "row {row}: the left pane is not input frame {frame} ({left:.2})");
+        assert!(right < 3.0, "row {row}: the right pane is not output frame {frame} ({right:.2})");
+        // Source and output panes: the face differs, the background does not.
+        let face_diff = pane_diff(w + 8, y0, &src, face);
+        let corner_diff = pane_diff(w + 8, y0, &src, corner);
+        assert!(
+            face_diff > 3.0 && corner_diff < 1.0,
+            "row {row} (frame {frame}): source and output panes differ by {face_diff:.2} in the face \
+             and {corner_diff:.2} in the corner"
+        );
+    }
+    // The gutter between the panes is white.
+    assert!((0..sheet.height()).all(|y| sheet.get_pixel(w + 3, y).0 == [255, 255, 255]));
 }
 
 #[test]
@@ -418,6 +467,9 @@ fn appearance_methods_copy_and_missing_models() {
 /// Odd frame sizes cannot be encoded in 4:2:0 at the same size: a clear error, no output.
 #[test]
 fn odd_sized_input_is_a_clear_error() {
+    if !ffmpeg_cli("odd_sized_input_is_a_clear_error") {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let odd = dir.path().join("odd.mkv");
     let made = std::process::Command::new("ffmpeg")
@@ -432,11 +484,9 @@ fn odd_sized_input_is_a_clear_error() {
         ])
         .args(["-pix_fmt", "yuv444p", "-c:v", "libx264"])
         .arg(&odd)
-        .status();
-    if !made.is_ok_and(|s| s.success()) {
-        skip("odd_sized_input_is_a_clear_error: skipped: the ffmpeg command line is not available");
-        return;
-    }
+        .status()
+        .expect("running ffmpeg");
+    assert!(made.success(), "ffmpeg could not make the odd-sized clip");
     let target = sample_target(dir.path());
     let out = dir.path().join("o.mp4");
     let e = run_err(deidentify(&odd, &samples().join("clip.csv"), &target, &out));

@@ -84,6 +84,9 @@ fn target(dir: &Path, name: &str, image: &Path, pts: &Path) -> PathBuf {
 /// Runs `body` on the synthetic case and, when the real data is present, on the real one; each
 /// case's failure is collected so that both are reported.
 fn each_case(test: &'static str, body: impl Fn(&Case)) {
+    if !ffmpeg_cli(test) {
+        return;
+    }
     let scratch = Scratch::new(test);
     let mut cases = Vec::new();
     let dir = scratch.path().join("synthetic");
@@ -198,6 +201,9 @@ fn face_count(report: &serde_json::Value, id: u32, key: &str) -> u64 {
 /// The check itself: the input given as the output is caught, in every frame.
 #[test]
 fn the_check_sees_an_untouched_face() {
+    if !ffmpeg_cli("the_check_sees_an_untouched_face") {
+        return;
+    }
     let scratch = Scratch::new("the_check_sees_an_untouched_face");
     let clip = Clip::single(&Source::sample());
     let caught = catch_unwind(AssertUnwindSafe(|| {

@@ -102,8 +102,25 @@ fn personal_beats_generic_on_held_out_subjects_and_the_model_round_trips() {
     let loaded = fat::model::file::Model::load(&model).unwrap();
     let bytes = std::fs::read(&model).unwrap();
     let again = fat::model::file::Model::from_bytes(&loaded.to_bytes().unwrap(), &model).unwrap();
-    assert_eq!(again.personal.t_b.shape(), loaded.personal.t_b.shape());
+    // The file stores f32: what was loaded is f32-exact, so saving and loading it again gives the
+    // same values to the bit (and `fat train` wrote a real model, not zeros).
+    assert_eq!(again.personal.t_b, loaded.personal.t_b);
+    assert_eq!(again.personal.t_a, loaded.personal.t_a);
+    assert_eq!(again.personal.rank, loaded.personal.rank);
+    assert_eq!(again.generic.b, loaded.generic.b);
+    assert_eq!(again.generic.a, loaded.generic.a);
+    for (a, b) in [
+        (&again.shape_kernel, &loaded.shape_kernel),
+        (&again.appearance_kernel, &loaded.appearance_kernel),
+    ] {
+        assert_eq!(a.centers, b.centers);
+        assert_eq!(a.sigma, b.sigma);
+    }
+    assert_eq!(again.mesh, loaded.mesh);
+    assert_eq!(again.template_size, loaded.template_size);
     assert_eq!(again.info, loaded.info);
+    assert!(loaded.personal.t_b.iter().any(|&v| v != 0.0));
+    assert!(loaded.generic.b.iter().any(|&v| v != 0.0));
     for cut in [0, 7, 23, 100, bytes.len() / 2, bytes.len() - 1] {
         assert!(
             fat::model::file::Model::from_bytes(&bytes[..cut], &model).is_err(),
@@ -145,16 +162,32 @@ fn personal_beats_generic_on_held_out_subjects_and_the_model_round_trips() {
             .args(["--method", method]),
         );
     }
-    // Personal and direct differ (the appearance model does something), and only in the face.
+    // Personal and direct differ (the appearance model does something), and only in the face: the
+    // predicted change is added inside the face, so outside its box (grown for the feathered edge
+    // and the encoder's blocks) the two videos agree within the encoder's noise.
     let a = decode_all(&dir.path().join("o_personal.mp4"));
     let b = decode_all(&dir.path().join("o_direct.mp4"));
-    let diff: f64 = a
-        .frames
-        .iter()
-        .zip(&b.frames)
-        .map(|(x, y)| mean_abs_diff_in(&x.1, &y.1, 0, 0, x.1.width, x.1.height))
-        .sum();
-    assert!(diff > 0.0, "personal and direct warp gave identical videos");
+    assert_eq!(a.frames.len(), b.frames.len());
+    let track = fat::landmarks::LandmarkTrack::load(&samples().join("clip.csv")).unwrap();
+    let (mut inside, mut outside) = (0.0, 0.0);
+    for (i, (x, y)) in a.frames.iter().zip(&b.frames).enumerate() {
+        let (w, h) = (x.1.width, x.1.height);
+        let (x0, y0, x1, y1) = face_box(&track, i as u64, 1.0, w, h);
+        inside += mean_abs_diff_in(&x.1, &y.1, x0, y0, x1, y1);
+        let (x0, y0, x1, y1) = face_box(&track, i as u64, 1.6, w, h);
+        outside += mean_abs_diff_outside(&x.1, &y.1, x0, y0, x1, y1);
+    }
+    let n = a.frames.len() as f64;
+    let (inside, outside) = (inside / n, outside / n);
+    eprintln!("personal vs direct: mean |ΔY| {inside:.3} in the face, {outside:.3} outside");
+    assert!(
+        inside > 0.3,
+        "personal and direct warp barely differ in the face ({inside:.3})"
+    );
+    assert!(
+        outside < 0.1 * inside,
+        "personal and direct warp differ outside the face: {outside:.3} (inside {inside:.3})"
+    );
     // Malformed model files are clear errors.
     let junk = dir.path().join("junk.fatm");
     std::fs::write(&junk, b"not a model").unwrap();

@@ -504,7 +504,8 @@ fn deidentify_and_live_track_the_face_when_no_landmarks_are_given() {
 /// and the summary says how many frames had no face.
 #[test]
 fn a_video_without_a_face_is_searched_every_frame_and_left_as_it_is() {
-    if !have_model("a_video_without_a_face_is_searched_every_frame_and_left_as_it_is") {
+    let test = "a_video_without_a_face_is_searched_every_frame_and_left_as_it_is";
+    if !have_model(test) || !ffmpeg_cli(test) {
         return;
     }
     let dir = tempfile::tempdir().unwrap();

@@ -169,36 +169,58 @@ mod tests {
                 .for_each(|v| *v = (*v as f64 * g[c] + b[c]).round() as u8);
         }
         let source = frame.clone();
-        // Paint the frame's face region flat, so only the mapped photo can produce the source's stats.
-        let mut rendered = frame.clone();
-        rendered.y.fill(16);
         let n = s.neutral.clone();
         let want = face_stats(&source, &n, &s.comp.mesh).unwrap();
+        // The source's skin is measured in this render (the frame is the source, so drawing nothing
+        // would pass as well: the flat frame below is the real check)…
         s.comp
             .render(&mut frame, Some(&n), &n, None, MouthSource::None)
             .unwrap();
-        let got = face_stats(&frame, &n, &s.comp.mesh).unwrap();
-        for c in 0..3 {
-            assert!(
-                (got.mean[c] - want.mean[c]).abs() < 1.0,
-                "mean {c}: {got:?} {want:?}"
-            );
-            assert!(
-                (got.std[c] / want.std[c] - 1.0).abs() < 0.05,
-                "std {c}: {got:?} {want:?}"
-            );
+        // …and kept for a frame without a usable source shape: painted flat, so that only the photo,
+        // mapped onto the source's statistics, can bring back the source's face.
+        let mut rendered = source.clone();
+        rendered.y.fill(16);
+        rendered.u.fill(128);
+        rendered.v.fill(128);
+        let flat = rendered.clone();
+        s.comp
+            .render(&mut rendered, None, &n, None, MouthSource::None)
+            .unwrap();
+        for img in [&frame, &rendered] {
+            let got = face_stats(img, &n, &s.comp.mesh).unwrap();
+            for c in 0..3 {
+                assert!(
+                    (got.mean[c] - want.mean[c]).abs() < 1.0,
+                    "mean {c}: {got:?} {want:?}"
+                );
+                assert!(
+                    (got.std[c] / want.std[c] - 1.0).abs() < 0.05,
+                    "std {c}: {got:?} {want:?}"
+                );
+            }
         }
-        // Pixelwise: within rounding of the two affine maps and the sparse estimate of the stats.
+        // Pixelwise: within rounding of the two affine maps and the sparse estimate of the stats,
+        // inside the face; the flat frame's pixels far outside it are untouched.
         let ring = &n[..24];
+        let mut checked = 0;
         for y in 0..160 {
             for x in 0..160 {
+                let i = y * 160 + x;
                 if inside(ring, [x as f64, y as f64], 0.5) {
+                    assert!((frame.y[i] as i32 - source.y[i] as i32).abs() <= 3);
                     assert!(
-                        (frame.y[y * 160 + x] as i32 - source.y[y * 160 + x] as i32).abs() <= 3
+                        (rendered.y[i] as i32 - source.y[i] as i32).abs() <= 3,
+                        "{x},{y}: {} drawn, {} in the source",
+                        rendered.y[i],
+                        source.y[i]
                     );
+                    checked += 1;
                 }
             }
         }
+        assert!(checked > 7000, "{checked}");
+        assert_eq!(rendered.y[0], flat.y[0]);
+        assert_eq!(rendered.y[160 * 160 - 1], flat.y[160 * 160 - 1]);
         // Smoothing: a second, brighter source moves the state only part of the way.
         let mut s2 = setup(CompositeOptions {
             color_match: true,

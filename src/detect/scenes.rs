@@ -25,7 +25,9 @@ pub(super) fn shared_data(test: &str) -> Option<PathBuf> {
     if p.join("london/001_neutral.jpg").is_file() && p.join("obama/s01.mp4").is_file() {
         Some(p.to_path_buf())
     } else {
-        eprintln!("{test}: skipped: ../shared/data (real face data) is not present");
+        crate::test_env::skip(&format!(
+            "{test}: skipped: ../shared/data (real face data) is not present"
+        ));
         None
     }
 }

@@ -153,14 +153,9 @@ mod tests {
     /// is about 6%; people differ).
     #[test]
     fn close_to_real_neutral_faces() {
-        let dir = std::path::Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../shared/data/london"
-        ));
-        if !dir.is_dir() {
-            eprintln!("skipping: {} is absent", dir.display());
+        let Some(dir) = crate::test_env::shared_data("close_to_real_neutral_faces", "london") else {
             return;
-        }
+        };
         let reference = neutral_66();
         let mut residuals = Vec::new();
         for subject in 1..=102 {

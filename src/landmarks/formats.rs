@@ -779,10 +779,6 @@ mod tests {
     use super::super::{FrameLandmarks, INNER_LIPS_66};
     use super::*;
 
-    fn data_dir() -> PathBuf {
-        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data"))
-    }
-
     fn put(dir: &tempfile::TempDir, name: &str, text: &str) -> PathBuf {
         let p = dir.path().join(name);
         std::fs::write(&p, text).expect("write test file");
@@ -1335,11 +1331,12 @@ mod tests {
 
     #[test]
     fn real_london_inner_lips_lie_inside_outer_lips() {
-        let dir = data_dir().join("london");
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            eprintln!("skipping: {} not found", dir.display());
+        let Some(dir) =
+            crate::test_env::shared_data("real_london_inner_lips_lie_inside_outer_lips", "london")
+        else {
             return;
         };
+        let entries = std::fs::read_dir(&dir).expect("reading ../shared/data/london");
         let mut files: Vec<PathBuf> = entries
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| p.extension().is_some_and(|x| x == "pts"))
@@ -1376,21 +1373,17 @@ mod tests {
 
     #[test]
     fn real_obama_and_openface_files() {
-        let obama = data_dir().join("obama/s01.openface.csv");
-        if obama.exists() {
+        let test = "real_obama_and_openface_files";
+        if let Some(obama) = crate::test_env::shared_data(test, "obama/s01.openface.csv") {
             let t = LandmarkTrack::load(&obama).unwrap();
             assert_eq!(t.rows.len(), 115);
             assert_eq!(t.last_frame(), Some(114));
             assert!(t.rows.iter().all(|r| r.success));
             assert!((0..115).all(|f| matches!(t.get(f, 0.5), FrameLandmarks::Good(_))));
-        } else {
-            eprintln!("skipping: {} not found", obama.display());
         }
-        let test = data_dir().join("openface/OpenFace_Test.csv");
-        if !test.exists() {
-            eprintln!("skipping: {} not found", test.display());
+        let Some(test) = crate::test_env::shared_data(test, "openface/OpenFace_Test.csv") else {
             return;
-        }
+        };
         let rows = read_openface_csv(&test).unwrap();
         let failed = rows.iter().filter(|r| !r.success).count();
         let low = rows

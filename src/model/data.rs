@@ -1105,22 +1105,14 @@ mod tests {
         assert_eq!(g16.data, [255.0]);
     }
 
-    fn london() -> Option<PathBuf> {
-        let p = PathBuf::from(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../shared/data/london"
-        ));
-        if p.join("manifest.csv").is_file() {
-            Some(p)
-        } else {
-            eprintln!("skipping: {} is absent", p.display());
-            None
-        }
+    fn london(test: &str) -> Option<PathBuf> {
+        crate::test_env::shared_data(test, "london/manifest.csv")
+            .and_then(|p| p.parent().map(Path::to_path_buf))
     }
 
     #[test]
     fn london_manifest() {
-        let Some(p) = london() else { return };
+        let Some(p) = london("london_manifest") else { return };
         let t0 = std::time::Instant::now();
         let ds = load(&p, 100, false).expect("load London");
         let secs = t0.elapsed().as_secs_f64();
@@ -1183,7 +1175,7 @@ mod tests {
         let dir = Path::new("/tmp/dataset_sheet_ck");
         tiny_ck(dir, 0.5);
         let mut sets = vec![load(dir, 100, false).expect("load")];
-        if let Some(p) = london() {
+        if let Some(p) = london("contact_sheet") {
             sets.push(load(&p, 100, false).expect("load London"));
         }
         let mut tiles: Vec<(usize, usize, Vec<f32>)> = Vec::new();

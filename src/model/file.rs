@@ -330,3 +330,113 @@ impl Model {
         Self::from_bytes(&bytes, path)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// A model of random values (seeded) on the reference shape's template: p subjects, rank k.
+    fn random_model(p: usize, k: usize) -> Model {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let shape: Vec<Point> = crate::geometry::reference::neutral_66()
+            .iter()
+            .map(|q| [40.0 + 50.0 * q[0], 40.0 + 50.0 * q[1]])
+            .collect();
+        let mesh = Mesh::from_shape(&shape).unwrap();
+        let size = 24;
+        let d = Template::new(&shape, &mesh, size).d();
+        assert!(d > 100, "{d}");
+        let v = 2 * crate::N_POINTS;
+        let mut m = |r: usize, c: usize| DMatrix::from_fn(r, c, |_, _| rng.gen_range(-3.0..3.0));
+        let (t_b, t_a, b, a) = (m(d, k * p), m(v, k * p), m(d, k), m(v, k));
+        let (sc, ac) = (m(p, 5), m(p, 7));
+        Model {
+            template_shape: shape,
+            template_size: size,
+            mesh,
+            shape_kernel: GaussianKernel {
+                centers: (0..p).map(|i| sc.row(i).iter().copied().collect()).collect(),
+                sigma: f64::INFINITY,
+            },
+            appearance_kernel: GaussianKernel {
+                centers: (0..p).map(|i| ac.row(i).iter().copied().collect()).collect(),
+                sigma: 0.75,
+            },
+            personal: PersonalModel { t_b, t_a, rank: k },
+            generic: LowRank { b, a },
+            info: TrainingInfo {
+                dataset: "random".into(),
+                subjects: p,
+                images: 12,
+                rank: k,
+                ridge: 0.01,
+                personal_ridge: 1000.0,
+                shape_bandwidth: f64::INFINITY,
+                appearance_bandwidth: 1.5,
+                iterations: 15,
+            },
+        }
+    }
+
+    /// Every value within f32 rounding (the file stores f32): |a − b| ≤ 2⁻²⁴ |a|.
+    fn assert_close(what: &str, a: &[f64], b: &[f64]) {
+        assert_eq!(a.len(), b.len(), "{what}: length");
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!(
+                (x - y).abs() <= x.abs() * f32::EPSILON as f64 / 2.0,
+                "{what}[{i}]: {x} saved, {y} loaded"
+            );
+        }
+    }
+
+    #[test]
+    fn a_model_round_trips_value_for_value() {
+        let m = random_model(3, 2);
+        let path = Path::new("random.fatm");
+        let bytes = m.to_bytes().unwrap();
+        let l = Model::from_bytes(&bytes, path).unwrap();
+        assert_close(
+            "T_B",
+            m.personal.t_b.as_slice(),
+            l.personal.t_b.as_slice(),
+        );
+        assert_eq!(l.personal.t_b.shape(), m.personal.t_b.shape());
+        assert_close(
+            "T_A",
+            m.personal.t_a.as_slice(),
+            l.personal.t_a.as_slice(),
+        );
+        assert_eq!(l.personal.t_a.shape(), m.personal.t_a.shape());
+        assert_eq!(l.personal.rank, 2);
+        assert_close("B", m.generic.b.as_slice(), l.generic.b.as_slice());
+        assert_close("A", m.generic.a.as_slice(), l.generic.a.as_slice());
+        assert_eq!(l.generic.a.shape(), m.generic.a.shape());
+        for (km, kl) in [
+            (&m.shape_kernel, &l.shape_kernel),
+            (&m.appearance_kernel, &l.appearance_kernel),
+        ] {
+            assert_eq!(km.sigma, kl.sigma);
+            assert_eq!(km.centers.len(), kl.centers.len());
+            for (a, b) in km.centers.iter().zip(&kl.centers) {
+                assert_close("kernel centre", a, b);
+            }
+        }
+        // The header is JSON (f64 in decimal: within a few ulps), the facts exactly.
+        let flat = |s: &[Point]| s.iter().flatten().copied().collect::<Vec<f64>>();
+        for (a, b) in flat(&m.template_shape).iter().zip(flat(&l.template_shape)) {
+            assert!((a - b).abs() <= 1e-12 * a.abs().max(1.0), "{a} {b}");
+        }
+        assert_eq!(l.template_size, m.template_size);
+        assert_eq!(l.mesh, m.mesh);
+        assert_eq!(l.info, m.info);
+        // What is loaded is f32-exact: saved and loaded again, it is the same to the bit.
+        let again = Model::from_bytes(&l.to_bytes().unwrap(), path).unwrap();
+        assert_eq!(again.personal.t_b, l.personal.t_b);
+        assert_eq!(again.personal.t_a, l.personal.t_a);
+        assert_eq!(again.generic.b, l.generic.b);
+        assert_eq!(again.generic.a, l.generic.a);
+        // And the values are not all rounded to one: a sample differs from its neighbour.
+        assert_ne!(l.personal.t_b[(0, 0)], l.personal.t_b[(1, 0)]);
+    }
+}

@@ -997,10 +997,10 @@ mod tests {
     fn model() -> Option<Arc<ShapeModel>> {
         let path = default_model_path();
         if !path.is_file() {
-            eprintln!(
-                "skipping: the dlib model {} is absent (apt-get install libdlib-data)",
+            crate::test_env::skip(&format!(
+                "skipped: the dlib model {} is absent (apt-get install libdlib-data)",
                 path.display()
-            );
+            ));
             return None;
         }
         Some(ShapeModel::shared(&path).expect("the model loads"))

@@ -409,15 +409,10 @@ mod tests {
             ..Default::default()
         };
         if !config.tracker.model.exists() {
-            let msg = format!(
+            crate::test_env::skip(&format!(
                 "skipped: no dlib model at {}",
                 config.tracker.model.display()
-            );
-            assert!(
-                std::env::var("FAT_REQUIRE_ALL").as_deref() != Ok("1"),
-                "{msg} (FAT_REQUIRE_ALL=1)"
-            );
-            eprintln!("{msg}");
+            ));
             return None;
         }
         Some(MultiTracker::new(config, Box::new(Scripted(script, 0))).unwrap())

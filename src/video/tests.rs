@@ -73,14 +73,7 @@ fn mean_abs_diff(a: &[u8], b: &[u8]) -> f64 {
 }
 
 fn have_ffmpeg() -> bool {
-    let ok = Command::new("ffmpeg")
-        .arg("-version")
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !ok {
-        eprintln!("skipping: the ffmpeg CLI is not installed");
-    }
-    ok
+    crate::test_env::ffmpeg_cli("video tests")
 }
 
 fn ffmpeg_cli(args: &[&str]) {
@@ -494,11 +487,12 @@ fn rotation_is_kept() {
 
 #[test]
 fn real_clip_round_trip_keeps_pts_and_audio() {
-    let clip = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/obama/s01.mp4");
-    if !Path::new(clip).exists() {
-        eprintln!("skipping: {clip} is absent");
+    let Some(clip) =
+        crate::test_env::shared_data("real_clip_round_trip_keeps_pts_and_audio", "obama/s01.mp4")
+    else {
         return;
-    }
+    };
+    let clip = s(&clip);
     let dir = tmp();
     let output = dir.path().join("s01.mp4");
     let before = probe(clip).expect("probe clip");
@@ -641,7 +635,7 @@ fn mp4_to_a_pipe_is_fragmented_and_complete() {
         .status()
         .is_ok_and(|s| s.success())
     {
-        eprintln!("skipping: mkfifo unavailable");
+        crate::test_env::skip("mp4_to_a_pipe_is_fragmented_and_complete: skipped: mkfifo unavailable");
         return;
     }
     let reader = {

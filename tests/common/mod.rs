@@ -74,6 +74,39 @@ pub fn skip(message: &str) {
     eprintln!("{message}");
 }
 
+/// Whether the `ffmpeg` and `ffprobe` command lines run; when they do not, `test` says that it skips
+/// (or fails under `FAT_REQUIRE_ALL=1`).
+pub fn ffmpeg_cli(test: &str) -> bool {
+    let runs = |tool: &str| {
+        Command::new(tool)
+            .arg("-version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    let ok = runs("ffmpeg") && runs("ffprobe");
+    if !ok {
+        skip(&format!(
+            "{test}: skipped: the ffmpeg command line (ffmpeg, ffprobe) is not installed"
+        ));
+    }
+    ok
+}
+
+/// Runs the `ffmpeg` command line (quiet, overwriting) and fails the test with its message when it
+/// fails.
+pub fn ffmpeg(args: &[&std::ffi::OsStr]) {
+    let out = Command::new("ffmpeg")
+        .args(["-nostdin", "-v", "error", "-y"])
+        .args(args)
+        .output()
+        .expect("running ffmpeg");
+    assert!(
+        out.status.success(),
+        "ffmpeg {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// The real data folder, or `None` (after saying so) when it is absent.
 pub fn shared_data(test: &str) -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
@@ -142,6 +175,52 @@ pub fn sample_target(dir: &Path) -> PathBuf {
         dir,
         &samples().join("target.png"),
         &samples().join("target.pts"),
+    )
+}
+
+/// Mean absolute luma difference of two images outside a box (the rest of the frame).
+pub fn mean_abs_diff_outside(
+    a: &Yuv420,
+    b: &Yuv420,
+    x0: usize,
+    y0: usize,
+    x1: usize,
+    y1: usize,
+) -> f64 {
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for y in 0..a.height {
+        for x in 0..a.width {
+            if (x0..x1).contains(&x) && (y0..y1).contains(&y) {
+                continue;
+            }
+            let i = y * a.width + x;
+            sum += (a.y[i] as f64 - b.y[i] as f64).abs();
+            n += 1;
+        }
+    }
+    sum / n.max(1) as f64
+}
+
+/// The box of frame `frame`'s (0-based) face in a landmark file, grown `grow` times about its
+/// centre and clipped to a `w × h` frame, as pixel bounds `(x0, y0, x1, y1)`.
+pub fn face_box(
+    track: &fat::landmarks::LandmarkTrack,
+    frame: u64,
+    grow: f64,
+    w: usize,
+    h: usize,
+) -> (usize, usize, usize, usize) {
+    let fat::landmarks::FrameLandmarks::Good(p) = track.get(frame, 0.0) else {
+        panic!("no landmarks for frame {}", frame + 1)
+    };
+    let b = fat::geometry::BBox::of(&p).unwrap().grown(grow);
+    let clip = |v: f64, max: usize| v.clamp(0.0, max as f64) as usize;
+    (
+        clip(b.x0.floor(), w),
+        clip(b.y0.floor(), h),
+        clip(b.x1.ceil(), w),
+        clip(b.y1.ceil(), h),
     )
 }
 
