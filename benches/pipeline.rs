@@ -1,6 +1,6 @@
-//! Speed (DESIGN §7): the per-frame cost of shape transfer, appearance and composite at 480p, 720p and
-//! 1080p, and the whole pipeline on synthetic 720p and 1080p clips beside a plain decode + libx264
-//! encode of the same clip with the same settings, in the same run.
+//! Speed (see docs/ARCHITECTURE.md, 'Speed'): the per-frame cost of shape transfer, appearance and
+//! composite at 480p, 720p and 1080p, and the whole pipeline on synthetic 720p and 1080p clips
+//! beside a plain decode + libx264 encode of the same clip with the same settings, in the same run.
 //!
 //! `cargo bench --features bench --bench pipeline`. Pin to 2 cores with `taskset -c 0,1` for the
 //! figures of the README.

@@ -4,7 +4,8 @@
 //! With S_n the source's neutral, S_f a source frame and T_n the target's neutral (photo pixels):
 //!
 //! 1. P_f = the similarity S_n → S_f fitted on the stable points (the head pose of the frame);
-//!    S'_f = P_f⁻¹(S_f) is the frame's expression with the pose removed (DESIGN §3 "Pose").
+//!    S'_f = P_f⁻¹(S_f) is the frame's expression with the pose removed (see
+//!    docs/ARCHITECTURE.md, 'Mesh and pose').
 //! 2. X̃ = shape transfer of (S_n → S'_f) onto T_n (Eq. 1–2), in the target photo's pixels.
 //! 3. The face is placed in the frame by A (the similarity T_n → S_n over all points) and then P_f:
 //!    frame shape = P_f(A(X̃)).

@@ -2,7 +2,7 @@
 //!
 //! Planes are tightly packed (stride = width of the plane). Chroma planes have
 //! `(width + 1) / 2 × (height + 1) / 2` samples. The pipeline composites directly in this format so that
-//! no full-frame colour conversion is needed (DESIGN §7).
+//! no full-frame colour conversion is needed (see docs/ARCHITECTURE.md, 'Speed').
 
 /// The YCbCr matrix of a video (or of the conversion of an RGB photo into one).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

@@ -5,7 +5,7 @@
 //! person of whom we have one neutral photo, and the target's face, performing the source's expressions,
 //! replaces the source's face in the video.
 //!
-//! The data flow (DESIGN §1) is mirrored by the modules:
+//! The data flow (see `docs/ARCHITECTURE.md`, 'Stages') is mirrored by the modules:
 //!
 //! ```text
 //! video::decode ─▶ landmarks (per-frame source shape) ─▶ geometry (pose + shape transfer, Eq. 1–2)
@@ -31,10 +31,10 @@ pub mod pipeline;
 pub mod preview;
 pub mod privacy;
 mod shim_status;
-#[cfg(test)]
-mod test_env;
 pub mod synth;
 pub mod target;
+#[cfg(test)]
+mod test_env;
 pub mod track;
 pub mod video;
 

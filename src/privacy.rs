@@ -1,5 +1,6 @@
-//! Privacy fails closed (DESIGN §8): the per-face, per-frame decision whether a face's landmarks may be
-//! used to replace it, whether the last good face is held, or whether the face is obscured.
+//! Privacy fails closed (see docs/ARCHITECTURE.md, 'Privacy fails closed'): the per-face, per-frame
+//! decision whether a face's landmarks may be used to replace it, whether the last good face is
+//! held, or whether the face is obscured.
 //!
 //! One [`Gate`] follows one face (one face id). A frame's landmarks are unusable when they are missing,
 //! failed, low-confidence or not finite (the [`FrameLandmarks`] classification), when they jump further

@@ -1,5 +1,5 @@
 //! The target file (`.fatt`): everything the per-frame work needs to put one target person's face into
-//! a video, and nothing of the training set (DESIGN §5, "For a new target t").
+//! a video, and nothing of the training set (see docs/ARCHITECTURE.md, 'A new target').
 //!
 //! It holds the target's neutral photo (cropped around the face) and its 66 landmarks, the template's
 //! mean shape and size, the mesh, and the personalized predictor B_t, A_t (zero — "direct warp" —
@@ -112,7 +112,8 @@ struct PredictorHeader {
     k: usize,
 }
 
-/// The default template size in pixels across the face (DESIGN §4: about 100–128).
+/// The default template size in pixels across the face (about 100–128 is the useful range:
+/// docs/ARCHITECTURE.md, 'Appearance on the template').
 pub const DEFAULT_TEMPLATE_SIZE: usize = 112;
 
 impl Target {

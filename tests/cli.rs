@@ -94,7 +94,10 @@ fn deidentifies_the_sample_clip_keeping_frames_and_timestamps() {
 /// the two differ in the face but not in the background.
 fn check_side_by_side(path: &std::path::Path, input: &Decoded, output: &Decoded) {
     let sheet = image::open(path).expect("side-by-side PNG").to_rgb8();
-    let (w, h) = (input.frames[0].1.width as u32, input.frames[0].1.height as u32);
+    let (w, h) = (
+        input.frames[0].1.width as u32,
+        input.frames[0].1.height as u32,
+    );
     assert_eq!(sheet.dimensions(), (2 * w + 8, 4 * (h + 8)), "sheet size");
     let track = fat::landmarks::LandmarkTrack::load(&samples().join("clip.csv")).unwrap();
     let spec = fat::frame::ColorSpec::default();
@@ -122,8 +125,14 @@ fn check_side_by_side(path: &std::path::Path, input: &Decoded, output: &Decoded)
         // Each pane is its frame (the output pane from the frame before encoding: within its noise).
         let left = pane_diff(0, y0, &src, all);
         let right = pane_diff(w + 8, y0, &out, all);
-        assert!(left < 1.5, "row {row}: the left pane is not input frame {frame} ({left:.2})");
-        assert!(right < 3.0, "row {row}: the right pane is not output frame {frame} ({right:.2})");
+        assert!(
+            left < 1.5,
+            "row {row}: the left pane is not input frame {frame} ({left:.2})"
+        );
+        assert!(
+            right < 3.0,
+            "row {row}: the right pane is not output frame {frame} ({right:.2})"
+        );
         // Source and output panes: the face differs, the background does not.
         let face_diff = pane_diff(w + 8, y0, &src, face);
         let corner_diff = pane_diff(w + 8, y0, &src, corner);

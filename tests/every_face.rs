@@ -1,5 +1,6 @@
-//! No input face is left untouched: every face in every frame is replaced or obscured (DESIGN §8,
-//! "every face, not the main one"), checked from the outside.
+//! No input face is left untouched: every face in every frame is replaced or obscured (see
+//! docs/ARCHITECTURE.md, 'Privacy fails closed': every face, not the main one), checked from the
+//! outside.
 //!
 //! The clips are composed with the ffmpeg command line from one-face sources (the synthetic sample
 //! always; real 720p talking heads from `../shared/data` when present): two people side by side, a
@@ -243,7 +244,8 @@ fn two_faces_one_target_the_second_is_obscured() {
     });
 }
 
-/// The face without a target pixelated (a coarse mosaic, which DESIGN §8 counts as safe, unlike blur).
+/// The face without a target pixelated (a coarse mosaic, which docs/ARCHITECTURE.md counts as
+/// nearly as safe as a fill, unlike blur).
 #[test]
 fn two_faces_the_second_pixelated() {
     let test = "two_faces_the_second_pixelated";

@@ -111,7 +111,12 @@ fn landmarks_from_a_fifo_drive_the_output_frames() {
     let child = live(&target, &report, 20)
         .arg("-i")
         .arg(samples().join("clip.mp4"))
-        .args(["--realtime", "--landmark-wait-ms", "500", "--landmarks-from"])
+        .args([
+            "--realtime",
+            "--landmark-wait-ms",
+            "500",
+            "--landmarks-from",
+        ])
         .arg(&fifo)
         .spawn()
         .unwrap();
@@ -142,7 +147,12 @@ fn landmarks_from_udp_datagrams_drive_the_output_frames() {
     let child = live(&target, &report, 20)
         .arg("-i")
         .arg(samples().join("clip.mp4"))
-        .args(["--realtime", "--landmark-wait-ms", "500", "--landmarks-from"])
+        .args([
+            "--realtime",
+            "--landmark-wait-ms",
+            "500",
+            "--landmarks-from",
+        ])
         .arg(format!("udp://127.0.0.1:{port}"))
         .spawn()
         .unwrap();
@@ -183,7 +193,12 @@ fn a_tcp_landmark_writer_that_reconnects_feeds_both_connections() {
     let child = live(&target, &report, 30)
         .arg("-i")
         .arg(samples().join("clip.mp4"))
-        .args(["--realtime", "--landmark-wait-ms", "300", "--landmarks-from"])
+        .args([
+            "--realtime",
+            "--landmark-wait-ms",
+            "300",
+            "--landmarks-from",
+        ])
         .arg(format!("tcp://127.0.0.1:{port}"))
         .spawn()
         .unwrap();
@@ -211,7 +226,11 @@ fn a_tcp_landmark_writer_that_reconnects_feeds_both_connections() {
     let v = report_of(&wait(child, Duration::from_secs(30)), &report);
     assert_eq!(v["ended_by"], "frame limit", "{v}");
     assert_eq!(count(&v, "frames"), 30, "{v}");
-    assert_eq!(count(&v, "landmark_rows"), 40, "both connections were read: {v}");
+    assert_eq!(
+        count(&v, "landmark_rows"),
+        40,
+        "both connections were read: {v}"
+    );
     // The first connection has rows for 10 frames only: most of the others used the second's.
     assert!(count(&v, "replaced") >= 25, "{v}");
 }
@@ -221,7 +240,8 @@ fn a_tcp_landmark_writer_that_reconnects_feeds_both_connections() {
 /// face region that of any input frame.
 #[test]
 fn a_video_streamed_as_mpegts_over_udp_gives_output_frames() {
-    let Some((dir, target, track)) = setup("a_video_streamed_as_mpegts_over_udp_gives_output_frames")
+    let Some((dir, target, track)) =
+        setup("a_video_streamed_as_mpegts_over_udp_gives_output_frames")
     else {
         return;
     };
@@ -240,7 +260,17 @@ fn a_video_streamed_as_mpegts_over_udp_gives_output_frames() {
     let mut sender = Command::new("ffmpeg")
         .args(["-nostdin", "-v", "error", "-re", "-stream_loop", "-1", "-i"])
         .arg(samples().join("clip.mp4"))
-        .args(["-an", "-c:v", "mpeg2video", "-q:v", "2", "-g", "5", "-f", "mpegts"])
+        .args([
+            "-an",
+            "-c:v",
+            "mpeg2video",
+            "-q:v",
+            "2",
+            "-g",
+            "5",
+            "-f",
+            "mpegts",
+        ])
         .arg(format!("udp://127.0.0.1:{port}?pkt_size=1316"))
         .stdin(Stdio::null())
         .stderr(Stdio::null())

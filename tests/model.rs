@@ -11,8 +11,9 @@ use fat::model::train::{Hyper, Prepared, Search};
 use fat::synth::dataset::{write_ck_dataset_with, CkSpec};
 
 /// A set sized for CI: 40 subjects (20 train / 20 test per split) at 320×245 with short sequences.
-/// DESIGN §5 found 20 training subjects the least at which Personal beats Generic; the renderer's
-/// identity effect (wrinkle depth visible at rest, scaling the folds) is what Personal can learn.
+/// Personalization needs enough training subjects (docs/ARCHITECTURE.md, 'Evaluation': in a
+/// design-time trial 20 only let Personal equal Generic); the renderer's identity effect (wrinkle
+/// depth visible at rest, scaling the folds) is strong, and it is what Personal can learn.
 fn small_set(dir: &std::path::Path) -> data::Dataset {
     let spec = CkSpec {
         subjects: 40,

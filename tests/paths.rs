@@ -313,10 +313,10 @@ fn a_variable_frame_rate_input_keeps_its_frames_timestamps_and_faces() {
     assert_eq!(pts_in.len(), 90);
     assert!(steps.len() >= 2 && steps[0] > 0, "not VFR: steps {steps:?}");
     let (out, report) = (d.join("out.mkv"), d.join("r.json"));
-    run_ok(deidentify(&vfr, &samples().join("clip.csv"), &target, &out).args([
-        os("--report"),
-        report.as_os_str(),
-    ]));
+    run_ok(
+        deidentify(&vfr, &samples().join("clip.csv"), &target, &out)
+            .args([os("--report"), report.as_os_str()]),
+    );
     let output = decode_all(&out);
     let pts_out: Vec<i64> = output.frames.iter().map(|f| f.0.unwrap()).collect();
     assert_eq!(input.time_base, output.time_base);
@@ -378,14 +378,22 @@ fn late_fallbacks_fill_a_face_at_the_edge_and_the_frame_when_its_boxes_miss() {
     let json = read_json(&report);
     let (input, output) = (decode_all(&pan), decode_all(&out));
     assert_eq!(output.frames.len(), 90);
-    let (w, h) = (input.frames[0].1.width as f64, input.frames[0].1.height as f64);
+    let (w, h) = (
+        input.frames[0].1.width as f64,
+        input.frames[0].1.height as f64,
+    );
     let (mut edge, mut beyond) = (0, 0);
     for (i, (a, b)) in input.frames.iter().zip(&output.frames).enumerate() {
         let p = csv.points(i);
         let bx = fat::geometry::BBox::of(&p).unwrap();
         // As the composite stage grows a face's box for its fill: 1.8 times, half its height up.
         let head_x1 = bx.center()[0] + 0.9 * bx.width();
-        let visible = (0, bx.y0.max(0.0) as usize, bx.x1.min(w) as usize, bx.y1.min(h) as usize);
+        let visible = (
+            0,
+            bx.y0.max(0.0) as usize,
+            bx.x1.min(w) as usize,
+            bx.y1.min(h) as usize,
+        );
         if bx.grown(1.1).x0 < 0.0 && bx.x1 > 8.0 {
             edge += 1;
             assert!(
@@ -402,7 +410,10 @@ fn late_fallbacks_fill_a_face_at_the_edge_and_the_frame_when_its_boxes_miss() {
             assert!(!is_flat(&b.1), "frame {}", i + 1);
         }
     }
-    assert!(edge >= 10 && beyond >= 3, "{edge} frames at the edge, {beyond} beyond it");
+    assert!(
+        edge >= 10 && beyond >= 3,
+        "{edge} frames at the edge, {beyond} beyond it"
+    );
     assert!(json["rejected"]["edge"].as_u64().unwrap() >= edge, "{json}");
     assert!(json["whole_frame"].as_u64().unwrap() >= beyond, "{json}");
     assert!(json["replaced"].as_u64().unwrap() >= 50, "{json}");

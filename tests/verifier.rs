@@ -1,6 +1,6 @@
-//! The verifier is an independent second look (DESIGN §8): a face that the landmark file does not
-//! know is found in the composited frame and obscured before encoding, and counted. Without the
-//! verifier the same face is left: the test can fail.
+//! The verifier is an independent second look (see docs/ARCHITECTURE.md, 'Privacy fails closed'): a
+//! face that the landmark file does not know is found in the composited frame and obscured before
+//! encoding, and counted. Without the verifier the same face is left: the test can fail.
 
 mod common;
 

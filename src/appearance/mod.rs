@@ -1,5 +1,6 @@
-//! Appearance on the common template (DESIGN §4–5): the template and its warp tables, the
-//! personalized predictor y_Δ = B_t (A_tᵀ Δx), and the rasterizer shared with compositing.
+//! Appearance on the common template (see docs/ARCHITECTURE.md, 'Appearance on the template'): the
+//! template and its warp tables, the personalized predictor y_Δ = B_t (A_tᵀ Δx), and the rasterizer
+//! shared with compositing.
 
 pub mod predictor;
 pub(crate) mod raster;

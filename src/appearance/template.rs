@@ -248,8 +248,9 @@ impl Template {
     ///
     /// When the face in `img` is more than about 1.5× the template's size, the face's box is
     /// box-filtered down by powers of two first (a pyramid level), so that the template samples a
-    /// low-passed image instead of aliasing (DESIGN §5 "Sampling"); that path allocates.
-    /// A shape that does not fit the mesh or is not finite gives zeros.
+    /// low-passed image instead of aliasing (see docs/ARCHITECTURE.md, 'Appearance on the
+    /// template'); that path allocates. A shape that does not fit the mesh or is not finite gives
+    /// zeros.
     pub fn warp_from(&self, img: &GrayF32, shape: &[Point], out: &mut [f32]) {
         let n = out.len().min(self.d());
         out.fill(0.0);

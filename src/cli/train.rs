@@ -24,7 +24,7 @@ pub struct FitArgs {
     /// Cross-validation folds over the training subjects.
     #[arg(long, default_value_t = 2)]
     pub folds: usize,
-    /// ALS iterations (DESIGN: about 15; more overfit the training subjects).
+    /// ALS iterations (about 15; more overfit the training subjects).
     #[arg(long, default_value_t = 15)]
     pub iterations: usize,
     #[arg(long, default_value_t = 1)]

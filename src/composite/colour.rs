@@ -1,7 +1,8 @@
-//! Colour adaptation (DESIGN §6): the target photo's skin is mapped onto the source's, per Y, Cb and
-//! Cr, by a gain and a bias taken from robust statistics of both faces. The source's statistics are
-//! measured in every frame before the face is overwritten and smoothed over time so that the colour
-//! does not flicker; the gain is bounded so that a bad measurement cannot ruin the face.
+//! Colour adaptation (see docs/ARCHITECTURE.md, 'Compositing'): the target photo's skin is mapped
+//! onto the source's, per Y, Cb and Cr, by a gain and a bias taken from robust statistics of both
+//! faces. The source's statistics are measured in every frame before the face is overwritten and
+//! smoothed over time so that the colour does not flicker; the gain is bounded so that a bad
+//! measurement cannot ruin the face.
 
 use super::Compositor;
 use crate::appearance::raster::{for_each_span, Clip};

@@ -1,8 +1,8 @@
-//! The feathered mask that blends the drawn face into the frame (DESIGN §6: no visible seam at the
-//! jaw and brows): alpha rises from 0 at the convex hull of the output shape to 1 one feather width
-//! inside it. It is evaluated on a coarse grid over the touched box and interpolated, and it knows, per
-//! row, the interval where alpha is exactly 1, so that the warp can skip the blend over most of the
-//! face.
+//! The feathered mask that blends the drawn face into the frame (docs/ARCHITECTURE.md,
+//! 'Compositing': no visible seam at the jaw and brows): alpha rises from 0 at the convex hull of
+//! the output shape to 1 one feather width inside it. It is evaluated on a coarse grid over the
+//! touched box and interpolated, and it knows, per row, the interval where alpha is exactly 1, so
+//! that the warp can skip the blend over most of the face.
 
 use crate::Point;
 

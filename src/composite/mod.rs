@@ -1,14 +1,15 @@
-//! Compositing (DESIGN §6): the target's photo warped triangle by triangle into the frame at the
-//! transferred shape, plus the predicted luminance change, feathered into the frame, with the mouth
-//! interior taken from the source and the skin colour adapted; and obscuring for frames that cannot
-//! be replaced (DESIGN §8).
+//! Compositing (see docs/ARCHITECTURE.md, 'Compositing'): the target's photo warped triangle by
+//! triangle into the frame at the transferred shape, plus the predicted luminance change, feathered
+//! into the frame, with the mouth interior taken from the source and the skin colour adapted; and
+//! obscuring for frames that cannot be replaced ('Privacy fails closed' there).
 //!
-//! Everything happens in the frame's own YUV 4:2:0 planes (DESIGN §7): luma at full resolution, chroma
-//! at half resolution with each chroma sample at the centre of its 2×2 luma block, i.e. at the luma
-//! point (2c + 0.5, 2r + 0.5) (pixel centres at integer points, as in [`crate::appearance::template`]).
-//! Each destination triangle is scanline-rasterized once per plane with the shared fill rule, so no
-//! pixel is missed or blended twice on shared edges; the photo is sampled bilinearly through one affine
-//! map per triangle. Nothing is allocated per frame once the scratch buffers have grown.
+//! Everything happens in the frame's own YUV 4:2:0 planes ('Speed' there): luma at full resolution,
+//! chroma at half resolution with each chroma sample at the centre of its 2×2 luma block, i.e. at
+//! the luma point (2c + 0.5, 2r + 0.5) (pixel centres at integer points, as in
+//! [`crate::appearance::template`]). Each destination triangle is scanline-rasterized once per
+//! plane with the shared fill rule, so no pixel is missed or blended twice on shared edges; the
+//! photo is sampled bilinearly through one affine map per triangle. Nothing is allocated per frame
+//! once the scratch buffers have grown.
 //!
 //! This file holds the [`Compositor`] and the order of one render; each step has its own file: the
 //! colour statistics and match (`colour.rs`), the feathered hull mask (`mask.rs`), the source's mouth

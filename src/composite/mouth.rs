@@ -1,7 +1,7 @@
-//! The mouth interior (DESIGN §6, as in the paper): the teeth and tongue are not in the target's
-//! neutral photo, so the mouth triangles are drawn from the source instead, either the frame being
-//! rendered (copied out first, since the face drawn over it may overlap the source's mouth) or
-//! another image such as a held frame.
+//! The mouth interior (as in the paper; see docs/ARCHITECTURE.md, 'Compositing'): the teeth and
+//! tongue are not in the target's neutral photo, so the mouth triangles are drawn from the source
+//! instead, either the frame being rendered (copied out first, since the face drawn over it may
+//! overlap the source's mouth) or another image such as a held frame.
 
 use super::even_box;
 use super::warp::{Source, View};

@@ -1,8 +1,8 @@
-//! Obscuring (DESIGN §8, privacy fails closed): a face that cannot be replaced is still hidden, in
-//! its region or, when that is unknown, in the whole frame. A flat fill is the default and the only
-//! style that is safe against a face recognizer; a coarse mosaic is nearly as safe; a blur is offered
-//! for looks, not for privacy. All styles work in the frame's YUV 4:2:0 planes on a box widened to
-//! whole 2×2 chroma blocks, and touch nothing outside it.
+//! Obscuring (see docs/ARCHITECTURE.md, 'Privacy fails closed'): a face that cannot be replaced is
+//! still hidden, in its region or, when that is unknown, in the whole frame. A flat fill is the
+//! default and the only style that is safe against a face recognizer; a coarse mosaic is nearly as
+//! safe; a blur is offered for looks, not for privacy. All styles work in the frame's YUV 4:2:0
+//! planes on a box widened to whole 2×2 chroma blocks, and touch nothing outside it.
 
 use super::blur::blur;
 use super::{even_box, meets};
@@ -25,7 +25,7 @@ pub enum ObscureStyle {
     /// up, in chroma), three times (close to a Gaussian), with the samples beyond the region's edges
     /// clamped to the edge. **Not safe**: a face can be re-identified through a blur (a box blur of
     /// radius 20 on a 720p talking head is still recognized by dlib's face recognizer in about 60%
-    /// of frames, DESIGN §8); use it only where that is acceptable.
+    /// of frames in a design-time measurement); use it only where that is acceptable.
     Blur,
 }
 
@@ -46,7 +46,7 @@ pub fn obscure(frame: &mut Yuv420, region: Option<BBox>) -> Option<BBox> {
 ///
 /// [`ObscureStyle::Fill`] is the safe default. [`ObscureStyle::Blur`] can be re-identified: a box
 /// blur of radius 20 on a 720p talking head is still recognized by dlib's face recognizer in about
-/// 60% of frames (DESIGN §8).
+/// 60% of frames (see docs/ARCHITECTURE.md, 'Privacy fails closed').
 ///
 /// Cost on a 300×300 region of a 720p frame (one core of the 2-core development machine, best of
 /// 20 batches of 20, the `obscure_timing_300px_in_720p` test): Fill 0.023 ms, Pixelate 0.028 ms,

@@ -1,9 +1,9 @@
-//! The warp itself (DESIGN §4, "Resolution"): the photo is drawn triangle by triangle straight into
-//! the frame's YUV 4:2:0 planes, never through the small template, and the predicted luminance change
-//! ΔY, smooth and upsampled from the template, is added to luma only. One affine map per triangle and
-//! plane; every pixel is sampled bilinearly and blended with the feathered mask. This is the hot loop
-//! of compositing, so the common case (source inside the image, alpha exactly 1) runs in fixed point
-//! without clamps or blending.
+//! The warp itself (see docs/ARCHITECTURE.md, 'Appearance on the template', Resolution): the photo
+//! is drawn triangle by triangle straight into the frame's YUV 4:2:0 planes, never through the
+//! small template, and the predicted luminance change ΔY, smooth and upsampled from the template,
+//! is added to luma only. One affine map per triangle and plane; every pixel is sampled bilinearly
+//! and blended with the feathered mask. This is the hot loop of compositing, so the common case
+//! (source inside the image, alpha exactly 1) runs in fixed point without clamps or blending.
 
 use super::mask::Mask;
 use crate::appearance::raster::{for_each_span, Clip};

@@ -1,5 +1,6 @@
-//! Whole-frame face detection: every face in a frame, down to a given width, so that each one can be
-//! replaced or obscured (DESIGN §8: every face, not the main one).
+//! Whole-frame face detection: every face in a frame, down to a given width, so that each one can
+//! be replaced or obscured (see docs/ARCHITECTURE.md, 'Privacy fails closed': every face, not the
+//! main one).
 //!
 //! Two finders share one interface, [`FaceFinder`]:
 //! - [`CenterFace`] (the default): the CenterFace network through OpenCV's DNN module, on the frame's

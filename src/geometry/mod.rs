@@ -1,4 +1,5 @@
-//! Geometry (DESIGN §3): the triangle mesh, pose normalization, and shape transfer (Eq. 1–2).
+//! Geometry (see docs/ARCHITECTURE.md, 'Mesh and pose' and 'Shape transfer'): the triangle mesh,
+//! pose normalization, and shape transfer (Eq. 1–2).
 
 use crate::Point;
 

@@ -3,7 +3,7 @@
 //!
 //! Facial action is non-rigid; the head's motion is not. Each source frame is brought to the source
 //! neutral's frame by a similarity fitted on [`STABLE_POINTS`] before its deformation is transferred,
-//! and the similarity is re-applied when compositing (DESIGN §3, Pose).
+//! and the similarity is re-applied when compositing (see docs/ARCHITECTURE.md, 'Mesh and pose').
 
 use crate::Point;
 

@@ -153,7 +153,8 @@ mod tests {
     /// is about 6%; people differ).
     #[test]
     fn close_to_real_neutral_faces() {
-        let Some(dir) = crate::test_env::shared_data("close_to_real_neutral_faces", "london") else {
+        let Some(dir) = crate::test_env::shared_data("close_to_real_neutral_faces", "london")
+        else {
             return;
         };
         let reference = neutral_66();

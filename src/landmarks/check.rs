@@ -1,4 +1,5 @@
-//! Checks that a landmark file fits the video it is used with, before a run starts (DESIGN §8).
+//! Checks that a landmark file fits the video it is used with, before a run starts (see
+//! docs/ARCHITECTURE.md, 'Privacy fails closed').
 //!
 //! A landmark file made for another resolution, scale or offset does not fail to parse: its rows
 //! are good numbers in the wrong place. Drawn from, it would put the replacement face (or the fill)

@@ -1,5 +1,5 @@
 //! Readers (and writers) for the landmark files users already have: OpenFace 2.x `FeatureExtraction`
-//! CSV, iBUG `.pts` and CK+ `_landmarks.txt` (DESIGN §2).
+//! CSV, iBUG `.pts` and CK+ `_landmarks.txt` (see docs/ARCHITECTURE.md, 'Landmarks').
 //!
 //! Every reader returns the paper's 66-point scheme. The CSV reader keeps what the tracker said (NaN
 //! points, `success = 0`, low confidence) so that [`LandmarkTrack::get`] can classify each frame for

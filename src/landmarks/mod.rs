@@ -1,5 +1,5 @@
 //! Landmarks: the 68-point iBUG scheme that trackers write, the paper's 66-point scheme used inside
-//! `fat`, and readers for the formats users already have (DESIGN §2).
+//! `fat`, and readers for the formats users already have (see docs/ARCHITECTURE.md, 'Landmarks').
 //!
 //! Every reader converts to the 66-point scheme (the 68 without the inner-mouth corners, 0-based 60 and
 //! 64). In that scheme points 60..=65 outline the inner lips.

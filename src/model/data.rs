@@ -1,5 +1,5 @@
 //! Datasets: the CK+ layout and manifest CSVs, read and normalized onto the common template
-//! (DESIGN §4–5).
+//! (see docs/ARCHITECTURE.md, 'Appearance on the template' and 'The regressions').
 //!
 //! Loading is two passes so that no full image is ever kept: first every landmark file is read (small
 //! text), the template is built from the subjects' neutral shapes (a Procrustes mean), then the images
@@ -1112,7 +1112,9 @@ mod tests {
 
     #[test]
     fn london_manifest() {
-        let Some(p) = london("london_manifest") else { return };
+        let Some(p) = london("london_manifest") else {
+            return;
+        };
         let t0 = std::time::Instant::now();
         let ds = load(&p, 100, false).expect("load London");
         let secs = t0.elapsed().as_secs_f64();

@@ -1,4 +1,5 @@
-//! The paper's evaluation protocol (Table 1, Fig. 4, Fig. 5; DESIGN §5 "Evaluation").
+//! The paper's evaluation protocol (Table 1, Fig. 4, Fig. 5; see docs/ARCHITECTURE.md,
+//! 'Evaluation').
 //!
 //! Each repetition splits the subjects at random in half; hyper-parameters are chosen by
 //! cross-validation on the training half (on the first repetition, then kept, so that 20 repetitions

@@ -1,5 +1,6 @@
-//! The model file (`.fatm`): what `fat train` learns and `fat target --model` needs to personalize the
-//! appearance model to a new target from its neutral photo alone (DESIGN §5, "For a new target t").
+//! The model file (`.fatm`): what `fat train` learns and `fat target --model` needs to personalize
+//! the appearance model to a new target from its neutral photo alone (see docs/ARCHITECTURE.md, 'A
+//! new target').
 //!
 //! It holds T_B and T_A of the personalized regression, the generic regression (B, A), the two
 //! Gaussian kernels with the training subjects' neutral features they are centred on, the template
@@ -356,11 +357,15 @@ mod tests {
             template_size: size,
             mesh,
             shape_kernel: GaussianKernel {
-                centers: (0..p).map(|i| sc.row(i).iter().copied().collect()).collect(),
+                centers: (0..p)
+                    .map(|i| sc.row(i).iter().copied().collect())
+                    .collect(),
                 sigma: f64::INFINITY,
             },
             appearance_kernel: GaussianKernel {
-                centers: (0..p).map(|i| ac.row(i).iter().copied().collect()).collect(),
+                centers: (0..p)
+                    .map(|i| ac.row(i).iter().copied().collect())
+                    .collect(),
                 sigma: 0.75,
             },
             personal: PersonalModel { t_b, t_a, rank: k },
@@ -396,17 +401,9 @@ mod tests {
         let path = Path::new("random.fatm");
         let bytes = m.to_bytes().unwrap();
         let l = Model::from_bytes(&bytes, path).unwrap();
-        assert_close(
-            "T_B",
-            m.personal.t_b.as_slice(),
-            l.personal.t_b.as_slice(),
-        );
+        assert_close("T_B", m.personal.t_b.as_slice(), l.personal.t_b.as_slice());
         assert_eq!(l.personal.t_b.shape(), m.personal.t_b.shape());
-        assert_close(
-            "T_A",
-            m.personal.t_a.as_slice(),
-            l.personal.t_a.as_slice(),
-        );
+        assert_close("T_A", m.personal.t_a.as_slice(), l.personal.t_a.as_slice());
         assert_eq!(l.personal.t_a.shape(), m.personal.t_a.shape());
         assert_eq!(l.personal.rank, 2);
         assert_close("B", m.generic.b.as_slice(), l.generic.b.as_slice());

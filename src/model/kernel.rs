@@ -1,9 +1,10 @@
-//! Gaussian kernels on neutral faces (DESIGN §5): how Personal turns a person's neutral shape and
-//! neutral appearance into the weights of its regressor, and what those kernels are allowed to see.
+//! Gaussian kernels on neutral faces (see docs/ARCHITECTURE.md, 'The regressions'): how Personal
+//! turns a person's neutral shape and neutral appearance into the weights of its regressor, and
+//! what those kernels are allowed to see.
 //!
 //! The kernel vectors are deliberately *not* normalized to sum to one: row-normalized kernels only
 //! average the neighbours' regressors, while wide unnormalized Gaussians act almost linearly in the
-//! features and personalize far better (DESIGN §5). Keep bandwidths at or above
+//! features and personalize far better. Keep bandwidths at or above
 //! [`median_distance`] of the training features; `sigma = f64::INFINITY` switches a kernel off
 //! (all ones, so Personal collapses to one regressor for everybody).
 //!

@@ -1,6 +1,6 @@
-//! The learning side (DESIGN §5): datasets normalized onto the template, the three regressions
-//! (Generic, Per-Spec, Personal), the kernels that personalize them, the model file, and the paper's
-//! evaluation protocol.
+//! The learning side (see docs/ARCHITECTURE.md, 'The regressions'): datasets normalized onto the
+//! template, the three regressions (Generic, Per-Spec, Personal), the kernels that personalize
+//! them, the model file, and the paper's evaluation protocol.
 
 pub mod cg;
 pub mod data;

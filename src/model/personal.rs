@@ -1,5 +1,6 @@
-//! Personal, the paper's method (DESIGN §5): one regressor per person, B_i = T_B (k_y,i ⊗ I_k),
-//! A_i = T_A (k_x,i ⊗ I_k), fitted by alternating least squares on the sufficient statistics.
+//! Personal, the paper's method (see docs/ARCHITECTURE.md, 'The regressions'): one regressor per
+//! person, B_i = T_B (k_y,i ⊗ I_k), A_i = T_A (k_x,i ⊗ I_k), fitted by alternating least squares on
+//! the sufficient statistics.
 //!
 //! # The energy and its two half-steps
 //! With P_i = C_i A_i, Q_i = A_iᵀ G_i A_i and N_i = B_iᵀ B_i,
@@ -17,8 +18,8 @@
 //! *T_A (Eq. 10).* With L_i = k_x,i ⊗ I_k, A_i = T_A L_i and
 //! ∂E/∂T_A = −2 Σ_i C_iᵀ B_i L_iᵀ + 2 Σ_i G_i T_A L_i N_i L_iᵀ + 2λ_A T_A, so
 //! Σ_i G_i T_A H_i + λ_A T_A = Σ_i C_iᵀ B_i (k_x,iᵀ ⊗ I_k) with H_i = L_i N_i L_iᵀ =
-//! (k_x,i k_x,iᵀ) ⊗ N_i — the generalized Sylvester equation of DESIGN §5, solved by preconditioned
-//! CG in `cg.rs`, warm-started from the current T_A.
+//! (k_x,i k_x,iᵀ) ⊗ N_i — the generalized Sylvester equation of docs/ARCHITECTURE.md ('The
+//! regressions'), solved by preconditioned CG in `cg.rs`, warm-started from the current T_A.
 //!
 //! Both half-steps minimize E exactly over one factor (E is a convex quadratic in each), so E never
 //! increases; CG from a warm start decreases the quadratic at every iteration, so this holds even
@@ -65,7 +66,8 @@ pub struct PersonalConfig {
     pub rank: usize,
     pub ridge_b: f64,
     pub ridge_a: f64,
-    /// ALS iterations (one T_B and one T_A half-step each). DESIGN §5: about 15; more overfit.
+    /// ALS iterations (one T_B and one T_A half-step each). About 15; more overfit
+    /// (docs/ARCHITECTURE.md, 'The regressions').
     pub iterations: usize,
     /// Relative residual ‖R − 𝒜T‖/‖R‖ at which the T_A solve stops.
     pub cg_tolerance: f64,

@@ -1,7 +1,8 @@
-//! The regressions of DESIGN §5 on sufficient statistics: Generic and Per-Spec are both reduced-rank
-//! ridge regressions ([`reduced_rank`]) — Generic on the summed statistics of all training subjects,
-//! Per-Spec on one subject's — and Personal ([`personal`], in `personal.rs`) is the kernel-bilinear
-//! ALS. Everything here works on C = Y_Δ X_Δᵀ, G = X_Δ X_Δᵀ and ‖Y_Δ‖², never on the images.
+//! The regressions (see docs/ARCHITECTURE.md, 'The regressions') on sufficient statistics: Generic
+//! and Per-Spec are both reduced-rank ridge regressions ([`reduced_rank`]) — Generic on the summed
+//! statistics of all training subjects, Per-Spec on one subject's — and Personal ([`personal`], in
+//! `personal.rs`) is the kernel-bilinear ALS. Everything here works on C = Y_Δ X_Δᵀ, G = X_Δ X_Δᵀ
+//! and ‖Y_Δ‖², never on the images.
 //!
 //! # Reduced-rank ridge regression, and the metric it is optimal in
 //! E(T) = ‖Y − T X‖² + λ‖T‖² = ‖Y‖² − 2⟨T, C⟩ + tr(T W Tᵀ) with W = G + λI. The unconstrained

@@ -1,5 +1,5 @@
 //! Training: sufficient statistics per subject, hyper-parameters by cross-validation over training
-//! subjects, and the fit of Generic and Personal (DESIGN §5).
+//! subjects, and the fit of Generic and Personal (see docs/ARCHITECTURE.md, 'The regressions').
 //!
 //! Cross-validation scores a setting by the squared prediction error on held-out subjects, computed
 //! from their sufficient statistics alone (no pass over images). Its search is staged to stay cheap:

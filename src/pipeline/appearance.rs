@@ -1,6 +1,7 @@
-//! The appearance stage: the predicted (or, for the Copy baseline, measured) luminance change of each
-//! drawn face, y_Δ = B_t (A_tᵀ Δx) on its target's template (DESIGN §4–5). A live run can switch the
-//! method while it runs (`current` indexes each target's list of methods).
+//! The appearance stage: the predicted (or, for the Copy baseline, measured) luminance change of
+//! each drawn face, y_Δ = B_t (A_tᵀ Δx) on its target's template (see docs/ARCHITECTURE.md,
+//! 'Appearance on the template'). A live run can switch the method while it runs (`current` indexes
+//! each target's list of methods).
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};

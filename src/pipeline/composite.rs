@@ -1,5 +1,6 @@
-//! The composite stage: every face of the frame drawn as its target (DESIGN §6) or obscured
-//! (DESIGN §8), then the whole frame when its faces' places are unknown.
+//! The composite stage: every face of the frame drawn as its target or obscured (see
+//! docs/ARCHITECTURE.md, 'Compositing' and 'Privacy fails closed'), then the whole frame when its
+//! faces' places are unknown.
 //!
 //! Faces are drawn first and obscured after, so that where a drawn face and a fill overlap, the
 //! fill wins. A face is drawn only when it lies inside the frame: a face partly outside it (leaving

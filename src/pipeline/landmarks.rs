@@ -1,5 +1,5 @@
 //! The landmark stage: which faces a frame has, where they are, and the privacy decision for each
-//! (DESIGN §8).
+//! (see docs/ARCHITECTURE.md, 'Privacy fails closed').
 //!
 //! A landmark source ([`Source`]: a file, the built-in multi-face tracker, or a live feed) says what
 //! it knows of each face in a frame ([`Observed`]). [`LandmarkWork`] keeps one privacy [`Gate`] per

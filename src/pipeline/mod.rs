@@ -1,11 +1,12 @@
-//! The staged thread pipeline (DESIGN §1): decode → landmarks → shape → appearance → composite →
-//! verify → encode, one thread per stage (one file per stage below), joined by bounded crossbeam
-//! channels so that a slow stage holds the others back instead of filling memory.
+//! The staged thread pipeline (see docs/ARCHITECTURE.md, 'Stages'): decode → landmarks → shape →
+//! appearance → composite → verify → encode, one thread per stage (one file per stage below),
+//! joined by bounded crossbeam channels so that a slow stage holds the others back instead of
+//! filling memory.
 //!
 //! A frame carries every face the landmark stage knows in it ([`FaceSlot`]), each with a stable id,
 //! its target (faces take the targets in order of first appearance; the others are obscured) and
 //! its privacy decision. The verify stage looks at the composited frame with a face detector and
-//! obscures any face that fat did not draw (DESIGN §8).
+//! obscures any face that fat did not draw (see docs/ARCHITECTURE.md, 'Privacy fails closed').
 //!
 //! End of stream is the sender being dropped. Every stage returns `Result` and is joined; the first
 //! error stops the others (through the shared `quit` flag and the closing channels) and is returned

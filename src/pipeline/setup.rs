@@ -1,7 +1,7 @@
 //! What a run prepares before its first frame: each target's kit (template, texture, appearance
-//! models), the source neutrals of a landmark file (per face id), the Copy baseline's neutral, and the
-//! check that a landmark file fits the video (DESIGN §8: a file for another resolution, scale or
-//! offset is refused before anything is written).
+//! models), the source neutrals of a landmark file (per face id), the Copy baseline's neutral, and
+//! the check that a landmark file fits the video (docs/ARCHITECTURE.md, 'Privacy fails closed': a
+//! file for another resolution, scale or offset is refused before anything is written).
 
 use std::collections::BTreeMap;
 

@@ -124,8 +124,9 @@ impl<'a> ShapeStage<'a> {
     }
 }
 
-/// The source's neutral face estimated online: the median shape (DESIGN §3 "Pose") of the last
-/// accepted frames, re-estimated after 1, 2, 4, … frames and then every 256.
+/// The source's neutral face estimated online: the median shape (see docs/ARCHITECTURE.md, 'The
+/// source's neutral face') of the last accepted frames, re-estimated after 1, 2, 4, … frames and
+/// then every 256.
 #[derive(Debug, Default)]
 pub(crate) struct NeutralEstimator {
     shapes: Vec<Vec<Point>>,

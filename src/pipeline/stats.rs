@@ -7,7 +7,7 @@ use std::time::Instant;
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
-/// The stages of the pipeline, in order (DESIGN §1).
+/// The stages of the pipeline, in order (see docs/ARCHITECTURE.md, 'Stages').
 pub const STAGES: [&str; 7] = [
     "decode",
     "landmarks",

@@ -1,5 +1,5 @@
 //! The verify stage: an independent second look at every composited frame before it is encoded
-//! (DESIGN §8, "bookkeeping is not proof").
+//! (see docs/ARCHITECTURE.md, 'Privacy fails closed': bookkeeping is not proof).
 //!
 //! A face detector runs on the output frame. A face it finds that fat did not draw or obscure there
 //! (less than half of the detection lies in what the composite stage changed for its faces) is a face

@@ -2,10 +2,11 @@
 //! sequences that ramp from neutral to an apex ([`onset`]), written exactly as CK+ is distributed
 //! (`cohn-kanade-images/S001/001/S001_001_00000001.png`, `Landmarks/S001/001/…_landmarks.txt`).
 //!
-//! The expression-driven appearance depends on the person through [`Identity::wrinkle`] (the depth of
-//! the renderer's expression lines, visible faintly in the neutral face), so the set is a test bed for
-//! the personalized regression (DESIGN §5): the writer spreads `wrinkle` evenly from young to old
-//! (stratified over the subjects) instead of leaving the span to chance on a small set.
+//! The expression-driven appearance depends on the person through [`Identity::wrinkle`] (the depth
+//! of the renderer's expression lines, visible faintly in the neutral face), so the set is a test
+//! bed for the personalized regression (see docs/ARCHITECTURE.md, 'The regressions'): the writer
+//! spreads `wrinkle` evenly from young to old (stratified over the subjects) instead of leaving the
+//! span to chance on a small set.
 //!
 //! Besides the CK+ folders it writes `synth_info.csv` (subject, sequence, apex intensities, wrinkle):
 //! ground truth for evaluation, ignored by the dataset reader.

@@ -1,5 +1,6 @@
 //! Built-in landmark tracking: 68-point landmarks for every frame of a video from the video alone
-//! (DESIGN §9), with dlib's HOG face detector and its iBUG 68-point shape predictor.
+//! (see docs/ARCHITECTURE.md, 'Built-in tracking and detection'), with dlib's HOG face detector and
+//! its iBUG 68-point shape predictor.
 //!
 //! # How a frame is tracked
 //! - **Acquisition.** With no face tracked, dlib's HOG frontal face detector searches a copy of the
@@ -15,7 +16,7 @@
 //!   whether a face is still there. Its score and how face-like the landmarks are (the residual of a
 //!   similarity fit of the mean shape) make the frame's confidence in 0..=1 (0.5 at dlib's own
 //!   decision threshold). Below [`TrackerConfig::min_confidence`] the frame has no landmarks (the
-//!   privacy gate then holds and obscures, DESIGN §8) and the next frame searches again.
+//!   privacy gate then holds and obscures) and the next frame searches again.
 //! - **Re-anchoring.** Every [`TrackerConfig::redetect_every`] frames the downscaled frame is searched
 //!   again and the detection that overlaps the tracked face (not another person) replaces the
 //!   rectangle, so errors cannot accumulate. A search after a loss also prefers a face where the

@@ -1,5 +1,5 @@
 //! Every face of a video, each with a stable id: the built-in landmark source when no landmark file
-//! is given (DESIGN §8, "every face, not the main one").
+//! is given (see docs/ARCHITECTURE.md, 'Privacy fails closed': every face, not the main one).
 //!
 //! A whole-frame [`FaceFinder`] searches every [`MultiTrackerConfig::detect_every`] frames (and on
 //! the first frame and after a shot change). A detection that is not a face already followed starts

@@ -635,7 +635,9 @@ fn mp4_to_a_pipe_is_fragmented_and_complete() {
         .status()
         .is_ok_and(|s| s.success())
     {
-        crate::test_env::skip("mp4_to_a_pipe_is_fragmented_and_complete: skipped: mkfifo unavailable");
+        crate::test_env::skip(
+            "mp4_to_a_pipe_is_fragmented_and_complete: skipped: mkfifo unavailable",
+        );
         return;
     }
     let reader = {
