@@ -18,10 +18,9 @@ fn model(test: &str) -> Option<PathBuf> {
         return Some(p);
     }
     let tried = list(&model_candidates());
-    if std::env::var("FAT_REQUIRE_ALL").as_deref() == Ok("1") {
-        panic!("{test}: FAT_REQUIRE_ALL=1 but there is no CenterFace model (looked for {tried}); `make deps` fetches it");
-    }
-    eprintln!("{test}: skipped: no CenterFace model (looked for {tried}); `make deps` fetches it");
+    crate::test_env::skip(&format!(
+        "{test}: skipped: no CenterFace model (looked for {tried}); `make deps` fetches it"
+    ));
     None
 }
 

@@ -1,5 +1,6 @@
 //! Helpers shared by the integration tests: running the real binary, decoding outputs, and finding the
-//! real data in `../shared/data` (tests skip, saying so, when it is absent).
+//! real data in `../shared/data` and the ffmpeg command line (tests skip, saying so, when they are
+//! absent, and fail instead under `FAT_REQUIRE_ALL=1`: [`skip`]).
 
 #![allow(dead_code)]
 
