@@ -5,7 +5,7 @@
 //! person of whom we have one neutral photo, and the target's face, performing the source's expressions,
 //! replaces the source's face in the video.
 //!
-//! The data flow (DESIGN §1) is mirrored by the modules:
+//! The data flow (see `docs/ARCHITECTURE.md`, 'Stages') is mirrored by the modules:
 //!
 //! ```text
 //! video::decode ─▶ landmarks (per-frame source shape) ─▶ geometry (pose + shape transfer, Eq. 1–2)
@@ -34,6 +34,8 @@ pub mod privacy;
 mod shim_status;
 pub mod synth;
 pub mod target;
+#[cfg(test)]
+mod test_env;
 pub mod track;
 pub mod video;
 pub mod warnings;

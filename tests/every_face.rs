@@ -1,5 +1,6 @@
-//! No input face is left untouched: every face in every frame is replaced or obscured (DESIGN §8,
-//! "every face, not the main one"), checked from the outside.
+//! No input face is left untouched: every face in every frame is replaced or obscured (see
+//! docs/ARCHITECTURE.md, 'Privacy fails closed': every face, not the main one), checked from the
+//! outside.
 //!
 //! The clips are composed with the ffmpeg command line from one-face sources (the synthetic sample
 //! always; real 720p talking heads from `../shared/data` when present): two people side by side, a
@@ -84,6 +85,9 @@ fn target(dir: &Path, name: &str, image: &Path, pts: &Path) -> PathBuf {
 /// Runs `body` on the synthetic case and, when the real data is present, on the real one; each
 /// case's failure is collected so that both are reported.
 fn each_case(test: &'static str, body: impl Fn(&Case)) {
+    if !ffmpeg_cli(test) {
+        return;
+    }
     let scratch = Scratch::new(test);
     let mut cases = Vec::new();
     let dir = scratch.path().join("synthetic");
@@ -198,6 +202,9 @@ fn face_count(report: &serde_json::Value, id: u32, key: &str) -> u64 {
 /// The check itself: the input given as the output is caught, in every frame.
 #[test]
 fn the_check_sees_an_untouched_face() {
+    if !ffmpeg_cli("the_check_sees_an_untouched_face") {
+        return;
+    }
     let scratch = Scratch::new("the_check_sees_an_untouched_face");
     let clip = Clip::single(&Source::sample());
     let caught = catch_unwind(AssertUnwindSafe(|| {
@@ -237,7 +244,8 @@ fn two_faces_one_target_the_second_is_obscured() {
     });
 }
 
-/// The face without a target pixelated (a coarse mosaic, which DESIGN §8 counts as safe, unlike blur).
+/// The face without a target pixelated (a coarse mosaic, which docs/ARCHITECTURE.md counts as
+/// nearly as safe as a fill, unlike blur).
 #[test]
 fn two_faces_the_second_pixelated() {
     let test = "two_faces_the_second_pixelated";

@@ -1,5 +1,5 @@
 //! Every face of a video, each with a stable id: the built-in landmark source when no landmark file
-//! is given (DESIGN §8, "every face, not the main one").
+//! is given (see docs/ARCHITECTURE.md, 'Privacy fails closed': every face, not the main one).
 //!
 //! A whole-frame [`FaceFinder`] searches every [`MultiTrackerConfig::detect_every`] frames (and on
 //! the first frame and after a shot change). A detection that is not a face already followed starts
@@ -409,15 +409,10 @@ mod tests {
             ..Default::default()
         };
         if !config.tracker.model.exists() {
-            let msg = format!(
+            crate::test_env::skip(&format!(
                 "skipped: no dlib model at {}",
                 config.tracker.model.display()
-            );
-            assert!(
-                std::env::var("FAT_REQUIRE_ALL").as_deref() != Ok("1"),
-                "{msg} (FAT_REQUIRE_ALL=1)"
-            );
-            eprintln!("{msg}");
+            ));
             return None;
         }
         Some(MultiTracker::new(config, Box::new(Scripted(script, 0))).unwrap())
