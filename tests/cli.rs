@@ -389,7 +389,16 @@ fn interrupt_finalizes_a_playable_file() {
     // Feed half of the input, let it work, interrupt, then end the input.
     stdin.write_all(&bytes[..bytes.len() / 2]).unwrap();
     stdin.flush().unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    // Until the output is being written (the machine may be busy), then a little more.
+    let started = std::time::Instant::now();
+    while started.elapsed() < std::time::Duration::from_secs(60)
+        && !std::fs::read_dir(dir.path())
+            .unwrap()
+            .any(|e| e.unwrap().file_name().to_string_lossy().contains("interrupted.partial"))
+    {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(1000));
     let status = std::process::Command::new("kill")
         .arg("-INT")
         .arg(child.id().to_string())

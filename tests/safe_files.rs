@@ -204,7 +204,7 @@ fn a_second_ctrl_c_removes_the_unfinished_output() {
     let mut stdin = child.stdin.take().unwrap();
     stdin.write_all(&bytes[..bytes.len() / 2]).unwrap();
     stdin.flush().unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
+    wait_for_partial(dir.path(), 1, Duration::from_millis(1000));
     assert_eq!(
         hidden(dir.path()).len(),
         1,

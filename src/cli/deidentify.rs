@@ -166,6 +166,8 @@ pub struct Args {
 }
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
+    // First, so that a Ctrl-C during the set-up (loading models) is handled too.
+    let quit = super::interrupt_flag();
     if a.output == "-" && a.format.is_none() {
         bail!("writing to stdout needs --format (e.g. -f matroska)");
     }
@@ -238,7 +240,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         max_frames: a.max_frames,
         side_by_side: a.side_by_side.clone(),
         progress: !quiet && super::stderr_is_terminal(),
-        quit: super::interrupt_flag(),
+        quit,
     };
     let report = pipeline::run(config).with_context(|| format!("de-identifying {}", a.input))?;
     eprintln!("fat: {}", report.summary_line());

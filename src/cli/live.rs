@@ -86,6 +86,8 @@ pub struct Args {
 }
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
+    // First, so that a Ctrl-C during the set-up (loading models) is handled too.
+    let quit = super::interrupt_flag();
     a.face.validate()?;
     if a.ring == 0 || a.ring > 64 {
         bail!("invalid --ring {} (expected 1 ..= 64)", a.ring);
@@ -183,7 +185,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         max_frames: a.max_frames,
         duration: a.duration.map(Duration::from_secs_f64),
         print_status: a.no_window && !quiet,
-        quit: super::interrupt_flag(),
+        quit,
     };
     let report = live::run(config, window.as_mut().map(|w| w as &mut dyn live::Display))
         .with_context(|| format!("live from {}", a.input))?;
