@@ -104,7 +104,7 @@ fn per_frame(c: &mut Criterion) {
     ] {
         let clip = make_clip(w, h, 8);
         let t = &clip.target;
-        let template = Template::new(&t.template_shape, &t.mesh, t.template_size);
+        let template = Template::new(&t.template_shape, &t.mesh, t.template_size).unwrap();
         let neutral = clip.frames[0].1.clone();
         let predictor = t.predictors[0].1.clone();
         let animator = Animator::new(&t.mesh, &t.neutral, &template, &neutral, predictor).unwrap();
@@ -120,11 +120,11 @@ fn per_frame(c: &mut Criterion) {
             data: Vec::new(),
         };
         c.bench_function(&format!("appearance/{label}"), |b| {
-            b.iter(|| animator.appearance(&animated, &template, &mut s1, &mut s2, &mut delta))
+            b.iter(|| animator.appearance(&animated, &template, &mut s1, &mut s2, &mut delta).unwrap())
         });
         // Fill the inputs of the composite even when a filter skips the benches above.
         animator.shape(&src, &mut animated).unwrap();
-        assert!(animator.appearance(&animated, &template, &mut s1, &mut s2, &mut delta));
+        assert!(animator.appearance(&animated, &template, &mut s1, &mut s2, &mut delta).unwrap());
         let texture = FaceTexture::new(&t.photo, &t.neutral, ColorSpec::default());
         let mut comp = Compositor::new(
             t.mesh.clone(),

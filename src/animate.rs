@@ -12,7 +12,7 @@
 //!    own, as the training data are normalized); y_Δ = B_t (A_tᵀ Δx).
 
 use crate::appearance::template::GrayF32;
-use crate::appearance::{Predictor, Template};
+use crate::appearance::{AppearanceError, Predictor, Template};
 use crate::geometry::transfer::PreparedSource;
 use crate::geometry::{GeometryError, ShapeTransfer, Similarity, STABLE_POINTS};
 use crate::Point;
@@ -131,13 +131,15 @@ impl Animator {
         scratch: &mut Vec<f32>,
         values: &mut Vec<f32>,
         out: &mut GrayF32,
-    ) -> bool {
+    ) -> Result<bool, AppearanceError> {
         predict_appearance(&self.predictor, animated, template, scratch, values, out)
     }
 }
 
 /// The luminance change that `predictor` gives for a frame's shape change, as a template image; false
 /// (and `out` untouched) for a zero predictor (direct warp). Live runs switch predictors with this.
+/// A predictor that does not fit the template or the shape change is an error (see
+/// [`Predictor::check_fits`]), never a silent direct warp.
 pub fn predict_appearance(
     predictor: &Predictor,
     animated: &Animated,
@@ -145,12 +147,13 @@ pub fn predict_appearance(
     scratch: &mut Vec<f32>,
     values: &mut Vec<f32>,
     out: &mut GrayF32,
-) -> bool {
-    if predictor.is_zero() || animated.dx.len() != predictor.v {
-        return false;
+) -> Result<bool, AppearanceError> {
+    if predictor.is_zero() {
+        return Ok(false);
     }
+    predictor.check_fits(template.d(), 2 * crate::N_POINTS)?;
     values.resize(predictor.d, 0.0);
-    predictor.predict(&animated.dx, scratch, values);
+    predictor.predict(&animated.dx, scratch, values)?;
     if out.width != template.width || out.height != template.height {
         *out = GrayF32 {
             width: template.width,
@@ -159,7 +162,7 @@ pub fn predict_appearance(
         };
     }
     template.to_image(values, out);
-    true
+    Ok(true)
 }
 
 /// The Copy baseline (Liu et al.'s expression ratio images, in the paper's comparison): the source's

@@ -17,7 +17,8 @@
 //! ```
 //!
 //! A wrong magic, an unknown version, a truncated file or a checksum mismatch is a [`TargetError`]
-//! naming the file.
+//! naming the file, and so is a file whose parts disagree (a predictor for another template, a mesh
+//! that refers past the 66 points, …: the checks are in `check.rs`).
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -27,6 +28,8 @@ use serde::{Deserialize, Serialize};
 use crate::appearance::Predictor;
 use crate::geometry::{BBox, Mesh};
 use crate::Point;
+
+mod check;
 
 /// The magic number at the start of every target file.
 pub const MAGIC: &[u8; 8] = b"FATT\r\n\x1a\n";
@@ -178,7 +181,8 @@ impl Target {
             .iter()
             .map(|p| [p[0] - x0 as f64, p[1] - y0 as f64])
             .collect();
-        let template = crate::appearance::Template::new(&template_shape, &mesh, template_size);
+        let template = crate::appearance::Template::new(&template_shape, &mesh, template_size)
+            .map_err(|e| TargetError::Build(e.to_string()))?;
         Ok(Target {
             name: name.to_string(),
             photo: cropped,
@@ -214,9 +218,10 @@ impl Target {
             .personalize(&luma, &t.neutral)
             .map_err(|e| TargetError::Build(e.to_string()))?;
         let direct = t.predictors.remove(0);
+        let build = |e: crate::model::regress::SizeMismatch| TargetError::Build(e.to_string());
         t.predictors = vec![
-            (ModelKind::Personal, personal.to_predictor()),
-            (ModelKind::Generic, generic.to_predictor()),
+            (ModelKind::Personal, personal.to_predictor().map_err(build)?),
+            (ModelKind::Generic, generic.to_predictor().map_err(build)?),
             direct,
         ];
         Ok(t)
@@ -361,42 +366,6 @@ impl Target {
         Ok(target)
     }
 
-    /// Checks the internal consistency of a parsed target.
-    fn validate(&self) -> Result<(), String> {
-        let n = crate::N_POINTS;
-        if self.neutral.len() != n || self.template_shape.len() != n {
-            return Err(format!(
-                "{} / {} points, expected {n}",
-                self.neutral.len(),
-                self.template_shape.len()
-            ));
-        }
-        if self.mesh.triangles.is_empty() || self.mesh.mouth.len() != self.mesh.triangles.len() {
-            return Err("empty or inconsistent mesh".into());
-        }
-        if self.mesh.triangles.iter().flatten().any(|&i| i >= n) {
-            return Err("mesh refers to a landmark that does not exist".into());
-        }
-        if !(16..=1024).contains(&self.template_size) {
-            return Err(format!(
-                "template size {} (expected 16..=1024)",
-                self.template_size
-            ));
-        }
-        if self.photo.width() < 8 || self.photo.height() < 8 {
-            return Err("photo too small".into());
-        }
-        for (kind, p) in &self.predictors {
-            if p.v != 2 * n || p.b.len() != p.d * p.k || p.a.len() != p.v * p.k {
-                return Err(format!("{kind:?} predictor has inconsistent sizes"));
-            }
-            if p.b.iter().chain(p.a.iter()).any(|x| !x.is_finite()) {
-                return Err(format!("{kind:?} predictor has non-finite values"));
-            }
-        }
-        Ok(())
-    }
-
     /// Writes the file atomically (a temporary name in the same folder, then a rename).
     pub fn save(&self, path: &Path) -> Result<(), TargetError> {
         let bytes = self.to_bytes()?;
@@ -432,7 +401,8 @@ fn take<'a>(cursor: &mut &'a [u8], n: usize) -> Option<&'a [u8]> {
 mod tests {
     use super::*;
 
-    fn sample() -> Target {
+    /// A small consistent target (its predictors fit its template).
+    pub(super) fn sample() -> Target {
         let photo =
             image::RgbImage::from_fn(40, 30, |x, y| image::Rgb([x as u8 * 5, y as u8 * 7, 99]));
         let neutral: Vec<Point> = (0..66)
@@ -442,7 +412,10 @@ mod tests {
             triangles: vec![[0, 1, 11], [1, 12, 11]],
             mouth: vec![false, true],
         };
-        let b: Vec<f32> = (0..20 * 3).map(|i| i as f32 * 0.5).collect();
+        let d = crate::appearance::Template::new(&neutral, &mesh, 64)
+            .unwrap()
+            .d();
+        let b: Vec<f32> = (0..d * 3).map(|i| i as f32 * 0.5).collect();
         let a: Vec<f32> = (0..132 * 3).map(|i| -(i as f32)).collect();
         Target {
             name: "t".into(),
@@ -455,14 +428,14 @@ mod tests {
                 (
                     ModelKind::Personal,
                     Predictor {
-                        d: 20,
+                        d,
                         v: 132,
                         k: 3,
                         b,
                         a,
                     },
                 ),
-                (ModelKind::Direct, Predictor::zero(20, 132)),
+                (ModelKind::Direct, Predictor::zero(d, 132)),
             ],
         }
     }

@@ -58,7 +58,7 @@ fn personal_beats_generic_on_held_out_subjects_and_the_model_round_trips() {
         base,
         every_repeat: false,
     };
-    let r = evaluate(&d, &prep, &cfg, &mut |_| {});
+    let r = evaluate(&d, &prep, &cfg, &mut |_| {}).unwrap();
     let m = |name: &str| r.pooled[name].iter().sum::<f64>() / r.pooled[name].len() as f64;
     let (direct, generic, personal, per_spec) =
         (m("direct_warp"), m("generic"), m("personal"), m("per_spec"));

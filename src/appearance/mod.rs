@@ -19,6 +19,10 @@ pub enum AppearanceError {
     Shape(String),
     #[error("template: mesh {0}")]
     Mesh(String),
+    #[error("predictor: maps {values} shape values but the template has {points} points ({} values)", 2 * points)]
+    PredictorPoints { values: usize, points: usize },
+    #[error("predictor: predicts {pixels} pixels but the template has {template}")]
+    PredictorPixels { pixels: usize, template: usize },
     #[error("predictor: {what} has {got} values, expected {expected}")]
     PredictorSize {
         what: &'static str,

@@ -46,19 +46,60 @@ impl Predictor {
                 })
             }
         };
-        check("B", self.b.len(), self.d * self.k)?;
-        check("A", self.a.len(), self.v * self.k)
+        // Saturating: a product that overflows cannot be the length of a real buffer either.
+        check("B", self.b.len(), self.d.saturating_mul(self.k))?;
+        check("A", self.a.len(), self.v.saturating_mul(self.k))
+    }
+
+    /// Checks that the predictor maps the shape changes of `v / 2` points onto a template of `d`
+    /// pixels, and that its matrices hold what its dimensions claim. A zero predictor (direct warp)
+    /// predicts nothing, so only its `v` must agree.
+    pub fn check_fits(&self, d: usize, v: usize) -> Result<(), AppearanceError> {
+        self.validate()?;
+        if self.v != v {
+            return Err(AppearanceError::PredictorPoints {
+                values: self.v,
+                points: v / 2,
+            });
+        }
+        if self.k > 0 && self.d != d {
+            return Err(AppearanceError::PredictorPixels {
+                pixels: self.d,
+                template: d,
+            });
+        }
+        Ok(())
     }
 
     /// y_Δ = B (Aᵀ Δx): `dx` has v values (template-normalized shape change, x0,y0,x1,y1,…), `out` d.
     /// `scratch` holds k values. Allocates nothing once `scratch` has capacity k.
     ///
-    /// Inconsistent sizes (a predictor that failed [`Predictor::validate`], or wrong slice lengths)
-    /// give a zero change, i.e. direct warp, rather than a panic.
-    pub fn predict(&self, dx: &[f64], scratch: &mut Vec<f32>, out: &mut [f32]) {
+    /// A zero predictor writes zeros (no change). Inconsistent sizes (matrices that fail
+    /// [`Predictor::validate`], or slices of other lengths than v and d) are an error: a mismatch
+    /// must never pass for "no change".
+    pub fn predict(
+        &self,
+        dx: &[f64],
+        scratch: &mut Vec<f32>,
+        out: &mut [f32],
+    ) -> Result<(), AppearanceError> {
+        let check = |what, got: usize, expected: usize| {
+            if got == expected {
+                Ok(())
+            } else {
+                Err(AppearanceError::PredictorSize {
+                    what,
+                    got,
+                    expected,
+                })
+            }
+        };
+        check("the shape change", dx.len(), self.v)?;
+        check("the output", out.len(), self.d)?;
+        self.validate()?;
         out.fill(0.0);
-        if self.k == 0 || dx.len() != self.v || out.len() != self.d || self.validate().is_err() {
-            return;
+        if self.k == 0 {
+            return Ok(());
         }
         scratch.clear();
         // z in f64: A's columns are summed over v ≈ 132 terms of mixed sign.
@@ -72,6 +113,7 @@ impl Predictor {
                 *o += b * z;
             }
         }
+        Ok(())
     }
 }
 
@@ -99,7 +141,7 @@ mod tests {
         let mut scratch = Vec::with_capacity(k);
         let cap = scratch.capacity();
         let mut out = vec![0.0; d];
-        p.predict(&dx, &mut scratch, &mut out);
+        p.predict(&dx, &mut scratch, &mut out).unwrap();
         assert_eq!(scratch.capacity(), cap, "scratch reallocated");
 
         let bm = DMatrix::from_iterator(d, k, b.iter().map(|&x| x as f64));
@@ -118,10 +160,12 @@ mod tests {
     }
 
     #[test]
-    fn zero_and_inconsistent_predictors_give_no_change() {
+    fn zero_predictors_give_no_change_and_mismatches_are_errors() {
         let mut out = vec![1.0; 5];
         let mut s = Vec::new();
-        Predictor::zero(5, 4).predict(&[1.0; 4], &mut s, &mut out);
+        Predictor::zero(5, 4)
+            .predict(&[1.0; 4], &mut s, &mut out)
+            .unwrap();
         assert!(out.iter().all(|&x| x == 0.0));
         let bad = Predictor {
             d: 5,
@@ -132,8 +176,8 @@ mod tests {
         };
         assert!(bad.validate().is_err());
         out.fill(1.0);
-        bad.predict(&[1.0; 4], &mut s, &mut out);
-        assert!(out.iter().all(|&x| x == 0.0));
+        let err = bad.predict(&[1.0; 4], &mut s, &mut out).unwrap_err();
+        assert_eq!(err.to_string(), "predictor: B has 3 values, expected 10");
         let good = Predictor {
             d: 5,
             v: 4,
@@ -141,7 +185,42 @@ mod tests {
             b: vec![1.0; 10],
             a: vec![1.0; 8],
         };
-        good.predict(&[1.0; 3], &mut s, &mut out);
-        assert!(out.iter().all(|&x| x == 0.0));
+        let err = good.predict(&[1.0; 3], &mut s, &mut out).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "predictor: the shape change has 3 values, expected 4"
+        );
+        assert!(good.predict(&[1.0; 4], &mut s, &mut out[..4]).is_err());
+        // Nothing was written by the failed calls: a mismatch is never passed off as "no change".
+        assert!(out.iter().all(|&x| x == 1.0));
+        good.predict(&[1.0; 4], &mut s, &mut out).unwrap();
+        assert!(out.iter().all(|&x| x == 8.0));
+    }
+
+    #[test]
+    fn check_fits_names_the_size_that_disagrees() {
+        let p = Predictor {
+            d: 5,
+            v: 136,
+            k: 1,
+            b: vec![0.0; 5],
+            a: vec![0.0; 136],
+        };
+        assert_eq!(
+            p.check_fits(5, 132).unwrap_err().to_string(),
+            "predictor: maps 136 shape values but the template has 66 points (132 values)"
+        );
+        let p = Predictor {
+            v: 132,
+            a: vec![0.0; 132],
+            ..p
+        };
+        assert_eq!(
+            p.check_fits(7, 132).unwrap_err().to_string(),
+            "predictor: predicts 5 pixels but the template has 7"
+        );
+        p.check_fits(5, 132).unwrap();
+        // Direct warp predicts nothing: any d fits.
+        Predictor::zero(0, 132).check_fits(7, 132).unwrap();
     }
 }

@@ -124,26 +124,9 @@ impl Template {
     /// Builds the template from a mean shape (any frame; it is scaled so the face is `size` px across
     /// with a margin) and the mesh.
     ///
-    /// On a degenerate shape or a mesh that does not fit it, this returns an empty template
-    /// (`d() == 0`, which the model and the compositor reject); use [`Template::try_new`] for the
-    /// reason.
-    pub fn new(mean_shape: &[Point], mesh: &Mesh, size: usize) -> Template {
-        Template::try_new(mean_shape, mesh, size).unwrap_or_else(|e| {
-            tracing::warn!("{e}");
-            Template {
-                width: 0,
-                height: 0,
-                shape: Vec::new(),
-                mesh: mesh.clone(),
-                pixels: Vec::new(),
-                tri: Vec::new(),
-                bary: Vec::new(),
-            }
-        })
-    }
-
-    /// [`Template::new`] with the reason for a failure.
-    pub fn try_new(
+    /// A size outside 8..=4096, a mesh that refers past the shape's points, or a degenerate or
+    /// non-finite shape is an error: an empty template would only fail later, far from the cause.
+    pub fn new(
         mean_shape: &[Point],
         mesh: &Mesh,
         size: usize,
@@ -357,7 +340,7 @@ mod tests {
     fn template_masks_the_hull_once_and_fits_the_size() {
         let shape = synthetic_face([300.0, 200.0], 150.0);
         let mesh = delaunay(&shape);
-        let t = Template::try_new(&shape, &mesh, 100).unwrap();
+        let t = Template::new(&shape, &mesh, 100).unwrap();
         let bb = crate::geometry::BBox::of(&t.shape).unwrap();
         assert!((bb.width().max(bb.height()) - 100.0).abs() < 1e-9);
         assert!(
@@ -395,7 +378,7 @@ mod tests {
     fn identity_warp_reproduces_a_template_image() {
         let shape = synthetic_face([0.0, 0.0], 1.0);
         let mesh = delaunay(&shape);
-        let t = Template::try_new(&shape, &mesh, 64).unwrap();
+        let t = Template::new(&shape, &mesh, 64).unwrap();
         let mut img = GrayF32::new(t.width, t.height);
         for y in 0..t.height {
             for x in 0..t.width {
@@ -424,7 +407,7 @@ mod tests {
     fn warping_an_affine_image_recovers_the_pattern() {
         let shape = synthetic_face([0.0, 0.0], 1.0);
         let mesh = delaunay(&shape);
-        let t = Template::try_new(&shape, &mesh, 64).unwrap();
+        let t = Template::new(&shape, &mesh, 64).unwrap();
         // Image = pattern(A⁻¹ q): the face sits at A(template shape), A a rotation + 1.3× scale + shift.
         let (c, s, k) = (0.3f64.cos(), 0.3f64.sin(), 1.3);
         let a = |p: Point| {
@@ -460,7 +443,7 @@ mod tests {
     fn large_faces_are_low_passed_not_aliased() {
         let shape = synthetic_face([0.0, 0.0], 1.0);
         let mesh = delaunay(&shape);
-        let t = Template::try_new(&shape, &mesh, 32).unwrap();
+        let t = Template::new(&shape, &mesh, 32).unwrap();
         // The face 8× larger than the template, on a 1-px checkerboard: a point sampler would see
         // only 0s and 1s; a low-passed one sees ≈ 0.5.
         let moved: Vec<Point> = t
@@ -499,14 +482,12 @@ mod tests {
     fn bad_inputs_do_not_panic() {
         let shape = synthetic_face([0.0, 0.0], 1.0);
         let mesh = delaunay(&shape);
-        assert!(Template::try_new(&vec![[1.0, 1.0]; shape.len()], &mesh, 64).is_err());
-        assert!(Template::try_new(&shape[..3], &mesh, 64).is_err());
-        assert!(Template::try_new(&shape, &mesh, 2).is_err());
-        assert_eq!(
-            Template::new(&vec![[f64::NAN, 0.0]; shape.len()], &mesh, 64).d(),
-            0
-        );
-        let t = Template::try_new(&shape, &mesh, 32).unwrap();
+        assert!(Template::new(&vec![[1.0, 1.0]; shape.len()], &mesh, 64).is_err());
+        assert!(Template::new(&shape[..3], &mesh, 64).is_err());
+        assert!(Template::new(&shape, &mesh, 2).is_err());
+        let err = Template::new(&vec![[f64::NAN, 0.0]; shape.len()], &mesh, 64).unwrap_err();
+        assert!(err.to_string().contains("not finite"), "{err}");
+        let t = Template::new(&shape, &mesh, 32).unwrap();
         let mut out = vec![1.0; t.d()];
         t.warp_from(
             &GrayF32::new(10, 10),

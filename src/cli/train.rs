@@ -264,7 +264,7 @@ pub fn run_eval(a: EvalArgs, quiet: bool) -> anyhow::Result<()> {
             eprintln!("fat: {m}");
         }
     };
-    let result = evaluate(&d, &prep, &cfg, &mut log);
+    let result = evaluate(&d, &prep, &cfg, &mut log)?;
     println!("{}", result.table());
     let h = result.hyper;
     println!(

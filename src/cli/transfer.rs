@@ -76,13 +76,14 @@ impl Renderer {
         spec: ColorSpec,
         kind: ModelKind,
     ) -> anyhow::Result<Renderer> {
-        let template = Template::new(&target.template_shape, &target.mesh, target.template_size);
+        let template = Template::new(&target.template_shape, &target.mesh, target.template_size)?;
         let predictor = target.predictor(kind).cloned().with_context(|| {
             format!(
                 "the target file has no {} model (build it with `fat target --model`)",
                 format!("{kind:?}").to_lowercase()
             )
         })?;
+        predictor.check_fits(template.d(), 2 * fat::N_POINTS)?;
         let animator = Animator::new(
             &target.mesh,
             &target.neutral,
@@ -130,7 +131,7 @@ impl Renderer {
             &mut self.scratch.0,
             &mut self.scratch.1,
             &mut self.delta,
-        );
+        )?;
         self.compositor.render(
             out,
             None,

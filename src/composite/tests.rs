@@ -32,7 +32,7 @@ pub(super) struct Setup {
 pub(super) fn setup(options: CompositeOptions) -> Setup {
     let neutral = synthetic_face([80.0, 80.0], 1.2);
     let mesh = delaunay(&neutral);
-    let template = Template::try_new(&neutral, &mesh, 48).unwrap();
+    let template = Template::new(&neutral, &mesh, 48).unwrap();
     let texture = FaceTexture::new(&photo(160, 160), &neutral, SPEC);
     let tex = texture.image.clone();
     let comp = Compositor::new(mesh, template, texture, options).unwrap();
@@ -299,7 +299,7 @@ fn big_scene(
 ) -> (Compositor, Yuv420, Vec<Point>, Vec<Point>, GrayF32) {
     let neutral = synthetic_face([256.0, 256.0], 3.5);
     let mesh = delaunay(&neutral);
-    let template = Template::try_new(&neutral, &mesh, 128).unwrap();
+    let template = Template::new(&neutral, &mesh, 128).unwrap();
     let texture = FaceTexture::new(&photo(512, 512), &neutral, SPEC);
     let comp =
         Compositor::new(mesh, template.clone(), texture, CompositeOptions::default()).unwrap();

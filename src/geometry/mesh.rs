@@ -66,6 +66,33 @@ impl Mesh {
     pub fn is_empty(&self) -> bool {
         self.triangles.is_empty()
     }
+
+    /// Checks a mesh read from a file against the `points` landmarks it triangulates: at least one
+    /// triangle, one mouth flag per triangle, three distinct indices below `points` in each.
+    pub fn check(&self, points: usize) -> Result<(), GeometryError> {
+        let bad = |m: String| Err(GeometryError::Mesh(m));
+        if self.triangles.is_empty() {
+            return bad("has no triangles".into());
+        }
+        if self.mouth.len() != self.triangles.len() {
+            return bad(format!(
+                "has {} triangles but {} mouth flags",
+                self.triangles.len(),
+                self.mouth.len()
+            ));
+        }
+        for (j, t) in self.triangles.iter().enumerate() {
+            if let Some(&i) = t.iter().find(|&&i| i >= points) {
+                return bad(format!(
+                    "triangle {j} {t:?} refers to point {i}, but there are {points}"
+                ));
+            }
+            if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
+                return bad(format!("triangle {j} {t:?} repeats a point"));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Twice the signed area of a triangle (positive under the module's convention).

@@ -18,6 +18,8 @@ pub enum GeometryError {
     PointCount { count: usize, expected: usize },
     #[error("geometry: degenerate shape ({0})")]
     Degenerate(String),
+    #[error("geometry: mesh {0}")]
+    Mesh(String),
 }
 
 /// An axis-aligned box in pixels, `x0 <= x1`, `y0 <= y1`.

@@ -384,7 +384,7 @@ pub fn run(
                 .collect();
             TargetKit::new(t.clone(), info.color, methods)
         })
-        .collect();
+        .collect::<Result<_, _>>()?;
     let current = Arc::new(AtomicUsize::new(start));
     let first_neutral = neutrals.as_ref().and_then(|n| n.values().next().cloned());
     let forget_after = match &source {

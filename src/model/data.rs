@@ -702,7 +702,7 @@ fn build(
         .ok_or_else(|| template_err("the neutral shapes cannot be aligned".into()))?;
     let mesh = mesh_of_mean(&mean).map_err(|e| template_err(e.to_string()))?;
     let template =
-        Template::try_new(&mean, &mesh, template_size).map_err(|e| template_err(e.to_string()))?;
+        Template::new(&mean, &mesh, template_size).map_err(|e| template_err(e.to_string()))?;
 
     // Pass 2: images, only those of kept subjects.
     let jobs: Vec<(usize, Vec<Point>)> = kept

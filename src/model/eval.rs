@@ -21,7 +21,7 @@ use rand::SeedableRng;
 use serde::Serialize;
 
 use crate::model::data::Dataset;
-use crate::model::regress::{reduced_rank, LowRank};
+use crate::model::regress::{reduced_rank, LowRank, SizeMismatch};
 use crate::model::train::{cross_validate, fit, Hyper, Prepared, Search};
 
 /// The methods of Table 1, in the order printed.
@@ -151,13 +151,14 @@ fn abs_diff_sum(a: &[f32], b: impl Iterator<Item = f64>) -> f64 {
     a.iter().zip(b).map(|(x, y)| (*x as f64 - y).abs()).sum()
 }
 
-/// Runs the protocol.
+/// Runs the protocol. The regressions are fitted here on `data`'s own sizes, so an error is a size
+/// mismatch between them (a bug), reported rather than scored as "no change".
 pub fn evaluate(
     data: &Dataset,
     prep: &Prepared,
     cfg: &EvalConfig,
     log: &mut dyn FnMut(String),
-) -> EvalResult {
+) -> Result<EvalResult, SizeMismatch> {
     let p = data.subjects.len();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut pooled: BTreeMap<&'static str, Vec<f64>> = BTreeMap::new();
@@ -212,7 +213,7 @@ pub fn evaluate(
                     ("per_spec", &per_spec),
                     ("personal", &personal),
                 ] {
-                    reg.predict(&dx, &mut pred);
+                    reg.predict(&dx, &mut pred)?;
                     let e = abs_diff_sum(
                         &sample.appearance,
                         s.neutral_appearance
@@ -302,12 +303,12 @@ pub fn evaluate(
             last_regressors = regs;
         }
     }
-    EvalResult {
+    Ok(EvalResult {
         repeats: cfg.repeats,
         pooled,
         per_image,
         hyper: hyper.unwrap_or(cfg.base),
         last,
         last_regressors,
-    }
+    })
 }

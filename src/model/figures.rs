@@ -11,6 +11,7 @@ use image::{Rgb, RgbImage};
 use crate::appearance::template::GrayF32;
 use crate::model::data::Dataset;
 use crate::model::eval::{EvalResult, METHODS};
+use crate::model::regress::SizeMismatch;
 
 const COLOURS: [[u8; 3]; 5] = [
     [120, 120, 120],
@@ -82,7 +83,7 @@ fn template_tile(values: &[f64], data: &Dataset, scale: u32) -> RgbImage {
 
 /// Fig. 5: for up to `rows` test images of the last split: the Copy source's expressive face, the
 /// target's neutral, Copy, Generic, Personal, and the target's real expression, on the template.
-pub fn grid(result: &EvalResult, data: &Dataset, rows: usize) -> RgbImage {
+pub fn grid(result: &EvalResult, data: &Dataset, rows: usize) -> Result<RgbImage, SizeMismatch> {
     let t = &data.template;
     let scale = 2u32;
     let (tw, th) = (t.width as u32 * scale, t.height as u32 * scale);
@@ -132,7 +133,7 @@ pub fn grid(result: &EvalResult, data: &Dataset, rows: usize) -> RgbImage {
         if let Some((generic, _, personal)) = result.last_regressors.get(&im.subject) {
             for reg in [generic, personal] {
                 let mut d = vec![0.0; neu.len()];
-                reg.predict(&dx, &mut d);
+                reg.predict(&dx, &mut d)?;
                 tiles.push(neu.iter().zip(&d).map(|(a, b)| a + b).collect());
             }
         }
@@ -147,7 +148,7 @@ pub fn grid(result: &EvalResult, data: &Dataset, rows: usize) -> RgbImage {
             );
         }
     }
-    img
+    Ok(img)
 }
 
 /// Writes `fig4_rae.png`, `fig5_grid.png` and `figures.txt` into `dir`.
@@ -158,6 +159,7 @@ pub fn write(dir: &Path, result: &EvalResult, data: &Dataset) -> std::io::Result
         .save(dir.join("fig4_rae.png"))
         .map_err(err)?;
     grid(result, data, 6)
+        .map_err(std::io::Error::other)?
         .save(dir.join("fig5_grid.png"))
         .map_err(err)?;
     let mut txt = String::from(

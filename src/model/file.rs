@@ -12,6 +12,10 @@
 //! 20  4  CRC-32 of the payload
 //! 24  …  u32 header length, the header as JSON, then f32 arrays in the order the header lists
 //! ```
+//!
+//! A file whose framing is right but whose parts disagree (a matrix of another size than the
+//! template and the rank imply, a mesh past the 66 points, …) is refused on load, naming the part and
+//! both sizes; the checks are in `check.rs`.
 
 use std::path::{Path, PathBuf};
 
@@ -24,6 +28,8 @@ use crate::geometry::{Mesh, Similarity};
 use crate::model::kernel::{appearance_feature, shape_feature, GaussianKernel};
 use crate::model::regress::{LowRank, PersonalModel};
 use crate::Point;
+
+mod check;
 
 pub const MAGIC: &[u8; 8] = b"FATM\r\n\x1a\n";
 pub const VERSION: u32 = 1;
@@ -138,15 +144,10 @@ fn centers_matrix(c: &[Vec<f64>]) -> DMatrix<f64> {
 }
 
 impl Model {
-    /// The shape of a face normalized to the template's frame (a similarity on all points), flattened.
-    pub fn normalize_shape(&self, shape: &[Point]) -> Option<Vec<f64>> {
-        let s = Similarity::fit(shape, &self.template().shape, None)?;
-        Some(shape.iter().flat_map(|p| s.apply(*p)).collect())
-    }
-
-    /// The template this model works on.
-    pub fn template(&self) -> Template {
+    /// The template this model works on (a model read from a file always has one: see `check.rs`).
+    pub fn template(&self) -> Result<Template, ModelError> {
         Template::new(&self.template_shape, &self.mesh, self.template_size)
+            .map_err(|e| ModelError::Other(e.to_string()))
     }
 
     /// B_t, A_t of the personalized and the generic regression for a target, from its neutral photo's
@@ -156,11 +157,12 @@ impl Model {
         luma: &GrayF32,
         landmarks: &[Point],
     ) -> Result<(LowRank, LowRank), ModelError> {
-        let template = self.template();
+        let template = self.template()?;
         let mut app = vec![0.0f32; template.d()];
         template.warp_from(luma, landmarks, &mut app);
-        let shape = self
-            .normalize_shape(landmarks)
+        // The shape normalized to the template's frame (a similarity on all points), flattened.
+        let shape: Vec<f64> = Similarity::fit(landmarks, &template.shape, None)
+            .map(|s| landmarks.iter().flat_map(|p| s.apply(*p)).collect())
             .ok_or_else(|| ModelError::Other("the target's landmarks are degenerate".into()))?;
         let kx = self.shape_kernel.vector(&shape_feature(&shape));
         let ky = self.appearance_kernel.vector(&appearance_feature(
@@ -184,7 +186,11 @@ impl Model {
             template_shape: self.template_shape.clone(),
             template_size: self.template_size,
             mesh: self.mesh.clone(),
-            info: self.info.clone(),
+            // The rank the matrices have (training may clamp the one it chose), which reading trusts.
+            info: TrainingInfo {
+                rank: self.personal.rank,
+                ..self.info.clone()
+            },
             shape_sigma: sigma_to_json(self.shape_kernel.sigma),
             appearance_sigma: sigma_to_json(self.appearance_kernel.sigma),
             dims: mats.iter().map(|m| (m.nrows(), m.ncols())).collect(),
@@ -243,24 +249,25 @@ impl Model {
             )));
         }
         let mut mats = Vec::new();
-        for &(r, c) in &header.dims {
+        for (&(r, c), name) in header.dims.iter().zip(check::MATRICES) {
             let n = r
                 .checked_mul(c)
                 .and_then(|n| n.checked_mul(4))
-                .ok_or_else(|| invalid("matrix size overflows".into()))?;
-            let raw = take(n).ok_or_else(|| invalid("matrix data cut short".into()))?;
+                .ok_or_else(|| invalid(format!("{name}: the size {r}x{c} overflows")))?;
+            let raw = take(n).ok_or_else(|| invalid(format!("{name} ({r}x{c}) cut short")))?;
             let vals: Vec<f64> = raw
                 .chunks_exact(4)
                 .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64)
                 .collect();
-            if vals.iter().any(|v| !v.is_finite()) {
-                return Err(invalid("non-finite values".into()));
+            if let Some(v) = vals.iter().find(|v| !v.is_finite()) {
+                return Err(invalid(format!("{name} holds {v} (not finite)")));
             }
             mats.push(DMatrix::from_vec(r, c, vals));
         }
         if !cur.is_empty() {
             return Err(invalid(format!("{} unread bytes", cur.len())));
         }
+        check::contents(&header, &mats).map_err(invalid)?;
         let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> {
             (0..m.nrows())
                 .map(|i| m.row(i).iter().copied().collect())
@@ -269,25 +276,7 @@ impl Model {
         let [sc, ac, t_b, t_a, b, a]: [DMatrix<f64>; 6] =
             mats.try_into().map_err(|_| invalid("matrices".into()))?;
         let rank = header.info.rank;
-        let p = sc.nrows();
-        if ac.nrows() != p
-            || t_b.ncols() != rank * p
-            || t_a.ncols() != rank * p
-            || t_a.nrows() != 2 * crate::N_POINTS
-        {
-            return Err(invalid("inconsistent matrix sizes".into()));
-        }
-        if header.template_shape.len() != crate::N_POINTS
-            || header
-                .mesh
-                .triangles
-                .iter()
-                .flatten()
-                .any(|&i| i >= crate::N_POINTS)
-        {
-            return Err(invalid("bad template shape or mesh".into()));
-        }
-        let model = Model {
+        Ok(Model {
             template_shape: header.template_shape,
             template_size: header.template_size,
             mesh: header.mesh,
@@ -302,15 +291,7 @@ impl Model {
             personal: PersonalModel { t_b, t_a, rank },
             generic: LowRank { b, a },
             info: header.info,
-        };
-        if model.template().d() != model.personal.t_b.nrows() {
-            return Err(invalid(format!(
-                "template has {} pixels but the model {}",
-                model.template().d(),
-                model.personal.t_b.nrows()
-            )));
-        }
-        Ok(model)
+        })
     }
 
     /// Writes atomically (temporary name, then rename).

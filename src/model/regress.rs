@@ -103,6 +103,28 @@ pub fn ridge_scale(s: &SubjectStats) -> f64 {
     s.g.trace() / s.v() as f64
 }
 
+/// Why a regression cannot be applied: two sizes that must agree do not. The regressions are built
+/// by training or read from a checked model file, so this is a bug or a bad file, never a zero change.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("regression: {what} is {got}, expected {expected}")]
+pub struct SizeMismatch {
+    pub what: &'static str,
+    pub got: usize,
+    pub expected: usize,
+}
+
+fn agree(what: &'static str, got: usize, expected: usize) -> Result<(), SizeMismatch> {
+    if got == expected {
+        Ok(())
+    } else {
+        Err(SizeMismatch {
+            what,
+            got,
+            expected,
+        })
+    }
+}
+
 /// y_Δ = B (Aᵀ x_Δ); B d×k, A v×k.
 #[derive(Clone, Debug)]
 pub struct LowRank {
@@ -123,12 +145,12 @@ impl LowRank {
         self.b.ncols()
     }
 
-    /// `dx` has v values, `out` d. Wrong lengths give a zero change rather than a panic.
-    pub fn predict(&self, dx: &[f64], out: &mut [f64]) {
+    /// `dx` has v values, `out` d; any other length, or B and A of different ranks, is an error.
+    pub fn predict(&self, dx: &[f64], out: &mut [f64]) -> Result<(), SizeMismatch> {
+        self.check()?;
+        agree("the shape change's length", dx.len(), self.a.nrows())?;
+        agree("the output's length", out.len(), self.b.nrows())?;
         out.fill(0.0);
-        if dx.len() != self.a.nrows() || out.len() != self.b.nrows() || !self.consistent() {
-            return;
-        }
         let dx = DMatrixView::from_slice(dx, dx.len(), 1);
         let z = self.a.tr_mul(&dx);
         for (col, &zj) in self.b.column_iter().zip(z.iter()) {
@@ -136,12 +158,13 @@ impl LowRank {
                 *o += b * zj;
             }
         }
+        Ok(())
     }
 
     /// The squared error Σ ‖Y_Δ − B Aᵀ X_Δ‖² from the statistics alone:
     /// ‖Y‖² − 2⟨B, C A⟩ + ⟨BᵀB, Aᵀ G A⟩. NaN when the dimensions do not match.
     pub fn error(&self, s: &SubjectStats) -> f64 {
-        if !self.consistent() || s.d() != self.b.nrows() || s.v() != self.a.nrows() {
+        if self.check().is_err() || s.d() != self.b.nrows() || s.v() != self.a.nrows() {
             return f64::NAN;
         }
         if self.rank() == 0 {
@@ -153,22 +176,27 @@ impl LowRank {
         s.yy - 2.0 * self.b.dot(&ca) + n.dot(&q)
     }
 
-    /// The per-frame form: f32, column-major.
-    pub fn to_predictor(&self) -> crate::appearance::Predictor {
-        if !self.consistent() || self.rank() == 0 {
-            return crate::appearance::Predictor::zero(self.b.nrows(), self.a.nrows());
+    /// The per-frame form: f32, column-major (rank 0 is the direct-warp predictor).
+    pub fn to_predictor(&self) -> Result<crate::appearance::Predictor, SizeMismatch> {
+        self.check()?;
+        if self.rank() == 0 {
+            return Ok(crate::appearance::Predictor::zero(
+                self.b.nrows(),
+                self.a.nrows(),
+            ));
         }
-        crate::appearance::Predictor {
+        Ok(crate::appearance::Predictor {
             d: self.b.nrows(),
             v: self.a.nrows(),
             k: self.rank(),
             b: self.b.iter().map(|&x| x as f32).collect(),
             a: self.a.iter().map(|&x| x as f32).collect(),
-        }
+        })
     }
 
-    fn consistent(&self) -> bool {
-        self.b.ncols() == self.a.ncols()
+    /// B and A have the same rank (number of columns).
+    pub fn check(&self) -> Result<(), SizeMismatch> {
+        agree("the rank of A", self.a.ncols(), self.b.ncols())
     }
 }
 
@@ -258,7 +286,7 @@ pub(crate) mod tests {
         let mut e = 0.0;
         for j in 0..9 {
             let dx: Vec<f64> = x.column(j).iter().cloned().collect();
-            lr.predict(&dx, &mut out);
+            lr.predict(&dx, &mut out).unwrap();
             e += out
                 .iter()
                 .zip(y.column(j).iter())
@@ -345,16 +373,30 @@ pub(crate) mod tests {
         assert_eq!(reduced_rank(&s, 0, 1.0).rank(), 0);
         assert_eq!(reduced_rank(&s, 99, 1.0).rank(), 4);
         let mut out = vec![1.0; 10];
-        reduced_rank(&s, 2, 1.0).predict(&[1.0, 2.0], &mut out);
-        assert!(out.iter().all(|&o| o == 0.0));
         let lr = reduced_rank(&s, 2, 1.0);
-        let p = lr.to_predictor();
+        assert_eq!(
+            lr.predict(&[1.0, 2.0], &mut out),
+            Err(SizeMismatch {
+                what: "the shape change's length",
+                got: 2,
+                expected: 4
+            })
+        );
+        assert!(lr.predict(&[1.0; 4], &mut [0.0; 9]).is_err());
+        let skewed = LowRank {
+            b: lr.b.clone(),
+            a: lr.a.columns(0, 1).into_owned(),
+        };
+        let err = skewed.predict(&[1.0; 4], &mut out).unwrap_err();
+        assert_eq!(err.to_string(), "regression: the rank of A is 1, expected 2");
+        assert!(skewed.to_predictor().is_err());
+        let p = lr.to_predictor().unwrap();
         assert!(p.validate().is_ok() && p.k == 2);
         // The f32 per-frame predictor agrees with the f64 one.
         let dx: Vec<f64> = x.column(0).iter().cloned().collect();
-        lr.predict(&dx, &mut out);
+        lr.predict(&dx, &mut out).unwrap();
         let mut out32 = vec![0.0f32; 10];
-        p.predict(&dx, &mut Vec::new(), &mut out32);
+        p.predict(&dx, &mut Vec::new(), &mut out32).unwrap();
         let scale = out.iter().map(|o| o.abs()).fold(0.0, f64::max);
         assert!(out
             .iter()

@@ -80,7 +80,8 @@ impl<'a> AppearanceStage<'a> {
                     &mut self.scratch,
                     &mut self.values,
                     &mut slot.delta,
-                ),
+                )
+                .map_err(|e| format!("target {}: {e}", kit.target.name))?,
             };
         }
         Ok(())

@@ -32,20 +32,27 @@ pub(crate) struct TargetKit {
 }
 
 impl TargetKit {
-    /// A kit with the given methods (see [`methods_for`]).
+    /// A kit with the given methods (see [`methods_for`]). A template that cannot be built or a
+    /// predictor whose sizes do not fit it is an error naming the target.
     pub(crate) fn new(
         target: Target,
         color: ColorSpec,
         methods: Vec<(Method, Predictor)>,
-    ) -> TargetKit {
-        let template = Template::new(&target.template_shape, &target.mesh, target.template_size);
+    ) -> Result<TargetKit, PipelineError> {
+        let template = Template::new(&target.template_shape, &target.mesh, target.template_size)
+            .map_err(|e| PipelineError::Config(format!("target {}: {e}", target.name)))?;
+        for (method, p) in &methods {
+            p.check_fits(template.d(), 2 * crate::N_POINTS).map_err(|e| {
+                PipelineError::Config(format!("target {} ({method:?}): {e}", target.name))
+            })?;
+        }
         let texture = FaceTexture::new(&target.photo, &target.neutral, color);
-        TargetKit {
+        Ok(TargetKit {
             target,
             template,
             texture,
             methods,
-        }
+        })
     }
 }
 
@@ -353,7 +360,7 @@ pub(crate) fn kits(
         .iter()
         .map(|t| {
             let predictor = predictor_for(t, method)?;
-            Ok(TargetKit::new(t.clone(), color, vec![(method, predictor)]))
+            TargetKit::new(t.clone(), color, vec![(method, predictor)])
         })
         .collect()
 }
