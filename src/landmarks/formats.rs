@@ -24,30 +24,48 @@ const MAX_QUOTED: usize = 40;
 /// `face_id` is kept. NaN values are kept as NaN; a missing `success` column reads as success and a
 /// missing `confidence` column as `None`.
 pub fn read_openface_csv(path: &Path) -> Result<Vec<LandmarkRow>, LandmarkError> {
-    let text = read_text(path)?;
-    parse_openface_csv(path, &text)
+    parse_openface_csv(path, &read_bytes(path)?)
+}
+
+/// [`read_openface_csv`] on a file's bytes; `path` only names the file in errors.
+pub fn parse_openface_csv(path: &Path, bytes: &[u8]) -> Result<Vec<LandmarkRow>, LandmarkError> {
+    let text = decode_text(path, bytes)?;
+    Ok(lowest_face_rows(path, parse_openface_faces(path, &text)?))
 }
 
 /// Reads an iBUG `.pts` file (68 or 66 points); returns 66 points.
 pub fn read_pts(path: &Path) -> Result<Vec<Point>, LandmarkError> {
-    let text = read_text(path)?;
-    parse_pts(path, &text)
+    parse_pts(path, &read_bytes(path)?)
+}
+
+/// [`read_pts`] on a file's bytes; `path` only names the file in errors.
+pub fn parse_pts(path: &Path, bytes: &[u8]) -> Result<Vec<Point>, LandmarkError> {
+    pts_from_text(path, &decode_text(path, bytes)?)
 }
 
 /// Reads a CK+ `_landmarks.txt` file (68 lines `x y`, or 66); returns 66 points.
 pub fn read_ckplus(path: &Path) -> Result<Vec<Point>, LandmarkError> {
-    let text = read_text(path)?;
-    parse_ckplus(path, &text)
+    parse_ckplus(path, &read_bytes(path)?)
+}
+
+/// [`read_ckplus`] on a file's bytes; `path` only names the file in errors.
+pub fn parse_ckplus(path: &Path, bytes: &[u8]) -> Result<Vec<Point>, LandmarkError> {
+    ckplus_from_text(path, &decode_text(path, bytes)?)
 }
 
 /// Reads one shape from `.pts`, CK+ `.txt`, or an OpenFace CSV, chosen by content: a `.pts` header
-/// (`version:`, `n_points:` or `{`), a CSV header with an `x_0` column (the first row with
-/// `success` and finite points is taken), otherwise CK+.
+/// (`version:`, `n_points:` or `{`), a CSV header (a first line naming OpenFace columns such as
+/// `frame` or `x_0`; the first row with `success` and finite points is taken), otherwise CK+.
 pub fn read_shape(path: &Path) -> Result<Vec<Point>, LandmarkError> {
-    let text = read_text(path)?;
+    parse_shape(path, &read_bytes(path)?)
+}
+
+/// [`read_shape`] on a file's bytes; `path` only names the file in errors.
+pub fn parse_shape(path: &Path, bytes: &[u8]) -> Result<Vec<Point>, LandmarkError> {
+    let text = decode_text(path, bytes)?;
     match detect(&text) {
-        Kind::Pts => parse_pts(path, &text),
-        Kind::Csv => parse_openface_csv(path, &text)?
+        Kind::Pts => pts_from_text(path, &text),
+        Kind::Csv => lowest_face_rows(path, parse_openface_faces(path, &text)?)
             .into_iter()
             .find(|r| r.success && all_finite(&r.points))
             .map(|r| r.points)
@@ -55,21 +73,26 @@ pub fn read_shape(path: &Path) -> Result<Vec<Point>, LandmarkError> {
                 path: path.to_path_buf(),
                 message: "no row with success = 1 and finite points".into(),
             }),
-        Kind::CkPlus => parse_ckplus(path, &text),
+        Kind::CkPlus => ckplus_from_text(path, &text),
     }
 }
 
 /// Reads a per-frame file (chosen by content as in [`read_shape`]); a single shape is a one-frame
 /// track (frame 0, success, no confidence).
 pub(super) fn load_track(path: &Path) -> Result<LandmarkTrack, LandmarkError> {
-    let text = read_text(path)?;
+    parse_track(path, &read_bytes(path)?)
+}
+
+/// [`LandmarkTrack::load`] on a file's bytes; `path` names the file in errors and in the track.
+pub(super) fn parse_track(path: &Path, bytes: &[u8]) -> Result<LandmarkTrack, LandmarkError> {
+    let text = decode_text(path, bytes)?;
     let faces = match detect(&text) {
         Kind::Csv => parse_openface_faces(path, &text)?,
         kind => {
             let points = if kind == Kind::Pts {
-                parse_pts(path, &text)?
+                pts_from_text(path, &text)?
             } else {
-                parse_ckplus(path, &text)?
+                ckplus_from_text(path, &text)?
             };
             vec![(
                 0,
@@ -210,11 +233,38 @@ fn detect(text: &str) -> Kind {
         .unwrap_or("");
     if first == "{" || first.starts_with("version") || first.starts_with("n_points") {
         Kind::Pts
-    } else if first.split(',').any(|f| f.trim() == "x_0") {
+    } else if looks_like_csv_header(first) {
         Kind::Csv
     } else {
         Kind::CkPlus
     }
+}
+
+/// Whether a line names OpenFace columns, whatever it is separated by: such a line is a CSV
+/// header (perhaps a wrong one, which the CSV reader then explains), never `x y` numbers.
+pub fn looks_like_csv_header(line: &str) -> bool {
+    const NAMES: [&str; 7] = [
+        "frame",
+        "face_id",
+        "timestamp",
+        "confidence",
+        "success",
+        "x_0",
+        "y_0",
+    ];
+    line.split([',', ';', '\t', ' '])
+        .any(|f| NAMES.contains(&f.trim()))
+}
+
+/// The separator a line uses instead of commas, if it has no comma and some other one: `';'` or
+/// tabs (as spreadsheets in many locales save "CSV").
+fn foreign_separator(line: &str) -> Option<&'static str> {
+    let count = |c: char| line.matches(c).count();
+    let commas = count(',');
+    [(';', "';'"), ('\t', "tabs"), ('|', "'|'")]
+        .into_iter()
+        .find(|&(c, _)| count(c) > commas)
+        .map(|(_, name)| name)
 }
 
 fn io_err(path: &Path, source: std::io::Error) -> LandmarkError {
@@ -232,10 +282,13 @@ fn parse_err(path: &Path, line: usize, message: String) -> LandmarkError {
     }
 }
 
-/// Reads the file as UTF-8 text without a byte-order mark. Binary garbage is an error, not a panic.
-fn read_text(path: &Path) -> Result<String, LandmarkError> {
-    let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
-    let mut text = String::from_utf8(bytes).map_err(|e| LandmarkError::Format {
+fn read_bytes(path: &Path) -> Result<Vec<u8>, LandmarkError> {
+    std::fs::read(path).map_err(|e| io_err(path, e))
+}
+
+/// A file's bytes as UTF-8 text without a byte-order mark. Binary garbage is an error, not a panic.
+fn decode_text(path: &Path, bytes: &[u8]) -> Result<String, LandmarkError> {
+    let mut text = String::from_utf8(bytes.to_vec()).map_err(|e| LandmarkError::Format {
         path: path.to_path_buf(),
         message: format!(
             "not UTF-8 text (invalid byte at offset {})",
@@ -397,11 +450,7 @@ fn find_columns(path: &Path, header: &str) -> Result<Columns, LandmarkError> {
     compress_names("x_", &missing_x, &mut missing);
     compress_names("y_", &missing_y, &mut missing);
     let (Some(frame), true) = (frame, missing.is_empty()) else {
-        return Err(parse_err(
-            path,
-            1,
-            format!("missing columns {}", missing.join(", ")),
-        ));
+        return Err(parse_err(path, 1, missing_columns(header, &names, n, &missing_x, &missing_y, missing)));
     };
     Ok(Columns {
         frame,
@@ -413,6 +462,44 @@ fn find_columns(path: &Path, header: &str) -> Result<Columns, LandmarkError> {
         ys,
         names: names.iter().map(|n| n.to_string()).collect(),
     })
+}
+
+/// What is wrong with a header that lacks columns we need, and how to fix it: another separator
+/// than commas, no landmark columns at all (another tool's CSV), or the list of what is missing.
+fn missing_columns(
+    header: &str,
+    names: &[&str],
+    n: usize,
+    missing_x: &[usize],
+    missing_y: &[usize],
+    missing: Vec<String>,
+) -> String {
+    if let Some(sep) = foreign_separator(header) {
+        return format!(
+            "the header is separated by {sep}, an OpenFace CSV uses commas (save it with ',' as the \
+             separator)"
+        );
+    }
+    if missing_x.len() == n && missing_y.len() == n {
+        let shown: Vec<String> = names.iter().take(4).map(|n| quoted(n)).collect();
+        let more = if names.len() > 4 { ", …" } else { "" };
+        return format!(
+            "no x_0…x_67 / y_0…y_67 columns in the header (it has {}{more}; is this an OpenFace \
+             FeatureExtraction CSV?)",
+            shown.join(", ")
+        );
+    }
+    format!("missing columns {}", missing.join(", "))
+}
+
+/// "N fields, expected M", and the separator when the line uses another one than commas.
+fn field_count(got: usize, expected: usize, line: &str) -> String {
+    match foreign_separator(line) {
+        Some(sep) if got == 1 => format!(
+            "1 field, expected {expected}: the line is separated by {sep}, an OpenFace CSV uses commas"
+        ),
+        _ => format!("{got} fields, expected {expected}"),
+    }
 }
 
 /// OpenFace's 1-based frame number to our 0-based index.
@@ -534,18 +621,10 @@ impl CsvLineParser {
         let mut fields = Vec::with_capacity(self.cols.names.len() + 1);
         split_fields(line, &mut fields);
         if fields.len() != self.cols.names.len() {
-            return Err(format!(
-                "{} fields, expected {}",
-                fields.len(),
-                self.cols.names.len()
-            ));
+            return Err(field_count(fields.len(), self.cols.names.len(), line));
         }
         parse_row(&self.cols, &fields)
     }
-}
-
-fn parse_openface_csv(path: &Path, text: &str) -> Result<Vec<LandmarkRow>, LandmarkError> {
-    Ok(lowest_face_rows(path, parse_openface_faces(path, text)?))
 }
 
 /// Every row of an OpenFace CSV as (face_id, row), sorted by frame, then face; one row per frame
@@ -576,7 +655,7 @@ fn parse_openface_faces(path: &Path, text: &str) -> Result<Vec<(i64, LandmarkRow
             return Err(parse_err(
                 path,
                 line_no,
-                format!("{} fields, expected {n_fields}", fields.len()),
+                field_count(fields.len(), n_fields, line),
             ));
         }
         let (face_id, row) = parse_row(&cols, &fields).map_err(|m| parse_err(path, line_no, m))?;
@@ -676,7 +755,7 @@ fn to_66(path: &Path, points: &[Point]) -> Result<Vec<Point>, LandmarkError> {
     })
 }
 
-fn parse_pts(path: &Path, text: &str) -> Result<Vec<Point>, LandmarkError> {
+fn pts_from_text(path: &Path, text: &str) -> Result<Vec<Point>, LandmarkError> {
     let format_err = |message: &str| LandmarkError::Format {
         path: path.to_path_buf(),
         message: message.into(),
@@ -758,11 +837,20 @@ fn parse_pts(path: &Path, text: &str) -> Result<Vec<Point>, LandmarkError> {
     to_66(path, &points)
 }
 
-fn parse_ckplus(path: &Path, text: &str) -> Result<Vec<Point>, LandmarkError> {
+fn ckplus_from_text(path: &Path, text: &str) -> Result<Vec<Point>, LandmarkError> {
     let mut points = Vec::with_capacity(68);
     for (line_no, line) in numbered_lines(text) {
         if line.trim().is_empty() {
             continue;
+        }
+        if points.is_empty() && looks_like_csv_header(line) {
+            return Err(parse_err(
+                path,
+                line_no,
+                "a CSV header (OpenFace column names), not 'x y' coordinates: read the file as an \
+                 OpenFace CSV"
+                    .into(),
+            ));
         }
         points.push(parse_xy(path, line_no, line)?);
     }
@@ -1097,6 +1185,72 @@ mod tests {
         let twice = format!("{h}, x_7\n");
         let m = msg(read_openface_csv(&put(&dir, "d.csv", &twice)).unwrap_err());
         assert!(m.contains("column x_7 appears more than once"), "{m}");
+    }
+
+    /// A CSV saved with another separator (spreadsheets in many locales write ';') used to fail
+    /// as "line 1: 141 values, expected 2 (x y)", read as CK+ coordinates.
+    #[test]
+    fn csv_with_another_separator_says_so() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(17);
+        let a = shape68(&mut rng);
+        for (sep, name) in [("; ", "';'"), (";", "';'"), ("\t", "tabs")] {
+            let text = format!(
+                "{}\n{}\n",
+                header68(true).replace(", ", sep),
+                row68("1", Some(0), 0.9, 1, &a).replace(", ", sep)
+            );
+            let path = put(&dir, "semi.csv", &text);
+            let want =
+                format!("the header is separated by {name}, an OpenFace CSV uses commas");
+            for m in [
+                msg(read_openface_csv(&path).unwrap_err()),
+                msg(read_shape(&path).unwrap_err()),
+                msg(LandmarkTrack::load(&path).unwrap_err()),
+            ] {
+                assert!(m.contains(&format!("semi.csv line 1: {want}")), "{sep:?}: {m}");
+            }
+            let live = CsvLineParser::from_header(text.lines().next().unwrap());
+            assert!(live.is_err_and(|m| m.starts_with(&want)));
+            let m = msg(read_ckplus(&path).unwrap_err());
+            assert!(m.contains("line 1: a CSV header"), "{m}");
+        }
+        // A comma header with a data row in ';'.
+        let text = format!(
+            "{}\n{}\n",
+            header68(true),
+            row68("1", Some(0), 0.9, 1, &a).replace(", ", ";")
+        );
+        let m = msg(read_openface_csv(&put(&dir, "row.csv", &text)).unwrap_err());
+        assert!(
+            m.contains(
+                "row.csv line 2: 1 field, expected 141: the line is separated by ';', an OpenFace CSV uses commas"
+            ),
+            "{m}"
+        );
+    }
+
+    #[test]
+    fn csv_without_landmark_columns_asks_whether_it_is_openface() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = put(
+            &dir,
+            "gaze.csv",
+            "frame, timestamp, gaze_0_x, gaze_0_y, gaze_1_x\n1, 0.0, 0.1, 0.2, 0.3\n",
+        );
+        let want = "gaze.csv line 1: no x_0…x_67 / y_0…y_67 columns in the header (it has 'frame', \
+                    'timestamp', 'gaze_0_x', 'gaze_0_y', …; is this an OpenFace FeatureExtraction CSV?)";
+        for m in [
+            msg(read_openface_csv(&path).unwrap_err()),
+            msg(read_shape(&path).unwrap_err()),
+            msg(LandmarkTrack::load(&path).unwrap_err()),
+        ] {
+            assert!(m.contains(want), "{m}");
+        }
+        // Some landmark columns but not all: the list of what is missing, as before.
+        let path = put(&dir, "few.csv", "frame, x_0, y_0\n1, 2, 3\n");
+        let m = msg(read_openface_csv(&path).unwrap_err());
+        assert!(m.contains("missing columns x_1..x_67, y_1..y_67"), "{m}");
     }
 
     fn pts_text(points: &[Point], declared: usize) -> String {

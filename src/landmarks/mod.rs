@@ -12,8 +12,9 @@ pub mod check;
 pub mod formats;
 
 pub use formats::{
-    read_ckplus, read_openface_csv, read_pts, read_shape, write_openface_csv,
-    write_openface_csv_faces, write_pts, CsvLineParser,
+    parse_ckplus, parse_openface_csv, parse_pts, parse_shape, read_ckplus,
+    read_openface_csv, read_pts, read_shape, write_openface_csv, write_openface_csv_faces,
+    write_pts, CsvLineParser,
 };
 
 /// Errors of the landmark readers. Messages start with the file and line.
@@ -165,6 +166,11 @@ impl LandmarkTrack {
     /// (`.pts`, CK+ `_landmarks.txt`) is read as a one-frame track.
     pub fn load(path: &std::path::Path) -> Result<Self, LandmarkError> {
         formats::load_track(path)
+    }
+
+    /// [`LandmarkTrack::load`] on a file's bytes; `path` names the file in errors and in the track.
+    pub fn from_bytes(path: &std::path::Path, bytes: &[u8]) -> Result<Self, LandmarkError> {
+        formats::parse_track(path, bytes)
     }
 
     /// A track from (face_id, row) pairs sorted by frame, then face.

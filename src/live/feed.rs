@@ -103,7 +103,7 @@ impl LineParser {
         if line.starts_with('{') {
             return parse_json(line);
         }
-        if line.split(',').any(|f| f.trim() == "x_0") {
+        if crate::landmarks::formats::looks_like_csv_header(line) {
             self.csv = Some(CsvLineParser::from_header(line)?);
             return Ok(None);
         }
