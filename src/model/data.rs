@@ -308,111 +308,15 @@ fn scan_ckplus(
     Ok(out)
 }
 
-/// Splits one CSV line (commas, optional double quotes with `""` escapes); fields are trimmed.
-fn split_csv(line: &str) -> Result<Vec<String>, String> {
-    let mut fields = Vec::new();
-    let mut cur = String::new();
-    let mut quoted = false;
-    let mut chars = line.chars().peekable();
-    while let Some(c) = chars.next() {
-        match (c, quoted) {
-            ('"', true) if chars.peek() == Some(&'"') => {
-                cur.push('"');
-                chars.next();
-            }
-            ('"', true) => quoted = false,
-            ('"', false) if cur.trim().is_empty() => {
-                cur.clear();
-                quoted = true;
-            }
-            (',', false) => fields.push(std::mem::take(&mut cur).trim().to_string()),
-            (c, _) => cur.push(c),
-        }
-    }
-    if quoted {
-        return Err("unterminated quote".into());
-    }
-    fields.push(cur.trim().to_string());
-    Ok(fields)
-}
-
 fn scan_manifest(
     manifest: &Path,
     skipped: &mut Vec<(PathBuf, String)>,
 ) -> Result<Vec<Entry>, DataError> {
-    let text = std::fs::read_to_string(manifest).map_err(|source| DataError::Io {
-        path: manifest.to_path_buf(),
-        source,
-    })?;
     let base = manifest.parent().unwrap_or(Path::new("."));
-    let err = |line: usize, message: String| DataError::Manifest {
-        path: manifest.to_path_buf(),
-        line,
-        message,
-    };
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.trim_end_matches('\r')))
-        .filter(|(_, l)| !l.trim().is_empty());
-    let Some((hline, header)) = lines.next() else {
-        return Err(err(1, "empty manifest (expected a header line)".into()));
-    };
-    let header: Vec<String> = split_csv(header.trim_start_matches('\u{feff}'))
-        .map_err(|m| err(hline, m))?
-        .into_iter()
-        .map(|h| h.to_ascii_lowercase())
-        .collect();
-    let col = |name: &str| header.iter().position(|h| h == name);
-    let need = |name: &str| {
-        col(name).ok_or_else(|| {
-            err(
-                hline,
-                format!(
-                    "no column '{name}' (expected subject, expression, image, landmarks; found {})",
-                    header.join(", ")
-                ),
-            )
-        })
-    };
-    let (c_subj, c_expr, c_img, c_lm) = (
-        need("subject")?,
-        need("expression")?,
-        need("image")?,
-        need("landmarks")?,
-    );
-    let (c_seq, c_frame) = (col("sequence"), col("frame"));
     let mut out = Vec::new();
-    for (line, text) in lines {
-        let f = split_csv(text).map_err(|m| err(line, m))?;
-        if f.len() != header.len() {
-            return Err(err(
-                line,
-                format!(
-                    "{} fields, expected {} as in the header",
-                    f.len(),
-                    header.len()
-                ),
-            ));
-        }
-        for (c, name) in [
-            (c_subj, "subject"),
-            (c_expr, "expression"),
-            (c_img, "image"),
-            (c_lm, "landmarks"),
-        ] {
-            if f[c].is_empty() {
-                return Err(err(line, format!("empty '{name}'")));
-            }
-        }
-        let order = match c_frame {
-            Some(c) if !f[c].is_empty() => f[c]
-                .parse::<i64>()
-                .map_err(|_| err(line, format!("frame '{}' is not an integer", f[c])))?,
-            _ => line as i64,
-        };
-        let image = base.join(&f[c_img]);
-        let landmarks = base.join(&f[c_lm]);
+    for row in super::manifest::read(manifest)? {
+        let image = base.join(&row.image);
+        let landmarks = base.join(&row.landmarks);
         let missing = [(&image, "image"), (&landmarks, "landmark file")]
             .into_iter()
             .find(|(p, _)| !p.is_file());
@@ -420,23 +324,20 @@ fn scan_manifest(
             skipped.push((
                 image.clone(),
                 format!(
-                    "manifest {} line {line}: {what} {} not found",
+                    "manifest {} line {}: {what} {} not found",
                     manifest.display(),
+                    row.line,
                     p.display()
                 ),
             ));
             continue;
         }
-        let expression = f[c_expr].clone();
         out.push(Entry {
-            subject: f[c_subj].clone(),
-            sequence: c_seq
-                .map(|c| f[c].clone())
-                .filter(|s| !s.is_empty())
-                .unwrap_or_else(|| expression.clone()),
-            neutral: expression.eq_ignore_ascii_case("neutral"),
-            label: expression,
-            order,
+            subject: row.subject,
+            sequence: row.sequence.unwrap_or_else(|| row.expression.clone()),
+            neutral: row.expression.eq_ignore_ascii_case("neutral"),
+            label: row.expression,
+            order: row.frame.unwrap_or(row.line as i64),
             image,
             landmarks,
         });

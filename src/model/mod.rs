@@ -8,6 +8,7 @@ pub mod eval;
 pub mod figures;
 pub mod file;
 pub mod kernel;
+pub mod manifest;
 pub mod personal;
 pub mod regress;
 pub mod train;
