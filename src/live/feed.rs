@@ -94,6 +94,18 @@ pub struct LineParser {
 }
 
 impl LineParser {
+    /// [`LineParser::line`] on the bytes of a line as they arrive (a trailing `\n` or `\r\n` is
+    /// allowed); bytes that are not UTF-8 are an error for this line only.
+    pub fn line_bytes(&mut self, line: &[u8]) -> Result<Option<LandmarkRow>, String> {
+        match std::str::from_utf8(line) {
+            Ok(text) => self.line(text),
+            Err(e) => Err(format!(
+                "not UTF-8 text (invalid byte at offset {})",
+                e.valid_up_to()
+            )),
+        }
+    }
+
     /// Parses one line: `Ok(None)` for a header or blank line or another face than face 0.
     pub fn line(&mut self, line: &str) -> Result<Option<LandmarkRow>, String> {
         let line = line.trim();
@@ -205,8 +217,7 @@ impl LandmarkFeed {
                     loop {
                         match socket.recv(&mut buf) {
                             Ok(n) => {
-                                let text = String::from_utf8_lossy(&buf[..n]);
-                                for line in text.lines() {
+                                for line in buf[..n].split(|&b| b == b'\n') {
                                     f.take_line(&mut parser, line);
                                 }
                             }
@@ -236,11 +247,17 @@ impl LandmarkFeed {
         self.close();
     }
 
-    fn read_lines_keep_open(&self, reader: impl BufRead) {
+    /// Reads lines as bytes, so that a line that is not UTF-8 is one bad line, not the end of the
+    /// source.
+    fn read_lines_keep_open(&self, mut reader: impl BufRead) {
         let mut parser = LineParser::default();
-        for line in reader.lines() {
-            match line {
-                Ok(l) => self.take_line(&mut parser, &l),
+        let mut line = Vec::new();
+        loop {
+            line.clear();
+            match reader.read_until(b'\n', &mut line) {
+                Ok(0) => break,
+                Ok(_) => self.take_line(&mut parser, &line),
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
                 Err(e) => {
                     tracing::warn!("landmarks: {e}");
                     break;
@@ -249,8 +266,8 @@ impl LandmarkFeed {
         }
     }
 
-    fn take_line(&self, parser: &mut LineParser, line: &str) {
-        match parser.line(line) {
+    fn take_line(&self, parser: &mut LineParser, line: &[u8]) {
+        match parser.line_bytes(line) {
             Ok(Some(row)) => self.push(row),
             Ok(None) => {}
             Err(e) => {
@@ -475,6 +492,28 @@ mod tests {
         assert!(
             t0.elapsed() < Duration::from_secs(1),
             "a closed feed does not wait"
+        );
+    }
+
+    /// A line that is not UTF-8 used to end the source (`BufRead::lines` fails on it), leaving
+    /// every later frame without landmarks.
+    #[test]
+    fn a_line_that_is_not_utf8_is_one_bad_line_not_the_end_of_the_source() {
+        let feed = LandmarkFeed::manual();
+        let mut input = json_row(Some(1), None, 0.0).into_bytes();
+        input.extend_from_slice(b"\n{\"frame\": 2, \xff\xfe}\r\n");
+        input.extend_from_slice(json_row(Some(3), None, 1.0).as_bytes());
+        feed.read_lines_keep_open(std::io::Cursor::new(input));
+        assert_eq!(feed.counts(), (2, 1, false));
+        let w = Duration::from_millis(0);
+        assert!(matches!(
+            feed.get(2, 0.0, 0.033, w, 0.5),
+            FrameLandmarks::Good(_)
+        ));
+        let mut p = LineParser::default();
+        assert_eq!(
+            p.line_bytes(b"ab\xc3").unwrap_err(),
+            "not UTF-8 text (invalid byte at offset 2)"
         );
     }
 
