@@ -82,6 +82,23 @@ pub fn unwrap<'a>(
     Ok(payload)
 }
 
+/// A JSON error as a message of bounded length: serde_json quotes an offending string whole, which in
+/// a corrupt header (or a garbage feed line) can be thousands of characters. The position it names
+/// is kept.
+pub fn json_error(e: &serde_json::Error) -> String {
+    const MAX: usize = 160;
+    let full = e.to_string();
+    if full.chars().count() <= MAX {
+        return full;
+    }
+    let head: String = full.chars().take(MAX).collect();
+    if e.line() > 0 {
+        format!("{head}… at line {} column {}", e.line(), e.column())
+    } else {
+        format!("{head}…")
+    }
+}
+
 /// Writes `bytes` to `path` through a temporary name in the same folder and a rename, so that a
 /// failed write never leaves a file that looks complete.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
@@ -128,6 +145,17 @@ mod tests {
         let mut flipped = framed.clone();
         flipped[30] ^= 4;
         assert_eq!(unwrap(&flipped, M, 3), Err(FramingError::Checksum));
+    }
+
+    #[test]
+    fn json_errors_are_short_and_keep_the_position() {
+        let long = format!("{{\"n\": \"{}\"}}", "x".repeat(5000));
+        let e = serde_json::from_str::<std::collections::HashMap<String, u32>>(&long).unwrap_err();
+        let m = json_error(&e);
+        assert!(m.chars().count() < 220, "{m}");
+        assert!(m.starts_with("invalid type: string") && m.ends_with("at line 1 column 5008"), "{m}");
+        let e = serde_json::from_str::<u32>("[").unwrap_err();
+        assert_eq!(json_error(&e), e.to_string());
     }
 
     #[test]

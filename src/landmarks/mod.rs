@@ -177,16 +177,21 @@ impl LandmarkTrack {
     pub fn from_faces(path: PathBuf, found: Vec<(i64, LandmarkRow)>) -> LandmarkTrack {
         let mut rows: Vec<LandmarkRow> = Vec::new();
         let mut faces: Vec<FaceRows> = Vec::new();
+        // Indexed by id: a file may have a new face_id on every row.
+        let mut index: std::collections::HashMap<i64, usize> = std::collections::HashMap::new();
         for (id, row) in found {
             if rows.last().map(|r| r.frame) != Some(row.frame) {
                 rows.push(row.clone());
             }
-            match faces.iter_mut().find(|f| f.id == id) {
-                Some(f) => f.rows.push(row),
-                None => faces.push(FaceRows {
-                    id,
-                    rows: vec![row],
-                }),
+            match index.get(&id) {
+                Some(&i) => faces[i].rows.push(row),
+                None => {
+                    index.insert(id, faces.len());
+                    faces.push(FaceRows {
+                        id,
+                        rows: vec![row],
+                    });
+                }
             }
         }
         faces.sort_by_key(|f| f.id);

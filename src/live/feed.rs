@@ -128,7 +128,8 @@ impl LineParser {
 }
 
 fn parse_json(line: &str) -> Result<Option<LandmarkRow>, String> {
-    let v: serde_json::Value = serde_json::from_str(line).map_err(|e| format!("JSON: {e}"))?;
+    let v: serde_json::Value = serde_json::from_str(line)
+        .map_err(|e| format!("JSON: {}", crate::container::json_error(&e)))?;
     let obj = v.as_object().ok_or("JSON: expected an object")?;
     if obj.get("face_id").and_then(|f| f.as_i64()).unwrap_or(0) != 0 {
         return Ok(None);

@@ -241,7 +241,8 @@ impl Model {
             .and_then(&mut take)
             .ok_or_else(|| invalid("header cut short".into()))?;
         let header: Header =
-            serde_json::from_slice(json).map_err(|e| invalid(format!("header: {e}")))?;
+            serde_json::from_slice(json)
+            .map_err(|e| invalid(format!("header: {}", crate::container::json_error(&e))))?;
         if header.dims.len() != 6 {
             return Err(invalid(format!(
                 "{} matrices, expected 6",
