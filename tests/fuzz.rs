@@ -25,7 +25,7 @@ use fuzz_seeds::{ckplus_seeds, csv_seeds, framed, line_seeds, manifest_seeds, mo
 use mutate::{bytes, cases, run};
 
 /// Cases per parser in the test suite.
-const CASES: usize = 3000;
+const CASES: usize = 5000;
 
 #[test]
 fn fuzz_openface_csv() {

@@ -50,7 +50,7 @@ pub struct Args {
     pub channel_capacity: usize,
     #[arg(long, default_value = "veryfast")]
     pub preset: String,
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(0..=51))]
     pub crf: u32,
     /// Write the figures as JSON.
     #[arg(long)]
@@ -87,6 +87,47 @@ fn pin_to_cores(n: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
+impl Args {
+    /// Checks the flags' values and combinations (no I/O).
+    pub fn validate(&self) -> anyhow::Result<()> {
+        self.find.validate()?;
+        super::check_channel_capacity(self.channel_capacity)?;
+        super::check_threads(self.threads)?;
+        if self.frames == Some(0) {
+            bail!("invalid --frames 0 (expected at least 1)");
+        }
+        if self.cores == Some(0) {
+            bail!("invalid --cores 0 (expected at least 1)");
+        }
+        match &self.input {
+            Some(_) if self.target.is_none() => bail!("an input needs --target"),
+            Some(_) => Ok(()),
+            None => {
+                let (w, h) = self.resolution()?;
+                let frames = usize::try_from(self.frames.unwrap_or(SYNTHETIC_FRAMES))
+                    .unwrap_or(usize::MAX);
+                super::synth::check_sample(frames, w, h, self.faces as usize, "--resolution")
+            }
+        }
+    }
+
+    /// The synthetic clip's `--resolution`.
+    fn resolution(&self) -> anyhow::Result<(u32, u32)> {
+        self.resolution
+            .split_once('x')
+            .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
+            .with_context(|| {
+                format!(
+                    "invalid --resolution {} (expected e.g. 1280x720, even sizes)",
+                    self.resolution
+                )
+            })
+    }
+}
+
+/// Frames of the synthetic clip when `--frames` is not given.
+const SYNTHETIC_FRAMES: u64 = 150;
+
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     if let Some(n) = a.cores {
         pin_to_cores(n)?;
@@ -100,18 +141,8 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
             (i.clone(), a.landmarks.clone(), Target::load(t)?)
         }
         None => {
-            let (w, h) = a
-                .resolution
-                .split_once('x')
-                .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
-                .filter(|(w, h)| *w >= 64 && *h >= 64 && w % 2 == 0 && h % 2 == 0)
-                .with_context(|| {
-                    format!(
-                        "invalid --resolution {} (expected e.g. 1280x720, even sizes)",
-                        a.resolution
-                    )
-                })?;
-            let frames = a.frames.unwrap_or(150) as usize;
+            let (w, h) = a.resolution()?;
+            let frames = a.frames.unwrap_or(SYNTHETIC_FRAMES) as usize;
             if !quiet {
                 eprintln!("fat: making a synthetic {w}x{h} clip of {frames} frames");
             }

@@ -63,15 +63,12 @@ pub struct FaceArgs {
 impl FaceArgs {
     pub fn validate(&self) -> anyhow::Result<()> {
         if !(0.0..=0.5).contains(&self.feather) {
-            bail!("invalid --feather {} (expected 0 ..= 0.5)", self.feather);
-        }
-        if !(0.0..=1.0).contains(&self.min_confidence) {
             bail!(
-                "invalid --min-confidence {} (expected 0 ..= 1)",
-                self.min_confidence
+                "invalid --feather {} (expected 0 ..= 0.5)",
+                super::num(self.feather)
             );
         }
-        Ok(())
+        super::check_min_confidence(self.min_confidence)
     }
 
     pub fn method(&self) -> Option<pipeline::Method> {
@@ -165,20 +162,25 @@ pub struct Args {
     pub frames_log: Option<PathBuf>,
 }
 
+impl Args {
+    /// Checks the flags' values and combinations (no I/O).
+    pub fn validate(&self) -> anyhow::Result<()> {
+        if self.output == "-" && self.format.is_none() {
+            bail!("writing to stdout needs --format (e.g. -f matroska)");
+        }
+        self.face.validate()?;
+        self.find.validate()?;
+        super::check_channel_capacity(self.channel_capacity)?;
+        super::check_threads(self.threads)?;
+        super::check_max_frames(self.max_frames)?;
+        if self.neutral_frame == Some(0) {
+            bail!("invalid --neutral-frame 0 (frames are numbered from 1, as in the landmark file)");
+        }
+        Ok(())
+    }
+}
+
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
-    if a.output == "-" && a.format.is_none() {
-        bail!("writing to stdout needs --format (e.g. -f matroska)");
-    }
-    a.face.validate()?;
-    if a.channel_capacity == 0 || a.channel_capacity > 256 {
-        bail!(
-            "invalid --channel-capacity {} (expected 1 ..= 256)",
-            a.channel_capacity
-        );
-    }
-    if a.neutral_frame == Some(0) {
-        bail!("invalid --neutral-frame 0 (frames are numbered from 1, as in the landmark file)");
-    }
     let targets = super::faces::load_targets(&a.target)?;
     let landmarks = match &a.landmarks {
         Some(path) => {

@@ -8,7 +8,7 @@ use anyhow::bail;
 use clap::ValueEnum;
 
 use fat::composite::ObscureStyle;
-use fat::detect::{DetectorConfig, DetectorKind};
+use fat::detect::{DetectorConfig, DetectorKind, MIN_FACE_RANGE};
 use fat::pipeline::VerifyConfig;
 use fat::target::Target;
 use fat::track::MultiTrackerConfig;
@@ -67,6 +67,30 @@ pub struct FindArgs {
 }
 
 impl FindArgs {
+    /// Checks the flags' values (no I/O), whether or not the tracker ends up being used.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        if !(1..=300).contains(&self.detect_every) {
+            bail!(
+                "invalid --detect-every {} (expected 1 ..= 300 frames)",
+                self.detect_every
+            );
+        }
+        let (lo, hi) = MIN_FACE_RANGE;
+        if !(lo..=hi).contains(&self.min_face) {
+            bail!(
+                "invalid --min-face {} (expected {lo} ..= {hi} pixels)",
+                super::num(self.min_face)
+            );
+        }
+        if !(16.0..=4096.0).contains(&self.verify_min_face) {
+            bail!(
+                "invalid --verify-min-face {} (expected 16 ..= 4096 pixels)",
+                super::num(self.verify_min_face)
+            );
+        }
+        Ok(())
+    }
+
     fn detector(&self) -> DetectorConfig {
         let kind = match self.detector {
             Detector::Centerface => DetectorKind::CenterFace,
@@ -83,12 +107,7 @@ impl FindArgs {
         &self,
         min_confidence: f64,
     ) -> anyhow::Result<(MultiTrackerConfig, DetectorConfig)> {
-        if !(1..=300).contains(&self.detect_every) {
-            bail!(
-                "invalid --detect-every {} (expected 1 ..= 300 frames)",
-                self.detect_every
-            );
-        }
+        self.validate()?;
         let tracker = super::landmarks::tracker_config(
             self.dlib_model.as_deref(),
             self.no_landmark_smoothing,
@@ -115,12 +134,7 @@ impl FindArgs {
             ..VerifyConfig::default()
         };
         config.detector.min_face = self.verify_min_face;
-        if !(16.0..=4096.0).contains(&self.verify_min_face) {
-            bail!(
-                "invalid --verify-min-face {} (expected 16 ..= 4096 pixels)",
-                self.verify_min_face
-            );
-        }
+        self.validate()?;
         Ok(config)
     }
 

@@ -98,16 +98,16 @@ pub struct Args {
     pub max_frames: Option<u64>,
 }
 
+impl Args {
+    /// Checks the flags' values (no I/O).
+    pub fn validate(&self) -> anyhow::Result<()> {
+        super::check_max_frames(self.max_frames)?;
+        super::check_min_confidence(self.min_confidence)?;
+        self.track.config(self.min_confidence).map(drop)
+    }
+}
+
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
-    if a.max_frames == Some(0) {
-        bail!("invalid --max-frames 0 (expected at least 1)");
-    }
-    if !(0.0..=1.0).contains(&a.min_confidence) {
-        bail!(
-            "invalid --min-confidence {} (expected 0 ..= 1)",
-            a.min_confidence
-        );
-    }
     let config = a.track.config(a.min_confidence)?;
     let mut decoder = Decoder::open(&a.input, a.input_format.as_deref())
         .with_context(|| format!("opening {}", a.input))?;

@@ -85,17 +85,45 @@ pub struct Args {
     pub report: Option<PathBuf>,
 }
 
+/// The longest `--duration` (seconds; about 31 years): beyond it a deadline is not a time.
+const MAX_DURATION: f64 = 1e9;
+/// The longest `--landmark-wait-ms`: a frame that waits longer for its row has long been shown.
+const MAX_LANDMARK_WAIT_MS: u64 = 60_000;
+
+impl Args {
+    /// Checks the flags' values and combinations (no I/O).
+    pub fn validate(&self) -> anyhow::Result<()> {
+        self.face.validate()?;
+        self.find.validate()?;
+        if self.ring == 0 || self.ring > 64 {
+            bail!("invalid --ring {} (expected 1 ..= 64)", self.ring);
+        }
+        if self.in_flight == 0 || self.in_flight > 16 {
+            bail!("invalid --in-flight {} (expected 1 ..= 16)", self.in_flight);
+        }
+        if let Some(d) = self.duration {
+            if !(d > 0.0 && d <= MAX_DURATION) {
+                bail!(
+                    "invalid --duration {} (expected seconds > 0, at most {MAX_DURATION:e})",
+                    super::num(d)
+                );
+            }
+        }
+        if self.landmark_wait_ms > MAX_LANDMARK_WAIT_MS {
+            bail!(
+                "invalid --landmark-wait-ms {} (expected 0 ..= {MAX_LANDMARK_WAIT_MS})",
+                self.landmark_wait_ms
+            );
+        }
+        super::check_max_frames(self.max_frames)?;
+        if self.landmarks.is_some() && self.landmarks_from.is_some() {
+            bail!("--landmarks and --landmarks-from exclude each other");
+        }
+        Ok(())
+    }
+}
+
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
-    a.face.validate()?;
-    if a.ring == 0 || a.ring > 64 {
-        bail!("invalid --ring {} (expected 1 ..= 64)", a.ring);
-    }
-    if a.in_flight == 0 || a.in_flight > 16 {
-        bail!("invalid --in-flight {} (expected 1 ..= 16)", a.in_flight);
-    }
-    if a.duration.is_some_and(|d| !(d > 0.0 && d.is_finite())) {
-        bail!("invalid --duration (expected seconds > 0)");
-    }
     let (input, mut input_format) = match a.input.strip_prefix("lavfi:") {
         Some(graph) => (graph.to_string(), Some("lavfi".to_string())),
         None => (a.input.clone(), None),

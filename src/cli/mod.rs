@@ -12,6 +12,9 @@ mod train;
 mod transfer;
 mod window;
 
+#[cfg(test)]
+mod fuzz;
+
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -54,7 +57,66 @@ pub enum Command {
     Eval(train::EvalArgs),
 }
 
+impl Command {
+    /// Checks the subcommand's flags (values and combinations) before anything is opened: the low
+    /// layer of the CLI, run before the subcommand's `run`.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        match self {
+            Command::Deidentify(a) => a.validate(),
+            Command::Live(a) => a.validate(),
+            Command::Target(_) => Ok(()),
+            Command::Landmarks(a) => a.validate(),
+            Command::Transfer(a) => a.validate(),
+            Command::Synth(a) => a.validate(),
+            Command::Bench(a) => a.validate(),
+            Command::Train(a) => a.validate(),
+            Command::Eval(a) => a.validate(),
+        }
+    }
+}
+
+/// A flag's number in an error message: as written for ordinary values, in exponent notation for huge
+/// or tiny ones (1e300 is not 301 digits).
+fn num(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e9).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        v.to_string()
+    }
+}
+
+/// `--channel-capacity`: frames between two stages.
+fn check_channel_capacity(n: usize) -> anyhow::Result<()> {
+    if !(1..=256).contains(&n) {
+        anyhow::bail!("invalid --channel-capacity {n} (expected 1 ..= 256)");
+    }
+    Ok(())
+}
+
+/// `--threads` of the encoder (FFmpeg takes a C int).
+fn check_threads(n: usize) -> anyhow::Result<()> {
+    if n > 1024 {
+        anyhow::bail!("invalid --threads {n} (expected 0 = automatic ..= 1024)");
+    }
+    Ok(())
+}
+
+fn check_max_frames(n: Option<u64>) -> anyhow::Result<()> {
+    if n == Some(0) {
+        anyhow::bail!("invalid --max-frames 0 (expected at least 1)");
+    }
+    Ok(())
+}
+
+fn check_min_confidence(c: f64) -> anyhow::Result<()> {
+    if !(0.0..=1.0).contains(&c) {
+        anyhow::bail!("invalid --min-confidence {} (expected 0 ..= 1)", num(c));
+    }
+    Ok(())
+}
+
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    cli.command.validate()?;
     let quiet = cli.quiet;
     match cli.command {
         Command::Deidentify(a) => deidentify::run(a, quiet),

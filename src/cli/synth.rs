@@ -37,14 +37,76 @@ pub struct Args {
     pub faces: u32,
 }
 
+impl Args {
+    /// Checks the flags' values and combinations (no I/O).
+    pub fn validate(&self) -> anyhow::Result<()> {
+        match (self.subjects, &self.sample) {
+            (Some(n), _) => {
+                if self.output.is_none() {
+                    bail!("--subjects needs -o DIR");
+                }
+                if !(2..=10_000).contains(&n) {
+                    bail!("invalid --subjects {n} (expected 2 ..= 10000)");
+                }
+                Ok(())
+            }
+            (None, Some(_)) => {
+                check_sample(self.frames, self.width, self.height, self.faces as usize, "--width")
+            }
+            (None, None) => bail!("nothing to do: give --sample DIR, or --subjects N -o DIR"),
+        }
+    }
+}
+
+/// The most frames of a sample clip (an hour at 25 fps).
+const MAX_FRAMES: usize = 90_000;
+/// The largest side of a sample clip.
+const MAX_SIDE: u32 = 8192;
+
+/// Checks the size of a sample clip: 1 ..= 90000 frames, even sides of 64 ..= 8192 pixels, and room
+/// for 64x64 per face in the grid. `size_flag` names the size in messages (`--width` here,
+/// `--resolution` for `fat bench`).
+pub fn check_sample(
+    frames: usize,
+    width: u32,
+    height: u32,
+    faces: usize,
+    size_flag: &str,
+) -> anyhow::Result<()> {
+    if !(1..=MAX_FRAMES).contains(&frames) {
+        bail!("invalid --frames {frames} (expected 1 ..= {MAX_FRAMES})");
+    }
+    let what = if size_flag == "--width" {
+        "--width/--height"
+    } else {
+        size_flag
+    };
+    let side_ok = |s: u32| (64..=MAX_SIDE).contains(&s) && s % 2 == 0;
+    if !side_ok(width) || !side_ok(height) {
+        bail!("invalid {what} {width}x{height} (expected even sides of 64 ..= {MAX_SIDE} pixels)");
+    }
+    let (cols, rows) = grid(faces);
+    if (width / cols) & !1 < 64 || (height / rows) & !1 < 64 {
+        bail!(
+            "invalid --faces {faces} for {what} {width}x{height}: the faces do not fit (each needs at \
+             least 64x64)"
+        );
+    }
+    Ok(())
+}
+
+/// Columns and rows of the grid of `faces` people (as square as it can be).
+fn grid(faces: usize) -> (u32, u32) {
+    let faces = faces.max(1);
+    let cols = (faces as f64).sqrt().ceil() as u32;
+    (cols, (faces as u32).div_ceil(cols))
+}
+
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     if let Some(n) = a.subjects {
         let Some(dir) = a.output else {
             bail!("--subjects needs -o DIR")
         };
-        if !(2..=10_000).contains(&n) {
-            bail!("invalid --subjects {n} (expected 2 ..= 10000)");
-        }
         let t0 = std::time::Instant::now();
         let s = fat::synth::dataset::write_ck_dataset(
             &dir,
@@ -95,22 +157,12 @@ pub fn write_sample(
     fps: u32,
     quiet: bool,
 ) -> anyhow::Result<()> {
-    if width < 64 || height < 64 || width % 2 == 1 || height % 2 == 1 {
-        bail!(
-            "invalid size {}x{} (expected even, at least 64x64)",
-            width,
-            height
-        );
-    }
+    check_sample(frames, width, height, faces, "the size")?;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let fps = fps as f64;
     let faces = faces.max(1);
-    let cols = (faces as f64).sqrt().ceil() as u32;
-    let grid_rows = (faces as u32).div_ceil(cols);
+    let (cols, grid_rows) = grid(faces);
     let (tw, th) = ((width / cols) & !1, (height / grid_rows) & !1);
-    if tw < 64 || th < 64 {
-        bail!("{faces} faces do not fit in {width}x{height} (each needs at least 64x64)");
-    }
     let mut clips: Vec<_> = (0..faces)
         .map(|k| {
             fat::synth::clip(&fat::synth::ClipSpec {
@@ -118,7 +170,7 @@ pub fn write_sample(
                 height: if faces == 1 { height } else { th },
                 frames,
                 fps,
-                seed: seed + k as u64 * 7919,
+                seed: seed.wrapping_add(k as u64 * 7919),
             })
         })
         .collect();

@@ -70,6 +70,43 @@ pub struct EvalArgs {
     pub figures: Option<PathBuf>,
 }
 
+impl FitArgs {
+    /// Checks the fit's flags (no I/O).
+    fn validate(&self) -> anyhow::Result<()> {
+        check(self.template_size, self.folds, self.iterations, self.rank)?;
+        self.search().map(drop)
+    }
+
+    fn search(&self) -> anyhow::Result<Search> {
+        search(
+            self.folds,
+            self.rank,
+            [
+                self.ridge,
+                self.personal_ridge,
+                self.shape_bandwidth,
+                self.appearance_bandwidth,
+            ],
+        )
+    }
+}
+
+impl TrainArgs {
+    pub fn validate(&self) -> anyhow::Result<()> {
+        self.fit.validate()
+    }
+}
+
+impl EvalArgs {
+    pub fn validate(&self) -> anyhow::Result<()> {
+        self.fit.validate()?;
+        if self.repeats == 0 || self.repeats > 1000 {
+            bail!("invalid --repeats {} (expected 1 ..= 1000)", self.repeats);
+        }
+        Ok(())
+    }
+}
+
 fn check(
     template_size: usize,
     folds: usize,
@@ -141,14 +178,20 @@ fn search(folds: usize, rank: Option<usize>, fixed: [Option<f64>; 4]) -> anyhow:
     for (name, v) in [("--ridge", ridge), ("--personal-ridge", personal_ridge)] {
         if let Some(v) = v {
             if !(v > 0.0 && v.is_finite()) {
-                bail!("invalid {name} {v} (expected a positive number)");
+                bail!(
+                    "invalid {name} {} (expected a positive number)",
+                    super::num(v)
+                );
             }
         }
     }
     for (name, v) in [("--shape-bandwidth", bx), ("--appearance-bandwidth", by)] {
         if let Some(v) = v {
             if v.is_nan() || v <= 0.0 {
-                bail!("invalid {name} {v} (expected a positive multiple of the median distance, or inf)");
+                bail!(
+                    "invalid {name} {} (expected a positive multiple of the median distance, or inf)",
+                    super::num(v)
+                );
             }
         }
     }
@@ -167,12 +210,6 @@ fn search(folds: usize, rank: Option<usize>, fixed: [Option<f64>; 4]) -> anyhow:
 }
 
 pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
-    check(
-        a.fit.template_size,
-        a.fit.folds,
-        a.fit.iterations,
-        a.fit.rank,
-    )?;
     let t0 = Instant::now();
     let d = load(&a.fit.dataset, a.fit.template_size, quiet)?;
     let prep = Prepared::new(&d);
@@ -194,16 +231,7 @@ pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
     let model = train(
         &d,
         &prep,
-        &search(
-            a.fit.folds,
-            a.fit.rank,
-            [
-                a.fit.ridge,
-                a.fit.personal_ridge,
-                a.fit.shape_bandwidth,
-                a.fit.appearance_bandwidth,
-            ],
-        )?,
+        &a.fit.search()?,
         base,
         a.fit.seed,
         &name,
@@ -228,31 +256,13 @@ pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
 }
 
 pub fn run_eval(a: EvalArgs, quiet: bool) -> anyhow::Result<()> {
-    check(
-        a.fit.template_size,
-        a.fit.folds,
-        a.fit.iterations,
-        a.fit.rank,
-    )?;
-    if a.repeats == 0 || a.repeats > 1000 {
-        bail!("invalid --repeats {} (expected 1 ..= 1000)", a.repeats);
-    }
     let t0 = Instant::now();
     let d = load(&a.fit.dataset, a.fit.template_size, quiet)?;
     let prep = Prepared::new(&d);
     let cfg = EvalConfig {
         repeats: a.repeats,
         seed: a.fit.seed,
-        search: search(
-            a.fit.folds,
-            a.fit.rank,
-            [
-                a.fit.ridge,
-                a.fit.personal_ridge,
-                a.fit.shape_bandwidth,
-                a.fit.appearance_bandwidth,
-            ],
-        )?,
+        search: a.fit.search()?,
         base: Hyper {
             iterations: a.fit.iterations,
             ..Hyper::default()

@@ -45,7 +45,7 @@ pub struct Args {
     #[arg(long, default_value = "veryfast")]
     pub preset: String,
     /// x264 constant rate factor (video output).
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(0..=51))]
     pub crf: u32,
 }
 
@@ -143,6 +143,19 @@ impl Renderer {
     }
 }
 
+impl Args {
+    /// Checks the flags' values (no I/O).
+    pub fn validate(&self) -> anyhow::Result<()> {
+        if self.method == Some(super::deidentify::Method::Copy) {
+            bail!("--method copy is not available for `fat transfer` (use `fat deidentify` or `fat eval`)");
+        }
+        if self.neutral_frame == Some(0) {
+            bail!("invalid --neutral-frame 0 (frames are numbered from 1)");
+        }
+        super::check_min_confidence(self.min_confidence)
+    }
+}
+
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     let target = Target::load(&a.target)?;
     let spec = ColorSpec::default();
@@ -151,8 +164,8 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         None => target.default_kind(),
         Some(M::Personal) => ModelKind::Personal,
         Some(M::Generic) => ModelKind::Generic,
-        Some(M::Direct) => ModelKind::Direct,
-        Some(M::Copy) => bail!("--method copy is not available for `fat transfer` (use `fat deidentify` or `fat eval`)"),
+        // Copy was refused by `validate`.
+        Some(M::Direct) | Some(M::Copy) => ModelKind::Direct,
     };
     if is_image(&a.source) {
         let neutral_path = a
@@ -178,8 +191,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     }
     let track = LandmarkTrack::load(&a.landmarks)?;
     let neutral = match a.neutral_frame {
-        Some(0) => bail!("invalid --neutral-frame 0 (frames are numbered from 1)"),
-        Some(f) => match track.get(f - 1, a.min_confidence) {
+        Some(f) => match track.get(f.saturating_sub(1), a.min_confidence) {
             FrameLandmarks::Good(p) => p,
             other => bail!("--neutral-frame {f} has no usable landmarks ({other:?})"),
         },

@@ -318,7 +318,11 @@ impl LandmarkFeed {
         wait: Duration,
         min_confidence: f64,
     ) -> FrameLandmarks {
-        let deadline = Instant::now() + wait;
+        // A wait past what an Instant can hold waits as long as one can (adding it would panic).
+        let now = Instant::now();
+        let deadline = now
+            .checked_add(wait)
+            .unwrap_or_else(|| now + Duration::from_secs(86_400 * 365));
         let (lock, cv) = &*self.shared;
         let mut st = lock.lock().unwrap_or_else(|p| p.into_inner());
         loop {
@@ -488,6 +492,11 @@ mod tests {
         let t0 = Instant::now();
         assert_eq!(
             feed.get(20, 0.7, dt, Duration::from_secs(5), 0.5),
+            FrameLandmarks::Missing
+        );
+        // A wait too long for an Instant is no panic (it used to overflow `now + wait`).
+        assert_eq!(
+            feed.get(21, 0.7, dt, Duration::MAX, 0.5),
             FrameLandmarks::Missing
         );
         assert!(

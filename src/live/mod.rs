@@ -436,7 +436,8 @@ pub fn run(
     ));
     let counters = Arc::new(Counters::default());
     let started = Instant::now();
-    let deadline = config.duration.map(|d| started + d);
+    // A duration past what an Instant can hold is no limit (adding it would panic).
+    let deadline = config.duration.and_then(|d| started.checked_add(d));
     let selector = std::sync::OnceLock::<std::thread::Thread>::new();
 
     let result = std::thread::scope(|s| {
