@@ -120,11 +120,17 @@ fn per_frame(c: &mut Criterion) {
             data: Vec::new(),
         };
         c.bench_function(&format!("appearance/{label}"), |b| {
-            b.iter(|| animator.appearance(&animated, &template, &mut s1, &mut s2, &mut delta).unwrap())
+            b.iter(|| {
+                animator
+                    .appearance(&animated, &template, &mut s1, &mut s2, &mut delta)
+                    .unwrap()
+            })
         });
         // Fill the inputs of the composite even when a filter skips the benches above.
         animator.shape(&src, &mut animated).unwrap();
-        assert!(animator.appearance(&animated, &template, &mut s1, &mut s2, &mut delta).unwrap());
+        assert!(animator
+            .appearance(&animated, &template, &mut s1, &mut s2, &mut delta)
+            .unwrap());
         let texture = FaceTexture::new(&t.photo, &t.neutral, ColorSpec::default());
         let mut comp = Compositor::new(
             t.mesh.clone(),

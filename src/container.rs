@@ -153,7 +153,10 @@ mod tests {
         let e = serde_json::from_str::<std::collections::HashMap<String, u32>>(&long).unwrap_err();
         let m = json_error(&e);
         assert!(m.chars().count() < 220, "{m}");
-        assert!(m.starts_with("invalid type: string") && m.ends_with("at line 1 column 5008"), "{m}");
+        assert!(
+            m.starts_with("invalid type: string") && m.ends_with("at line 1 column 5008"),
+            "{m}"
+        );
         let e = serde_json::from_str::<u32>("[").unwrap_err();
         assert_eq!(json_error(&e), e.to_string());
     }

@@ -309,8 +309,7 @@ impl Target {
         let json = json_len
             .and_then(|n| take(&mut cursor, n))
             .ok_or_else(|| invalid("header cut short".into()))?;
-        let header: Header =
-            serde_json::from_slice(json)
+        let header: Header = serde_json::from_slice(json)
             .map_err(|e| invalid(format!("header: {}", crate::container::json_error(&e))))?;
         let png = take(&mut cursor, header.photo_png_len as usize)
             .ok_or_else(|| invalid("photo cut short".into()))?;

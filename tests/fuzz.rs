@@ -21,7 +21,10 @@ use fat::model::file::Model;
 use fat::model::manifest;
 use fat::target::Target;
 
-use fuzz_seeds::{ckplus_seeds, csv_seeds, framed, line_seeds, manifest_seeds, model_seed, pts_seeds, target_seeds};
+use fuzz_seeds::{
+    ckplus_seeds, csv_seeds, framed, line_seeds, manifest_seeds, model_seed, pts_seeds,
+    target_seeds,
+};
 use mutate::{bytes, cases, run};
 
 /// Cases per parser in the test suite.
@@ -193,8 +196,9 @@ fn fuzz_target_file() {
         |m, input, others| framed(m, input, others, magic, version),
         |b| {
             let t = Target::from_bytes(b, Path::new("fuzz.fatt"))?;
-            let template = fat::appearance::Template::new(&t.template_shape, &t.mesh, t.template_size)
-                .expect("a loaded target builds its template");
+            let template =
+                fat::appearance::Template::new(&t.template_shape, &t.mesh, t.template_size)
+                    .expect("a loaded target builds its template");
             for (_, p) in &t.predictors {
                 p.check_fits(template.d(), 132)
                     .expect("a loaded target's predictors fit its template");
@@ -217,7 +221,9 @@ fn fuzz_model_file() {
         |m, input, others| framed(m, input, others, magic, version),
         |b| {
             let model = Model::from_bytes(b, Path::new("fuzz.fatm"))?;
-            let t = model.template().expect("a loaded model builds its template");
+            let t = model
+                .template()
+                .expect("a loaded model builds its template");
             let luma = fat::appearance::GrayF32::new(t.width, t.height);
             let (personal, generic) = model
                 .personalize(&luma, &t.shape.clone())

@@ -104,8 +104,8 @@ impl Args {
             Some(_) => Ok(()),
             None => {
                 let (w, h) = self.resolution()?;
-                let frames = usize::try_from(self.frames.unwrap_or(SYNTHETIC_FRAMES))
-                    .unwrap_or(usize::MAX);
+                let frames =
+                    usize::try_from(self.frames.unwrap_or(SYNTHETIC_FRAMES)).unwrap_or(usize::MAX);
                 super::synth::check_sample(frames, w, h, self.faces as usize, "--resolution")
             }
         }

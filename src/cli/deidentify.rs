@@ -174,7 +174,9 @@ impl Args {
         super::check_threads(self.threads)?;
         super::check_max_frames(self.max_frames)?;
         if self.neutral_frame == Some(0) {
-            bail!("invalid --neutral-frame 0 (frames are numbered from 1, as in the landmark file)");
+            bail!(
+                "invalid --neutral-frame 0 (frames are numbered from 1, as in the landmark file)"
+            );
         }
         Ok(())
     }

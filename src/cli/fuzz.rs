@@ -124,7 +124,11 @@ fn mutated(m: &mut Mutator, base: &[&str]) -> (Vec<OsString>, String, Vec<u8>) {
         .collect();
     let i = spots[m.rng.gen_range(0..spots.len())];
     let flag = base[i - 1].to_string();
-    let number = |m: &mut Mutator| NUMBERS[m.rng.gen_range(0..NUMBERS.len())].as_bytes().to_vec();
+    let number = |m: &mut Mutator| {
+        NUMBERS[m.rng.gen_range(0..NUMBERS.len())]
+            .as_bytes()
+            .to_vec()
+    };
     let value: Vec<u8> = match m.rng.gen_range(0..10) {
         0..=4 => number(m),
         5..=7 => m.mutate(base[i].as_bytes(), &[]),
@@ -250,7 +254,10 @@ fn values_that_used_to_fail_later_are_refused_up_front() {
     let with = |base: &[&'static str], more: &[&'static str]| -> Vec<&'static str> {
         base.iter().chain(more).copied().collect()
     };
-    refused(&with(&live, &["--duration", "1e300"]), "invalid --duration 1e300");
+    refused(
+        &with(&live, &["--duration", "1e300"]),
+        "invalid --duration 1e300",
+    );
     refused(
         &with(&live, &["--landmark-wait-ms", "18446744073709551615"]),
         "invalid --landmark-wait-ms",
@@ -269,18 +276,44 @@ fn values_that_used_to_fail_later_are_refused_up_front() {
         &["bench", "--frames", "18446744073709551615"],
         "invalid --frames",
     );
-    refused(&["bench", "--channel-capacity", "0"], "invalid --channel-capacity 0");
-    refused(&["bench", "--resolution", "99999x720"], "invalid --resolution 99999x720");
     refused(
-        &["deidentify", "a.mp4", "-o", "b.mp4", "--threads", "4294967296"],
+        &["bench", "--channel-capacity", "0"],
+        "invalid --channel-capacity 0",
+    );
+    refused(
+        &["bench", "--resolution", "99999x720"],
+        "invalid --resolution 99999x720",
+    );
+    refused(
+        &[
+            "deidentify",
+            "a.mp4",
+            "-o",
+            "b.mp4",
+            "--threads",
+            "4294967296",
+        ],
         "invalid --threads",
     );
     refused(
-        &["transfer", "a.mp4", "-l", "l.csv", "-t", "t.fatt", "-o", "o.mp4", "--crf", "99"],
+        &[
+            "transfer", "a.mp4", "-l", "l.csv", "-t", "t.fatt", "-o", "o.mp4", "--crf", "99",
+        ],
         "--crf",
     );
     refused(
-        &["transfer", "a.mp4", "-l", "l.csv", "-t", "t.fatt", "-o", "o.mp4", "--min-confidence", "nan"],
+        &[
+            "transfer",
+            "a.mp4",
+            "-l",
+            "l.csv",
+            "-t",
+            "t.fatt",
+            "-o",
+            "o.mp4",
+            "--min-confidence",
+            "nan",
+        ],
         "invalid --min-confidence NaN",
     );
 }

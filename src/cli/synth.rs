@@ -50,9 +50,13 @@ impl Args {
                 }
                 Ok(())
             }
-            (None, Some(_)) => {
-                check_sample(self.frames, self.width, self.height, self.faces as usize, "--width")
-            }
+            (None, Some(_)) => check_sample(
+                self.frames,
+                self.width,
+                self.height,
+                self.faces as usize,
+                "--width",
+            ),
             (None, None) => bail!("nothing to do: give --sample DIR, or --subjects N -o DIR"),
         }
     }
@@ -81,7 +85,7 @@ pub fn check_sample(
     } else {
         size_flag
     };
-    let side_ok = |s: u32| (64..=MAX_SIDE).contains(&s) && s % 2 == 0;
+    let side_ok = |s: u32| (64..=MAX_SIDE).contains(&s) && s.is_multiple_of(2);
     if !side_ok(width) || !side_ok(height) {
         bail!("invalid {what} {width}x{height} (expected even sides of 64 ..= {MAX_SIDE} pixels)");
     }

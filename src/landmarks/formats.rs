@@ -450,7 +450,11 @@ fn find_columns(path: &Path, header: &str) -> Result<Columns, LandmarkError> {
     compress_names("x_", &missing_x, &mut missing);
     compress_names("y_", &missing_y, &mut missing);
     let (Some(frame), true) = (frame, missing.is_empty()) else {
-        return Err(parse_err(path, 1, missing_columns(header, &names, n, &missing_x, &missing_y, missing)));
+        return Err(parse_err(
+            path,
+            1,
+            missing_columns(header, &names, n, &missing_x, &missing_y, missing),
+        ));
     };
     Ok(Columns {
         frame,
@@ -1201,14 +1205,16 @@ mod tests {
                 row68("1", Some(0), 0.9, 1, &a).replace(", ", sep)
             );
             let path = put(&dir, "semi.csv", &text);
-            let want =
-                format!("the header is separated by {name}, an OpenFace CSV uses commas");
+            let want = format!("the header is separated by {name}, an OpenFace CSV uses commas");
             for m in [
                 msg(read_openface_csv(&path).unwrap_err()),
                 msg(read_shape(&path).unwrap_err()),
                 msg(LandmarkTrack::load(&path).unwrap_err()),
             ] {
-                assert!(m.contains(&format!("semi.csv line 1: {want}")), "{sep:?}: {m}");
+                assert!(
+                    m.contains(&format!("semi.csv line 1: {want}")),
+                    "{sep:?}: {m}"
+                );
             }
             let live = CsvLineParser::from_header(text.lines().next().unwrap());
             assert!(live.is_err_and(|m| m.starts_with(&want)));

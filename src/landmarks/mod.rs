@@ -12,9 +12,8 @@ pub mod check;
 pub mod formats;
 
 pub use formats::{
-    parse_ckplus, parse_openface_csv, parse_pts, parse_shape, read_ckplus,
-    read_openface_csv, read_pts, read_shape, write_openface_csv, write_openface_csv_faces,
-    write_pts, CsvLineParser,
+    parse_ckplus, parse_openface_csv, parse_pts, parse_shape, read_ckplus, read_openface_csv,
+    read_pts, read_shape, write_openface_csv, write_openface_csv_faces, write_pts, CsvLineParser,
 };
 
 /// Errors of the landmark readers. Messages start with the file and line.

@@ -240,8 +240,7 @@ impl Model {
         let json = jl
             .and_then(&mut take)
             .ok_or_else(|| invalid("header cut short".into()))?;
-        let header: Header =
-            serde_json::from_slice(json)
+        let header: Header = serde_json::from_slice(json)
             .map_err(|e| invalid(format!("header: {}", crate::container::json_error(&e))))?;
         if header.dims.len() != 6 {
             return Err(invalid(format!(

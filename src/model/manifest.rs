@@ -45,7 +45,10 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Vec<ManifestRow>, DataError> {
     let text = std::str::from_utf8(bytes).map_err(|e| {
         let at = e.valid_up_to();
         let line = 1 + bytes[..at].iter().filter(|&&b| b == b'\n').count();
-        err(line, format!("not UTF-8 text (invalid byte at offset {at})"))
+        err(
+            line,
+            format!("not UTF-8 text (invalid byte at offset {at})"),
+        )
     })?;
     let mut lines = text
         .lines()
@@ -194,8 +197,14 @@ mod tests {
             ("subject, image\n", "line 1: no column 'expression'"),
             (&format!("{h}a, b, c\n"), "line 2: 3 fields, expected 5"),
             (&format!("{h}a, , c, d, 1\n"), "line 2: empty 'expression'"),
-            (&format!("{h}a, b, c, d, x1\n"), "line 2: frame 'x1' is not an integer"),
-            (&format!("{h}\n\na, \"b, c, d, 1\n"), "line 4: unterminated quote"),
+            (
+                &format!("{h}a, b, c, d, x1\n"),
+                "line 2: frame 'x1' is not an integer",
+            ),
+            (
+                &format!("{h}\n\na, \"b, c, d, 1\n"),
+                "line 4: unterminated quote",
+            ),
         ] {
             let m = parse_str(text).unwrap_err();
             assert!(m.contains(want), "{text:?}: {m}");

@@ -388,7 +388,10 @@ pub(crate) mod tests {
             a: lr.a.columns(0, 1).into_owned(),
         };
         let err = skewed.predict(&[1.0; 4], &mut out).unwrap_err();
-        assert_eq!(err.to_string(), "regression: the rank of A is 1, expected 2");
+        assert_eq!(
+            err.to_string(),
+            "regression: the rank of A is 1, expected 2"
+        );
         assert!(skewed.to_predictor().is_err());
         let p = lr.to_predictor().unwrap();
         assert!(p.validate().is_ok() && p.k == 2);

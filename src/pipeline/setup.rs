@@ -42,9 +42,10 @@ impl TargetKit {
         let template = Template::new(&target.template_shape, &target.mesh, target.template_size)
             .map_err(|e| PipelineError::Config(format!("target {}: {e}", target.name)))?;
         for (method, p) in &methods {
-            p.check_fits(template.d(), 2 * crate::N_POINTS).map_err(|e| {
-                PipelineError::Config(format!("target {} ({method:?}): {e}", target.name))
-            })?;
+            p.check_fits(template.d(), 2 * crate::N_POINTS)
+                .map_err(|e| {
+                    PipelineError::Config(format!("target {} ({method:?}): {e}", target.name))
+                })?;
         }
         let texture = FaceTexture::new(&target.photo, &target.neutral, color);
         Ok(TargetKit {

@@ -29,9 +29,12 @@ impl Target {
         points("the template shape", &self.template_shape)?;
         // Landmarks are pixel centres: -0.5 and w - 0.5 are the photo's edges (a pixel of slack).
         let (fw, fh) = (f64::from(w), f64::from(h));
-        if let Some((i, p)) = self.neutral.iter().enumerate().find(|(_, p)| {
-            !(-1.0..=fw).contains(&p[0]) || !(-1.0..=fh).contains(&p[1])
-        }) {
+        if let Some((i, p)) = self
+            .neutral
+            .iter()
+            .enumerate()
+            .find(|(_, p)| !(-1.0..=fw).contains(&p[0]) || !(-1.0..=fh).contains(&p[1]))
+        {
             return Err(format!(
                 "neutral point {i} ({:.1}, {:.1}) lies outside the {w}x{h} photo",
                 p[0], p[1]
@@ -204,7 +207,10 @@ mod tests {
     fn shapes_are_finite() {
         let mut t = sample();
         t.neutral[9][1] = f64::NAN;
-        assert_eq!(t.validate().unwrap_err(), "the neutral's point 9 is not finite");
+        assert_eq!(
+            t.validate().unwrap_err(),
+            "the neutral's point 9 is not finite"
+        );
         let mut t = sample();
         t.template_shape[0][0] = f64::INFINITY;
         assert_eq!(
@@ -266,8 +272,8 @@ mod tests {
     fn huge_claimed_sizes_are_cut_short_not_allocated() {
         let t = sample();
         let bytes = t.to_bytes().unwrap();
-        let payload = crate::container::unwrap(&bytes, super::super::MAGIC, super::super::VERSION)
-            .unwrap();
+        let payload =
+            crate::container::unwrap(&bytes, super::super::MAGIC, super::super::VERSION).unwrap();
         let n = u32::from_le_bytes(payload[..4].try_into().unwrap()) as usize;
         let mut header: serde_json::Value = serde_json::from_slice(&payload[4..4 + n]).unwrap();
         header["predictors"][0]["d"] = serde_json::json!(u64::MAX / 8);

@@ -176,8 +176,17 @@ impl Mutator {
             9 | 10 => self.line_op(s, others),
             11 => {
                 // Never UTF-8: a lone continuation byte, a cut multi-byte sequence, an overlong one.
-                let bad: &[&[u8]] = &[b"\x80", b"\xe2\x82", b"\xc0\xaf", b"\xff\xfe", b"\xed\xa0\x80"];
-                s.splice(at..at, bad[self.rng.gen_range(0..bad.len())].iter().copied());
+                let bad: &[&[u8]] = &[
+                    b"\x80",
+                    b"\xe2\x82",
+                    b"\xc0\xaf",
+                    b"\xff\xfe",
+                    b"\xed\xa0\x80",
+                ];
+                s.splice(
+                    at..at,
+                    bad[self.rng.gen_range(0..bad.len())].iter().copied(),
+                );
             }
             12 if len >= 4 => {
                 let i = self.rng.gen_range(0..=len - 4);
@@ -281,7 +290,10 @@ pub fn run<T, E: std::fmt::Display>(
     mut parse: impl FnMut(&[u8]) -> Result<T, E>,
 ) -> Report {
     assert!(!seeds.is_empty(), "fuzz {name}: no seeds");
-    let seed = base_seed() ^ name.bytes().fold(0u64, |h, b| h.wrapping_mul(31) ^ b as u64);
+    let seed = base_seed()
+        ^ name
+            .bytes()
+            .fold(0u64, |h, b| h.wrapping_mul(31) ^ b as u64);
     let mut m = Mutator::new(seed);
     let t0 = Instant::now();
     let mut report = Report {

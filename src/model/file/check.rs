@@ -63,10 +63,7 @@ pub(super) fn contents(h: &Header, mats: &[DMatrix<f64>]) -> Result<(), String> 
             h.info.subjects
         ));
     }
-    for (name, sigma) in [
-        ("shape", h.shape_sigma),
-        ("appearance", h.appearance_sigma),
-    ] {
+    for (name, sigma) in [("shape", h.shape_sigma), ("appearance", h.appearance_sigma)] {
         if !(sigma >= 0.0 || sigma == -1.0) {
             return Err(format!(
                 "the {name} kernel's bandwidth is {sigma}, expected >= 0 or -1 (off)"
@@ -196,7 +193,10 @@ mod tests {
             data: (0..t.width * t.height).map(|i| (i % 251) as f32).collect(),
         };
         let (personal, generic) = back.personalize(&luma, &t.shape.clone()).unwrap();
-        assert_eq!((personal.b.shape(), personal.a.shape()), ((t.d(), 2), (132, 2)));
+        assert_eq!(
+            (personal.b.shape(), personal.a.shape()),
+            ((t.d(), 2), (132, 2))
+        );
         assert_eq!(generic.rank(), 2);
     }
 
@@ -255,7 +255,8 @@ mod tests {
         assert!(refused(&m).contains("(subjects × the template's appearance features)"));
         let mut m = sample();
         m.info.subjects = 5;
-        assert!(refused(&m).ends_with("the training info says 5 subjects but the kernels have 3 centres"));
+        assert!(refused(&m)
+            .ends_with("the training info says 5 subjects but the kernels have 3 centres"));
         let mut m = sample();
         m.shape_kernel.centers.clear();
         m.appearance_kernel.centers.clear();
