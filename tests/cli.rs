@@ -392,9 +392,12 @@ fn interrupt_finalizes_a_playable_file() {
     // Until the output is being written (the machine may be busy), then a little more.
     let started = std::time::Instant::now();
     while started.elapsed() < std::time::Duration::from_secs(60)
-        && !std::fs::read_dir(dir.path())
-            .unwrap()
-            .any(|e| e.unwrap().file_name().to_string_lossy().contains("interrupted.partial"))
+        && !std::fs::read_dir(dir.path()).unwrap().any(|e| {
+            e.unwrap()
+                .file_name()
+                .to_string_lossy()
+                .contains("interrupted.partial")
+        })
     {
         std::thread::sleep(std::time::Duration::from_millis(50));
     }

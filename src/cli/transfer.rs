@@ -45,7 +45,7 @@ pub struct Args {
     #[arg(long, default_value = "veryfast")]
     pub preset: String,
     /// x264 constant rate factor (video output).
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(0..=51))]
     pub crf: u32,
 }
 
@@ -76,13 +76,14 @@ impl Renderer {
         spec: ColorSpec,
         kind: ModelKind,
     ) -> anyhow::Result<Renderer> {
-        let template = Template::new(&target.template_shape, &target.mesh, target.template_size);
+        let template = Template::new(&target.template_shape, &target.mesh, target.template_size)?;
         let predictor = target.predictor(kind).cloned().with_context(|| {
             format!(
                 "the target file has no {} model (build it with `fat target --model`)",
                 format!("{kind:?}").to_lowercase()
             )
         })?;
+        predictor.check_fits(template.d(), 2 * fat::N_POINTS)?;
         let animator = Animator::new(
             &target.mesh,
             &target.neutral,
@@ -130,7 +131,7 @@ impl Renderer {
             &mut self.scratch.0,
             &mut self.scratch.1,
             &mut self.delta,
-        );
+        )?;
         self.compositor.render(
             out,
             None,
@@ -139,6 +140,19 @@ impl Renderer {
             MouthSource::Image(source_image, source),
         );
         Ok(())
+    }
+}
+
+impl Args {
+    /// Checks the flags' values (no I/O).
+    pub fn validate(&self) -> anyhow::Result<()> {
+        if self.method == Some(super::deidentify::Method::Copy) {
+            bail!("--method copy is not available for `fat transfer` (use `fat deidentify` or `fat eval`)");
+        }
+        if self.neutral_frame == Some(0) {
+            bail!("invalid --neutral-frame 0 (frames are numbered from 1)");
+        }
+        super::check_min_confidence(self.min_confidence)
     }
 }
 
@@ -156,8 +170,8 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         None => target.default_kind(),
         Some(M::Personal) => ModelKind::Personal,
         Some(M::Generic) => ModelKind::Generic,
-        Some(M::Direct) => ModelKind::Direct,
-        Some(M::Copy) => bail!("--method copy is not available for `fat transfer` (use `fat deidentify` or `fat eval`)"),
+        // Copy was refused by `validate`.
+        Some(M::Direct) | Some(M::Copy) => ModelKind::Direct,
     };
     if is_image(&a.source) {
         let neutral_path = a
@@ -181,8 +195,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     }
     let track = LandmarkTrack::load(&a.landmarks)?;
     let neutral = match a.neutral_frame {
-        Some(0) => bail!("invalid --neutral-frame 0 (frames are numbered from 1)"),
-        Some(f) => match track.get(f - 1, a.min_confidence) {
+        Some(f) => match track.get(f.saturating_sub(1), a.min_confidence) {
             FrameLandmarks::Good(p) => p,
             other => bail!("--neutral-frame {f} has no usable landmarks ({other:?})"),
         },

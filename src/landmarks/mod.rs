@@ -12,8 +12,8 @@ pub mod check;
 pub mod formats;
 
 pub use formats::{
-    read_ckplus, read_openface_csv, read_pts, read_shape, write_openface_csv,
-    write_openface_csv_faces, write_pts, CsvLineParser,
+    parse_ckplus, parse_openface_csv, parse_pts, parse_shape, read_ckplus, read_openface_csv,
+    read_pts, read_shape, write_openface_csv, write_openface_csv_faces, write_pts, CsvLineParser,
 };
 
 /// Errors of the landmark readers. Messages start with the file and line.
@@ -167,20 +167,30 @@ impl LandmarkTrack {
         formats::load_track(path)
     }
 
+    /// [`LandmarkTrack::load`] on a file's bytes; `path` names the file in errors and in the track.
+    pub fn from_bytes(path: &std::path::Path, bytes: &[u8]) -> Result<Self, LandmarkError> {
+        formats::parse_track(path, bytes)
+    }
+
     /// A track from (face_id, row) pairs sorted by frame, then face.
     pub fn from_faces(path: PathBuf, found: Vec<(i64, LandmarkRow)>) -> LandmarkTrack {
         let mut rows: Vec<LandmarkRow> = Vec::new();
         let mut faces: Vec<FaceRows> = Vec::new();
+        // Indexed by id: a file may have a new face_id on every row.
+        let mut index: std::collections::HashMap<i64, usize> = std::collections::HashMap::new();
         for (id, row) in found {
             if rows.last().map(|r| r.frame) != Some(row.frame) {
                 rows.push(row.clone());
             }
-            match faces.iter_mut().find(|f| f.id == id) {
-                Some(f) => f.rows.push(row),
-                None => faces.push(FaceRows {
-                    id,
-                    rows: vec![row],
-                }),
+            match index.get(&id) {
+                Some(&i) => faces[i].rows.push(row),
+                None => {
+                    index.insert(id, faces.len());
+                    faces.push(FaceRows {
+                        id,
+                        rows: vec![row],
+                    });
+                }
             }
         }
         faces.sort_by_key(|f| f.id);

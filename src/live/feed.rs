@@ -94,6 +94,18 @@ pub struct LineParser {
 }
 
 impl LineParser {
+    /// [`LineParser::line`] on the bytes of a line as they arrive (a trailing `\n` or `\r\n` is
+    /// allowed); bytes that are not UTF-8 are an error for this line only.
+    pub fn line_bytes(&mut self, line: &[u8]) -> Result<Option<LandmarkRow>, String> {
+        match std::str::from_utf8(line) {
+            Ok(text) => self.line(text),
+            Err(e) => Err(format!(
+                "not UTF-8 text (invalid byte at offset {})",
+                e.valid_up_to()
+            )),
+        }
+    }
+
     /// Parses one line: `Ok(None)` for a header or blank line or another face than face 0.
     pub fn line(&mut self, line: &str) -> Result<Option<LandmarkRow>, String> {
         let line = line.trim();
@@ -103,7 +115,7 @@ impl LineParser {
         if line.starts_with('{') {
             return parse_json(line);
         }
-        if line.split(',').any(|f| f.trim() == "x_0") {
+        if crate::landmarks::formats::looks_like_csv_header(line) {
             self.csv = Some(CsvLineParser::from_header(line)?);
             return Ok(None);
         }
@@ -116,7 +128,8 @@ impl LineParser {
 }
 
 fn parse_json(line: &str) -> Result<Option<LandmarkRow>, String> {
-    let v: serde_json::Value = serde_json::from_str(line).map_err(|e| format!("JSON: {e}"))?;
+    let v: serde_json::Value = serde_json::from_str(line)
+        .map_err(|e| format!("JSON: {}", crate::container::json_error(&e)))?;
     let obj = v.as_object().ok_or("JSON: expected an object")?;
     if obj.get("face_id").and_then(|f| f.as_i64()).unwrap_or(0) != 0 {
         return Ok(None);
@@ -205,8 +218,7 @@ impl LandmarkFeed {
                     loop {
                         match socket.recv(&mut buf) {
                             Ok(n) => {
-                                let text = String::from_utf8_lossy(&buf[..n]);
-                                for line in text.lines() {
+                                for line in buf[..n].split(|&b| b == b'\n') {
                                     f.take_line(&mut parser, line);
                                 }
                             }
@@ -236,11 +248,17 @@ impl LandmarkFeed {
         self.close();
     }
 
-    fn read_lines_keep_open(&self, reader: impl BufRead) {
+    /// Reads lines as bytes, so that a line that is not UTF-8 is one bad line, not the end of the
+    /// source.
+    fn read_lines_keep_open(&self, mut reader: impl BufRead) {
         let mut parser = LineParser::default();
-        for line in reader.lines() {
-            match line {
-                Ok(l) => self.take_line(&mut parser, &l),
+        let mut line = Vec::new();
+        loop {
+            line.clear();
+            match reader.read_until(b'\n', &mut line) {
+                Ok(0) => break,
+                Ok(_) => self.take_line(&mut parser, &line),
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
                 Err(e) => {
                     tracing::warn!("landmarks: {e}");
                     break;
@@ -249,8 +267,8 @@ impl LandmarkFeed {
         }
     }
 
-    fn take_line(&self, parser: &mut LineParser, line: &str) {
-        match parser.line(line) {
+    fn take_line(&self, parser: &mut LineParser, line: &[u8]) {
+        match parser.line_bytes(line) {
             Ok(Some(row)) => self.push(row),
             Ok(None) => {}
             Err(e) => {
@@ -300,7 +318,11 @@ impl LandmarkFeed {
         wait: Duration,
         min_confidence: f64,
     ) -> FrameLandmarks {
-        let deadline = Instant::now() + wait;
+        // A wait past what an Instant can hold waits as long as one can (adding it would panic).
+        let now = Instant::now();
+        let deadline = now
+            .checked_add(wait)
+            .unwrap_or_else(|| now + Duration::from_secs(86_400 * 365));
         let (lock, cv) = &*self.shared;
         let mut st = lock.lock().unwrap_or_else(|p| p.into_inner());
         loop {
@@ -472,9 +494,36 @@ mod tests {
             feed.get(20, 0.7, dt, Duration::from_secs(5), 0.5),
             FrameLandmarks::Missing
         );
+        // A wait too long for an Instant is no panic (it used to overflow `now + wait`).
+        assert_eq!(
+            feed.get(21, 0.7, dt, Duration::MAX, 0.5),
+            FrameLandmarks::Missing
+        );
         assert!(
             t0.elapsed() < Duration::from_secs(1),
             "a closed feed does not wait"
+        );
+    }
+
+    /// A line that is not UTF-8 used to end the source (`BufRead::lines` fails on it), leaving
+    /// every later frame without landmarks.
+    #[test]
+    fn a_line_that_is_not_utf8_is_one_bad_line_not_the_end_of_the_source() {
+        let feed = LandmarkFeed::manual();
+        let mut input = json_row(Some(1), None, 0.0).into_bytes();
+        input.extend_from_slice(b"\n{\"frame\": 2, \xff\xfe}\r\n");
+        input.extend_from_slice(json_row(Some(3), None, 1.0).as_bytes());
+        feed.read_lines_keep_open(std::io::Cursor::new(input));
+        assert_eq!(feed.counts(), (2, 1, false));
+        let w = Duration::from_millis(0);
+        assert!(matches!(
+            feed.get(2, 0.0, 0.033, w, 0.5),
+            FrameLandmarks::Good(_)
+        ));
+        let mut p = LineParser::default();
+        assert_eq!(
+            p.line_bytes(b"ab\xc3").unwrap_err(),
+            "not UTF-8 text (invalid byte at offset 2)"
         );
     }
 

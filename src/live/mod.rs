@@ -386,7 +386,7 @@ pub fn run(
                 .collect();
             TargetKit::new(t.clone(), info.color, methods)
         })
-        .collect();
+        .collect::<Result<_, _>>()?;
     let current = Arc::new(AtomicUsize::new(start));
     let first_neutral = neutrals.as_ref().and_then(|n| n.values().next().cloned());
     let forget_after = match &source {
@@ -441,7 +441,8 @@ pub fn run(
     ));
     let counters = Arc::new(Counters::default());
     let started = Instant::now();
-    let deadline = config.duration.map(|d| started + d);
+    // A duration past what an Instant can hold is no limit (adding it would panic).
+    let deadline = config.duration.and_then(|d| started.checked_add(d));
     let selector = std::sync::OnceLock::<std::thread::Thread>::new();
 
     let result = std::thread::scope(|s| {
