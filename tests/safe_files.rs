@@ -124,7 +124,7 @@ fn no_command_writes_over_its_input() {
     let e = run_err(
         deidentify(&video, &csv(), &target, &d.join("o.mp4"))
             .arg("--report")
-            .arg(&csv()),
+            .arg(csv()),
     );
     assert!(e.contains("--report") && e.contains("is the input"), "{e}");
     let e = run_err(
