@@ -327,12 +327,19 @@ mod tests {
             .collect();
         let mesh = Mesh::from_shape(&shape).unwrap();
         let size = 24;
-        let d = Template::new(&shape, &mesh, size).unwrap().d();
+        let template = Template::new(&shape, &mesh, size).unwrap();
+        let d = template.d();
+        let features = crate::model::kernel::appearance_feature(
+            &vec![0.0; d],
+            template.width,
+            &template.pixels,
+        )
+        .len();
         assert!(d > 100, "{d}");
         let v = 2 * crate::N_POINTS;
         let mut m = |r: usize, c: usize| DMatrix::from_fn(r, c, |_, _| rng.gen_range(-3.0..3.0));
         let (t_b, t_a, b, a) = (m(d, k * p), m(v, k * p), m(d, k), m(v, k));
-        let (sc, ac) = (m(p, 5), m(p, 7));
+        let (sc, ac) = (m(p, v), m(p, features));
         Model {
             template_shape: shape,
             template_size: size,
