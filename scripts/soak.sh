@@ -33,7 +33,10 @@ trap 'kill $PID 2>/dev/null || true' EXIT
 echo "minute,rss_mib,fps,dropped,p50_ms,p99_ms" > "$OUT/soak.csv"
 for m in $(seq 1 "$MINUTES"); do
     sleep 60
-    kill -0 $PID 2>/dev/null || { echo "fat live ended early (see $LOG)"; break; }
+    if ! kill -0 $PID 2>/dev/null; then
+        [ "$m" -lt "$MINUTES" ] && echo "fat live ended early (see $LOG)"
+        break
+    fi
     rss=$(awk '/VmRSS/ {printf "%.1f", $2 / 1024}' /proc/$PID/status)
     # The last status line: "fat live  61.0 s |  30.0 fps  dropped 3 … end to end p50 16.1 p99 40.2 ms …"
     line=$(tr '\r' '\n' < "$LOG" | grep '^fat live .* s |' | tail -1)
