@@ -1,5 +1,6 @@
-//! Compiles the C++ shims: over dlib (`src/track/shim.cpp`, Debian: `libdlib-dev`) and over OpenCV's
-//! DNN module (`src/detect/centerface.cpp`, Debian: `libopencv-dnn-dev`).
+//! Compiles the C++ shims: over dlib (`src/track/shim.cpp`, Debian: `libdlib-dev`), over dlib's DNN
+//! face recognizer (`src/audit/facerec.cpp`, the same package) and over OpenCV's DNN module
+//! (`src/detect/centerface.cpp`, Debian: `libopencv-dnn-dev`).
 //!
 //! dlib's detector and shape predictor are header templates instantiated in the shim, so the shim is
 //! always optimized, also in debug builds: unoptimized, the detector is some 20 times slower.
@@ -14,6 +15,7 @@ use std::path::{Path, PathBuf};
 fn main() {
     println!("cargo:rerun-if-changed=src/track/shim.cpp");
     println!("cargo:rerun-if-changed=src/detect/centerface.cpp");
+    println!("cargo:rerun-if-changed=src/audit/facerec.cpp");
     println!("cargo:rerun-if-changed=build.rs");
     println!("cargo:rerun-if-changed=src/shim_status.h");
 
@@ -42,6 +44,22 @@ fn main() {
         build.include(dir);
     }
     build.compile("fat_dlib_shim");
+
+    // The face recognizer's network is a deep template type: its own unit, compiled once.
+    let mut facerec = cc::Build::new();
+    facerec
+        .cpp(true)
+        .file("src/audit/facerec.cpp")
+        .flag_if_supported("-std=c++14")
+        .flag_if_supported("-Wno-deprecated-copy")
+        .flag_if_supported("-Wno-misleading-indentation")
+        .opt_level(2)
+        .debug(false)
+        .warnings(false);
+    for dir in &dlib.include_paths {
+        facerec.include(dir);
+    }
+    facerec.compile("fat_facerec_shim");
 
     let opencv_include = opencv();
     cc::Build::new()

@@ -15,10 +15,13 @@
 //!
 //! [`pipeline`] runs those stages on their own threads joined by bounded channels; [`target`] is the
 //! personalized target file that holds everything the per-frame work needs; [`synth`] renders synthetic
-//! faces for the samples and tests. Only [`video`] touches FFmpeg.
+//! faces for the samples and tests. Only [`video`] touches FFmpeg. [`audit`] checks an output
+//! afterwards with models of its own: is anyone re-identifiable, is any face left, were the
+//! expressions kept.
 
 pub mod animate;
 pub mod appearance;
+pub mod audit;
 pub mod composite;
 pub mod container;
 pub mod detect;

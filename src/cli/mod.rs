@@ -1,6 +1,7 @@
 //! Subcommands: one file each. Parsing does no I/O; each `run` validates its arguments into the
 //! library's config and calls the library.
 
+mod audit;
 mod bench;
 mod deidentify;
 mod faces;
@@ -46,6 +47,9 @@ pub enum Command {
     Transfer(transfer::Args),
     /// Make synthetic faces: the bundled samples, or a CK+-style training set.
     Synth(synth::Args),
+    /// Audit a de-identified video against its original: re-identification, leaks, expressions kept
+    /// (exit 0 pass, 1 fail, 2 error).
+    Audit(audit::Args),
     /// Measure latency per stage and end to end, and throughput beside a plain transcode.
     Bench(bench::Args),
     /// Train the personalized bilinear regression on a dataset.
@@ -63,6 +67,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Landmarks(a) => landmarks::run(a, quiet),
         Command::Transfer(a) => transfer::run(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Synth(a) => synth::run(a, quiet).map(|_| ExitCode::SUCCESS),
+        Command::Audit(a) => audit::run(a, quiet),
         Command::Bench(a) => bench::run(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Train(a) => train::run_train(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Eval(a) => train::run_eval(a, quiet).map(|_| ExitCode::SUCCESS),
@@ -82,6 +87,14 @@ pub fn interrupt_flag() -> Arc<AtomicBool> {
         eprintln!("fat: interrupted; finishing the frames in flight and finalizing the output (Ctrl-C again to abort)");
     });
     quit
+}
+
+/// Prints an error with its whole chain of causes, as `main` does.
+pub fn print_error(err: &anyhow::Error) {
+    eprintln!("fat: error: {err}");
+    for cause in err.chain().skip(1) {
+        eprintln!("  caused by: {cause}");
+    }
 }
 
 /// Whether stderr is a terminal (progress bars only there).

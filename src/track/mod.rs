@@ -60,6 +60,7 @@ mod euro;
 pub mod multi;
 pub(crate) mod resample;
 mod shape;
+mod shots;
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, Weak};
@@ -68,6 +69,7 @@ pub use dlib::{Detection, FaceDetector, Gray, ShapeModel};
 pub use euro::{OneEuro, OneEuroParams, ShapeFilter};
 pub use multi::{MultiTracker, MultiTrackerConfig};
 pub use shape::{implied_rect, iou, shape_residual};
+pub use shots::ShotDetector;
 
 use crate::geometry::BBox;
 use crate::landmarks::{to_paper66, LandmarkRow};

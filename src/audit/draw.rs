@@ -1,0 +1,151 @@
+//! Raster helpers of the audit's pictures: an RGB crop of a video frame, and lines, boxes and text
+//! (the 8x8 bitmap font of `font8x8`, no system font) on an `image::RgbImage`.
+
+use font8x8::UnicodeFonts;
+use image::{Rgb, RgbImage};
+
+use crate::frame::{ColorSpec, Yuv420};
+use crate::geometry::BBox;
+
+/// The RGB crop of `img` inside `b` (clipped to the frame) and the crop's top-left corner in the
+/// frame; `None` when less than 2x2 pixels of it are inside.
+pub fn rgb_crop(img: &Yuv420, color: ColorSpec, b: &BBox) -> Option<(RgbImage, usize, usize)> {
+    let b = b.clipped(img.width, img.height)?;
+    let (x0, y0) = (
+        b.x0.floor().max(0.0) as usize,
+        b.y0.floor().max(0.0) as usize,
+    );
+    let x1 = (b.x1.ceil() as usize).min(img.width);
+    let y1 = (b.y1.ceil() as usize).min(img.height);
+    if x1 <= x0 + 1 || y1 <= y0 + 1 || img.y.len() < img.width * img.height {
+        return None;
+    }
+    let cw = img.chroma_width();
+    let crop = RgbImage::from_fn((x1 - x0) as u32, (y1 - y0) as u32, |x, y| {
+        let (fx, fy) = (x0 + x as usize, y0 + y as usize);
+        let ci = (fy / 2) * cw + fx / 2;
+        let rgb = color.yuv_to_rgb([
+            img.y[fy * img.width + fx] as f64,
+            img.u.get(ci).copied().unwrap_or(128) as f64,
+            img.v.get(ci).copied().unwrap_or(128) as f64,
+        ]);
+        Rgb(rgb.map(|c| c.round().clamp(0.0, 255.0) as u8))
+    });
+    Some((crop, x0, y0))
+}
+
+/// Fills the rectangle `[x0, x1) × [y0, y1)` (clipped).
+pub fn fill(img: &mut RgbImage, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb<u8>) {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    for y in y0.max(0)..y1.min(h) {
+        for x in x0.max(0)..x1.min(w) {
+            img.put_pixel(x as u32, y as u32, c);
+        }
+    }
+}
+
+/// The outline of a rectangle, `t` pixels thick, inside `[x0, x1) × [y0, y1)`.
+pub fn frame(img: &mut RgbImage, x0: i64, y0: i64, x1: i64, y1: i64, t: i64, c: Rgb<u8>) {
+    fill(img, x0, y0, x1, y0 + t, c);
+    fill(img, x0, y1 - t, x1, y1, c);
+    fill(img, x0, y0, x0 + t, y1, c);
+    fill(img, x1 - t, y0, x1, y1, c);
+}
+
+/// A line from `a` to `b`, about `t` pixels thick (square dots stepped along it).
+pub fn line(img: &mut RgbImage, a: [f64; 2], b: [f64; 2], t: f64, c: Rgb<u8>) {
+    if !(a.iter().chain(&b).all(|v| v.is_finite() && v.abs() < 1e6)) {
+        return;
+    }
+    let steps = ((b[0] - a[0]).abs().max((b[1] - a[1]).abs()).ceil() as usize).max(1);
+    let r = (t / 2.0).max(0.5);
+    for i in 0..=steps {
+        let f = i as f64 / steps as f64;
+        let (x, y) = (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]));
+        fill(
+            img,
+            (x - r).round() as i64,
+            (y - r).round() as i64,
+            (x + r).round() as i64,
+            (y + r).round() as i64,
+            c,
+        );
+    }
+}
+
+fn glyph(ch: char) -> [u8; 8] {
+    font8x8::BASIC_FONTS
+        .get(ch)
+        .or_else(|| font8x8::LATIN_FONTS.get(ch))
+        .or_else(|| font8x8::GREEK_FONTS.get(ch))
+        .or_else(|| font8x8::BASIC_FONTS.get('?'))
+        .unwrap_or([0; 8])
+}
+
+/// `text` at (`x`, `y`) (its top-left corner), each font pixel `scale`x`scale`; clipped.
+pub fn text(img: &mut RgbImage, x: i64, y: i64, s: &str, scale: i64, c: Rgb<u8>) {
+    let scale = scale.clamp(1, 16);
+    for (i, ch) in s.chars().enumerate() {
+        let gx = x + i as i64 * 8 * scale;
+        for (r, bits) in glyph(ch).iter().enumerate() {
+            for col in 0..8 {
+                if bits >> col & 1 == 1 {
+                    let (px, py) = (gx + col * scale, y + r as i64 * scale);
+                    fill(img, px, py, px + scale, py + scale, c);
+                }
+            }
+        }
+    }
+}
+
+/// The width of `s` in pixels at `scale`.
+pub fn text_width(s: &str, scale: i64) -> i64 {
+    s.chars().count() as i64 * 8 * scale
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn text_sets_pixels_of_the_glyph_only_and_clips() {
+        let mut img = RgbImage::new(40, 10);
+        text(&mut img, 1, 1, "A", 1, Rgb([255, 0, 0]));
+        let set = img.pixels().filter(|p| p[0] == 255).count();
+        assert!(set > 10 && set < 64, "{set}");
+        // Clipped at every edge without a panic.
+        text(&mut img, -5, -5, "WWWWWWWW", 3, Rgb([0, 255, 0]));
+        line(
+            &mut img,
+            [-100.0, -100.0],
+            [100.0, 100.0],
+            3.0,
+            Rgb([0, 0, 255]),
+        );
+        line(&mut img, [f64::NAN, 0.0], [1.0, 1.0], 3.0, Rgb([0, 0, 255]));
+    }
+
+    #[test]
+    fn a_crop_of_a_grey_frame_is_grey() {
+        let mut f = Yuv420::new(64, 48);
+        f.y.iter_mut().for_each(|v| *v = 126);
+        let spec = ColorSpec::default();
+        let b = BBox {
+            x0: -10.0,
+            y0: 10.0,
+            x1: 20.0,
+            y1: 30.0,
+        };
+        let (c, x0, y0) = rgb_crop(&f, spec, &b).unwrap();
+        assert_eq!((x0, y0, c.width(), c.height()), (0, 10, 20, 20));
+        let p = c.get_pixel(5, 5);
+        assert!(p[0] == p[1] && p[1] == p[2], "{p:?}");
+        let outside = BBox {
+            x0: 100.0,
+            y0: 0.0,
+            x1: 120.0,
+            y1: 10.0,
+        };
+        assert!(rgb_crop(&f, spec, &outside).is_none());
+    }
+}

@@ -1,0 +1,123 @@
+//! `fat audit`: is a de-identified video safe to share, and did it keep the expressions?
+//!
+//! Exit codes: 0 when the audit passes, 1 when it fails, 2 when it could not be done (a missing
+//! model, an unreadable video, a bad argument).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use std::io::Write as _;
+
+use anyhow::Context;
+
+use fat::audit::{self, AuditConfig, Verdict};
+use fat::detect::DetectorConfig;
+
+/// The exit code of an audit that could not be done.
+pub const EXIT_ERROR: u8 = 2;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The original video.
+    pub original: String,
+    /// The de-identified video (frame for frame the original's, at the same size).
+    pub deidentified: String,
+    /// Write the figures and the verdict as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Look at every N-th frame (1 = every frame).
+    #[arg(long, default_value_t = 3)]
+    pub every: u32,
+    /// Draw the four action curves (original against output) as a PNG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Draw a contact sheet of the worst output frames as a PNG.
+    #[arg(long)]
+    pub sheet: Option<PathBuf>,
+    /// The highest rate of re-identified frames that still passes (0 ..= 1).
+    #[arg(long, default_value_t = 0.0)]
+    pub max_reid: f64,
+    /// A target photo or .fatt: also report how often the output looks like it.
+    #[arg(long)]
+    pub target: Option<PathBuf>,
+    /// dlib's face recognition model (default: $FAT_FACE_MODEL, else
+    /// models/dlib_face_recognition_resnet_model_v1.dat, which `make deps` fetches).
+    #[arg(long)]
+    pub face_model: Option<PathBuf>,
+    /// The smallest face (width in pixels) the audit's face search must find.
+    #[arg(long, default_value_t = 48.0)]
+    pub min_face: f64,
+    /// Search the whole frame for faces every N sampled frames.
+    #[arg(long, default_value_t = 5)]
+    pub detect_every: u32,
+    /// Stop after this many frames.
+    #[arg(long)]
+    pub max_frames: Option<u64>,
+    /// The dlib 68-point model of the tracker (default: $FAT_DLIB_MODEL, else Debian's).
+    #[arg(long)]
+    pub dlib_model: Option<PathBuf>,
+}
+
+impl Args {
+    /// The audit's config for these options (validated).
+    pub fn config(&self) -> anyhow::Result<AuditConfig> {
+        if !(1..=300).contains(&self.detect_every) {
+            anyhow::bail!(
+                "invalid --detect-every {} (expected 1 ..= 300 sampled frames)",
+                self.detect_every
+            );
+        }
+        let mut config = AuditConfig::new(&self.original, &self.deidentified)
+            .with_every(self.every)
+            .with_max_reid(self.max_reid)
+            .with_face_model(self.face_model.clone())
+            .with_target(self.target.clone())
+            .with_keep_worst(if self.sheet.is_some() { 12 } else { 0 });
+        config.tracker.detect_every = self.detect_every;
+        config.max_frames = self.max_frames;
+        if let Some(m) = &self.dlib_model {
+            config.tracker.tracker.model = m.clone();
+        }
+        config.detector = DetectorConfig {
+            min_face: self.min_face,
+            ..DetectorConfig::default()
+        };
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Runs the audit, prints its summary and writes what was asked for.
+    fn run(&self) -> anyhow::Result<Verdict> {
+        let config = self.config()?;
+        let result = audit::run(&config)?;
+        if let Some(path) = &self.json {
+            let json = serde_json::to_string_pretty(&result.report)?;
+            std::fs::write(path, json)
+                .with_context(|| format!("writing the audit {}", path.display()))?;
+        }
+        if let Some(path) = &self.plot {
+            audit::plot::write(&result, path)?;
+        }
+        if let Some(path) = &self.sheet {
+            audit::sheet::write(&result, path)?;
+        }
+        // The figures go to stdout; a reader that stopped early (`| head`) is not an error.
+        let mut out = std::io::stdout().lock();
+        match writeln!(out, "{}", result.report.summary()) {
+            Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => return Err(e.into()),
+            _ => {}
+        }
+        Ok(result.report.verdict)
+    }
+}
+
+pub fn run(a: Args, _quiet: bool) -> anyhow::Result<ExitCode> {
+    match a.run() {
+        Ok(Verdict::Pass) => Ok(ExitCode::SUCCESS),
+        Ok(Verdict::Fail) => Ok(ExitCode::from(1)),
+        Err(e) => {
+            super::print_error(&e);
+            Ok(ExitCode::from(EXIT_ERROR))
+        }
+    }
+}
