@@ -176,10 +176,13 @@ impl FaceRecognizer {
         }
     }
 
-    /// The first of [`model_candidates`] that exists, or `explicit` when given.
+    /// `explicit` when given, else `$FAT_FACE_MODEL` when set (a named file must exist), else the
+    /// first of [`model_candidates`] that exists.
     pub fn open(explicit: Option<&Path>) -> Result<FaceRecognizer, AuditError> {
+        let env = std::env::var_os(MODEL_ENV).filter(|v| !v.is_empty());
         match explicit {
             Some(p) => FaceRecognizer::load(p),
+            None if env.is_some() => FaceRecognizer::load(Path::new(&env.unwrap_or_default())),
             None => {
                 let tried = model_candidates();
                 match tried.iter().find(|p| p.is_file()) {
@@ -289,7 +292,7 @@ impl FaceRecognizer {
     }
 
     /// The embedding of one face of a video frame; `None` when the face is not in the frame. Only a
-    /// crop around the face (its landmarks' box grown 2.2 times, which holds the chip at any roll)
+    /// crop around the face (its landmarks' box grown 1.9 times, which holds the chip at any roll)
     /// is converted to RGB.
     pub fn embed_frame(
         &mut self,
@@ -301,7 +304,7 @@ impl FaceRecognizer {
         let Some(b) = BBox::of(face) else {
             return Ok(None);
         };
-        let Some((crop, x0, y0)) = super::draw::rgb_crop(img, color, &b.grown(2.2)) else {
+        let Some((crop, x0, y0)) = super::draw::rgb_crop(img, color, &b.grown(1.9)) else {
             return Ok(None);
         };
         let mut moved = *face;

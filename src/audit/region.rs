@@ -145,16 +145,34 @@ impl Region {
             (bx0, by0, bx1, by1) = (bx0.min(x), by0.min(y), bx1.max(x + 1), by1.max(y + 1));
         }
         let (cx, cy) = ((bx0 + bx1) / 2, (by0 + by1) / 2);
-        let local = |img: &[u8], x: usize, y: usize| -> f64 {
-            let (x0, x1) = (x.saturating_sub(2), (x + 3).min(width));
-            let (y0, y1) = (y.saturating_sub(2), (y + 3).min(height));
-            let mut s = 0u32;
-            for yy in y0..y1 {
-                s += img[yy * width + x0..yy * width + x1]
-                    .iter()
-                    .map(|&v| v as u32)
-                    .sum::<u32>();
+        // Summed-area tables of both images over the box and 2 pixels around it: each pixel's 5x5
+        // mean in constant time.
+        let (ox, oy) = (bx0.saturating_sub(2), by0.saturating_sub(2));
+        let (ex, ey) = ((bx1 + 2).min(width), (by1 + 2).min(height));
+        let sums = |img: &[u8]| -> Vec<u64> {
+            let tw = ex.saturating_sub(ox) + 1;
+            let mut t = vec![0u64; tw * (ey.saturating_sub(oy) + 1)];
+            for y in oy..ey {
+                let mut row = 0u64;
+                for x in ox..ex {
+                    row += img[y * width + x] as u64;
+                    let i = (y - oy + 1) * tw + (x - ox + 1);
+                    t[i] = t[i - tw] + row;
+                }
             }
+            t
+        };
+        let (sa, sb) = if inside.is_empty() {
+            (Vec::new(), Vec::new())
+        } else {
+            (sums(a), sums(b))
+        };
+        let tw = ex.saturating_sub(ox) + 1;
+        let local = |t: &[u64], x: usize, y: usize| -> f64 {
+            let (x0, x1) = (x.saturating_sub(2).max(ox), (x + 3).min(ex));
+            let (y0, y1) = (y.saturating_sub(2).max(oy), (y + 3).min(ey));
+            let at = |x: usize, y: usize| t[(y - oy) * tw + (x - ox)];
+            let s = at(x1, y1) + at(x0, y0) - at(x0, y1) - at(x1, y0);
             s as f64 / ((x1 - x0) * (y1 - y0)) as f64
         };
         let (mut same, mut detailed) = ([0usize; 4], [0usize; 4]);
@@ -165,8 +183,8 @@ impl Region {
             let (x, y) = (k % width, k / width);
             let (va, vb) = (a[k], b[k]);
             let (da, db) = (
-                (va as f64 - local(a, x, y)).abs(),
-                (vb as f64 - local(b, x, y)).abs(),
+                (va as f64 - local(&sa, x, y)).abs(),
+                (vb as f64 - local(&sb, x, y)).abs(),
             );
             detail_a += da;
             detail_b += db;
