@@ -285,8 +285,8 @@ fn embedding_distances_separate_people_and_match_the_audit() {
     assert_eq!(rate(&j), 1.0, "{j}");
 }
 
-/// The first 2 s of s01, fat's output of it with London target 001, its re-encoded and
-/// box-blurred copies, in `dir`.
+/// The first 2 s of s01 and fat's output of it with London target 001 (`fat deidentify --audit`),
+/// in `dir`.
 struct RealCase {
     orig: PathBuf,
     deid: PathBuf,
@@ -303,6 +303,8 @@ fn real_case(dir: &Path, data: &Path) -> RealCase {
         &london.join("001_neutral.pts"),
     );
     let deid = dir.join("s01.deid.mp4");
+    let report = dir.join("run.json");
+    // `fat deidentify --audit` audits what it wrote and puts the verdict in its report.
     run_ok(
         fat()
             .arg("deidentify")
@@ -310,13 +312,20 @@ fn real_case(dir: &Path, data: &Path) -> RealCase {
             .arg("--target")
             .arg(&target)
             .arg("-o")
-            .arg(&deid),
+            .arg(&deid)
+            .arg("--audit")
+            .arg("--report")
+            .arg(&report),
     );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["audit"]["verdict"], "pass", "{r}");
+    assert!(r["frames"].as_u64().unwrap() > 0);
     RealCase { orig, deid, target }
 }
 
 #[test]
-fn fat_output_of_a_real_clip_passes_and_looks_like_the_target() {
+fn fat_output_of_a_real_clip_passes_and_looks_like_the_target_also_in_deidentify_audit() {
     let (Some(_), Some(data)) = (model(), shared_data("fat_output_passes")) else {
         return;
     };

@@ -121,3 +121,29 @@ pub fn run(a: Args, _quiet: bool) -> anyhow::Result<ExitCode> {
         }
     }
 }
+
+/// `fat deidentify --audit`: the checks before the run (an input that can be read again, an output
+/// file, the recognition model present), so that a run is not wasted on an audit that cannot be done.
+pub fn check_before_deidentify(input: &str, output: &str) -> anyhow::Result<()> {
+    if input == "-" || output == "-" {
+        anyhow::bail!("--audit needs the input and the output as files (not - for a pipe)");
+    }
+    AuditConfig::new(input, output).validate()?;
+    fat::audit::FaceRecognizer::open(None)?;
+    Ok(())
+}
+
+/// `fat deidentify --audit`: audits what the run wrote against its input with the defaults of `fat
+/// audit` (with `target`, also how often the output looks like it) and prints the summary.
+pub fn after_deidentify(
+    input: &str,
+    output: &str,
+    target: Option<PathBuf>,
+) -> anyhow::Result<fat::audit::AuditReport> {
+    let config = AuditConfig::new(input, output).with_target(target);
+    let result = audit::run(&config).with_context(|| format!("auditing {output}"))?;
+    for line in result.report.summary().lines() {
+        eprintln!("fat: {line}");
+    }
+    Ok(result.report)
+}

@@ -163,6 +163,10 @@ pub struct Args {
     /// caught), and the box changed.
     #[arg(long)]
     pub frames_log: Option<PathBuf>,
+    /// After the run, audit the output against the input (`fat audit` with its defaults): the
+    /// verdict goes into the summary and --report (`audit`); a failed audit exits 1.
+    #[arg(long)]
+    pub audit: bool,
 }
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
@@ -178,6 +182,9 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
     }
     if a.neutral_frame == Some(0) {
         bail!("invalid --neutral-frame 0 (frames are numbered from 1, as in the landmark file)");
+    }
+    if a.audit {
+        super::audit::check_before_deidentify(&a.input, &a.output)?;
     }
     let targets = super::faces::load_targets(&a.target)?;
     let landmarks = match &a.landmarks {
@@ -230,8 +237,18 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
     };
     let report = pipeline::run(config).with_context(|| format!("de-identifying {}", a.input))?;
     eprintln!("fat: {}", report.summary_line());
+    let audit = if a.audit && !report.interrupted {
+        let target = a.target.first().cloned();
+        Some(super::audit::after_deidentify(&a.input, &a.output, target)?)
+    } else {
+        None
+    };
     if let Some(path) = &a.report {
-        let json = serde_json::to_string_pretty(&report)?;
+        let mut json = serde_json::to_value(&report)?;
+        if let (Some(audit), Some(map)) = (&audit, json.as_object_mut()) {
+            map.insert("audit".into(), serde_json::to_value(audit)?);
+        }
+        let json = serde_json::to_string_pretty(&json)?;
         std::fs::write(path, json)
             .with_context(|| format!("writing the report {}", path.display()))?;
     }
@@ -241,6 +258,9 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
             a.output
         );
         return Ok(ExitCode::from(130));
+    }
+    if audit.is_some_and(|r| r.verdict == fat::audit::Verdict::Fail) {
+        return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
 }
