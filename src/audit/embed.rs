@@ -231,7 +231,7 @@ impl FaceRecognizer {
         width: usize,
         height: usize,
         faces: &[Face68],
-        mut chips: Option<&mut Vec<u8>>,
+        chips: Option<&mut Vec<u8>>,
     ) -> Result<Vec<Embedding>, AuditError> {
         let limit = c_long::MAX as usize / 4;
         if width == 0 || height == 0 || width > limit || height > limit {
@@ -258,7 +258,7 @@ impl FaceRecognizer {
             }
         }
         let mut out = vec![[0.0f32; 128]; faces.len()];
-        let chip_ptr = match chips.as_deref_mut() {
+        let chip_ptr = match chips {
             Some(buf) => {
                 buf.resize(faces.len() * CHIP * CHIP * 3, 0);
                 buf.as_mut_ptr()

@@ -150,17 +150,21 @@ pub fn median(v: &[f64]) -> Option<f64> {
     })
 }
 
-/// A face's deformations (aligned shape minus neutral, in the neutral's inter-ocular units), one per
-/// shape; `None` for shapes that cannot be aligned.
+/// A face's deformations (aligned shape minus neutral, in the neutral's inter-ocular units and
+/// orientation: its outer eye corners on a horizontal line), one per shape; `None` for shapes that
+/// cannot be aligned.
 fn deformations(shapes: &[Vec<Point>]) -> Vec<Option<Vec<Point>>> {
     let refs: Vec<&[Point]> = shapes.iter().map(|s| s.as_slice()).collect();
-    let Some(neutral) = estimate_neutral(&refs) else {
+    // The neutral in a canonical frame (outer eye corners at (0, 0) and (1, 0)), so that both
+    // videos' deformations are measured in the same orientation and units.
+    let canonical = estimate_neutral(&refs).and_then(|n| {
+        let eyes = [n[36], n[45]];
+        let c = Similarity::fit(&eyes, &[[0.0, 0.0], [1.0, 0.0]], None)?;
+        Some(c.apply_all(&n))
+    });
+    let Some(neutral) = canonical else {
         return vec![None; shapes.len()];
     };
-    let d = dist(neutral[36], neutral[45]);
-    if !(d.is_finite() && d > 1e-6) {
-        return vec![None; shapes.len()];
-    }
     shapes
         .iter()
         .map(|s| {
@@ -169,7 +173,7 @@ fn deformations(shapes: &[Vec<Point>]) -> Vec<Option<Vec<Point>>> {
                 sim.apply_all(s)
                     .iter()
                     .zip(&neutral)
-                    .map(|(p, q)| [(p[0] - q[0]) / d, (p[1] - q[1]) / d])
+                    .map(|(p, q)| [p[0] - q[0], p[1] - q[1]])
                     .collect(),
             )
         })
@@ -217,7 +221,7 @@ pub fn jitter(frames: &[u64], shapes: &[[Point; 68]], step: u64) -> Option<f64> 
             continue;
         }
         let d = iod(&shapes[i]);
-        if !(d > 1e-6) {
+        if d.is_nan() || d <= 1e-6 {
             continue;
         }
         // STABLE_POINTS are 66-scheme indices below 60: the same points in the 68 scheme.
@@ -277,10 +281,10 @@ mod tests {
         // Against a small dense computation.
         let (x, y) = ([1.0, 2.0, 4.0], [2.0, 1.0, 5.0]);
         // means 7/3, 8/3; deviations (-4/3,-1/3,5/3), (-2/3,-5/3,7/3)
-        let sxy = (8.0 + 5.0 + 35.0) / 9.0;
-        let sxx = (16.0 + 1.0 + 25.0) / 9.0;
-        let syy = (4.0 + 25.0 + 49.0) / 9.0;
-        assert!((pearson(&x, &y).unwrap() - sxy / (sxx * syy as f64).sqrt()).abs() < 1e-12);
+        let sxy: f64 = (8.0 + 5.0 + 35.0) / 9.0;
+        let sxx: f64 = (16.0 + 1.0 + 25.0) / 9.0;
+        let syy: f64 = (4.0 + 25.0 + 49.0) / 9.0;
+        assert!((pearson(&x, &y).unwrap() - sxy / (sxx * syy).sqrt()).abs() < 1e-12);
     }
 
     #[test]

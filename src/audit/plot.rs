@@ -161,10 +161,10 @@ mod tests {
             id: 0,
             time: (0..n).map(|i| i as f64 * 0.1).collect(),
             original: (0..n)
-                .map(|i| [0.1 + 0.05 * (i as f64 * 0.4).sin(), 1.0, 0.5, 0.3])
+                .map(|i| [0.0, 0.1, 0.2, 0.3].map(|o| o + 0.05 * (i as f64 * 0.4).sin()))
                 .collect(),
             output: (0..n)
-                .map(|i| [0.1 + 0.04 * (i as f64 * 0.4).sin(), 1.1, 0.5, 0.3])
+                .map(|i| [0.0, 0.1, 0.2, 0.3].map(|o| o + 0.1 + 0.04 * (i as f64 * 0.4).cos()))
                 .collect(),
         };
         let img = render(&c);

@@ -8,8 +8,9 @@
 //! One pass over the region measures ([`Measures`]), with the detail of a pixel being its difference
 //! from its 5x5 neighbourhood's mean:
 //! - **left**: of the original's detailed pixels (detail ≥ [`DETAIL_GREY`]), the share that the
-//!   output has within [`SAME_GREY`] grey levels, over the whole region and over each quarter; the
-//!   largest. Smooth skin is left out: a replaced face colour-matched to the source's skin is within
+//!   output has within [`SAME_GREY`] grey levels, over the whole region and over each quarter of the
+//!   face below the forehead (the forehead is not a replacement's: `fat` draws inside the landmarks);
+//!   the largest. Smooth skin is left out: a replaced face colour-matched to the source's skin is within
 //!   a few grey levels there without showing anyone. A face leaks at [`LEAK_FRACTION`].
 //! - **flat**: the share of the output's pixels equal to their right and lower neighbours; obscured
 //!   at [`OBSCURED_FLAT`].
@@ -36,6 +37,9 @@ pub const SAME_GREY: i32 = 4;
 pub const DETAIL_GREY: f64 = 4.0;
 /// A region, or a quarter of it, is judged on its detail when it has this many detailed pixels.
 pub const MIN_DETAIL: usize = 200;
+/// A quarter is judged when it also holds at least 1/this of the region's detailed pixels (a
+/// smooth quarter's few detailed pixels are edges, not features).
+pub const QUARTER_SHARE: usize = 6;
 /// A face leaks when this share of its detailed pixels (of the whole region or of a quarter) or more
 /// is the original.
 pub const LEAK_FRACTION: f64 = 0.6;
@@ -83,6 +87,9 @@ pub struct Region {
     pub pixels: Vec<usize>,
     /// The pixel count of the whole region, inside the frame or not.
     pub total: usize,
+    /// The top of the brows: the pixels above it are the forehead, which a replacement need not
+    /// change (`fat` draws the face inside its landmarks).
+    pub brow_top: f64,
 }
 
 impl Region {
@@ -97,8 +104,13 @@ impl Region {
         let hull = convex_hull(all);
         let mouth = &p[60..68];
         let (mut pixels, mut total) = (Vec::new(), 0);
+        let brow_top = p[17..27].iter().map(|q| q[1]).fold(f64::INFINITY, f64::min);
         if hull.len() < 3 {
-            return Region { pixels, total };
+            return Region {
+                pixels,
+                total,
+                brow_top,
+            };
         }
         let (x0, x1) = hull
             .iter()
@@ -109,7 +121,11 @@ impl Region {
         // A face larger than 8 frames is no face: its region is not judged (and not enumerated).
         let limit = 8.0 * width.max(height) as f64;
         if !(x1 - x0 < limit && y1 - y0 < limit) {
-            return Region { pixels, total };
+            return Region {
+                pixels,
+                total,
+                brow_top,
+            };
         }
         for y in y0.ceil() as i64..=y1.floor() as i64 {
             for x in x0.ceil() as i64..=x1.floor() as i64 {
@@ -122,7 +138,11 @@ impl Region {
                 }
             }
         }
-        Region { pixels, total }
+        Region {
+            pixels,
+            total,
+            brow_top,
+        }
     }
 
     /// Whether enough of the region is inside the frame to judge it.
@@ -175,7 +195,8 @@ impl Region {
             let s = at(x1, y1) + at(x0, y0) - at(x0, y1) - at(x1, y0);
             s as f64 / ((x1 - x0) * (y1 - y0)) as f64
         };
-        let (mut same, mut detailed) = ([0usize; 4], [0usize; 4]);
+        // The four quarters, then the whole region.
+        let (mut same, mut detailed) = ([0usize; 5], [0usize; 5]);
         let (mut flat, mut pairs) = (0usize, 0usize);
         let (mut detail_a, mut detail_b) = (0.0, 0.0);
         let mut cells = vec![(0.0f64, 0.0f64, 0usize); CELLS * CELLS];
@@ -189,9 +210,15 @@ impl Region {
             detail_a += da;
             detail_b += db;
             if da >= DETAIL_GREY {
-                let q = (x >= cx) as usize + 2 * (y >= cy) as usize;
-                detailed[q] += 1;
-                same[q] += ((va as i32 - vb as i32).abs() <= SAME_GREY) as usize;
+                let is_same = ((va as i32 - vb as i32).abs() <= SAME_GREY) as usize;
+                detailed[4] += 1;
+                same[4] += is_same;
+                // The quarters are of the face below the forehead.
+                if y as f64 >= self.brow_top {
+                    let q = (x >= cx) as usize + 2 * (y >= cy) as usize;
+                    detailed[q] += 1;
+                    same[q] += is_same;
+                }
             }
             if x + 1 < width && y + 1 < height {
                 pairs += 1;
@@ -204,11 +231,11 @@ impl Region {
             c.1 += vb as f64;
             c.2 += 1;
         }
-        let total: usize = detailed.iter().sum();
+        let total = detailed[4];
         let left = (total >= MIN_DETAIL).then(|| {
-            let whole = same.iter().sum::<usize>() as f64 / total as f64;
+            let whole = same[4] as f64 / total as f64;
             (0..4)
-                .filter(|&q| detailed[q] >= MIN_DETAIL)
+                .filter(|&q| detailed[q] >= MIN_DETAIL.max(total / QUARTER_SHARE))
                 .map(|q| same[q] as f64 / detailed[q] as f64)
                 .fold(whole, f64::max)
         });
@@ -280,10 +307,10 @@ mod tests {
             let a = i as f64 / 68.0 * std::f64::consts::TAU;
             *q = [cx + r * a.cos(), cy + 1.2 * r * a.sin()];
         }
-        let m = [[0.0, -0.1], [0.1, 0.0], [0.0, 0.1], [-0.1, 0.0]];
+        // The inner lips: an octagon of radius 0.15 r.
         for (k, q) in p[60..68].iter_mut().enumerate() {
-            let d = m[k % 4];
-            *q = [cx + r * d[0], cy + 0.5 * r + r * d[1]];
+            let a = k as f64 / 8.0 * std::f64::consts::TAU;
+            *q = [cx + 0.15 * r * a.cos(), cy + 0.5 * r + 0.15 * r * a.sin()];
         }
         p
     }

@@ -193,7 +193,7 @@ fn read(
             let n = embedded.entry(face.id).or_insert(0);
             let wanted = match embed {
                 Embed::All => true,
-                Embed::Identity => *n < IDENTITY_MIN || sampled % IDENTITY_EVERY == 0,
+                Embed::Identity => *n < IDENTITY_MIN || sampled.is_multiple_of(IDENTITY_EVERY),
             };
             let embedding = if wanted {
                 recognizer.embed_frame(&f.image, info.color, &points, None)?
