@@ -122,11 +122,13 @@ impl Judge {
             (None, _) => Seen::Lost,
         };
         // A face is embedded where it is; without one, where the original's was (a face that no
-        // tracker finds is still judged).
+        // tracker finds is still judged). An obscured region is not: the recognizer's answer on a
+        // flat patch means nothing (a flat fill measures 0.67 from the Obama clips' speaker).
         let at = face.as_ref().map_or(&fa.points, |(p, _)| p);
-        let output_embedding = match face.as_ref().and_then(|(_, e)| *e) {
-            Some(e) => Some(e),
-            None => self.recognizer.embed_frame(out, self.color, at, None)?,
+        let output_embedding = match (seen, face.as_ref().and_then(|(_, e)| *e)) {
+            (Seen::Obscured, _) => None,
+            (_, Some(e)) => Some(e),
+            (_, None) => self.recognizer.embed_frame(out, self.color, at, None)?,
         };
         tracing::debug!(frame, id = fa.id, ?measures, ?seen, "audit: face judged");
         Ok(FaceFrame {

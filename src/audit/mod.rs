@@ -11,7 +11,8 @@
 //!   every sampled frame while the face has fewer than [`IDENTITY_MIN`] embeddings, then in every
 //!   [`IDENTITY_EVERY`]-th), and each source face's identity is the mean of its embeddings. Each
 //!   output face is embedded where the output's tracker found it or, when it found none there, at
-//!   the original's landmarks (a face the tracker misses is still judged). An output face within
+//!   the original's landmarks (a face the tracker misses is still judged); an obscured region is not
+//!   embedded. An output face within
 //!   [`embed::SAME_PERSON`] (0.6, dlib's same-person threshold) of its source identity is
 //!   re-identified.
 //! - **Raw-face leaks** (`region.rs`, `judge.rs`). A face leaks in a frame when 60% or more of the
