@@ -144,10 +144,17 @@ pub fn write(audit: &Audit, path: &Path) -> Result<(), AuditError> {
         path: path.to_path_buf(),
         message,
     };
-    let c = curves(audit).ok_or_else(|| {
-        err("no frame has a face in both videos: there are no action curves to draw".into())
-    })?;
-    render(&c).save(path).map_err(|e| err(e.to_string()))
+    let img = match curves(audit) {
+        Some(c) => render(&c),
+        None => {
+            // Nothing to draw (every face obscured, say): a picture that says so.
+            let mut img = RgbImage::from_pixel(WIDTH, 120, BG);
+            let msg = "fat audit: no frame has a face in both videos: no action curves";
+            text(&mut img, LEFT, 50, msg, 2, INK);
+            img
+        }
+    };
+    img.save(path).map_err(|e| err(e.to_string()))
 }
 
 #[cfg(test)]

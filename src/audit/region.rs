@@ -307,6 +307,10 @@ mod tests {
             let a = i as f64 / 68.0 * std::f64::consts::TAU;
             *q = [cx + r * a.cos(), cy + 1.2 * r * a.sin()];
         }
+        // The brows: a line across the top of the face.
+        for (k, q) in p[17..27].iter_mut().enumerate() {
+            *q = [cx - 0.8 * r + 1.6 * r * k as f64 / 9.0, cy - 0.7 * r];
+        }
         // The inner lips: an octagon of radius 0.15 r.
         for (k, q) in p[60..68].iter_mut().enumerate() {
             let a = k as f64 / 8.0 * std::f64::consts::TAU;
@@ -406,9 +410,9 @@ mod tests {
         let r = Region::of(&face(100.0, 100.0, 60.0), W, W);
         let a = textured(1);
         let mut b: Vec<u8> = textured(3);
-        // The top-left quarter of the face is the original's.
-        for y in 0..100 {
-            for x in 0..100 {
+        // The lower right quarter of the face is the original's.
+        for y in 100..W {
+            for x in 100..W {
                 b[y * W + x] = a[y * W + x];
             }
         }
