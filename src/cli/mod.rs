@@ -79,7 +79,8 @@ impl Command {
             Command::Bench(a) => a.validate(),
             Command::Train(a) => a.validate(),
             Command::Eval(a) => a.validate(),
-            Command::Audit(a) => a.config().map(drop),
+            // The audit checks its own flags: its errors exit 2, as its verdicts exit 0 and 1.
+            Command::Audit(_) => Ok(()),
         }
     }
 }
