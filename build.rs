@@ -30,36 +30,13 @@ fn main() {
         ),
     };
 
-    let mut build = cc::Build::new();
-    build
-        .cpp(true)
-        .file("src/track/shim.cpp")
-        .flag_if_supported("-std=c++14")
-        .flag_if_supported("-Wno-deprecated-copy")
-        .flag_if_supported("-Wno-misleading-indentation")
-        .opt_level(2)
-        .debug(false)
-        .warnings(false);
-    for dir in &dlib.include_paths {
-        build.include(dir);
-    }
-    build.compile("fat_dlib_shim");
-
+    dlib_unit("src/track/shim.cpp", "fat_dlib_shim", &dlib.include_paths);
     // The face recognizer's network is a deep template type: its own unit, compiled once.
-    let mut facerec = cc::Build::new();
-    facerec
-        .cpp(true)
-        .file("src/audit/facerec.cpp")
-        .flag_if_supported("-std=c++14")
-        .flag_if_supported("-Wno-deprecated-copy")
-        .flag_if_supported("-Wno-misleading-indentation")
-        .opt_level(2)
-        .debug(false)
-        .warnings(false);
-    for dir in &dlib.include_paths {
-        facerec.include(dir);
-    }
-    facerec.compile("fat_facerec_shim");
+    dlib_unit(
+        "src/audit/facerec.cpp",
+        "fat_facerec_shim",
+        &dlib.include_paths,
+    );
 
     let opencv_include = opencv();
     cc::Build::new()
@@ -101,4 +78,22 @@ fn opencv() -> PathBuf {
         "fat needs OpenCV's DNN module (4.x) for its face detector: no opencv4 in pkg-config and no \
          /usr/include/opencv4/opencv2/dnn.hpp\nOn Debian/Ubuntu: apt-get install libopencv-dnn-dev"
     );
+}
+
+/// Compiles one C++ unit against dlib into the static library `name`.
+fn dlib_unit(file: &str, name: &str, include_paths: &[std::path::PathBuf]) {
+    let mut build = cc::Build::new();
+    build
+        .cpp(true)
+        .file(file)
+        .flag_if_supported("-std=c++14")
+        .flag_if_supported("-Wno-deprecated-copy")
+        .flag_if_supported("-Wno-misleading-indentation")
+        .opt_level(2)
+        .debug(false)
+        .warnings(false);
+    for dir in include_paths {
+        build.include(dir);
+    }
+    build.compile(name);
 }

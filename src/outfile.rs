@@ -260,6 +260,16 @@ impl OutFile {
         !self.temporary
     }
 
+    /// Opens the file to write: the temporary file (created), or the FIFO or device in place. Not
+    /// for stdout (`-`).
+    pub fn create_file(&self) -> std::io::Result<std::fs::File> {
+        if self.temporary {
+            std::fs::File::create(&self.write)
+        } else {
+            std::fs::OpenOptions::new().write(true).open(&self.write)
+        }
+    }
+
     /// Makes the output final: renames the temporary file over the final name.
     pub fn commit(mut self) -> Result<(), OutError> {
         if !self.temporary {
@@ -295,17 +305,17 @@ pub fn write_bytes(path: &Path, bytes: &[u8], inputs: &[&Path]) -> Result<(), Ou
         source,
     };
     if out.path() == Path::new("-") {
-        std::io::stdout().write_all(bytes).map_err(io)?;
-        std::io::stdout().flush().map_err(io)?;
-    } else if out.is_direct() {
-        let mut f = std::fs::OpenOptions::new()
-            .write(true)
-            .open(out.path())
+        let mut stdout = std::io::stdout();
+        stdout
+            .write_all(bytes)
+            .and_then(|_| stdout.flush())
             .map_err(io)?;
-        f.write_all(bytes).map_err(io)?;
     } else {
-        let mut f = std::fs::File::create(out.path()).map_err(io)?;
-        f.write_all(bytes).and_then(|_| f.sync_all()).map_err(io)?;
+        let mut f = out.create_file().map_err(io)?;
+        f.write_all(bytes).map_err(io)?;
+        if !out.is_direct() {
+            f.sync_all().map_err(io)?;
+        }
     }
     out.commit()
 }

@@ -173,14 +173,7 @@ impl FramesLog {
             source,
         };
         let file = crate::outfile::OutFile::begin(path, &[])?;
-        let mut out = std::io::BufWriter::new(
-            if file.is_direct() {
-                std::fs::OpenOptions::new().write(true).open(file.path())
-            } else {
-                std::fs::File::create(file.path())
-            }
-            .map_err(err)?,
-        );
+        let mut out = std::io::BufWriter::new(file.create_file().map_err(err)?);
         writeln!(out, "frame,pts,face_id,status,x0,y0,x1,y1").map_err(err)?;
         Ok(FramesLog {
             path: path.to_path_buf(),
