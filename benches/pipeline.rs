@@ -176,6 +176,7 @@ fn run_pipeline(clip: &Clip, out: &Path) -> f64 {
         look_behind: 5,
         frames_log: None,
         neutral_frame: None,
+        first_pass: false,
         channel_capacity: 4,
         max_frames: None,
         side_by_side: None,

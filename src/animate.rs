@@ -18,6 +18,8 @@ use crate::geometry::transfer::PreparedSource;
 use crate::geometry::{GeometryError, ShapeTransfer, Similarity, STABLE_POINTS};
 use crate::Point;
 
+mod adjust;
+
 /// One frame's geometry.
 #[derive(Debug, Clone, Default)]
 pub struct Animated {
@@ -39,6 +41,10 @@ pub struct Animator {
     template_shape: Vec<Point>,
     template_neutral: Vec<Point>,
     predictor: Predictor,
+    /// The target face's downward axis (perpendicular to its eye line), for the adjustments.
+    target_down: Point,
+    /// The neutral lid openings of source and target, for [`adjust::close_blinks`].
+    lids: adjust::Lids,
 }
 
 impl Animator {
@@ -69,6 +75,8 @@ impl Animator {
             template_shape: template.shape.clone(),
             template_neutral,
             predictor,
+            target_down: crate::geometry::neutral::down_axis(target_neutral).unwrap_or([0.0, 1.0]),
+            lids: adjust::Lids::new(source_neutral, target_neutral),
         })
     }
 
@@ -82,6 +90,7 @@ impl Animator {
             })?;
         self.prepared = prepared;
         self.align = align;
+        self.lids = adjust::Lids::new(source_neutral, &self.target_neutral);
         self.source_neutral.clear();
         self.source_neutral.extend_from_slice(source_neutral);
         Ok(())
@@ -105,6 +114,13 @@ impl Animator {
         let normalized: Vec<Point> = source_frame.iter().map(|p| unpose.apply(*p)).collect();
         self.transfer
             .transfer_prepared(&self.prepared, &normalized, &mut out.target_shape)?;
+        adjust::uncross_lips(&mut out.target_shape, self.target_down);
+        adjust::close_blinks(
+            &mut out.target_shape,
+            &normalized,
+            &self.lids,
+            self.target_down,
+        );
         let place = pose.compose(&self.align);
         out.frame_shape.clear();
         out.frame_shape

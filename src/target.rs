@@ -354,13 +354,15 @@ impl Target {
                 cursor.len()
             )));
         }
+        // A mesh of an older version gets the mouth corners (`Mesh::upgraded`).
+        let mesh = header.mesh.upgraded(&header.template_shape);
         let target = Target {
             name: header.name,
             photo,
             neutral: header.neutral,
             template_shape: header.template_shape,
             template_size: header.template_size,
-            mesh: header.mesh,
+            mesh,
             predictors,
         };
         target.validate().map_err(invalid)?;

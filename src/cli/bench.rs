@@ -211,6 +211,8 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         look_behind: 5 * a.find.detect_every as usize,
         frames_log: None,
         neutral_frame: None,
+        // The latencies are those of the one pass that a live run makes.
+        first_pass: false,
         channel_capacity: a.channel_capacity,
         max_frames: a.frames,
         side_by_side: None,

@@ -140,10 +140,16 @@ pub struct Args {
     pub no_audio: bool,
     #[command(flatten)]
     pub face: FaceArgs,
-    /// The frame (1-based, as in the landmark file) showing the source's neutral face; by default the
-    /// median face shape of the whole clip.
+    /// The frame (1-based, as in the landmark file) showing the source's neutral face; by default
+    /// each face's neutral is estimated from the whole clip, each region at rest (the mouth closed,
+    /// the brows and eyes at rest).
     #[arg(long)]
     pub neutral_frame: Option<u64>,
+    /// With the built-in tracker: do not track the whole clip first; estimate each face's neutral
+    /// from the frames as they come (faster; the first second follows the mouth less well). Always
+    /// so for stdin, pipes and devices.
+    #[arg(long)]
+    pub one_pass: bool,
     /// Capacity of each channel between pipeline stages.
     #[arg(long, default_value_t = 4)]
     pub channel_capacity: usize,
@@ -247,6 +253,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         look_behind: 5 * a.find.detect_every as usize,
         frames_log: a.frames_log.clone(),
         neutral_frame: a.neutral_frame.map(|f| f - 1),
+        first_pass: !a.one_pass,
         channel_capacity: a.channel_capacity,
         max_frames: a.max_frames,
         side_by_side: a.side_by_side.clone(),

@@ -6,13 +6,20 @@
 //! y-up mathematical frame, and appears clockwise on screen where y points down. The convention only
 //! matters for consistency: a face whose triangle flips sign has folded over.
 //!
+//! The mouth opening is the polygon of the inner lips and the mouth corners ([`MOUTH_OPENING`]; the
+//! 66-point scheme has no inner corners, the outer ones stand in). Its edges are constraints of the
+//! triangulation, so the triangles inside it are exactly the mouth interior: an opening mouth
+//! opens from corner to corner instead of stretching lip triangles across the gap (they would
+//! carry lip texture into the opening, and their deformation would hold the transferred lips
+//! together).
+//!
 //! Delaunay triangulations of face landmarks have long, thin triangles along the convex hull where the
 //! hull bridges a concave stretch (the dip between the brows, for example). Those slivers carry no
 //! face area and make the per-triangle deformation of Eq. 1 ill-conditioned, so they are peeled off.
 
 use std::collections::HashMap;
 
-use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
+use spade::{ConstrainedDelaunayTriangulation, HasPosition, Point2, Triangulation};
 
 use crate::{Point, N_POINTS};
 
@@ -24,12 +31,15 @@ pub struct Mesh {
     /// Landmark indices of each triangle, with positive signed area on the reference shape (see the
     /// module's orientation convention).
     pub triangles: Vec<[usize; 3]>,
-    /// `mouth[j]` is true when triangle j lies inside the inner lips (points 60..=65).
+    /// `mouth[j]` is true when triangle j lies inside the mouth opening ([`MOUTH_OPENING`]).
     pub mouth: Vec<bool>,
 }
 
 /// The inner-lip polygon of the 66-point scheme, in order around the mouth.
 pub const INNER_LIPS: [usize; 6] = [60, 61, 62, 63, 64, 65];
+
+/// The mouth opening: the inner lips with the mouth corners (48, 54), in order around the mouth.
+pub const MOUTH_OPENING: [usize; 8] = [48, 60, 61, 62, 54, 63, 64, 65];
 
 /// A hull triangle whose smallest angle is below this (degrees) is a sliver and is dropped.
 const SLIVER_MIN_ANGLE_DEG: f64 = 3.0;
@@ -57,6 +67,51 @@ impl Mesh {
         let (triangles, _) = triangulate(shape)?;
         let mouth = triangles.iter().map(|t| is_mouth(shape, t)).collect();
         Ok(Mesh { triangles, mouth })
+    }
+
+    /// The mesh of a neutral shape whose mouth may be closed: closed inner lips (nearly) coincide
+    /// and cannot be triangulated, so the topology is taken from a copy whose inner lips are held
+    /// apart by 1.5% of the face height (the shape itself is not changed).
+    pub fn of_neutral(shape: &[Point]) -> Result<Mesh, GeometryError> {
+        let mut opened = shape.to_vec();
+        let height = super::BBox::of(shape).map_or(0.0, |b| b.height());
+        let gap = 0.015 * height;
+        for (up, low) in [(60, 65), (61, 64), (62, 63)] {
+            if low < opened.len() && opened[low][1] - opened[up][1] < gap {
+                let mid = 0.5 * (opened[up][1] + opened[low][1]);
+                opened[up][1] = mid - 0.5 * gap;
+                opened[low][1] = mid + 0.5 * gap;
+            }
+        }
+        Mesh::from_shape(&opened)
+    }
+
+    /// Whether the mouth interior reaches both mouth corners (meshes of fat before 0.2 stop at the
+    /// inner lips; see the module docs).
+    pub fn opens_at_corners(&self) -> bool {
+        let reaches = |corner: usize| {
+            self.triangles
+                .iter()
+                .zip(&self.mouth)
+                .any(|(t, &m)| m && t.contains(&corner))
+        };
+        reaches(48) && reaches(54)
+    }
+
+    /// This mesh, or when it is of an older version (see [`Mesh::opens_at_corners`]) the mesh of
+    /// `neutral` triangulated anew. The new topology covers the same area, so a template built on
+    /// it has the same pixels.
+    pub fn upgraded(self, neutral: &[Point]) -> Mesh {
+        if self.opens_at_corners() {
+            return self;
+        }
+        match Mesh::of_neutral(neutral) {
+            Ok(m) if m.opens_at_corners() => {
+                tracing::debug!("mesh of an older version: triangulated again with the mouth corners");
+                m
+            }
+            _ => self,
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -151,13 +206,27 @@ pub(crate) fn triangulate(shape: &[Point]) -> Result<(Triangles, Triangles), Geo
         }
     }
 
-    let mut dt: DelaunayTriangulation<Vertex> = DelaunayTriangulation::new();
+    let mut dt: ConstrainedDelaunayTriangulation<Vertex> = ConstrainedDelaunayTriangulation::new();
+    let mut handles = Vec::with_capacity(shape.len());
     for (index, p) in shape.iter().enumerate() {
-        dt.insert(Vertex {
-            position: Point2::new(p[0], p[1]),
-            index,
-        })
-        .map_err(|e| GeometryError::Degenerate(format!("point {index} {p:?}: {e:?}")))?;
+        handles.push(
+            dt.insert(Vertex {
+                position: Point2::new(p[0], p[1]),
+                index,
+            })
+            .map_err(|e| GeometryError::Degenerate(format!("point {index} {p:?}: {e:?}")))?,
+        );
+    }
+    // The mouth opening's outline (module docs); an edge that would cross one already added (a
+    // twisted mouth) is left to the Delaunay rule.
+    for k in 0..MOUTH_OPENING.len() {
+        let (a, b) = (
+            handles[MOUTH_OPENING[k]],
+            handles[MOUTH_OPENING[(k + 1) % MOUTH_OPENING.len()]],
+        );
+        if dt.can_add_constraint(a, b) {
+            dt.add_constraint(a, b);
+        }
     }
     let mut all: Vec<[usize; 3]> = dt
         .inner_faces()
@@ -228,17 +297,17 @@ fn canonical(t: [usize; 3]) -> [usize; 3] {
     [t[k], t[(k + 1) % 3], t[(k + 2) % 3]]
 }
 
-/// Whether triangle `t` is mouth interior: all three corners on the inner lips and its centroid
-/// inside the inner-lip polygon.
+/// Whether triangle `t` is mouth interior: all three corners on the mouth opening and its centroid
+/// inside it.
 fn is_mouth(shape: &[Point], t: &[usize; 3]) -> bool {
-    if !t.iter().all(|i| INNER_LIPS.contains(i)) {
+    if !t.iter().all(|i| MOUTH_OPENING.contains(i)) {
         return false;
     }
     let c = [
         (shape[t[0]][0] + shape[t[1]][0] + shape[t[2]][0]) / 3.0,
         (shape[t[0]][1] + shape[t[1]][1] + shape[t[2]][1]) / 3.0,
     ];
-    let polygon: Vec<Point> = INNER_LIPS.iter().map(|&i| shape[i]).collect();
+    let polygon: Vec<Point> = MOUTH_OPENING.iter().map(|&i| shape[i]).collect();
     point_in_polygon(c, &polygon)
 }
 
@@ -285,6 +354,32 @@ mod tests {
             }
         }
         hull
+    }
+
+    /// The unconstrained Delaunay mesh of older versions (no mouth corners in the mouth).
+    fn old_delaunay(shape: &[Point]) -> Mesh {
+        let mut dt: spade::DelaunayTriangulation<Vertex> = spade::DelaunayTriangulation::new();
+        for (index, p) in shape.iter().enumerate() {
+            dt.insert(Vertex {
+                position: Point2::new(p[0], p[1]),
+                index,
+            })
+            .unwrap();
+        }
+        let triangles: Vec<[usize; 3]> = dt
+            .inner_faces()
+            .map(|f| {
+                let [a, b, c] = f.vertices().map(|v| v.data().index);
+                if signed_area2(shape[a], shape[b], shape[c]) > 0.0 {
+                    [a, b, c]
+                } else {
+                    [a, c, b]
+                }
+            })
+            .filter(|t| min_angle_deg(t.map(|i| shape[i])) >= SLIVER_MIN_ANGLE_DEG)
+            .collect();
+        let mouth = triangles.iter().map(|t| t.iter().all(|i| INNER_LIPS.contains(i))).collect();
+        Mesh { triangles, mouth }
     }
 
     fn polygon_area(poly: &[Point]) -> f64 {
@@ -398,9 +493,11 @@ mod tests {
             .filter(|(_, &m)| m)
             .map(|(t, _)| t)
             .collect();
-        // A hexagon triangulated by its own corners: 4 triangles, covering its area.
-        assert_eq!(mouth.len(), 4, "{mouth:?}");
-        let lips: Vec<Point> = INNER_LIPS.iter().map(|&i| shape[i]).collect();
+        // An octagon (the inner lips and the corners) triangulated by its own corners: 6 triangles,
+        // covering its area, reaching both corners.
+        assert_eq!(mouth.len(), 6, "{mouth:?}");
+        assert!(mesh.opens_at_corners());
+        let lips: Vec<Point> = MOUTH_OPENING.iter().map(|&i| shape[i]).collect();
         let mouth_area: f64 = mouth
             .iter()
             .map(|t| signed_area2(shape[t[0]], shape[t[1]], shape[t[2]]) / 2.0)
@@ -411,8 +508,26 @@ mod tests {
             "{mouth_area} vs {lip_area}"
         );
         for t in &mouth {
-            assert!(t.iter().all(|i| INNER_LIPS.contains(i)));
+            assert!(t.iter().all(|i| MOUTH_OPENING.contains(i)));
         }
+    }
+
+    #[test]
+    fn a_mesh_that_stops_at_the_inner_lips_is_triangulated_again() {
+        let shape = face(300.0, 0.0, 0.0);
+        let new = Mesh::from_shape(&shape).unwrap();
+        // The mesh of older versions: the mouth flags on the inner lips only.
+        let mut old = new.clone();
+        for (t, m) in old.triangles.iter().zip(old.mouth.iter_mut()) {
+            *m = *m && t.iter().all(|i| INNER_LIPS.contains(i));
+        }
+        assert!(!old.opens_at_corners());
+        assert_eq!(old.clone().upgraded(&shape), new);
+        assert_eq!(new.clone().upgraded(&shape), new);
+        // The template's pixels (what a trained predictor is sized for) are the same on both.
+        let t_old = crate::appearance::Template::new(&shape, &old_delaunay(&shape), 64).unwrap();
+        let t_new = crate::appearance::Template::new(&shape, &new, 64).unwrap();
+        assert_eq!(t_old.d(), t_new.d());
     }
 
     #[test]

@@ -4,11 +4,13 @@
 use crate::Point;
 
 pub mod mesh;
+pub mod neutral;
 pub mod pose;
 pub mod reference;
 pub mod transfer;
 
 pub use mesh::Mesh;
+pub use neutral::estimate_talking_neutral;
 pub use pose::{estimate_neutral, Similarity, STABLE_POINTS};
 pub use transfer::{PreparedSource, ShapeTransfer};
 

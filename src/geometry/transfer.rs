@@ -14,6 +14,16 @@
 //! - **Singular L.** L is a graph Laplacian: the all-ones vector spans its null space (for a connected
 //!   mesh), and R 1 = 0 because S_jᵀ 1 = 0. So X̃₀ = R L⁺ is the minimizer with centroid zero, and the
 //!   solution is X̃ = X̃₀ + c 1ᵀ. L⁺ = (L + 11ᵀ/n)⁻¹ − 11ᵀ/n is computed once per target.
+//! - **The mouth's opening and width, relative to the face.** The per-triangle deformations open
+//!   and widen the target's mouth in proportion to the target's lips: a target with a mouth 25%
+//!   narrower than the source's (relative to the face) opens it 25% less. The paper's users study
+//!   how far a mouth opens, so four pair terms λ ‖(x_b − x_a) − d_k‖² hold the inner lips' three
+//!   upper–lower pairs and the corners (48, 54) at d_k = (target neutral's x_b − x_a) + M Δ_k, where
+//!   Δ_k is the source pair's change from its neutral and M the rotation of the similarity source
+//!   neutral → target neutral scaled by the ratio of their inter-ocular distances (the unit in
+//!   which expressions are compared). They add λ(e_b − e_a)
+//!   (e_b − e_a)ᵀ to L, which keeps its null space, and λ d_k (e_b − e_a)ᵀ to R, whose rows still
+//!   sum to zero. λ = [`MOUTH_PAIR_WEIGHT`].
 //! - **Translation.** c = (target neutral's centroid) + ρ · (centroid(source expr) − centroid(source
 //!   neutral)), with ρ = face_scale(target neutral) / face_scale(source neutral): the face moves as much,
 //!   relative to its size, as the source's did.
@@ -36,6 +46,11 @@ type M2 = [[f64; 2]; 2];
 /// Source-neutral triangles with |det V| / ‖V‖²_F below this are regularized (see the module docs).
 const SLIVER_RATIO: f64 = 1e-3;
 
+/// The mouth's pairs (upper or left point, lower or right point): the inner lips and the corners.
+pub const MOUTH_PAIRS: [(usize, usize); 4] = [(60, 65), (61, 64), (62, 63), (48, 54)];
+/// The weight λ of each mouth pair's term (a triangle's terms weigh 1 each; see the module docs).
+pub const MOUTH_PAIR_WEIGHT: f64 = 10.0;
+
 /// The per-target factorization of Eq. 2 (the Laplacian's pseudo-inverse), reused every frame.
 #[derive(Debug, Clone)]
 pub struct ShapeTransfer {
@@ -46,6 +61,9 @@ pub struct ShapeTransfer {
     pinv: Vec<f64>,
     target_centroid: Point,
     target_scale: f64,
+    /// The target neutral (for the source's similarity to it) and its mouth pairs' vectors.
+    target_neutral: Vec<Point>,
+    target_pairs: [Point; 4],
     fingerprint: u64,
 }
 
@@ -57,6 +75,9 @@ pub struct PreparedSource {
     bias: Vec<M2>,
     centroid: Point,
     scale: f64,
+    /// The source neutral's mouth pairs, and M (source neutral → target neutral, linear part).
+    pairs: [Point; 4],
+    to_target: M2,
     /// Which mesh this was prepared for (a hash of its triangles).
     fingerprint: u64,
 }
@@ -69,6 +90,17 @@ impl PreparedSource {
             .filter(|b| b.iter().flatten().any(|&v| v != 0.0))
             .count()
     }
+}
+
+/// The distance between the eye centres (points 36–41 and 42–47).
+fn inter_ocular(shape: &[Point]) -> f64 {
+    let (l, r) = (centroid(&shape[36..42]), centroid(&shape[42..48]));
+    (r[0] - l[0]).hypot(r[1] - l[1])
+}
+
+/// The vectors x_b − x_a of the mouth pairs of a shape.
+fn pair_vectors(shape: &[Point]) -> [Point; 4] {
+    MOUTH_PAIRS.map(|(a, b)| [shape[b][0] - shape[a][0], shape[b][1] - shape[a][1]])
 }
 
 fn edges(shape: &[Point], t: &[usize; 3]) -> M2 {
@@ -146,6 +178,19 @@ pub(crate) fn laplacian(triangles: &[[usize; 3]], n: usize) -> DMatrix<f64> {
     l
 }
 
+/// The system's L: the Laplacian of the weighted triangles plus λ (e_b − e_a)(e_b − e_a)ᵀ for each
+/// mouth pair (see the module docs).
+pub(crate) fn system_matrix(triangles: &[[usize; 3]], n: usize) -> DMatrix<f64> {
+    let mut l = laplacian(triangles, n);
+    for (a, b) in MOUTH_PAIRS {
+        l[(a, a)] += MOUTH_PAIR_WEIGHT;
+        l[(b, b)] += MOUTH_PAIR_WEIGHT;
+        l[(a, b)] -= MOUTH_PAIR_WEIGHT;
+        l[(b, a)] -= MOUTH_PAIR_WEIGHT;
+    }
+    l
+}
+
 impl ShapeTransfer {
     /// Factors the system for a target's neutral shape on a mesh.
     pub fn new(mesh: &Mesh, target_neutral: &[Point]) -> Result<Self, GeometryError> {
@@ -176,8 +221,9 @@ impl ShapeTransfer {
             .map(|(t, _)| *t)
             .collect();
         let j = DMatrix::<f64>::from_element(n, n, 1.0 / n as f64);
+        let l = system_matrix(&triangles, n);
         // L + 11ᵀ/n is positive definite exactly when the mesh connects all n landmarks.
-        let inv = (laplacian(&triangles, n) + &j)
+        let inv = (l + &j)
             .cholesky()
             .map(|c| c.inverse())
             .ok_or_else(|| {
@@ -200,6 +246,8 @@ impl ShapeTransfer {
             pinv: pinv.as_slice().to_vec(),
             target_centroid: centroid(target_neutral),
             target_scale,
+            target_neutral: target_neutral.to_vec(),
+            target_pairs: pair_vectors(target_neutral),
         })
     }
 
@@ -257,11 +305,22 @@ impl ShapeTransfer {
                 }
             }
         }
+        let sim = super::Similarity::fit(source_neutral, &self.target_neutral, None).ok_or_else(|| {
+            GeometryError::Degenerate("source neutral: cannot align it to the target".into())
+        })?;
+        // The similarity's rotation, with the ratio of inter-ocular distances as its scale.
+        let ratio = inter_ocular(&self.target_neutral) / inter_ocular(source_neutral);
+        let (a, b) = (sim.a / sim.scale() * ratio, sim.b / sim.scale() * ratio);
+        if !(a.is_finite() && b.is_finite()) {
+            return Err(GeometryError::Degenerate("source neutral: its eyes coincide".into()));
+        }
         Ok(PreparedSource {
             m,
             bias,
             centroid: centroid(source_neutral),
             scale,
+            pairs: pair_vectors(source_neutral),
+            to_target: [[a, -b], [b, a]],
             fingerprint: self.fingerprint,
         })
     }
@@ -297,6 +356,18 @@ impl ShapeTransfer {
                 r[t[1]][row] += ar[0];
                 r[t[2]][row] += ar[1];
                 r[t[0]][row] -= ar[0] + ar[1];
+            }
+        }
+        for (k, &(a, b)) in MOUTH_PAIRS.iter().enumerate() {
+            let change = [
+                source_expr[b][0] - source_expr[a][0] - src.pairs[k][0],
+                source_expr[b][1] - source_expr[a][1] - src.pairs[k][1],
+            ];
+            let m = &src.to_target;
+            for row in 0..2 {
+                let d = self.target_pairs[k][row] + m[row][0] * change[0] + m[row][1] * change[1];
+                r[b][row] += MOUTH_PAIR_WEIGHT * d;
+                r[a][row] -= MOUTH_PAIR_WEIGHT * d;
             }
         }
         let ce = centroid(source_expr);
@@ -404,7 +475,7 @@ mod tests {
             .map(|(t, _)| *t)
             .collect();
         assert!(tris.len() < mesh.triangles.len());
-        let l = laplacian(&tris, N_POINTS);
+        let l = system_matrix(&tris, N_POINTS);
         let sv = l.clone().svd(false, false).singular_values;
         let max = sv.max();
         let rank = sv.iter().filter(|&&s| s > 1e-9 * max).count();
@@ -446,12 +517,20 @@ mod tests {
 
     /// A similarity T(p) = sRp + t applied to the source's expression: the target's result turns and
     /// scales by sR exactly about its centroid, and its centroid is, by the translation rule,
-    /// c_t + ρ (T(c_e) − c_n).
+    /// c_t + ρ (T(c_e) − c_n). (Exactly so when the target's mouth pairs are the similarity image of
+    /// the source's, as here: the pair terms add the source's change to the target's own pairs,
+    /// which a similarity of the source's frame does not turn. Frames are pose-normalized first.)
     #[test]
     fn a_similarity_of_the_source_moves_the_target_alike() {
         let (mesh, mut rng) = setup(3);
         let source = face(180.0, 320.0, 240.0);
-        let target = other_face(&mut rng);
+        let target = Similarity {
+            a: 1.2 * 0.3f64.cos(),
+            b: 1.2 * 0.3f64.sin(),
+            tx: 90.0,
+            ty: 15.0,
+        }
+        .apply_all(&source);
         let st = ShapeTransfer::new(&mesh, &target).unwrap();
         let src = st.prepare_source(&source).unwrap();
         let expr = expression(&source, &mut rng);
@@ -485,8 +564,8 @@ mod tests {
         assert!((cm[1] - (ct[1] + rho * (ce[1] - cn[1]))).abs() < 1e-9);
     }
 
-    /// Against the stacked least-squares system of Eq. 1 (four equations per triangle, two centroid
-    /// rows) solved densely by SVD, with Q_j from nalgebra's inverse.
+    /// Against the stacked least-squares system of Eq. 1 (four equations per triangle, two per mouth
+    /// pair, two centroid rows) solved densely by SVD, with Q_j from nalgebra's inverse.
     #[test]
     fn agrees_with_a_dense_least_squares_solve() {
         let (mesh, mut rng) = setup(4);
@@ -498,8 +577,9 @@ mod tests {
 
         let n = N_POINTS;
         let nt = mesh.triangles.len();
-        let mut a = DMatrix::<f64>::zeros(4 * nt + 2, 2 * n);
-        let mut b = DVector::<f64>::zeros(4 * nt + 2);
+        let np = MOUTH_PAIRS.len();
+        let mut a = DMatrix::<f64>::zeros(4 * nt + 2 * np + 2, 2 * n);
+        let mut b = DVector::<f64>::zeros(4 * nt + 2 * np + 2);
         let mat = |s: &[Point], t: &[usize; 3]| {
             nalgebra::Matrix2::new(
                 s[t[1]][0] - s[t[0]][0],
@@ -523,13 +603,39 @@ mod tests {
                 }
             }
         }
+        // The mouth pairs, weighted √λ: (x_b − x_a) = (target's) + s R (source's change), with R
+        // the rotation of the all-point similarity and s the ratio of the eye-centre distances.
+        let sim = Similarity::fit(&source, &target, None).unwrap();
+        let eyes = |s: &[Point]| {
+            let c = |r: std::ops::Range<usize>| {
+                let k = r.len() as f64;
+                let (x, y) = s[r].iter().fold((0.0, 0.0), |(x, y), p| (x + p[0], y + p[1]));
+                [x / k, y / k]
+            };
+            let (l, r) = (c(36..42), c(42..48));
+            (r[0] - l[0]).hypot(r[1] - l[1])
+        };
+        let k = eyes(&target) / eyes(&source) / sim.scale();
+        let rot = nalgebra::Matrix2::new(k * sim.a, -k * sim.b, k * sim.b, k * sim.a);
+        let w = MOUTH_PAIR_WEIGHT.sqrt();
+        for (p, &(i, j)) in MOUTH_PAIRS.iter().enumerate() {
+            let v = |s: &[Point]| nalgebra::Vector2::new(s[j][0] - s[i][0], s[j][1] - s[i][1]);
+            let d = v(&target) + rot * (v(&expr) - v(&source));
+            for r in 0..2 {
+                let row = 4 * nt + 2 * p + r;
+                a[(row, r * n + j)] += w;
+                a[(row, r * n + i)] -= w;
+                b[row] = w * d[r];
+            }
+        }
         let rho = face_scale(&target) / face_scale(&source);
         let (ce, cn, ct) = (centroid(&expr), centroid(&source), centroid(&target));
+        let c0 = 4 * nt + 2 * np;
         for r in 0..2 {
             for i in 0..n {
-                a[(4 * nt + r, r * n + i)] = 1.0 / n as f64;
+                a[(c0 + r, r * n + i)] = 1.0 / n as f64;
             }
-            b[4 * nt + r] = ct[r] + rho * (ce[r] - cn[r]);
+            b[c0 + r] = ct[r] + rho * (ce[r] - cn[r]);
         }
         let x = a.svd(true, true).solve(&b, 1e-12).unwrap();
         let dense: Vec<Point> = (0..n).map(|i| [x[i], x[n + i]]).collect();

@@ -377,21 +377,9 @@ fn procrustes_mean(shapes: &[Vec<Point>], reference: &[Point]) -> Option<Vec<Poi
     Some(mean)
 }
 
-/// The mesh of the mean neutral shape. Neutral mouths are closed, so the mean's inner lips (nearly)
-/// coincide and cannot be triangulated; the topology is taken from a copy whose inner lips are held
-/// apart by the reference shape's gap (1.5% of the face height), the template keeps the true mean.
+/// The mesh of the mean neutral shape (its mouth closed; see [`Mesh::of_neutral`]).
 fn mesh_of_mean(mean: &[Point]) -> Result<Mesh, crate::geometry::GeometryError> {
-    let mut opened = mean.to_vec();
-    let height = crate::geometry::BBox::of(mean).map_or(0.0, |b| b.height());
-    let gap = 0.015 * height;
-    for (up, low) in [(60, 65), (61, 64), (62, 63)] {
-        if up < opened.len() && low < opened.len() && opened[low][1] - opened[up][1] < gap {
-            let mid = 0.5 * (opened[up][1] + opened[low][1]);
-            opened[up][1] = mid - 0.5 * gap;
-            opened[low][1] = mid + 0.5 * gap;
-        }
-    }
-    Mesh::from_shape(&opened)
+    Mesh::of_neutral(mean)
 }
 
 /// The face's landmarks in the template's frame.

@@ -278,9 +278,10 @@ impl Model {
             mats.try_into().map_err(|_| invalid("matrices".into()))?;
         let rank = header.info.rank;
         Ok(Model {
+            // A mesh of an older version gets the mouth corners (`Mesh::upgraded`).
+            mesh: header.mesh.upgraded(&header.template_shape),
             template_shape: header.template_shape,
             template_size: header.template_size,
-            mesh: header.mesh,
             shape_kernel: GaussianKernel {
                 centers: rows(&sc),
                 sigma: sigma_from_json(header.shape_sigma),

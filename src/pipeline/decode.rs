@@ -23,15 +23,7 @@ pub(crate) fn decode_stage(
     keep: &[u64],
 ) -> Result<(), PipelineError> {
     let is_stdin = decoder.path() == "-";
-    let (tb, rate) = (
-        decoder.info().time_base.as_f64(),
-        decoder
-            .info()
-            .frame_rate
-            .map_or(30.0, |r| r.as_f64())
-            .max(1.0),
-    );
-    let mut first_pts = None;
+    let mut clock = FrameClock::new(decoder.info());
     let mut count = 0u64;
     loop {
         if quit.load(Ordering::SeqCst)
@@ -53,10 +45,7 @@ pub(crate) fn decode_stage(
         };
         let original = keep.contains(&decoded.index).then(|| decoded.image.clone());
         let mut frame = Frame::reuse(shell, decoded, original);
-        frame.time = match (frame.pts, *first_pts.get_or_insert(frame.pts)) {
-            (Some(p), Some(p0)) => (p - p0) as f64 * tb,
-            _ => frame.index as f64 / rate,
-        };
+        frame.time = clock.time(&frame);
         frame.timings = timings;
         frame.timings.end(0);
         drop(span);
@@ -67,4 +56,29 @@ pub(crate) fn decode_stage(
     }
     let _ = tx_tail.send(decoder.take_passthrough());
     Ok(())
+}
+
+/// A frame's time in seconds from the first frame: from its timestamp, or its index at the frame
+/// rate when it has none.
+pub(crate) struct FrameClock {
+    time_base: f64,
+    rate: f64,
+    first_pts: Option<Option<i64>>,
+}
+
+impl FrameClock {
+    pub(crate) fn new(info: &crate::video::VideoInfo) -> FrameClock {
+        FrameClock {
+            time_base: info.time_base.as_f64(),
+            rate: info.frame_rate.map_or(30.0, |r| r.as_f64()).max(1.0),
+            first_pts: None,
+        }
+    }
+
+    pub(crate) fn time(&mut self, f: &Frame) -> f64 {
+        match (f.pts, *self.first_pts.get_or_insert(f.pts)) {
+            (Some(p), Some(p0)) => (p - p0) as f64 * self.time_base,
+            _ => f.index as f64 / self.rate,
+        }
+    }
 }

@@ -37,6 +37,8 @@ pub(crate) enum Source {
         min_confidence: f64,
     },
     Tracker(Box<MultiTracker>),
+    /// The tracker's observations of a first pass, replayed (`super::first_pass`).
+    Recorded(super::first_pass::Recorded),
 }
 
 impl Source {
@@ -68,6 +70,7 @@ impl Source {
                     complete: true,
                 }
             }
+            Source::Recorded(r) => r.take(f.index),
         }
     }
 }

@@ -18,6 +18,7 @@ mod appearance;
 mod composite;
 mod decode;
 mod encode;
+mod first_pass;
 mod frame;
 pub(crate) mod landmarks;
 mod report;
@@ -127,8 +128,12 @@ pub struct DeidentifyConfig {
     pub verify: VerifyConfig,
     /// Frames a face first seen is also covered in, before it (offline look-behind).
     pub look_behind: usize,
-    /// The frame (0-based) whose landmarks are the source's neutral; the median shape when `None`.
+    /// The frame (0-based) whose landmarks are the source's neutral; when `None`, each face's
+    /// talking neutral (each region at rest) over the whole clip, or estimated online.
     pub neutral_frame: Option<u64>,
+    /// With the built-in tracker and an input file, track the whole clip first so that each face's
+    /// neutral is estimated from all of its frames (`first_pass`); without, it is estimated online.
+    pub first_pass: bool,
     /// Capacity of each channel between stages.
     pub channel_capacity: usize,
     /// Stop after this many frames.
@@ -172,7 +177,7 @@ pub fn progress_bar(total: Option<u64>) -> indicatif::ProgressBar {
         None => indicatif::ProgressBar::new_spinner(),
     };
     let style = indicatif::ProgressStyle::with_template(
-        "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames, {per_sec}, ETA {eta}",
+        "{prefix}{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames, {per_sec}, ETA {eta}",
     )
     .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
     pb.set_style(style);
@@ -321,14 +326,66 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     )?;
     let rows_up_to = match &source {
         Source::File { track, .. } => track.rows.iter().map(|r| r.frame + 1).max(),
-        Source::Tracker(_) => None,
+        Source::Tracker(_) | Source::Recorded(_) => None,
     };
     let forget_after = match &source {
         Source::File { .. } => 30,
         // The tracker waits for its own searches before it drops a face.
-        Source::Tracker(_) => 1,
+        Source::Tracker(_) | Source::Recorded(_) => 1,
     };
     let kits = setup::kits(&config.targets, method, info.color)?;
+    let first_neutral = neutrals.as_ref().and_then(|n| n.values().next().cloned());
+    // Made before a first pass, so that both passes' gates decide alike.
+    let gate_mesh = setup::gate_mesh(&config.targets, first_neutral.as_deref())?;
+    let new_work = || {
+        LandmarkWork::new(
+            config.gate.clone(),
+            gate_mesh.clone(),
+            kits.len(),
+            forget_after,
+        )
+    };
+    let (mut source, mut neutrals, mut max_frames, mut quit) =
+        (source, neutrals, config.max_frames, config.quit.clone());
+    let mut tracker_stats = None;
+    if config.first_pass
+        && matches!(source, Source::Tracker(_))
+        && first_pass::rereadable(&config.input)
+    {
+        let pb = config.progress.then(|| progress_bar(info.frames));
+        if let Some(pb) = &pb {
+            pb.set_prefix("pass 1 of 2, tracking: ");
+        }
+        let (recorded, found) = first_pass::record(
+            &config.input,
+            config.input_format.as_deref(),
+            &mut source,
+            new_work(),
+            max_frames,
+            config.neutral_frame,
+            &quit,
+            pb.as_ref(),
+        )?;
+        if let Some(pb) = pb {
+            pb.finish_and_clear();
+        }
+        if let Source::Tracker(t) = &source {
+            tracker_stats = Some((t.tracker_stats(), t.stats()));
+        }
+        if quit.load(Ordering::SeqCst) {
+            // Interrupted while tracking: the frames tracked are still written.
+            max_frames = Some(recorded.len() as u64);
+            quit = Arc::new(AtomicBool::new(false));
+        }
+        source = Source::Recorded(recorded);
+        neutrals = Some(found);
+    } else if config.neutral_frame.is_some() && matches!(source, Source::Tracker(_)) {
+        return Err(PipelineError::Config(
+            "--neutral-frame with the built-in tracker needs an input file read twice (not stdin, \
+             a pipe or --one-pass), or a landmark file (--landmarks)"
+                .into(),
+        ));
+    }
     let copy = match (method, &source, &neutrals, kits.first()) {
         (Method::Copy, Source::File { track, .. }, Some(n), Some(kit)) => setup::copy_source(
             &config.input,
@@ -341,13 +398,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         )?,
         _ => Default::default(),
     };
-    let first_neutral = neutrals.as_ref().and_then(|n| n.values().next().cloned());
-    let work = LandmarkWork::new(
-        config.gate.clone(),
-        setup::gate_mesh(&config.targets, first_neutral.as_deref())?,
-        kits.len(),
-        forget_after,
-    );
+    let work = new_work();
     let mut verify = VerifyStage::new(&config.verify)?;
     let mut tally = Tally::default();
     if let Some(p) = &config.frames_log {
@@ -358,7 +409,6 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         .map_err(|e| e.naming(&config.output))?;
 
     let cap = config.channel_capacity.max(1);
-    let quit = config.quit.clone();
     let failed = Arc::new(AtomicBool::new(false));
     let sbs_indices = if config.side_by_side.is_some() {
         side_by_side_indices(info.frames)
@@ -373,7 +423,6 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     let mut appearance = AppearanceStage::new(&kits, current, copy);
     let mut composite = CompositeStage::new(&kits, config.composite, config.others);
 
-    let mut tracker_stats = None;
     let (tx_dec, rx_lm) = bounded::<Box<Frame>>(cap);
     let (tx_lm, rx_shape) = bounded::<Box<Frame>>(cap);
     let (tx_shape, rx_app) = bounded::<Box<Frame>>(cap);
@@ -400,7 +449,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         let (stop, stage) = (&stop, &stage);
         let h_dec = {
             let (quit, failed) = (quit.clone(), failed.clone());
-            let max = config.max_frames;
+            let max = max_frames;
             let keep = &sbs_indices;
             s.spawn(move || {
                 stop(decode::decode_stage(
@@ -477,9 +526,9 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     // On an error `out_file` drops here and removes the partial output.
     let out = result?;
     out_file.commit()?;
-    let interrupted = quit.load(Ordering::SeqCst);
+    let interrupted = config.quit.load(Ordering::SeqCst);
     if let Some(rows) = rows_up_to.filter(|r| *r > out.tally.frames) {
-        if !interrupted && config.max_frames.is_none_or(|m| m > out.tally.frames) {
+        if !interrupted && max_frames.is_none_or(|m| m > out.tally.frames) {
             tracing::warn!(
                 "the landmark file has rows up to frame {rows}, but {} has {} frames: the rows after \
                  frame {} were not used (is the file made for another video, or the video cut short?)",

@@ -113,18 +113,19 @@ fn good_shapes(rows: &[crate::landmarks::LandmarkRow], min_confidence: f64) -> V
         .collect()
 }
 
-/// The median shape of a list of shapes (at most 400 of them, evenly spread).
-fn median_shape(good: &[Vec<Point>]) -> Option<Vec<Point>> {
+/// The talking neutral of a list of shapes (at most 2,000 of them, evenly spread; see
+/// [`crate::geometry::neutral`]).
+pub(crate) fn talking_neutral(good: &[Vec<Point>]) -> Option<Vec<Point>> {
     if good.is_empty() {
         return None;
     }
-    let step = good.len().div_ceil(400);
+    let step = good.len().div_ceil(2000);
     let sample: Vec<&[Point]> = good.iter().step_by(step).map(|v| v.as_slice()).collect();
-    crate::geometry::pose::estimate_neutral(&sample)
+    crate::geometry::estimate_talking_neutral(&sample)
 }
 
 /// The source neutral of every face of a landmark file: its landmarks in `frame` when given and
-/// usable there, else the median shape of its good rows. Faces without a good row have none.
+/// usable there, else the talking neutral of its good rows (each region at rest). Faces without a good row have none.
 pub(crate) fn file_neutrals(
     track: &LandmarkTrack,
     min_confidence: f64,
@@ -161,7 +162,7 @@ pub(crate) fn file_neutrals(
         if out.contains_key(&face.id) {
             continue;
         }
-        if let Some(n) = median_shape(&good_shapes(&face.rows, min_confidence)) {
+        if let Some(n) = talking_neutral(&good_shapes(&face.rows, min_confidence)) {
             out.insert(face.id, n);
         }
     }
@@ -344,13 +345,6 @@ pub(crate) fn open_source(
             tc.background = true;
             let lag = look_behind.saturating_sub(tc.detect_every as usize) / 2;
             tc.max_lag = Some(lag.max(1) as u32);
-            if neutral_frame.is_some() {
-                return Err(PipelineError::Config(
-                    "--neutral-frame needs a landmark file (--landmarks); with the built-in tracker \
-                     the neutral is estimated from the frames as they come"
-                        .into(),
-                ));
-            }
             let finder = crate::detect::open(&dc)
                 .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
             let t = crate::track::MultiTracker::new(tc, finder)

@@ -19,7 +19,13 @@ use super::{FaceStatus, Frame, PipelineError};
 pub(crate) struct ShapeWork {
     animator: Animator,
     estimator: Option<NeutralEstimator>,
+    /// The online estimate that the neutral in use moves towards (see [`ShapeWork::approach`]).
+    goal: Option<Vec<Point>>,
 }
+
+/// Each frame the neutral in use moves this share of the way to a new online estimate, so that a
+/// re-estimate does not make the output's face jump (about 90% of the way in half a second at 30 fps).
+const NEUTRAL_EASE: f64 = 0.15;
 
 impl ShapeWork {
     /// `neutral`: the source's neutral, or `None` to estimate it from the accepted frames as they come.
@@ -42,22 +48,58 @@ impl ShapeWork {
         Ok(ShapeWork {
             animator,
             estimator: neutral.is_none().then(NeutralEstimator::default),
+            goal: None,
         })
+    }
+
+    /// Moves the neutral in use towards the goal (brought to its pose first); the first estimate of
+    /// a shot is taken at once.
+    fn approach(&mut self, index: u64, first: bool) {
+        let Some(goal) = &self.goal else { return };
+        let current = self.animator.source_neutral();
+        let next: Vec<Point> = match crate::geometry::Similarity::fit(
+            goal,
+            current,
+            Some(crate::geometry::STABLE_POINTS),
+        ) {
+            Some(sim) if !first => current
+                .iter()
+                .zip(goal)
+                .map(|(c, g)| {
+                    let g = sim.apply(*g);
+                    [
+                        c[0] + NEUTRAL_EASE * (g[0] - c[0]),
+                        c[1] + NEUTRAL_EASE * (g[1] - c[1]),
+                    ]
+                })
+                .collect(),
+            _ => goal.clone(),
+        };
+        let done = first || crate::geometry::mean_displacement(&next, current) < 1e-3;
+        if let Err(e) = self.animator.set_source_neutral(&next) {
+            tracing::debug!("frame {index}: neutral estimate not used: {e}");
+        }
+        if done {
+            self.goal = None;
+        }
     }
 
     /// A new shot: the online neutral starts again.
     fn cut(&mut self) {
         if let Some(e) = &mut self.estimator {
             *e = NeutralEstimator::default();
+            self.goal = None;
         }
     }
 
     fn apply(&mut self, index: u64, slot: &mut super::FaceSlot) {
         if let (Some(est), Decision::Replace(src)) = (&mut self.estimator, &slot.decision) {
             if let Some(n) = est.observe(src) {
-                if let Err(e) = self.animator.set_source_neutral(&n) {
-                    tracing::debug!("frame {index}: neutral estimate not used: {e}");
-                }
+                let first = est.seen == 1;
+                self.goal = Some(n);
+                self.approach(index, first);
+            } else {
+                self.approach(index, false);
             }
         }
         let Some(src) = slot.decision.shape() else {
@@ -124,9 +166,10 @@ impl<'a> ShapeStage<'a> {
     }
 }
 
-/// The source's neutral face estimated online: the median shape (see docs/ARCHITECTURE.md, 'The
-/// source's neutral face') of the last accepted frames, re-estimated after 1, 2, 4, … frames and
-/// then every 256.
+/// The source's neutral face estimated online: the talking neutral (each region at rest, see
+/// [`crate::geometry::neutral`]) of the last accepted frames, re-estimated after 1, 2, 4, 8 and 16
+/// frames and then every 16: it converges to the whole-clip estimate instead of trusting the first
+/// face.
 #[derive(Debug, Default)]
 pub(crate) struct NeutralEstimator {
     shapes: Vec<Vec<Point>>,
@@ -147,12 +190,12 @@ impl NeutralEstimator {
             self.shapes[slot].extend_from_slice(shape);
         }
         self.seen += 1;
-        let due = self.seen.is_power_of_two() || self.seen.is_multiple_of(256);
+        let due = self.seen.is_power_of_two() || self.seen.is_multiple_of(16);
         if !due {
             return None;
         }
         let refs: Vec<&[Point]> = self.shapes.iter().map(|s| s.as_slice()).collect();
-        crate::geometry::pose::estimate_neutral(&refs)
+        crate::geometry::estimate_talking_neutral(&refs)
     }
 }
 

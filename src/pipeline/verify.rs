@@ -86,15 +86,12 @@ impl VerifyStage {
             }
         };
         for d in found {
-            let area = (d.rect.width() * d.rect.height()).max(1e-9);
-            let handled: f64 = f
+            let mut changed = f
                 .faces
                 .iter()
                 .flat_map(|s| s.touched.iter())
-                .chain(f.caught.iter())
-                .map(|t| t.intersection_area(&d.rect))
-                .fold(0.0, f64::max);
-            if handled >= HANDLED * area {
+                .chain(f.caught.iter());
+            if changed.any(|t| handles(t, &d.rect)) {
                 continue;
             }
             let region = d.rect.grown(CAUGHT_GROW);
@@ -111,7 +108,51 @@ impl VerifyStage {
     }
 }
 
+/// Whether what fat changed (`touched`) accounts for a detection: at least [`HANDLED`] of the
+/// detection lies in it, or the detection frames it loosely: centred in the middle half of it and at
+/// most twice its size. The second case is a detector that boxes the drawn face with a margin (dlib's
+/// HOG boxes a 250-px face as about 370 px at 720p); a face that fat did not draw is centred
+/// elsewhere, or is much larger, so it is not excused.
+pub(crate) fn handles(touched: &BBox, detection: &BBox) -> bool {
+    let area = (detection.width() * detection.height()).max(1e-9);
+    if touched.intersection_area(detection) >= HANDLED * area {
+        return true;
+    }
+    let (c, t) = (detection.center(), touched.center());
+    (c[0] - t[0]).abs() <= touched.width() / 4.0
+        && (c[1] - t[1]).abs() <= touched.height() / 4.0
+        && detection.width() <= 2.0 * touched.width()
+        && detection.height() <= 2.0 * touched.height()
+}
+
 /// The union of boxes, if any.
 pub(crate) fn union_of(boxes: &[BBox]) -> Option<BBox> {
     boxes.iter().copied().reduce(|a, b| a.union(&b))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn b(x0: f64, y0: f64, x1: f64, y1: f64) -> BBox {
+        BBox { x0, y0, x1, y1 }
+    }
+
+    #[test]
+    fn a_loose_detection_of_the_drawn_face_is_handled_and_a_face_beside_it_is_not() {
+        // s05 at 720p: the drawn face 242x262, dlib's detection 366x366 around it (a third of it
+        // outside what was changed).
+        let drawn = b(522.0, 206.0, 764.0, 468.0);
+        assert!(handles(&drawn, &b(464.0, 144.0, 830.0, 510.0)));
+        // A detection mostly inside the drawn face.
+        assert!(handles(&drawn, &b(540.0, 220.0, 740.0, 450.0)));
+        // A face of the same size beside it, overlapping it by a third: its centre is not in it.
+        assert!(!handles(&drawn, &b(700.0, 150.0, 1066.0, 516.0)));
+        // A face twice as large again, centred on it (a face nearer the camera, behind which the
+        // drawn one would be), and one centred near its edge: not excused.
+        assert!(!handles(&drawn, &b(343.0, 87.0, 943.0, 587.0).grown(1.05)));
+        assert!(!handles(&drawn, &b(300.0, 100.0, 760.0, 460.0)));
+        // Disjoint.
+        assert!(!handles(&drawn, &b(900.0, 206.0, 1142.0, 468.0)));
+    }
 }
