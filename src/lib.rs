@@ -22,6 +22,7 @@
 pub mod animate;
 pub mod appearance;
 pub mod audit;
+pub mod batch;
 pub mod composite;
 pub mod container;
 pub mod detect;

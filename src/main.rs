@@ -16,8 +16,15 @@ fn main() -> ExitCode {
         cli::Command::Bench(b) => (b.trace.clone(), b.inputs()),
         _ => (None, Vec::new()),
     };
+    let progress = matches!(&args.command, cli::Command::Deidentify(d) if d.batch_progress);
     let inputs: Vec<&std::path::Path> = inputs.iter().map(|p| p.as_path()).collect();
-    let _flush = match init_tracing(args.verbose, args.quiet, trace.as_deref(), &inputs) {
+    let logging = Logging {
+        verbose: args.verbose,
+        quiet: args.quiet,
+        trace: trace.as_deref(),
+        progress,
+    };
+    let _flush = match init_tracing(&logging, &inputs) {
         Ok(guard) => guard,
         Err(e) => {
             eprintln!("fat: error: {e}");
@@ -55,14 +62,28 @@ fn is_broken_pipe(err: &anyhow::Error) -> bool {
     })
 }
 
+/// What is logged where.
+struct Logging<'a> {
+    verbose: u8,
+    quiet: bool,
+    /// `fat bench --trace`: every frame's stage spans into a Chrome trace.
+    trace: Option<&'a std::path::Path>,
+    /// `fat deidentify --batch-progress`: frames encoded, as lines on stdout (`fat::batch::progress`).
+    progress: bool,
+}
+
 /// Logs to stderr (filtered by -v/-q or FAT_LOG); with `trace`, also every frame's stage spans
 /// (target `fat::frames`) into a Chrome trace file, written out when the returned guard drops.
 fn init_tracing(
-    verbose: u8,
-    quiet: bool,
-    trace: Option<&std::path::Path>,
+    logging: &Logging,
     inputs: &[&std::path::Path],
 ) -> Result<Option<tracing_chrome::FlushGuard>, String> {
+    let Logging {
+        verbose,
+        quiet,
+        trace,
+        progress,
+    } = *logging;
     use tracing_subscriber::layer::SubscriberExt;
     use tracing_subscriber::util::SubscriberInitExt;
     use tracing_subscriber::Layer;
@@ -80,6 +101,9 @@ fn init_tracing(
         .with_target(false)
         .without_time()
         .with_filter(filter);
+    let frames = || {
+        tracing_subscriber::filter::Targets::new().with_target("fat::frames", tracing::Level::TRACE)
+    };
     let (chrome, guard) = match trace {
         Some(path) => {
             // Fail before the run, not after it, when the file cannot be written.
@@ -89,15 +113,15 @@ fn init_tracing(
                 .file(path)
                 .include_args(true)
                 .build();
-            let frames = tracing_subscriber::filter::Targets::new()
-                .with_target("fat::frames", tracing::Level::TRACE);
-            (Some(layer.with_filter(frames)), Some(guard))
+            (Some(layer.with_filter(frames())), Some(guard))
         }
         None => (None, None),
     };
+    let progress = progress.then(|| fat::batch::progress::FrameProgress::default().with_filter(frames()));
     tracing_subscriber::registry()
         .with(fmt)
         .with(chrome)
+        .with(progress)
         .with(fat::warnings::Counter)
         .init();
     Ok(guard)

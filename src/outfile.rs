@@ -60,6 +60,22 @@ pub fn partial_path(path: &Path) -> PathBuf {
 
 /// Temporary files of `path` left by processes that no longer run (killed before they finished).
 pub fn leftovers(path: &Path) -> Vec<PathBuf> {
+    partials(path)
+        .into_iter()
+        .filter(|(_, other)| {
+            // SAFETY: kill with signal 0 only checks whether the process exists.
+            let alive = unsafe { libc::kill(*other, 0) } == 0
+                || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM);
+            !alive
+        })
+        .map(|(p, _)| p)
+        .collect()
+}
+
+/// Every temporary file of `path` ([`partial_path`] of any process), with the id of the process
+/// that made it, sorted. A batch run that holds an item's lock removes them all: whatever process
+/// made them (on this host or another one sharing the folder) no longer writes that output.
+pub fn partials(path: &Path) -> Vec<(PathBuf, i32)> {
     let mine = partial_path(path);
     let name = mine.file_name().map(|n| n.to_string_lossy().into_owned());
     let Some(name) = name else {
@@ -76,7 +92,7 @@ pub fn leftovers(path: &Path) -> Vec<PathBuf> {
     let Ok(entries) = std::fs::read_dir(&folder) else {
         return Vec::new();
     };
-    let mut out: Vec<PathBuf> = entries
+    let mut out: Vec<(PathBuf, i32)> = entries
         .filter_map(|e| e.ok())
         .filter_map(|e| {
             let n = e.file_name().to_string_lossy().into_owned();
@@ -85,14 +101,47 @@ pub fn leftovers(path: &Path) -> Vec<PathBuf> {
                 .strip_prefix('-')?
                 .strip_suffix(tail)?;
             let other: i32 = other.parse().ok()?;
-            // SAFETY: kill with signal 0 only checks whether the process exists.
-            let alive = unsafe { libc::kill(other, 0) } == 0
-                || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM);
-            (!alive).then(|| folder.join(&n))
+            Some((folder.join(&n), other))
         })
         .collect();
     out.sort();
     out
+}
+
+/// Creates `path` with `bytes` only if it does not exist (`O_EXCL`): `Ok(false)` when it does. The
+/// one write that is not atomic through a rename, on purpose: a lock file, whose creation is the
+/// test-and-set (a batch item's lock, `src/batch/lock.rs`).
+pub fn create_exclusive(path: &Path, bytes: &[u8]) -> Result<bool, OutError> {
+    let io = |source| OutError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let mut f = match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(path)
+    {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => return Ok(false),
+        Err(e) => return Err(io(e)),
+    };
+    if let Err(e) = f.write_all(bytes).and_then(|_| f.sync_all()) {
+        let _ = std::fs::remove_file(path);
+        return Err(io(e));
+    }
+    Ok(true)
+}
+
+/// Sets the modification time of an existing file to now, its bytes untouched (a lock's heartbeat).
+pub fn touch(path: &Path) -> Result<(), OutError> {
+    let f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(path)
+        .and_then(|f| f.set_modified(std::time::SystemTime::now()));
+    f.map_err(|source| OutError::Io {
+        path: path.display().to_string(),
+        source,
+    })
 }
 
 /// Whether `path` is written to directly: stdout, or an existing path that is not a regular file

@@ -100,23 +100,50 @@ impl FaceArgs {
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The input video: a file, a URL, or `-` for stdin.
-    pub input: String,
+    /// The input video: a file, a URL, or `-` for stdin. Several videos, or folders (searched
+    /// recursively for videos), de-identify each into the output folder: see --jobs.
+    #[arg(required = true)]
+    pub inputs: Vec<String>,
     /// Per-frame landmarks of the input (OpenFace 2.x CSV, one row per frame and face_id), matched
     /// to frames by frame number and checked against the video; without it the built-in tracker
     /// finds every face.
     #[arg(short, long)]
     pub landmarks: Option<PathBuf>,
-    #[command(flatten)]
-    pub find: super::faces::FindArgs,
     /// A target file made by `fat target`. Give it several times for several people: faces take
     /// the targets in order of first appearance and keep them; faces beyond them (every face, without
     /// --target) are obscured (--others).
     #[arg(short, long)]
     pub target: Vec<PathBuf>,
-    /// The output video, or `-` for stdout (then --format is needed).
+    /// The output video, or `-` for stdout (then --format is needed). With several inputs, a folder
+    /// input, or a value ending in `/`: the output folder (batch mode), where each output keeps its
+    /// input's path below the folder given.
     #[arg(short, long)]
     pub output: String,
+    #[command(flatten)]
+    pub batch: super::batch::BatchFlags,
+    #[command(flatten)]
+    pub settings: Settings,
+    /// Also write a PNG of source | output for a few frames.
+    #[arg(long)]
+    pub side_by_side: Option<PathBuf>,
+    /// Write the run's summary as JSON (batch mode: the batch report, every video's summed).
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Write one CSV row per frame and face: frame, pts, face_id, status (replaced, held, obscured,
+    /// caught), and the box changed.
+    #[arg(long)]
+    pub frames_log: Option<PathBuf>,
+    /// Print `fat-progress frames N` lines on stdout as frames are encoded (for the batch runner).
+    #[arg(long, hide = true)]
+    pub batch_progress: bool,
+}
+
+/// How every video is de-identified: the flags that a batch gives each of its videos, and that its
+/// completion records compare (another value redoes the video).
+#[derive(Debug, clap::Args)]
+pub struct Settings {
+    #[command(flatten)]
+    pub find: super::faces::FindArgs,
     /// Output container (e.g. mp4, matroska, mov); by default from the output's extension.
     #[arg(short, long)]
     pub format: Option<String>,
@@ -150,28 +177,15 @@ pub struct Args {
     /// Stop after this many frames.
     #[arg(long)]
     pub max_frames: Option<u64>,
-    /// Also write a PNG of source | output for a few frames.
-    #[arg(long)]
-    pub side_by_side: Option<PathBuf>,
-    /// Write the run's summary as JSON.
-    #[arg(long)]
-    pub report: Option<PathBuf>,
-    /// Write one CSV row per frame and face: frame, pts, face_id, status (replaced, held, obscured,
-    /// caught), and the box changed.
-    #[arg(long)]
-    pub frames_log: Option<PathBuf>,
     /// After the run, audit the output against the input (`fat audit` with its defaults): the
     /// verdict goes into the summary and --report (`audit`); a failed audit exits 1.
     #[arg(long)]
     pub audit: bool,
 }
 
-impl Args {
-    /// Checks the flags' values and combinations (no I/O).
+impl Settings {
+    /// Checks the values (no I/O).
     pub fn validate(&self) -> anyhow::Result<()> {
-        if self.output == "-" && self.format.is_none() {
-            bail!("writing to stdout needs --format (e.g. -f matroska)");
-        }
         self.face.validate()?;
         self.find.validate()?;
         super::check_channel_capacity(self.channel_capacity)?;
@@ -186,10 +200,32 @@ impl Args {
     }
 }
 
-pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
+impl Args {
+    /// Checks the flags' values and combinations (no I/O).
+    pub fn validate(&self) -> anyhow::Result<()> {
+        if self.output == "-" && self.settings.format.is_none() {
+            bail!("writing to stdout needs --format (e.g. -f matroska)");
+        }
+        self.settings.validate()
+    }
+
+    /// Batch mode: several inputs, a folder among them, or an output ending in `/`.
+    pub fn is_batch(&self) -> bool {
+        self.inputs.len() > 1
+            || self.output.ends_with('/')
+            || self.inputs.iter().any(|i| Path::new(i).is_dir())
+    }
+}
+
+pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
+    if a.is_batch() {
+        return super::batch::run_local(a, quiet, strict);
+    }
+    a.batch.refuse_in_single_mode()?;
     // First, so that a Ctrl-C during the set-up (loading models) is handled too.
     let quit = super::interrupt_flag();
-    let mut inputs: Vec<&Path> = vec![Path::new(&a.input)];
+    let input = a.inputs[0].clone();
+    let mut inputs: Vec<&Path> = vec![Path::new(&input)];
     inputs.extend(a.target.iter().map(PathBuf::as_path));
     inputs.extend(a.landmarks.as_deref());
     super::check_outputs(
@@ -201,8 +237,9 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         ],
         &inputs,
     )?;
-    if a.audit {
-        super::audit::check_before_deidentify(&a.input, &a.output)?;
+    let st = a.settings;
+    if st.audit {
+        super::audit::check_before_deidentify(&input, &a.output)?;
     }
     let targets = super::faces::load_targets(&a.target)?;
     let landmarks = match &a.landmarks {
@@ -217,47 +254,47 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
             if !quiet {
                 eprintln!("fat: no --landmarks: finding and tracking every face");
             }
-            let (t, d) = a.find.tracker(a.face.min_confidence)?;
+            let (t, d) = st.find.tracker(st.face.min_confidence)?;
             LandmarkSource::Tracker(t, d)
         }
     };
     let config = DeidentifyConfig {
-        input: a.input.clone(),
-        input_format: a.input_format,
+        input: input.clone(),
+        input_format: st.input_format,
         output: a.output.clone(),
         encoder: EncoderSettings {
-            codec: a.codec,
-            preset: a.preset,
-            crf: a.crf,
-            threads: a.threads,
-            format: a.format,
-            copy_audio: !a.no_audio,
+            codec: st.codec,
+            preset: st.preset,
+            crf: st.crf,
+            threads: st.threads,
+            format: st.format,
+            copy_audio: !st.no_audio,
             low_latency: false,
         },
         landmarks,
-        min_confidence: a.face.min_confidence,
+        min_confidence: st.face.min_confidence,
         targets,
-        others: a.find.others(),
-        method: a.face.method(),
-        composite: a.face.composite(),
-        gate: a.face.gate(),
-        verify: a.find.verify(false)?,
+        others: st.find.others(),
+        method: st.face.method(),
+        composite: st.face.composite(),
+        gate: st.face.gate(),
+        verify: st.find.verify(false)?,
         // A face first found is covered in the frames before it: the search interval, and twice
         // as much again for a search running in the background (it may lag by that).
-        look_behind: 5 * a.find.detect_every as usize,
+        look_behind: 5 * st.find.detect_every as usize,
         frames_log: a.frames_log.clone(),
-        neutral_frame: a.neutral_frame.map(|f| f - 1),
-        channel_capacity: a.channel_capacity,
-        max_frames: a.max_frames,
+        neutral_frame: st.neutral_frame.map(|f| f - 1),
+        channel_capacity: st.channel_capacity,
+        max_frames: st.max_frames,
         side_by_side: a.side_by_side.clone(),
         progress: !quiet && super::stderr_is_terminal(),
         quit,
     };
-    let report = pipeline::run(config).with_context(|| format!("de-identifying {}", a.input))?;
+    let report = pipeline::run(config).with_context(|| format!("de-identifying {input}"))?;
     eprintln!("fat: {}", report.summary_line());
-    let audit = if a.audit && !report.interrupted {
+    let audit = if st.audit && !report.interrupted {
         let target = a.target.first().cloned();
-        Some(super::audit::after_deidentify(&a.input, &a.output, target)?)
+        Some(super::audit::after_deidentify(&input, &a.output, target)?)
     } else {
         None
     };

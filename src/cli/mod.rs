@@ -2,6 +2,7 @@
 //! library's config and calls the library.
 
 mod audit;
+mod batch;
 mod bench;
 mod deidentify;
 mod faces;
@@ -42,8 +43,11 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Replace the face in a video with a target's face performing the same actions.
+    /// Replace the face in a video with a target's face performing the same actions (several
+    /// videos or folders: each into an output folder).
     Deidentify(deidentify::Args),
+    /// A batch of videos as a job array: submit it to Slurm, run one item, show its status.
+    Batch(batch::Args),
     /// De-identify a camera or a paced input live, with a preview window (or headless).
     Live(live::Args),
     /// Build a target file from one neutral photo (its landmarks found if not given).
@@ -71,6 +75,7 @@ impl Command {
     pub fn validate(&self) -> anyhow::Result<()> {
         match self {
             Command::Deidentify(a) => a.validate(),
+            Command::Batch(_) => Ok(()),
             Command::Live(a) => a.validate(),
             Command::Target(_) => Ok(()),
             Command::Landmarks(a) => a.validate(),
@@ -127,9 +132,10 @@ fn check_min_confidence(c: f64) -> anyhow::Result<()> {
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     cli.command.validate()?;
-    let quiet = cli.quiet;
+    let (quiet, strict) = (cli.quiet, cli.strict);
     match cli.command {
-        Command::Deidentify(a) => deidentify::run(a, quiet),
+        Command::Deidentify(a) => deidentify::run(a, quiet, strict),
+        Command::Batch(a) => batch::run(a, quiet, strict),
         Command::Live(a) => live::run(a, quiet),
         Command::Target(a) => target::run(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Landmarks(a) => landmarks::run(a, quiet),

@@ -1,0 +1,127 @@
+//! `fat batch status`: how many items of a batch are done, failed, running and pending, and the
+//! errors of the failed ones; also what a run or a submission has left to do.
+
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+use super::manifest::Manifest;
+use super::record::{self, State};
+
+/// One item's state, as `fat batch status --json` shows it.
+#[derive(Debug, Clone, Serialize)]
+pub struct ItemStatus {
+    pub index: usize,
+    pub input: PathBuf,
+    pub output: PathBuf,
+    pub state: &'static str,
+    /// Why a pending item is pending.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// A failed item's error.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// Who runs a running item (`host pid`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub holder: Option<String>,
+}
+
+/// The state of a whole batch.
+#[derive(Debug, Clone, Serialize)]
+pub struct Status {
+    pub outdir: PathBuf,
+    pub total: usize,
+    pub done: usize,
+    pub failed: usize,
+    pub running: usize,
+    pub pending: usize,
+    pub items: Vec<ItemStatus>,
+}
+
+/// Every item's state.
+pub fn states(manifest: &Manifest) -> Vec<State> {
+    let layout = manifest.layout();
+    manifest
+        .items
+        .iter()
+        .map(|item| record::state(&layout, manifest, item))
+        .collect()
+}
+
+/// The indices still to do: failed and pending items (running ones are left to their runner).
+pub fn to_do(states: &[State]) -> Vec<usize> {
+    states
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| matches!(s, State::Failed(_) | State::Pending(_)))
+        .map(|(i, _)| i)
+        .collect()
+}
+
+impl Status {
+    pub fn of(manifest: &Manifest, states: &[State]) -> Status {
+        let items: Vec<ItemStatus> = manifest
+            .items
+            .iter()
+            .zip(states)
+            .enumerate()
+            .map(|(index, (item, s))| ItemStatus {
+                index,
+                input: item.input.clone(),
+                output: item.output.clone(),
+                state: s.name(),
+                reason: match s {
+                    State::Pending(why) => Some(why.to_string()),
+                    _ => None,
+                },
+                error: match s {
+                    State::Failed(f) => Some(f.error.clone()),
+                    _ => None,
+                },
+                holder: match s {
+                    State::Running(h) => Some(h.clone()),
+                    _ => None,
+                },
+            })
+            .collect();
+        let count = |name: &str| items.iter().filter(|i| i.state == name).count();
+        Status {
+            outdir: manifest.outdir.clone(),
+            total: items.len(),
+            done: count("done"),
+            failed: count("failed"),
+            running: count("running"),
+            pending: count("pending"),
+            items,
+        }
+    }
+
+    /// `N items: D done, F failed, R running, P pending`.
+    pub fn summary_line(&self) -> String {
+        format!(
+            "{} item{}: {} done, {} failed, {} running, {} pending",
+            self.total,
+            if self.total == 1 { "" } else { "s" },
+            self.done,
+            self.failed,
+            self.running,
+            self.pending
+        )
+    }
+
+    /// The failed items, one line each: `  INPUT: ERROR`.
+    pub fn failure_lines(&self) -> Vec<String> {
+        self.items
+            .iter()
+            .filter_map(|i| {
+                let e = i.error.as_ref()?;
+                Some(format!("  [{}] {}: {e}", i.index, i.input.display()))
+            })
+            .collect()
+    }
+
+    /// Whether every item is done.
+    pub fn complete(&self) -> bool {
+        self.done == self.total
+    }
+}
