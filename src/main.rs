@@ -117,7 +117,8 @@ fn init_tracing(
         }
         None => (None, None),
     };
-    let progress = progress.then(|| fat::batch::progress::FrameProgress::default().with_filter(frames()));
+    let progress =
+        progress.then(|| fat::batch::progress::FrameProgress::default().with_filter(frames()));
     tracing_subscriber::registry()
         .with(fmt)
         .with(chrome)

@@ -146,7 +146,13 @@ mod tests {
     fn folders_are_searched_recursively_by_extension_and_the_output_folder_is_skipped() {
         let d = tempfile::tempdir().unwrap();
         let root = d.path().join("in");
-        for f in ["a.mp4", "sub/b.MOV", "sub/deep/c.mkv", "notes.txt", ".hidden.mp4"] {
+        for f in [
+            "a.mp4",
+            "sub/b.MOV",
+            "sub/deep/c.mkv",
+            "notes.txt",
+            ".hidden.mp4",
+        ] {
             touch(&root.join(f));
         }
         touch(&root.join("out/a.mp4"));
@@ -164,11 +170,17 @@ mod tests {
         std::fs::create_dir_all(d.path().join("empty")).unwrap();
         let out = d.path().join("out");
         let e = discover(&[d.path().join("x"), d.path().join("y")], &out).unwrap_err();
-        assert!(e.to_string().contains("would both be written to a.mp4"), "{e}");
+        assert!(
+            e.to_string().contains("would both be written to a.mp4"),
+            "{e}"
+        );
         let e = discover(&[d.path().join("empty")], &out).unwrap_err();
         assert!(e.to_string().contains("no videos found in"), "{e}");
         let e = discover(&[d.path().join("x")], &d.path().join("x")).unwrap_err();
-        assert!(e.to_string().contains("both an input and the output"), "{e}");
+        assert!(
+            e.to_string().contains("both an input and the output"),
+            "{e}"
+        );
         let e = discover(&[d.path().join("nope")], &out).unwrap_err();
         assert!(e.to_string().contains("nope"), "{e}");
         // The same file twice is one video.

@@ -49,7 +49,10 @@ const TAIL: usize = 20;
 
 fn command(manifest: &Manifest, item: &Item, report: &Path) -> Command {
     let mut c = Command::new(&manifest.fat);
-    c.arg("deidentify").arg(&item.input).arg("-o").arg(&item.output);
+    c.arg("deidentify")
+        .arg(&item.input)
+        .arg("-o")
+        .arg(&item.output);
     for t in &item.targets {
         c.arg("--target").arg(t);
     }
@@ -71,7 +74,9 @@ pub fn run_item(manifest: &Manifest, index: usize, hooks: &Hooks) -> Result<Outc
     let item = manifest.item(index)?;
     let Some(mut lock) = Lock::acquire(&layout.lock(&item.rel))? else {
         let holder = super::lock::holder(&layout.lock(&item.rel));
-        return Ok(Outcome::Busy(holder.unwrap_or_else(|| "another process".into())));
+        return Ok(Outcome::Busy(
+            holder.unwrap_or_else(|| "another process".into()),
+        ));
     };
     if record::done(&layout, manifest, item).is_ok() {
         return Ok(Outcome::AlreadyDone);

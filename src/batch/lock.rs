@@ -39,7 +39,10 @@ fn stale(path: &Path, text: &str) -> bool {
         .and_then(|t| SystemTime::now().duration_since(t).ok())
         .is_some_and(|age| age > Duration::from_secs(STALE));
     let mut words = text.split_whitespace();
-    let (host, pid) = (words.next(), words.next().and_then(|p| p.parse::<i32>().ok()));
+    let (host, pid) = (
+        words.next(),
+        words.next().and_then(|p| p.parse::<i32>().ok()),
+    );
     let gone = match (host, pid) {
         (Some(h), Some(pid)) if h == super::hostname() => {
             // SAFETY: kill with signal 0 only checks whether the process exists.

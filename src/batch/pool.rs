@@ -203,7 +203,11 @@ fn tell(sh: &Shared, index: usize, outcome: &Outcome) {
         }
     };
     let n = sh.finished.fetch_add(1, Ordering::SeqCst) + 1;
-    let line = format!("fat: [{n}/{}] {}: {line}", sh.todo.len(), item.rel.display());
+    let line = format!(
+        "fat: [{n}/{}] {}: {line}",
+        sh.todo.len(),
+        item.rel.display()
+    );
     match &sh.bar {
         Some(bar) => {
             bar.set_message(format!(

@@ -85,7 +85,8 @@ fn add_counts(into: &mut BTreeMap<String, u64>, from: Option<&Value>, keys: Opti
 impl BatchReport {
     pub fn build(manifest: &Manifest, states: &[State], run: RunCounts) -> BatchReport {
         let status = Status::of(manifest, states);
-        let mut totals: BTreeMap<String, u64> = COUNTERS.iter().map(|k| (k.to_string(), 0)).collect();
+        let mut totals: BTreeMap<String, u64> =
+            COUNTERS.iter().map(|k| (k.to_string(), 0)).collect();
         let mut rejected = BTreeMap::new();
         let mut warnings = Vec::new();
         let mut files = Vec::new();

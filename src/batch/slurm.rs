@@ -108,7 +108,11 @@ pub fn sbatch_command(manifest: &Manifest, todo: &[usize], opts: &SlurmOptions) 
 }
 
 /// Submits the job array; returns its job id.
-pub fn submit(manifest: &Manifest, todo: &[usize], opts: &SlurmOptions) -> Result<String, BatchError> {
+pub fn submit(
+    manifest: &Manifest,
+    todo: &[usize],
+    opts: &SlurmOptions,
+) -> Result<String, BatchError> {
     write_script(manifest)?;
     let mut cmd = sbatch_command(manifest, todo, opts);
     tracing::info!("submitting: {cmd:?}");

@@ -21,7 +21,10 @@ use super::BatchError;
 
 #[derive(Debug)]
 enum Key {
-    Glob { pattern: glob::Pattern, name_only: bool },
+    Glob {
+        pattern: glob::Pattern,
+        name_only: bool,
+    },
     Participant(String),
 }
 
@@ -91,9 +94,9 @@ impl TargetMap {
             .enumerate()
             .map(|(i, l)| (i + 1, l.trim()))
             .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
-        let (hline, header) = lines
-            .next()
-            .ok_or_else(|| parse_err(path, "empty: expected a header line `input,target`".into()))?;
+        let (hline, header) = lines.next().ok_or_else(|| {
+            parse_err(path, "empty: expected a header line `input,target`".into())
+        })?;
         let header = fields(header).map_err(|e| parse_err(path, format!("line {hline}: {e}")))?;
         let col = |names: &[&str]| header.iter().position(|h| names.contains(&h.as_str()));
         let (Some(ci), Some(ct)) = (col(&["input", "participant"]), col(&["target"])) else {
@@ -191,9 +194,9 @@ impl Row {
                 let in_folder = rel
                     .parent()
                     .is_some_and(|p| p.components().any(|c| c.as_os_str() == id.as_str()));
-                let prefixed = name.strip_prefix(id.as_str()).is_some_and(|rest| {
-                    rest.is_empty() || rest.starts_with(['_', '-', '.', ' '])
-                });
+                let prefixed = name
+                    .strip_prefix(id.as_str())
+                    .is_some_and(|rest| rest.is_empty() || rest.starts_with(['_', '-', '.', ' ']));
                 in_folder || prefixed
             }
         }

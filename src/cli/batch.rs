@@ -62,6 +62,9 @@ pub struct Args {
 
 #[derive(Debug, Subcommand)]
 pub enum BatchCommand {
+    /// Plan a batch (write OUTDIR/.fat-batch/manifest.json) without running it: for engines that
+    /// run `fat batch run OUTDIR --index I` themselves (Kubernetes, GNU parallel).
+    Plan(PlanArgs),
     /// Plan a batch and submit its pending videos as a Slurm job array.
     Submit(SubmitArgs),
     /// De-identify one item of a planned batch (what each array task runs; safe to run twice).
@@ -70,8 +73,9 @@ pub enum BatchCommand {
     Status(StatusArgs),
 }
 
+/// What a batch is: its videos, targets, output folder and settings.
 #[derive(Debug, clap::Args)]
-pub struct SubmitArgs {
+pub struct PlanArgs {
     /// Videos and folders of videos (searched recursively).
     #[arg(required = true)]
     pub inputs: Vec<PathBuf>,
@@ -83,6 +87,32 @@ pub struct SubmitArgs {
     pub output: PathBuf,
     #[command(flatten)]
     pub batch: BatchFlags,
+    #[command(flatten)]
+    pub settings: super::deidentify::Settings,
+}
+
+impl PlanArgs {
+    /// Checks the settings, plans the batch and writes its manifest.
+    fn plan(&self, strict: bool, subcommand: &str) -> anyhow::Result<Manifest> {
+        if self.batch.jobs.is_some() {
+            bail!("--jobs is for `fat deidentify DIR -o OUTDIR/`; a job array runs its tasks as the engine allows (sbatch: --array-limit)");
+        }
+        self.settings.validate()?;
+        plan_batch(
+            &self.inputs,
+            &self.output,
+            &self.target,
+            &self.batch,
+            strict,
+            &["batch", subcommand],
+        )
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct SubmitArgs {
+    #[command(flatten)]
+    pub plan: PlanArgs,
     /// At most this many array tasks at once (sbatch --array=…%N).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub array_limit: Option<u32>,
@@ -101,8 +131,6 @@ pub struct SubmitArgs {
     /// Wait until the array has finished, then print the status; exit 1 unless every video is done.
     #[arg(long)]
     pub wait: bool,
-    #[command(flatten)]
-    pub settings: super::deidentify::Settings,
 }
 
 #[derive(Debug, clap::Args)]
@@ -155,7 +183,10 @@ fn interrupts() -> &'static Interrupts {
     });
     // SAFETY: the handler only stores to atomics, which is async-signal-safe.
     unsafe {
-        libc::signal(libc::SIGTERM, on_terminate as *const () as libc::sighandler_t);
+        libc::signal(
+            libc::SIGTERM,
+            on_terminate as *const () as libc::sighandler_t,
+        );
     }
     &INTERRUPTS
 }
@@ -196,7 +227,11 @@ fn current_fat() -> anyhow::Result<PathBuf> {
 }
 
 /// `fat deidentify` in batch mode: plans the batch, runs what is not done, summarizes.
-pub fn run_local(a: super::deidentify::Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
+pub fn run_local(
+    a: super::deidentify::Args,
+    quiet: bool,
+    strict: bool,
+) -> anyhow::Result<ExitCode> {
     if a.inputs.iter().any(|i| i == "-") || a.output == "-" {
         bail!("batch mode (several inputs, a folder, or -o DIR/) reads and writes files, not - (stdin, stdout)");
     }
@@ -223,7 +258,14 @@ pub fn run_local(a: super::deidentify::Args, quiet: bool, strict: bool) -> anyho
         let ins: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
         fat::outfile::check(r, &ins).map_err(|e| anyhow::anyhow!("--report: {e}"))?;
     }
-    let manifest = plan_batch(&inputs, Path::new(&a.output), &a.target, &a.batch, strict, &["deidentify"])?;
+    let manifest = plan_batch(
+        &inputs,
+        Path::new(&a.output),
+        &a.target,
+        &a.batch,
+        strict,
+        &["deidentify"],
+    )?;
     let interrupts = interrupts();
     let todo = status::to_do(&status::states(&manifest));
     let jobs = a.batch.jobs.unwrap_or(1) as usize;
@@ -324,15 +366,32 @@ fn plan_batch(
 
 pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
     match a.command {
+        BatchCommand::Plan(p) => plan_only(p, strict),
         BatchCommand::Submit(s) => submit(s, quiet, strict),
         BatchCommand::Run(r) => run_one(r),
         BatchCommand::Status(s) => show_status(s),
     }
 }
 
+fn plan_only(a: PlanArgs, strict: bool) -> anyhow::Result<ExitCode> {
+    let manifest = a.plan(strict, "plan")?;
+    let todo = status::to_do(&status::states(&manifest));
+    let n = manifest.items.len();
+    println!("{n}");
+    eprintln!(
+        "fat: planned {n} videos (indices 0 ..= {}), {} to do: run `fat batch run {} --index I` for \
+         each index (again for a failed one), e.g. `seq 0 {} | parallel fat batch run {} --index {{}}`",
+        n - 1,
+        todo.len(),
+        manifest.outdir.display(),
+        n - 1,
+        manifest.outdir.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
 fn submit(a: SubmitArgs, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
-    a.settings.validate()?;
-    let manifest = plan_batch(&a.inputs, &a.output, &a.target, &a.batch, strict, &["batch", "submit"])?;
+    let manifest = a.plan.plan(strict, "submit")?;
     let todo = status::to_do(&status::states(&manifest));
     if todo.is_empty() {
         eprintln!(
@@ -387,7 +446,11 @@ fn index_of(a: &RunArgs) -> anyhow::Result<usize> {
     if let Some(i) = a.index {
         return Ok(i);
     }
-    for var in ["FAT_BATCH_INDEX", "SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"] {
+    for var in [
+        "FAT_BATCH_INDEX",
+        "SLURM_ARRAY_TASK_ID",
+        "JOB_COMPLETION_INDEX",
+    ] {
         if let Ok(v) = std::env::var(var) {
             return v
                 .trim()
@@ -411,10 +474,20 @@ fn run_one(a: RunArgs) -> anyhow::Result<ExitCode> {
     let shown = format!("[{index}] {}", item.input.display());
     match job::run_item(&manifest, index, &hooks)? {
         Outcome::Done(r) => {
-            eprintln!("fat: {shown}: done in {:.1} s → {}", r.seconds, item.output.display());
-            let warned = r.report.get("warnings").and_then(|w| w.as_array()).is_some_and(|w| !w.is_empty());
+            eprintln!(
+                "fat: {shown}: done in {:.1} s → {}",
+                r.seconds,
+                item.output.display()
+            );
+            let warned = r
+                .report
+                .get("warnings")
+                .and_then(|w| w.as_array())
+                .is_some_and(|w| !w.is_empty());
             if manifest.strict && warned {
-                eprintln!("fat: error: --strict: the video warned (its output and record are kept)");
+                eprintln!(
+                    "fat: error: --strict: the video warned (its output and record are kept)"
+                );
                 return Ok(ExitCode::from(1));
             }
         }
