@@ -222,7 +222,7 @@ fn the_target_map_gives_each_participant_their_own_face() {
     };
     let t1s = std::fs::canonicalize(&t1).unwrap().display().to_string();
     let t2s = std::fs::canonicalize(&t2).unwrap().display().to_string();
-    assert_eq!(target_of("P01/s1.mp4"), [t1s.clone()]);
+    assert_eq!(target_of("P01/s1.mp4"), std::slice::from_ref(&t1s));
     assert_eq!(target_of("P01_s2.mp4"), [t1s]);
     assert_eq!(target_of("P02/s1.mp4"), [t2s]);
     assert!(

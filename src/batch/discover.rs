@@ -156,7 +156,7 @@ mod tests {
             touch(&root.join(f));
         }
         touch(&root.join("out/a.mp4"));
-        let found = discover(&[root.clone()], &root.join("out")).unwrap();
+        let found = discover(std::slice::from_ref(&root), &root.join("out")).unwrap();
         let rels: Vec<_> = found.iter().map(|f| f.rel.to_str().unwrap()).collect();
         assert_eq!(rels, ["a.mp4", "sub/b.MOV", "sub/deep/c.mkv"]);
         assert!(found.iter().all(|f| f.input.is_absolute()));

@@ -32,7 +32,7 @@ impl<S: Subscriber> Layer<S> for FrameProgress {
             return;
         }
         let n = self.frames.fetch_add(1, Ordering::Relaxed) + 1;
-        if n % EVERY == 0 {
+        if n.is_multiple_of(EVERY) {
             let mut out = std::io::stdout().lock();
             let _ = writeln!(out, "{PREFIX}{n}").and_then(|_| out.flush());
         }
