@@ -44,6 +44,17 @@ fn batch(inputs: &[&Path], out: &Path, target: &Path) -> Command {
     c
 }
 
+/// `fat batch SUB INPUT --target T -o OUT --landmarks-suffix .csv`.
+fn fat_batch(sub: &str, input: &Path, target: &Path, out: &Path) -> Command {
+    let mut c = fat();
+    c.args(["batch", sub])
+        .arg(input)
+        .arg("--target")
+        .arg(target);
+    c.arg("-o").arg(out).args(["--landmarks-suffix", ".csv"]);
+    c
+}
+
 fn json(path: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
@@ -309,15 +320,7 @@ fn mistakes_are_refused_before_any_work() {
 fn batch_run_does_one_item_once_whoever_asks() {
     let (dir, input, target) = setup();
     let out = dir.path().join("out");
-    let mut plan = fat();
-    plan.args(["batch", "plan"])
-        .arg(&input)
-        .arg("--target")
-        .arg(&target);
-    plan.arg("-o")
-        .arg(&out)
-        .args(["--landmarks-suffix", ".csv"]);
-    let o = run_ok(plan);
+    let o = run_ok(fat_batch("plan", &input, &target, &out));
     assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "3");
     let s = status(&out);
     assert_eq!((count(&s, "total"), count(&s, "pending")), (3, 3), "{s}");
@@ -443,14 +446,8 @@ fn a_slurm_job_array_deidentifies_the_batch() {
     let (dir, input, target) = setup();
     let out = dir.path().join("out");
     let submit = || {
-        let mut c = fat();
-        c.args(["batch", "submit"])
-            .arg(&input)
-            .arg("--target")
-            .arg(&target);
-        c.arg("-o")
-            .arg(&out)
-            .args(["--landmarks-suffix", ".csv", "--array-limit", "2", "--wait"]);
+        let mut c = fat_batch("submit", &input, &target, &out);
+        c.args(["--array-limit", "2", "--wait"]);
         c
     };
     let o = run_ok(submit());

@@ -10,7 +10,7 @@ use serde_json::Value;
 
 use super::manifest::Manifest;
 use super::record::State;
-use super::status::Status;
+use super::status::{Counts, Status};
 
 /// The per-video counters that the batch report sums.
 pub const COUNTERS: &[&str] = &[
@@ -56,11 +56,9 @@ pub struct FileEntry {
 /// The batch report: see the module docs.
 #[derive(Debug, Clone, Serialize)]
 pub struct BatchReport {
-    pub videos: usize,
-    pub done: usize,
-    pub failed: usize,
-    pub running: usize,
-    pub pending: usize,
+    /// The videos by state (`total`, `done`, `failed`, `running`, `pending`).
+    #[serde(flatten)]
+    pub counts: Counts,
     pub run: RunCounts,
     /// [`COUNTERS`] summed over the done videos.
     pub totals: BTreeMap<String, u64>,
@@ -115,11 +113,7 @@ impl BatchReport {
             });
         }
         BatchReport {
-            videos: status.total,
-            done: status.done,
-            failed: status.failed,
-            running: status.running,
-            pending: status.pending,
+            counts: status.counts,
             run,
             totals,
             rejected,

@@ -26,15 +26,22 @@ pub struct ItemStatus {
     pub holder: Option<String>,
 }
 
-/// The state of a whole batch.
-#[derive(Debug, Clone, Serialize)]
-pub struct Status {
-    pub outdir: PathBuf,
+/// How many items of a batch are in each state.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Counts {
     pub total: usize,
     pub done: usize,
     pub failed: usize,
     pub running: usize,
     pub pending: usize,
+}
+
+/// The state of a whole batch.
+#[derive(Debug, Clone, Serialize)]
+pub struct Status {
+    pub outdir: PathBuf,
+    #[serde(flatten)]
+    pub counts: Counts,
     pub items: Vec<ItemStatus>,
 }
 
@@ -85,27 +92,31 @@ impl Status {
             })
             .collect();
         let count = |name: &str| items.iter().filter(|i| i.state == name).count();
-        Status {
-            outdir: manifest.outdir.clone(),
+        let counts = Counts {
             total: items.len(),
             done: count("done"),
             failed: count("failed"),
             running: count("running"),
             pending: count("pending"),
+        };
+        Status {
+            outdir: manifest.outdir.clone(),
+            counts,
             items,
         }
     }
 
     /// `N items: D done, F failed, R running, P pending`.
     pub fn summary_line(&self) -> String {
+        let c = &self.counts;
         format!(
             "{} item{}: {} done, {} failed, {} running, {} pending",
-            self.total,
-            if self.total == 1 { "" } else { "s" },
-            self.done,
-            self.failed,
-            self.running,
-            self.pending
+            c.total,
+            if c.total == 1 { "" } else { "s" },
+            c.done,
+            c.failed,
+            c.running,
+            c.pending
         )
     }
 
@@ -122,6 +133,6 @@ impl Status {
 
     /// Whether every item is done.
     pub fn complete(&self) -> bool {
-        self.done == self.total
+        self.counts.done == self.counts.total
     }
 }

@@ -312,8 +312,9 @@ pub fn run_local(
 /// warning), 0 otherwise.
 fn conclude(manifest: &Manifest, states: &[State], strict: bool, counts: &RunCounts) -> ExitCode {
     let st = Status::of(manifest, states);
-    if st.failed > 0 {
-        eprintln!("fat: error: {} of {} videos failed:", st.failed, st.total);
+    let (failed, total) = (st.counts.failed, st.counts.total);
+    if failed > 0 {
+        eprintln!("fat: error: {failed} of {total} videos failed:");
         for l in st.failure_lines() {
             eprintln!("{l}");
         }
@@ -325,7 +326,7 @@ fn conclude(manifest: &Manifest, states: &[State], strict: bool, counts: &RunCou
     if INTERRUPTS.stop.load(Ordering::SeqCst) || counts.interrupted > 0 {
         return ExitCode::from(130);
     }
-    if st.failed > 0 {
+    if failed > 0 {
         return ExitCode::from(1);
     }
     let report = BatchReport::build(manifest, states, counts.clone());
