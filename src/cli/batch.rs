@@ -191,6 +191,9 @@ fn interrupts() -> &'static Interrupts {
     &INTERRUPTS
 }
 
+/// The settings flags whose values are files.
+const PATH_FLAGS: &[&str] = &["dlib-model"];
+
 /// The settings flags (`deidentify::Settings`) given on this command line, in their definition
 /// order, as `--flag` or `--flag=value`: what every video of the batch gets, and what its record
 /// compares. `path` is the subcommand (`["deidentify"]`, `["batch", "submit"]`).
@@ -214,7 +217,12 @@ fn settings_args(path: &[&str]) -> anyhow::Result<Vec<String>> {
             ArgAction::SetTrue => out.push(format!("--{long}")),
             _ => {
                 for v in m.get_raw(id).into_iter().flatten() {
-                    out.push(format!("--{long}={}", v.to_string_lossy()));
+                    let mut v = PathBuf::from(v);
+                    // A file named relative to here: the tasks run elsewhere (Slurm: in OUTDIR).
+                    if PATH_FLAGS.contains(&long) && v.is_relative() {
+                        v = std::path::absolute(&v).unwrap_or(v);
+                    }
+                    out.push(format!("--{long}={}", v.display()));
                 }
             }
         }
@@ -267,7 +275,9 @@ pub fn run_local(
         &["deidentify"],
     )?;
     let interrupts = interrupts();
-    let todo = status::to_do(&status::states(&manifest));
+    let before = status::states(&manifest);
+    let todo = status::to_do(&before);
+    let found = Status::of(&manifest, &before).counts;
     let jobs = a.batch.jobs.unwrap_or(1) as usize;
     if !quiet {
         eprintln!(
@@ -284,7 +294,8 @@ pub fn run_local(
         quiet,
     };
     let mut counts = pool::run(&manifest, &todo, opts, interrupts);
-    counts.already_done += manifest.items.len() - todo.len();
+    counts.already_done += found.done;
+    counts.busy += found.running;
     let states = status::states(&manifest);
     if let Some(path) = &a.report {
         let report = BatchReport::build(&manifest, &states, counts.clone());
@@ -297,11 +308,14 @@ pub fn run_local(
         counts.processed,
         counts.already_done,
         counts.failed,
-        if counts.interrupted > 0 {
-            format!(", {} not finished (interrupted)", counts.interrupted)
-        } else {
-            String::new()
-        },
+        [
+            (counts.busy, "being de-identified by another process"),
+            (counts.interrupted, "not finished (interrupted)"),
+        ]
+        .iter()
+        .filter(|(n, _)| *n > 0)
+        .map(|(n, what)| format!(", {n} {what}"))
+        .collect::<String>(),
         counts.wall_s,
         counts.videos_per_minute
     );
