@@ -1,0 +1,243 @@
+//! Batch mode of `fat deidentify` (several inputs, a folder, or `-o DIR/`) and `fat batch plan |
+//! submit | run | status`. This file has the flags, the settings passed on to every video, and the
+//! Ctrl-C and SIGTERM handlers; `commands.rs` runs each command and prints its summary. The work is
+//! in `fat::batch`.
+
+mod commands;
+
+pub use commands::run_local;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use anyhow::{bail, Context};
+use clap::{ArgAction, Args as _, CommandFactory, Subcommand};
+
+use fat::batch::manifest::Manifest;
+use fat::batch::pool::Interrupts;
+
+/// Flags of batch mode shared by `fat deidentify` and `fat batch submit`.
+#[derive(Debug, clap::Args)]
+pub struct BatchFlags {
+    /// Batch mode: videos de-identified at once (each one's pipeline uses several threads; on two
+    /// cores 1 is about as fast as 2).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=256))]
+    pub jobs: Option<u32>,
+    /// Batch mode: a CSV (`input,target`) giving videos their target by a glob on their relative
+    /// path or by participant id; the others get --target.
+    #[arg(long)]
+    pub target_map: Option<PathBuf>,
+    /// Batch mode: each video `DIR/NAME.EXT` takes its landmarks from `DIR/NAME` + this suffix (e.g.
+    /// `.openface.csv`); without it every face is tracked.
+    #[arg(long)]
+    pub landmarks_suffix: Option<String>,
+}
+
+impl BatchFlags {
+    /// One video to one file: the batch flags have no meaning.
+    pub fn refuse_in_single_mode(&self) -> anyhow::Result<()> {
+        let given = [
+            ("--jobs", self.jobs.is_some()),
+            ("--target-map", self.target_map.is_some()),
+            ("--landmarks-suffix", self.landmarks_suffix.is_some()),
+        ];
+        if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
+            bail!(
+                "{flag} is for batch mode: give several videos or a folder, or an output folder \
+                 ending in / (e.g. -o out/)"
+            );
+        }
+        Ok(())
+    }
+}
+
+/// `fat batch`: a batch as a job array (Slurm, or any engine that hands out indices).
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    pub command: BatchCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BatchCommand {
+    /// Plan a batch (write OUTDIR/.fat-batch/manifest.json) without running it: for engines that
+    /// run `fat batch run OUTDIR --index I` themselves (Kubernetes, GNU parallel).
+    Plan(PlanArgs),
+    /// Plan a batch and submit its pending videos as a Slurm job array.
+    Submit(SubmitArgs),
+    /// De-identify one item of a planned batch (what each array task runs; safe to run twice).
+    Run(RunArgs),
+    /// Count a batch's items done, failed, running and pending, with the errors.
+    Status(StatusArgs),
+}
+
+/// What a batch is: its videos, targets, output folder and settings.
+#[derive(Debug, clap::Args)]
+pub struct PlanArgs {
+    /// Videos and folders of videos (searched recursively).
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// The target of the videos that --target-map does not name (several: faces in order).
+    #[arg(short, long)]
+    pub target: Vec<PathBuf>,
+    /// The output folder (created); the batch's state goes into OUTDIR/.fat-batch/.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    #[command(flatten)]
+    pub batch: BatchFlags,
+    #[command(flatten)]
+    pub settings: super::deidentify::Settings,
+}
+
+impl PlanArgs {
+    /// Checks the settings, plans the batch and writes its manifest.
+    fn plan(&self, strict: bool, subcommand: &str) -> anyhow::Result<Manifest> {
+        if self.batch.jobs.is_some() {
+            bail!("--jobs is for `fat deidentify DIR -o OUTDIR/`; a job array runs its tasks as the engine allows (sbatch: --array-limit)");
+        }
+        self.settings.validate()?;
+        commands::plan_batch(
+            &self.inputs,
+            &self.output,
+            &self.target,
+            &self.batch,
+            strict,
+            &["batch", subcommand],
+        )
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct SubmitArgs {
+    #[command(flatten)]
+    pub plan: PlanArgs,
+    /// At most this many array tasks at once (sbatch --array=…%N).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub array_limit: Option<u32>,
+    /// The Slurm partition.
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// The time limit of each task (sbatch --time, e.g. 1:00:00).
+    #[arg(long)]
+    pub time: Option<String>,
+    /// CPUs of each task (sbatch --cpus-per-task; fat's pipeline keeps 2 to 4 busy).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub cpus_per_task: Option<u32>,
+    /// Another sbatch flag, passed as it is (repeatable; e.g. --sbatch-arg=--mem=4G).
+    #[arg(long, allow_hyphen_values = true)]
+    pub sbatch_arg: Vec<String>,
+    /// Wait until the array has finished, then print the status; exit 1 unless every video is done.
+    #[arg(long)]
+    pub wait: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// The output folder of a planned batch.
+    pub outdir: PathBuf,
+    /// The item (0-based); by default $FAT_BATCH_INDEX, $SLURM_ARRAY_TASK_ID or
+    /// $JOB_COMPLETION_INDEX (Kubernetes Indexed Jobs).
+    #[arg(long)]
+    pub index: Option<usize>,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct StatusArgs {
+    /// The output folder of a planned batch.
+    pub outdir: PathBuf,
+    /// Print the status as JSON on stdout (every item with its state and error).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Ctrl-C and termination of a batch: see `fat::batch::pool`.
+static INTERRUPTS: Interrupts = Interrupts {
+    stop: std::sync::atomic::AtomicBool::new(false),
+    abandon: std::sync::atomic::AtomicBool::new(false),
+};
+static PRESSES: AtomicUsize = AtomicUsize::new(0);
+
+extern "C" fn on_terminate(_: libc::c_int) {
+    INTERRUPTS.stop.store(true, Ordering::SeqCst);
+    INTERRUPTS.abandon.store(true, Ordering::SeqCst);
+}
+
+/// Installs the batch's handlers: the first Ctrl-C starts no new video and lets the ones in flight
+/// finish, the second (or SIGTERM, e.g. Slurm's scancel) abandons them, the third exits at once.
+fn interrupts() -> &'static Interrupts {
+    let _ = ctrlc::set_handler(|| match PRESSES.fetch_add(1, Ordering::SeqCst) {
+        0 => {
+            INTERRUPTS.stop.store(true, Ordering::SeqCst);
+            eprintln!(
+                "fat: interrupted: starting no new video, finishing the ones in flight (Ctrl-C \
+                 again to abandon them)"
+            );
+        }
+        1 => {
+            on_terminate(0);
+            eprintln!("fat: interrupted again: abandoning the videos in flight (their unfinished outputs are removed)");
+        }
+        _ => std::process::exit(130),
+    });
+    // SAFETY: the handler only stores to atomics, which is async-signal-safe.
+    unsafe {
+        libc::signal(
+            libc::SIGTERM,
+            on_terminate as *const () as libc::sighandler_t,
+        );
+    }
+    &INTERRUPTS
+}
+
+/// The settings flags whose values are files.
+const PATH_FLAGS: &[&str] = &["dlib-model"];
+
+/// The settings flags (`deidentify::Settings`) given on this command line, in their definition
+/// order, as `--flag` or `--flag=value`: what every video of the batch gets, and what its record
+/// compares. `path` is the subcommand (`["deidentify"]`, `["batch", "submit"]`).
+fn settings_args(path: &[&str]) -> anyhow::Result<Vec<String>> {
+    let root = super::Cli::command().try_get_matches_from(std::env::args_os())?;
+    let mut m = &root;
+    for p in path {
+        m = m
+            .subcommand_matches(p)
+            .with_context(|| format!("no {p} subcommand on the command line"))?;
+    }
+    let defs = super::deidentify::Settings::augment_args(clap::Command::new("settings"));
+    let mut out = Vec::new();
+    for arg in defs.get_arguments() {
+        let id = arg.get_id().as_str();
+        let given = m.value_source(id) == Some(clap::parser::ValueSource::CommandLine);
+        let Some(long) = arg.get_long().filter(|_| given) else {
+            continue;
+        };
+        match arg.get_action() {
+            ArgAction::SetTrue => out.push(format!("--{long}")),
+            _ => {
+                for v in m.get_raw(id).into_iter().flatten() {
+                    let mut v = PathBuf::from(v);
+                    // A file named relative to here: the tasks run elsewhere (Slurm: in OUTDIR).
+                    if PATH_FLAGS.contains(&long) && v.is_relative() {
+                        v = std::path::absolute(&v).unwrap_or(v);
+                    }
+                    out.push(format!("--{long}={}", v.display()));
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn current_fat() -> anyhow::Result<PathBuf> {
+    std::env::current_exe().context("finding the fat binary (to run each video)")
+}
+
+pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
+    match a.command {
+        BatchCommand::Plan(p) => commands::plan_only(p, strict),
+        BatchCommand::Submit(s) => commands::submit(s, quiet, strict),
+        BatchCommand::Run(r) => commands::run_one(r),
+        BatchCommand::Status(s) => commands::show_status(s),
+    }
+}
