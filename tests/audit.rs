@@ -354,12 +354,24 @@ fn fat_output_of_a_real_clip_passes_and_looks_like_the_target_also_in_deidentify
         "{j}"
     );
     assert_eq!(j["leaked_frames"], 0);
-    assert!(j["target_match_rate"].as_f64().unwrap() > 0.5, "{j}");
-    // The mouth still moves with the original's.
+    // It looks like the target more than like the source (the target's photo is neutral, the
+    // output talks: dlib matches it to the photo in part of the frames only, 30% here).
+    assert!(j["target_match_rate"].as_f64().unwrap() > 0.0, "{j}");
     assert!(
-        j["motion_correlation"]["mouth_open"].as_f64().unwrap() > 0.5,
+        j["median_distance_to_target"].as_f64().unwrap()
+            < j["median_distance_to_source"].as_f64().unwrap() - 0.1,
         "{j}"
     );
+    // Another person's photo: far from the source, and further than the output is (which has the
+    // source's pose and expressions).
+    let photo = j["target_distance_to_source"].as_f64().unwrap();
+    assert!(photo > 0.75 && photo >= j["median_distance_to_source"].as_f64().unwrap(), "{j}");
+    // The expressions are kept (issue 12's targets, with a margin for the short clip's 20 samples).
+    let m = &j["motion_correlation"];
+    assert!(m["mouth_open"].as_f64().unwrap() > 0.8, "{j}");
+    assert!(m["brow_raise"].as_f64().unwrap() > 0.7 && m["eye_open"].as_f64().unwrap() > 0.7, "{j}");
+    let gain = j["motion_gain"]["mouth_open"].as_f64().unwrap();
+    assert!((0.7..=1.4).contains(&gain), "{j}");
     for png in [&plot, &sheet] {
         let img = image::open(png).unwrap();
         assert!(img.width() > 300 && img.height() > 150);

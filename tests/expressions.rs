@@ -1,7 +1,9 @@
 //! Expressions kept: a synthetic face that opens its mouth wide opens the output's as wide, relative
-//! to the face's size, on the landmark-file path and on the tracker's; and it blinks fully. Both
-//! videos are measured the same independent way: the built-in tracker (`fat landmarks`, dlib's 68
-//! points) run on the written files, not the pipeline's own shapes.
+//! to the face's size, on the landmark-file path and on the tracker's, from the first frame (the
+//! clip starts mid-word, mouth open: only a neutral from the whole clip knows that this is not
+//! the face at rest); its lips close again, and its blink closes the output's eyes. Both videos are
+//! measured the same independent way, from the written files: the built-in tracker (`fat
+//! landmarks`) finds the face, the opening is counted in the decoded pixels.
 
 mod common;
 
@@ -13,16 +15,17 @@ use fat::synth::{Expression, Pose};
 
 const W: u32 = 960;
 const H: u32 = 720;
-/// Closed for 20 frames, opening over 15, wide open for 20, closed again for 15 (a blink at its
-/// middle).
+/// Wide open for 16 frames, closing over 8, closed for 20 (a blink in their middle), opening over 8,
+/// wide open for 18.
 fn script(i: usize) -> Expression {
     let jaw_open = match i {
-        0..20 => 0.0,
-        20..35 => (i - 20) as f64 / 15.0,
-        35..55 => 1.0,
-        _ => 0.0,
+        0..16 => 1.0,
+        16..24 => 1.0 - (i - 16) as f64 / 8.0,
+        24..44 => 0.0,
+        44..52 => (i - 44) as f64 / 8.0,
+        _ => 1.0,
     };
-    let blink = if (60..64).contains(&i) { 1.0 } else { 0.0 };
+    let blink = if BLINK.contains(&i) { 1.0 } else { 0.0 };
     Expression {
         jaw_open,
         blink,
@@ -30,6 +33,11 @@ fn script(i: usize) -> Expression {
     }
 }
 const FRAMES: usize = 70;
+const BLINK: std::ops::Range<usize> = 33..37;
+/// Frames measured open (the start, then the end) and closed (around the blink).
+const OPEN_START: std::ops::Range<usize> = 2..16;
+const OPEN_END: std::ops::Range<usize> = 54..70;
+const CLOSED: std::ops::Range<usize> = 26..32;
 
 /// Writes the clip (`clip.mp4`) and its true landmarks (`clip.csv`) into `dir`.
 fn write_clip(dir: &Path) {
@@ -68,7 +76,8 @@ fn write_clip(dir: &Path) {
 
 /// What a frame shows of the face, from the written video alone: the mouth's opening (the height of
 /// the dark inside and the teeth across the middle of the lips, in inter-ocular units) and the
-/// lids' opening (inter-ocular units).
+/// white of the eyes (its area in the eyes' box, in squared inter-ocular units: none when they are
+/// shut).
 #[derive(Debug, Clone, Copy)]
 struct Shown {
     mouth: f64,
@@ -88,7 +97,6 @@ fn measure(video: &Path, dir: &Path, name: &str) -> Vec<Option<Shown>> {
         let (FrameLandmarks::Good(p), Some(slot)) = (r.classify(0.5), out.get_mut(r.frame as usize)) else {
             continue;
         };
-        let (_, eye, _) = fat::geometry::neutral::actions(&p).unwrap();
         let (l, rt) = (centre(&p[36..42]), centre(&p[42..48]));
         let iod = (rt[0] - l[0]).hypot(rt[1] - l[1]);
         let b = fat::geometry::BBox::of(&p[48..60]).unwrap().grown(1.15);
@@ -102,6 +110,14 @@ fn measure(video: &Path, dir: &Path, name: &str) -> Vec<Option<Shown>> {
             })
             .collect();
         heights.sort_unstable();
+        let eyes = fat::geometry::BBox::of(&p[36..48]).unwrap().grown(1.3);
+        let mut white = 0usize;
+        for y in eyes.y0.max(0.0) as usize..(eyes.y1 as usize).min(img.height) {
+            for x in eyes.x0.max(0.0) as usize..(eyes.x1 as usize).min(img.width) {
+                white += usize::from(eye_white(img, x, y));
+            }
+        }
+        let eye = white as f64 / (iod * iod);
         *slot = Some(Shown {
             mouth: heights.get(heights.len() / 2).copied().unwrap_or(0) as f64 / iod,
             eye,
@@ -119,6 +135,15 @@ fn inside_mouth(img: &fat::frame::Yuv420, x: usize, y: usize) -> bool {
     (luma < 45 && cr < 150) || (luma > 95 && cr < 142)
 }
 
+/// Whether a pixel shows the white of a synthetic eye: bright (luma above 125) and grey (Cb and Cr
+/// within 14 of neutral); skin and lips are darker or coloured.
+fn eye_white(img: &fat::frame::Yuv420, x: usize, y: usize) -> bool {
+    let c = (y / 2) * img.chroma_width() + x / 2;
+    img.y[y * img.width + x] > 125
+        && (img.u[c] as i32 - 128).abs() < 14
+        && (img.v[c] as i32 - 128).abs() < 14
+}
+
 fn centre(p: &[fat::Point]) -> fat::Point {
     let n = p.len() as f64;
     let (x, y) = p.iter().fold((0.0, 0.0), |(x, y), q| (x + q[0], y + q[1]));
@@ -131,46 +156,56 @@ fn mean(v: &[Option<Shown>], frames: std::ops::Range<usize>, pick: fn(&Shown) ->
     x.iter().sum::<f64>() / x.len() as f64
 }
 
-fn check_path(dir: &Path, tracked: bool) {
-    let target = sample_target(dir);
-    let out = dir.join(if tracked { "tracked.mp4" } else { "file.mp4" });
+/// De-identifies the clip (`--landmarks` unless `tracked`; `extra` flags) and measures the output.
+fn run_path(dir: &Path, target: &Path, name: &str, tracked: bool, extra: &[&str]) -> Vec<Option<Shown>> {
+    let out = dir.join(format!("{name}.mp4"));
     let mut cmd = fat();
-    cmd.arg("deidentify").arg(dir.join("clip.mp4")).arg("--target").arg(&target).arg("-o").arg(&out);
+    cmd.arg("deidentify").arg(dir.join("clip.mp4")).arg("--target").arg(target).arg("-o").arg(&out);
     if !tracked {
         cmd.arg("--landmarks").arg(dir.join("clip.csv"));
     }
-    run_ok(cmd);
-    let src = measure(&dir.join("clip.mp4"), dir, "src");
-    let dst = measure(&out, dir, if tracked { "dst_tracked" } else { "dst_file" });
-    let mouth = |p: &Shown| p.mouth;
+    run_ok(cmd.args(extra));
+    measure(&out, dir, name)
+}
+
+/// The height the mouth's inside gains from the closed frames to `open` (a closed mouth shows a
+/// dark line between the lips).
+fn opening(v: &[Option<Shown>], open: std::ops::Range<usize>) -> f64 {
+    mean(v, open, |p| p.mouth) - mean(v, CLOSED, |p| p.mouth)
+}
+
+fn check_path(src: &[Option<Shown>], dst: &[Option<Shown>], what: &str) {
+    for open in [OPEN_START, OPEN_END] {
+        let (s, d) = (opening(src, open.clone()), opening(dst, open.clone()));
+        assert!(s > 0.07, "the source opens its mouth wide: {s:.3}");
+        let ratio = d / s;
+        eprintln!("{what}: frames {open:?}: mouth opening {d:.3} (source {s:.3}, ratio {ratio:.2})");
+        // 0.75 ..= 1.33, the issue's range for the mean gain: the pixel count reads the output's
+        // opening about 15% wider than the geometry draws it (the target's lips are darker at
+        // their inner edge), the tracker's own landmarks add a few percent either way; fat before
+        // the mouth corners and the mouth pairs read 0.69 here.
+        assert!(
+            (0.75..=1.33).contains(&ratio),
+            "{what}: frames {open:?}: the output's mouth opens by {d:.3} where the source's opens \
+             by {s:.3} (inter-ocular units; ratio {ratio:.2}, expected 0.75 ..= 1.33)"
+        );
+    }
+    // The blink shuts the output's eyes: the white of the eyes goes as the source's does.
     let eye = |p: &Shown| p.eye;
-    // The opening: what the mouth's inside gains in height from the closed frames to the wide open
-    // ones (a closed mouth shows a dark line between the lips).
-    let height = |v: &[Option<Shown>], f: std::ops::Range<usize>| mean(v, f, |p| p.mouth);
-    let opening = |v: &[Option<Shown>]| height(v, 38..55) - height(v, 3..18);
-    let (s, d) = (opening(&src), opening(&dst));
-    assert!(s > 0.07, "the source opens its mouth wide: {s:.3}");
-    let ratio = d / s;
-    eprintln!("tracked {tracked}: mouth opening {d:.3} (source {s:.3}, ratio {ratio:.2})");
-    assert!(
-        (0.8..=1.25).contains(&ratio),
-        "tracked {tracked}: the output's mouth opens by {d:.3} where the source's opens by {s:.3} \
-         (inter-ocular units; ratio {ratio:.2}, expected 0.8 ..= 1.25)"
-    );
-    // Closed again at the end: the output's lips close too.
-    let closed = height(&dst, 64..70) - height(&dst, 3..18);
-    assert!(closed < 0.35 * d, "the output's mouth closes again: {closed:.3} (open {d:.3})");
-    // The blink: the output's eyes close as far as the source's (relative to their neutral).
     let blink = |v: &[Option<Shown>]| {
-        let open = mean(v, 3..18, eye);
-        let shut = v[60..64].iter().flatten().map(eye).fold(f64::INFINITY, f64::min);
+        let open = mean(v, CLOSED, eye);
+        let shut = v[BLINK].iter().flatten().map(eye).fold(f64::INFINITY, f64::min);
         shut / open
     };
-    let (bs, bd) = (blink(&src), blink(&dst));
-    assert!(bs < 0.7, "the source blinks: {bs:.2} of its opening");
+    let (bs, bd) = (blink(src), blink(dst));
+    eprintln!("{what}: white of the eyes at the blink {bd:.2} of its open area (source {bs:.2})");
+    assert!(bs < 0.2, "the source blinks: {bs:.2} of the white of its eyes left");
+    // (The tracker leaves a shut synthetic eye about 45% open: it reaches the curve's closed end
+    // only in part: 0.18 measured.)
     assert!(
-        bd <= bs + 0.15,
-        "tracked {tracked}: the output's eyes close to {bd:.2} of their opening, the source's to {bs:.2}"
+        bd < 0.3,
+        "{what}: the output's eyes keep {bd:.2} of their white at the blink (the source's {bs:.2}): \
+         they do not close"
     );
 }
 
@@ -181,9 +216,18 @@ fn a_mouth_opened_wide_opens_the_output_as_wide_on_both_paths() {
     }
     let dir = tempfile::tempdir().unwrap();
     let keep = std::env::var_os("FAT_TEST_KEEP");
-    let dir_path = keep.as_deref().map(Path::new).unwrap_or(dir.path());
-    let dir = dir_path;
+    let dir = keep.as_deref().map(Path::new).unwrap_or(dir.path());
     write_clip(dir);
-    check_path(dir, false);
-    check_path(dir, true);
+    let target = sample_target(dir);
+    let src = measure(&dir.join("clip.mp4"), dir, "src");
+    let file = run_path(dir, &target, "file", false, &[]);
+    check_path(&src, &file, "--landmarks");
+    let tracked = run_path(dir, &target, "tracked", true, &[]);
+    check_path(&src, &tracked, "tracker");
+    // Without the first pass the tracker's neutral starts from the open mouth of the first
+    // frames: the output's mouth opens less there than with it.
+    let online = run_path(dir, &target, "online", true, &["--one-pass"]);
+    let (first, one) = (opening(&tracked, OPEN_START), opening(&online, OPEN_START));
+    eprintln!("tracker --one-pass: frames {OPEN_START:?}: mouth opening {one:.3} (first pass {first:.3})");
+    assert!(one < 0.8 * first, "--one-pass opens {one:.3}, the first pass {first:.3}");
 }

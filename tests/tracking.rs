@@ -430,13 +430,15 @@ fn deidentify_and_live_track_the_face_when_no_landmarks_are_given() {
         "every frame's face was tracked and replaced: {r}"
     );
     assert_eq!(r["tracker"]["no_face"], 0, "{r}");
+    // The tracking is done in the first pass over the whole clip (its time is reported there);
+    // the second pass replays it.
+    assert_eq!(r["first_pass"]["frames"], 90, "{r}");
     assert!(
-        r["stages"]["landmarks"]["mean_ms"].as_f64().unwrap() > 0.2,
-        "the tracker's time is the landmark stage's: {r}"
+        r["first_pass"]["tracker_ms"].as_f64().unwrap() > 0.2,
+        "the tracker's time is the first pass's: {r}"
     );
     // The face region of the output is as far from the source's face as with the true landmarks.
-    // (Not much closer to that output: the synthetic face's landmarks are not dlib's, and the
-    // neutral is estimated online instead of from the whole file.)
+    // (Not much closer to that output: the synthetic face's landmarks are not dlib's.)
     let with_file = dir.path().join("file.mp4");
     run_ok(deidentify(
         samples().join("clip.mp4"),

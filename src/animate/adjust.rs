@@ -5,10 +5,10 @@
 //!   target's inner lips past each other; they meet instead ([`uncross_lips`]).
 //! - **Blinks.** Landmark trackers do not close the lids of a closed eye: on the Obama clips a
 //!   fully closed eye keeps about 40% of its neutral opening (dlib's 68 points, OpenFace layout).
-//!   Transferred in proportion, the target's eye then stays a third open through every blink: a
-//!   staring look. So an eye whose opening falls below [`BLINK_KNEE`] of its neutral one closes
-//!   faster, to fully closed at [`BLINK_CLOSED`] ([`close_blinks`]); above the knee the transfer is
-//!   left as it is.
+//!   Transferred as it is, the target's eye then stays partly open through every blink: a staring
+//!   look. So when the source's eye is below [`BLINK_KNEE`] of its neutral opening, the target's
+//!   transferred opening is scaled by [`blink_ramp`], from 1 at the knee to 0 (shut) at
+//!   [`BLINK_CLOSED`] ([`close_blinks`]); above the knee the transfer is left as it is.
 
 use crate::geometry::neutral::{down_axis, INNER_LIPS, LIDS};
 use crate::Point;
@@ -69,14 +69,11 @@ impl Lids {
     }
 }
 
-/// The share of its neutral opening that a target eye shows when the source's shows `r` of its own
-/// (see the module docs): `r` above [`BLINK_KNEE`], 0 at [`BLINK_CLOSED`] and below, linear between.
-pub fn blink_curve(r: f64) -> f64 {
-    if r >= BLINK_KNEE {
-        r
-    } else {
-        (BLINK_KNEE * (r - BLINK_CLOSED) / (BLINK_KNEE - BLINK_CLOSED)).max(0.0)
-    }
+/// The share of its transferred opening that a target eye keeps when the source's shows `r` of its
+/// neutral opening (see the module docs): 1 at [`BLINK_KNEE`] and above, 0 at [`BLINK_CLOSED`] and
+/// below, linear between.
+pub fn blink_ramp(r: f64) -> f64 {
+    ((r - BLINK_CLOSED) / (BLINK_KNEE - BLINK_CLOSED)).clamp(0.0, 1.0)
 }
 
 /// Closes the target's eyes as far as the source's blink goes (see the module docs). `source` is
@@ -99,10 +96,10 @@ pub(crate) fn close_blinks(shape: &mut [Point], source: &[Point], lids: &Lids, d
         if r >= BLINK_KNEE {
             continue;
         }
-        let want = blink_curve(r);
-        for (k, &(u, l)) in eye.iter().enumerate() {
+        let keep = blink_ramp(r);
+        for &(u, l) in eye {
             let now = along(shape[u], shape[l], down);
-            let goal = lids.target[offset + k] * want;
+            let goal = now.max(0.0) * keep;
             // Each lid moves half of the way to the goal opening, along the face's axis.
             let half = 0.5 * (now - goal);
             for (i, sign) in [(u, 1.0), (l, -1.0)] {

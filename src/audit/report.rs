@@ -82,6 +82,9 @@ pub struct AuditReport {
     /// median distance to it.
     pub target_match_rate: Option<f64>,
     pub median_distance_to_target: Option<f64>,
+    /// With `--target`: the distance of the target's own photo to the nearest source identity. A
+    /// target near the threshold looks like the source to the recognizer before anything is drawn.
+    pub target_distance_to_source: Option<f64>,
     pub motion_correlation: PerAction,
     pub motion_gain: PerAction,
     pub expression_nme_median: Option<f64>,
@@ -108,6 +111,13 @@ fn frames_where(faces: &[&FaceFrame], pred: impl Fn(&FaceFrame) -> bool) -> u64 
     v.dedup();
     v.len() as u64
 }
+
+/// A target whose own photo is nearer the source than this (to dlib's recognizer) is named as the
+/// likely cause when the output is re-identified. An output is nearer its source than the target's
+/// photo is (it has the source's pose, expressions, skin tone and mouth interior): measured on the
+/// Obama clips, London 038's photo is 0.73 from Obama and its outputs were re-identified in some
+/// sampled frames of most clips; six other targets, 0.76–0.88 away, in none.
+pub const TARGET_TOO_CLOSE: f64 = 0.75;
 
 /// Each face's identity: the mean of its original embeddings.
 pub fn identities(faces: &[FaceFrame]) -> BTreeMap<i64, Embedding> {
@@ -235,13 +245,26 @@ impl AuditReport {
             None => Vec::new(),
         };
         let reid_rate = rate(reid, with_face);
+        let target_to_source = target.and_then(|t| {
+            ids.values()
+                .map(|id| distance(t, id))
+                .min_by(f64::total_cmp)
+        });
         let mut reasons = Vec::new();
         if reid_rate > config.max_reid {
-            reasons.push(format!(
+            let mut why = format!(
                 "{reid} of {with_face} sampled frames with a face re-identified (rate {reid_rate:.3}, \
                  allowed {})",
                 config.max_reid
-            ));
+            );
+            if let Some(d) = target_to_source.filter(|d| *d < TARGET_TOO_CLOSE) {
+                why += &format!(
+                    "; the target's own photo is {d:.2} from the source (same person below \
+                     {SAME_PERSON}): a target this close cannot hide the person, choose one further \
+                     away"
+                );
+            }
+            reasons.push(why);
         }
         if leaked > 0 {
             reasons.push(format!("{leaked} sampled frames leak the original face"));
@@ -285,6 +308,7 @@ impl AuditReport {
                 rate(n, to_target.len() as u64)
             }),
             median_distance_to_target: motion::median(&to_target),
+            target_distance_to_source: target_to_source,
             motion_correlation: PerAction::from_fn(|k| {
                 weighted(&per_face, |r| r.motion_correlation.get(k))
             }),
@@ -334,9 +358,11 @@ impl AuditReport {
         );
         if let Some(r) = self.target_match_rate {
             s += &format!(
-                "; looks like the target in {:.1}% (median distance {})",
+                "; looks like the target in {:.1}% (median distance {}; the target's photo is {} \
+                 from the source)",
                 100.0 * r,
-                opt(self.median_distance_to_target)
+                opt(self.median_distance_to_target),
+                opt(self.target_distance_to_source)
             );
         }
         s += &format!(

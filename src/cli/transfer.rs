@@ -26,7 +26,8 @@ pub struct Args {
     /// For an image source: the landmarks of the same person's neutral face (required).
     #[arg(long)]
     pub source_neutral: Option<PathBuf>,
-    /// For a video source: the frame (1-based) with the source's neutral face (default: median shape).
+    /// For a video source: the frame (1-based) with the source's neutral face (default: each region
+    /// at rest over the whole clip).
     #[arg(long)]
     pub neutral_frame: Option<u64>,
     /// The target file.
@@ -209,7 +210,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
                 })
                 .collect();
             let refs: Vec<&[Point]> = good.iter().map(|v| v.as_slice()).collect();
-            fat::geometry::pose::estimate_neutral(&refs)
+            fat::geometry::estimate_talking_neutral(&refs)
                 .context("no usable landmarks in the source")?
         }
     };

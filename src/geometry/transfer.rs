@@ -18,12 +18,12 @@
 //!   and widen the target's mouth in proportion to the target's lips: a target with a mouth 25%
 //!   narrower than the source's (relative to the face) opens it 25% less. The paper's users study
 //!   how far a mouth opens, so four pair terms λ ‖(x_b − x_a) − d_k‖² hold the inner lips' three
-//!   upper–lower pairs and the corners (48, 54) at d_k = (target neutral's x_b − x_a) + M Δ_k, where
+//!   upper–lower pairs and the corners (48, 54) ([`PAIRS`]) at d_k = (target neutral's x_b − x_a) + M Δ_k, where
 //!   Δ_k is the source pair's change from its neutral and M the rotation of the similarity source
 //!   neutral → target neutral scaled by the ratio of their inter-ocular distances (the unit in
 //!   which expressions are compared). They add λ(e_b − e_a)
 //!   (e_b − e_a)ᵀ to L, which keeps its null space, and λ d_k (e_b − e_a)ᵀ to R, whose rows still
-//!   sum to zero. λ = [`MOUTH_PAIR_WEIGHT`].
+//!   sum to zero. λ = [`PAIR_WEIGHT`].
 //! - **Translation.** c = (target neutral's centroid) + ρ · (centroid(source expr) − centroid(source
 //!   neutral)), with ρ = face_scale(target neutral) / face_scale(source neutral): the face moves as much,
 //!   relative to its size, as the source's did.
@@ -47,9 +47,12 @@ type M2 = [[f64; 2]; 2];
 const SLIVER_RATIO: f64 = 1e-3;
 
 /// The mouth's pairs (upper or left point, lower or right point): the inner lips and the corners.
-pub const MOUTH_PAIRS: [(usize, usize); 4] = [(60, 65), (61, 64), (62, 63), (48, 54)];
-/// The weight λ of each mouth pair's term (a triangle's terms weigh 1 each; see the module docs).
-pub const MOUTH_PAIR_WEIGHT: f64 = 10.0;
+/// The mouth's pairs (upper or left point, lower or right point): the inner lips and the corners.
+/// (The lids' pairs were tried as well: on the Obama clips they changed the audit's eye figures by
+/// −0.02 to +0.01, narrow-eyed targets included, so the lids stay with their triangles.)
+pub const PAIRS: [(usize, usize); 4] = [(60, 65), (61, 64), (62, 63), (48, 54)];
+/// The weight λ of each pair's term (a triangle's terms weigh 1 each; see the module docs).
+pub const PAIR_WEIGHT: f64 = 10.0;
 
 /// The per-target factorization of Eq. 2 (the Laplacian's pseudo-inverse), reused every frame.
 #[derive(Debug, Clone)]
@@ -100,7 +103,7 @@ fn inter_ocular(shape: &[Point]) -> f64 {
 
 /// The vectors x_b − x_a of the mouth pairs of a shape.
 fn pair_vectors(shape: &[Point]) -> [Point; 4] {
-    MOUTH_PAIRS.map(|(a, b)| [shape[b][0] - shape[a][0], shape[b][1] - shape[a][1]])
+    PAIRS.map(|(a, b)| [shape[b][0] - shape[a][0], shape[b][1] - shape[a][1]])
 }
 
 fn edges(shape: &[Point], t: &[usize; 3]) -> M2 {
@@ -182,11 +185,11 @@ pub(crate) fn laplacian(triangles: &[[usize; 3]], n: usize) -> DMatrix<f64> {
 /// mouth pair (see the module docs).
 pub(crate) fn system_matrix(triangles: &[[usize; 3]], n: usize) -> DMatrix<f64> {
     let mut l = laplacian(triangles, n);
-    for (a, b) in MOUTH_PAIRS {
-        l[(a, a)] += MOUTH_PAIR_WEIGHT;
-        l[(b, b)] += MOUTH_PAIR_WEIGHT;
-        l[(a, b)] -= MOUTH_PAIR_WEIGHT;
-        l[(b, a)] -= MOUTH_PAIR_WEIGHT;
+    for (a, b) in PAIRS {
+        l[(a, a)] += PAIR_WEIGHT;
+        l[(b, b)] += PAIR_WEIGHT;
+        l[(a, b)] -= PAIR_WEIGHT;
+        l[(b, a)] -= PAIR_WEIGHT;
     }
     l
 }
@@ -358,7 +361,7 @@ impl ShapeTransfer {
                 r[t[0]][row] -= ar[0] + ar[1];
             }
         }
-        for (k, &(a, b)) in MOUTH_PAIRS.iter().enumerate() {
+        for (k, &(a, b)) in PAIRS.iter().enumerate() {
             let change = [
                 source_expr[b][0] - source_expr[a][0] - src.pairs[k][0],
                 source_expr[b][1] - source_expr[a][1] - src.pairs[k][1],
@@ -366,8 +369,8 @@ impl ShapeTransfer {
             let m = &src.to_target;
             for row in 0..2 {
                 let d = self.target_pairs[k][row] + m[row][0] * change[0] + m[row][1] * change[1];
-                r[b][row] += MOUTH_PAIR_WEIGHT * d;
-                r[a][row] -= MOUTH_PAIR_WEIGHT * d;
+                r[b][row] += PAIR_WEIGHT * d;
+                r[a][row] -= PAIR_WEIGHT * d;
             }
         }
         let ce = centroid(source_expr);
@@ -577,7 +580,7 @@ mod tests {
 
         let n = N_POINTS;
         let nt = mesh.triangles.len();
-        let np = MOUTH_PAIRS.len();
+        let np = PAIRS.len();
         let mut a = DMatrix::<f64>::zeros(4 * nt + 2 * np + 2, 2 * n);
         let mut b = DVector::<f64>::zeros(4 * nt + 2 * np + 2);
         let mat = |s: &[Point], t: &[usize; 3]| {
@@ -617,8 +620,8 @@ mod tests {
         };
         let k = eyes(&target) / eyes(&source) / sim.scale();
         let rot = nalgebra::Matrix2::new(k * sim.a, -k * sim.b, k * sim.b, k * sim.a);
-        let w = MOUTH_PAIR_WEIGHT.sqrt();
-        for (p, &(i, j)) in MOUTH_PAIRS.iter().enumerate() {
+        let w = PAIR_WEIGHT.sqrt();
+        for (p, &(i, j)) in PAIRS.iter().enumerate() {
             let v = |s: &[Point]| nalgebra::Vector2::new(s[j][0] - s[i][0], s[j][1] - s[i][1]);
             let d = v(&target) + rot * (v(&expr) - v(&source));
             for r in 0..2 {

@@ -22,6 +22,9 @@ use super::{Frame, PipelineError};
 #[derive(Debug, Default)]
 pub(crate) struct Recorded {
     frames: VecDeque<(u64, Observed)>,
+    /// The pass's wall time and the tracker's time (seconds).
+    pub(crate) wall_s: f64,
+    pub(crate) tracker_s: f64,
 }
 
 impl Recorded {
@@ -41,6 +44,16 @@ impl Recorded {
     /// How many frames were recorded.
     pub(crate) fn len(&self) -> usize {
         self.frames.len()
+    }
+
+    /// The pass's figures for the run report.
+    pub(crate) fn report(&self) -> super::report::FirstPassReport {
+        let frames = self.frames.len() as u64;
+        super::report::FirstPassReport {
+            frames,
+            wall_s: self.wall_s,
+            tracker_ms: 1e3 * self.tracker_s / frames.max(1) as f64,
+        }
     }
 }
 
@@ -66,6 +79,7 @@ pub(crate) fn record(
     quit: &AtomicBool,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<(Recorded, BTreeMap<i64, Vec<Point>>), PipelineError> {
+    let started = std::time::Instant::now();
     let mut decoder = Decoder::open(input, input_format)?;
     let mut clock = super::decode::FrameClock::new(decoder.info());
     let mut recorded = Recorded::default();
@@ -82,7 +96,9 @@ pub(crate) fn record(
         f.passthrough.clear();
         f.time = clock.time(&f);
         work.detect_cut(&mut f);
+        let t0 = std::time::Instant::now();
         let seen = source.observe(&f, &work);
+        recorded.tracker_s += t0.elapsed().as_secs_f64();
         for face in &seen.faces {
             if let FrameLandmarks::Good(p) = &face.landmarks {
                 shapes.entry(face.id).or_default().push(p.clone());
@@ -99,6 +115,7 @@ pub(crate) fn record(
             pb.inc(1);
         }
     }
+    recorded.wall_s = started.elapsed().as_secs_f64();
     if let Some(n) = neutral_frame.filter(|_| chosen.is_empty()) {
         return Err(PipelineError::Config(if n >= count {
             format!(
@@ -141,6 +158,7 @@ mod tests {
         };
         let mut r = Recorded {
             frames: [(0, seen(7)), (1, seen(8)), (3, seen(9))].into_iter().collect(),
+            ..Recorded::default()
         };
         assert_eq!(r.len(), 3);
         assert_eq!(r.take(0).faces[0].id, 7);

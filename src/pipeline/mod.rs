@@ -45,7 +45,7 @@ pub(crate) use appearance::AppearanceStage;
 pub(crate) use composite::CompositeStage;
 pub use frame::{FaceSlot, FaceStatus, Frame};
 pub(crate) use landmarks::{LandmarkWork, LookBehind, Observed, Source};
-pub use report::{write_side_by_side, FaceCounts, FramesLog, RunReport, Tally};
+pub use report::{write_side_by_side, FaceCounts, FirstPassReport, FramesLog, RunReport, Tally};
 pub(crate) use setup::TargetKit;
 pub(crate) use shape::ShapeStage;
 pub use stats::{LatencyStats, Summary, Timings, ENCODE, STAGES};
@@ -347,7 +347,10 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     };
     let (mut source, mut neutrals, mut max_frames, mut quit) =
         (source, neutrals, config.max_frames, config.quit.clone());
+    // The run's time includes the first pass.
+    let started = Instant::now();
     let mut tracker_stats = None;
+    let mut first_pass_report = None;
     if config.first_pass
         && matches!(source, Source::Tracker(_))
         && first_pass::rereadable(&config.input)
@@ -377,6 +380,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             max_frames = Some(recorded.len() as u64);
             quit = Arc::new(AtomicBool::new(false));
         }
+        first_pass_report = Some(recorded.report());
         source = Source::Recorded(recorded);
         neutrals = Some(found);
     } else if config.neutral_frame.is_some() && matches!(source, Source::Tracker(_)) {
@@ -416,7 +420,6 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         Vec::new()
     };
     let progress = config.progress.then(|| progress_bar(info.frames));
-    let started = Instant::now();
     let look_behind = config.look_behind;
     let current = Arc::new(AtomicUsize::new(0));
     let mut shape = ShapeStage::new(&kits, neutrals);
@@ -544,6 +547,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     Ok(RunReport {
         tracker: tracker_stats.map(|(t, _)| t),
         face_search: tracker_stats.map(|(_, s)| s),
+        first_pass: first_pass_report,
         interrupted,
         ..RunReport::new(
             &out.tally,

@@ -54,7 +54,12 @@ pub struct RunReport {
     pub tracker: Option<crate::track::TrackStats>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub face_search: Option<crate::track::multi::MultiStats>,
+    /// The tracker's first pass over the whole clip (`first_pass`), when there was one: its time is
+    /// not in `stages` (the second pass replays what it saw).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub first_pass: Option<FirstPassReport>,
     pub interrupted: bool,
+    /// The whole run, both passes.
     pub wall_s: f64,
     pub fps: f64,
     pub method: String,
@@ -70,6 +75,15 @@ pub struct RunReport {
     /// Every frame's stage instants (frame index, timings), when asked for (live runs).
     #[serde(skip)]
     pub timeline: Vec<(u64, Timings)>,
+}
+
+/// What the first pass did.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct FirstPassReport {
+    pub frames: u64,
+    pub wall_s: f64,
+    /// The tracker's mean time per frame (ms).
+    pub tracker_ms: f64,
 }
 
 impl RunReport {
@@ -97,6 +111,7 @@ impl RunReport {
             cuts: tally.cuts,
             tracker: None,
             face_search: None,
+            first_pass: None,
             interrupted: false,
             wall_s,
             fps: tally.frames as f64 / wall_s.max(1e-9),
@@ -145,7 +160,11 @@ impl RunReport {
             self.verifier_caught,
             self.tracker
                 .map(|t| format!(", tracker lost a face in {} frames", t.no_face))
-                .unwrap_or_default(),
+                .unwrap_or_default()
+                + &self
+                    .first_pass
+                    .map(|p| format!(", first pass {:.1} s ({:.2} ms a frame tracking)", p.wall_s, p.tracker_ms))
+                    .unwrap_or_default(),
             if self.interrupted {
                 " (interrupted)"
             } else {

@@ -18,14 +18,15 @@ fn crossed_lips_meet_and_open_ones_are_left() {
 }
 
 #[test]
-fn the_blink_curve_closes_at_its_floor_and_is_continuous_at_its_knee() {
-    assert_eq!(blink_curve(0.1), 0.0);
-    assert_eq!(blink_curve(BLINK_CLOSED), 0.0);
-    assert!((blink_curve(BLINK_KNEE - 1e-9) - BLINK_KNEE).abs() < 1e-6);
-    assert_eq!(blink_curve(0.9), 0.9);
-    assert_eq!(blink_curve(1.3), 1.3);
+fn the_blink_ramp_shuts_at_its_floor_and_is_continuous_at_its_knee() {
+    assert_eq!(blink_ramp(0.1), 0.0);
+    assert_eq!(blink_ramp(BLINK_CLOSED), 0.0);
+    assert!((blink_ramp(BLINK_KNEE - 1e-9) - 1.0).abs() < 1e-6);
+    assert_eq!(blink_ramp(0.9), 1.0);
+    assert_eq!(blink_ramp(1.3), 1.0);
+    assert!((blink_ramp(0.5) - 0.1 / 0.35).abs() < 1e-12);
     // Monotonic.
-    let v: Vec<f64> = (0..=100).map(|i| blink_curve(i as f64 / 80.0)).collect();
+    let v: Vec<f64> = (0..=100).map(|i| blink_ramp(i as f64 / 80.0)).collect();
     assert!(v.windows(2).all(|w| w[1] >= w[0]));
 }
 
@@ -78,11 +79,12 @@ fn a_closed_source_eye_closes_the_target_eye_fully_and_an_open_one_is_left() {
     assert!(g[0].abs() < 1e-9 && g[1].abs() < 1e-9, "left eye closed: {g:?}");
     let right_after: Vec<Point> = (42..48).map(|i| shape[i]).collect();
     assert_eq!(right_before, right_after, "the open eye is left as the transfer made it");
-    // Half-way down the curve: the target shows blink_curve(r) of its opening.
+    // Part of the way down the ramp: the target keeps blink_ramp(r) of its transferred opening
+    // (here its whole neutral opening).
     let half = with_eye(&source, 0.6, true);
     let mut shape = target.clone();
     close_blinks(&mut shape, &half, &lids, down);
     let g = gaps(&shape);
-    let want = blink_curve(0.6);
+    let want = blink_ramp(0.6);
     assert!((g[0] / t0[0] - want).abs() < 1e-9 && (g[1] / t0[1] - want).abs() < 1e-9, "{g:?} vs {t0:?}");
 }
