@@ -365,11 +365,17 @@ fn fat_output_of_a_real_clip_passes_and_looks_like_the_target_also_in_deidentify
     // Another person's photo: far from the source, and further than the output is (which has the
     // source's pose and expressions).
     let photo = j["target_distance_to_source"].as_f64().unwrap();
-    assert!(photo > 0.75 && photo >= j["median_distance_to_source"].as_f64().unwrap(), "{j}");
+    assert!(
+        photo > 0.75 && photo >= j["median_distance_to_source"].as_f64().unwrap(),
+        "{j}"
+    );
     // The expressions are kept (issue 12's targets, with a margin for the short clip's 20 samples).
     let m = &j["motion_correlation"];
     assert!(m["mouth_open"].as_f64().unwrap() > 0.8, "{j}");
-    assert!(m["brow_raise"].as_f64().unwrap() > 0.7 && m["eye_open"].as_f64().unwrap() > 0.7, "{j}");
+    assert!(
+        m["brow_raise"].as_f64().unwrap() > 0.7 && m["eye_open"].as_f64().unwrap() > 0.7,
+        "{j}"
+    );
     let gain = j["motion_gain"]["mouth_open"].as_f64().unwrap();
     assert!((0.7..=1.4).contains(&gain), "{j}");
     for png in [&plot, &sheet] {

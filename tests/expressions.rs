@@ -9,8 +9,8 @@ mod common;
 
 use std::path::Path;
 
-use common::{ffmpeg, ffmpeg_cli, fat, run_ok, sample_target};
-use fat::landmarks::{write_openface_csv, LandmarkRow, LandmarkTrack, FrameLandmarks};
+use common::{fat, ffmpeg, ffmpeg_cli, run_ok, sample_target};
+use fat::landmarks::{write_openface_csv, FrameLandmarks, LandmarkRow, LandmarkTrack};
 use fat::synth::{Expression, Pose};
 
 const W: u32 = 960;
@@ -94,7 +94,9 @@ fn measure(video: &Path, dir: &Path, name: &str) -> Vec<Option<Shown>> {
     let frames = common::decode_all(video).frames;
     let mut out = vec![None; FRAMES];
     for r in &track.rows {
-        let (FrameLandmarks::Good(p), Some(slot)) = (r.classify(0.5), out.get_mut(r.frame as usize)) else {
+        let (FrameLandmarks::Good(p), Some(slot)) =
+            (r.classify(0.5), out.get_mut(r.frame as usize))
+        else {
             continue;
         };
         let (l, rt) = (centre(&p[36..42]), centre(&p[42..48]));
@@ -157,10 +159,21 @@ fn mean(v: &[Option<Shown>], frames: std::ops::Range<usize>, pick: fn(&Shown) ->
 }
 
 /// De-identifies the clip (`--landmarks` unless `tracked`; `extra` flags) and measures the output.
-fn run_path(dir: &Path, target: &Path, name: &str, tracked: bool, extra: &[&str]) -> Vec<Option<Shown>> {
+fn run_path(
+    dir: &Path,
+    target: &Path,
+    name: &str,
+    tracked: bool,
+    extra: &[&str],
+) -> Vec<Option<Shown>> {
     let out = dir.join(format!("{name}.mp4"));
     let mut cmd = fat();
-    cmd.arg("deidentify").arg(dir.join("clip.mp4")).arg("--target").arg(target).arg("-o").arg(&out);
+    cmd.arg("deidentify")
+        .arg(dir.join("clip.mp4"))
+        .arg("--target")
+        .arg(target)
+        .arg("-o")
+        .arg(&out);
     if !tracked {
         cmd.arg("--landmarks").arg(dir.join("clip.csv"));
     }
@@ -179,7 +192,9 @@ fn check_path(src: &[Option<Shown>], dst: &[Option<Shown>], what: &str) {
         let (s, d) = (opening(src, open.clone()), opening(dst, open.clone()));
         assert!(s > 0.07, "the source opens its mouth wide: {s:.3}");
         let ratio = d / s;
-        eprintln!("{what}: frames {open:?}: mouth opening {d:.3} (source {s:.3}, ratio {ratio:.2})");
+        eprintln!(
+            "{what}: frames {open:?}: mouth opening {d:.3} (source {s:.3}, ratio {ratio:.2})"
+        );
         // 0.75 ..= 1.33, the range for the mean gain: the pixel count reads the output's
         // opening about 15% wider than the geometry draws it (the target's lips are darker at
         // their inner edge), the tracker's own landmarks add a few percent either way; fat before
@@ -194,12 +209,19 @@ fn check_path(src: &[Option<Shown>], dst: &[Option<Shown>], what: &str) {
     let eye = |p: &Shown| p.eye;
     let blink = |v: &[Option<Shown>]| {
         let open = mean(v, CLOSED, eye);
-        let shut = v[BLINK].iter().flatten().map(eye).fold(f64::INFINITY, f64::min);
+        let shut = v[BLINK]
+            .iter()
+            .flatten()
+            .map(eye)
+            .fold(f64::INFINITY, f64::min);
         shut / open
     };
     let (bs, bd) = (blink(src), blink(dst));
     eprintln!("{what}: white of the eyes at the blink {bd:.2} of its open area (source {bs:.2})");
-    assert!(bs < 0.2, "the source blinks: {bs:.2} of the white of its eyes left");
+    assert!(
+        bs < 0.2,
+        "the source blinks: {bs:.2} of the white of its eyes left"
+    );
     // (The tracker leaves a shut synthetic eye about 45% open: it reaches the curve's closed end
     // only in part: 0.18 measured.)
     assert!(
@@ -228,6 +250,11 @@ fn a_mouth_opened_wide_opens_the_output_as_wide_on_both_paths() {
     // frames: the output's mouth opens less there than with it.
     let online = run_path(dir, &target, "online", true, &["--one-pass"]);
     let (first, one) = (opening(&tracked, OPEN_START), opening(&online, OPEN_START));
-    eprintln!("tracker --one-pass: frames {OPEN_START:?}: mouth opening {one:.3} (first pass {first:.3})");
-    assert!(one < 0.8 * first, "--one-pass opens {one:.3}, the first pass {first:.3}");
+    eprintln!(
+        "tracker --one-pass: frames {OPEN_START:?}: mouth opening {one:.3} (first pass {first:.3})"
+    );
+    assert!(
+        one < 0.8 * first,
+        "--one-pass opens {one:.3}, the first pass {first:.3}"
+    );
 }

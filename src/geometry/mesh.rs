@@ -107,7 +107,9 @@ impl Mesh {
         }
         match Mesh::of_neutral(neutral) {
             Ok(m) if m.opens_at_corners() => {
-                tracing::debug!("mesh of an older version: triangulated again with the mouth corners");
+                tracing::debug!(
+                    "mesh of an older version: triangulated again with the mouth corners"
+                );
                 m
             }
             _ => self,
@@ -378,7 +380,10 @@ mod tests {
             })
             .filter(|t| min_angle_deg(t.map(|i| shape[i])) >= SLIVER_MIN_ANGLE_DEG)
             .collect();
-        let mouth = triangles.iter().map(|t| t.iter().all(|i| INNER_LIPS.contains(i))).collect();
+        let mouth = triangles
+            .iter()
+            .map(|t| t.iter().all(|i| INNER_LIPS.contains(i)))
+            .collect();
         Mesh { triangles, mouth }
     }
 

@@ -24,7 +24,7 @@
 
 use crate::Point;
 
-use super::pose::{estimate_neutral, Similarity, STABLE_POINTS};
+use super::pose::{estimate_neutral, median, Similarity, STABLE_POINTS};
 
 /// A region takes the median of at least this many frames (all of them when fewer).
 pub const MIN_FRAMES: usize = 3;
@@ -99,7 +99,11 @@ pub fn down_axis(shape: &[Point]) -> Option<Point> {
 }
 
 fn mouth_open(s: &[Point], a: &Axes) -> f64 {
-    INNER_LIPS.iter().map(|&(u, l)| a.along(s[u], s[l])).sum::<f64>() / 3.0
+    INNER_LIPS
+        .iter()
+        .map(|&(u, l)| a.along(s[u], s[l]))
+        .sum::<f64>()
+        / 3.0
 }
 
 fn eye_open(s: &[Point], a: &Axes) -> f64 {
@@ -113,16 +117,6 @@ fn brow_height(s: &[Point], a: &Axes) -> f64 {
         .map(|i| a.along(s[i], if i <= 21 { l } else { r }))
         .sum::<f64>()
         / n
-}
-
-fn median(column: &mut [f64]) -> f64 {
-    column.sort_by(f64::total_cmp);
-    let m = column.len() / 2;
-    if column.len() % 2 == 1 {
-        column[m]
-    } else {
-        (column[m - 1] + column[m]) / 2.0
-    }
 }
 
 /// The neutral of a talking face from its shapes (any poses; 66 points each): see the module docs.
@@ -168,7 +162,11 @@ pub fn estimate_talking_neutral(shapes: &[&[Point]]) -> Option<Vec<Point>> {
 /// Whether a triangle of the reference mesh has opposite orientations in `a` and `b` (or none in
 /// one of them).
 fn folds(a: &[Point], b: &[Point]) -> bool {
-    let Ok(mesh) = super::Mesh::from_shape(&super::reference::neutral_66()) else {
+    static MESH: std::sync::OnceLock<Option<super::Mesh>> = std::sync::OnceLock::new();
+    let Some(mesh) = MESH
+        .get_or_init(|| super::Mesh::from_shape(&super::reference::neutral_66()).ok())
+        .as_ref()
+    else {
         return false;
     };
     mesh.triangles.iter().zip(&mesh.mouth).any(|(t, &mouth)| {

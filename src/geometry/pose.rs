@@ -120,10 +120,22 @@ impl Similarity {
     }
 }
 
+/// The median of a non-empty column (sorted in place).
+pub(crate) fn median(column: &mut [f64]) -> f64 {
+    column.sort_by(f64::total_cmp);
+    let m = column.len() / 2;
+    if column.len() % 2 == 1 {
+        column[m]
+    } else {
+        (column[m - 1] + column[m]) / 2.0
+    }
+}
+
 /// The neutral shape of a video estimated from its frames, when the user names no neutral frame: each
 /// shape is aligned to the first by a similarity on [`STABLE_POINTS`], and the result is the
 /// per-coordinate median of the aligned shapes (the mean of the two middle values for an even count),
-/// in the first shape's frame. Faces are neutral most of the time, so the median ignores expressions.
+/// in the first shape's frame. It ignores expressions that a minority of the frames show; a talking
+/// face's mouth is open in most of them, which [`super::neutral::estimate_talking_neutral`] handles.
 ///
 /// Shapes that cannot be aligned (another length than the first, non-finite points, degenerate stable
 /// points) are skipped. `None` when there are no shapes or the first cannot serve as the frame.
@@ -144,15 +156,6 @@ pub fn estimate_neutral(shapes: &[&[Point]]) -> Option<Vec<Point>> {
         return None;
     }
     let mut column = vec![0.0; aligned.len()];
-    let median = |column: &mut [f64]| {
-        column.sort_by(f64::total_cmp);
-        let m = column.len() / 2;
-        if column.len() % 2 == 1 {
-            column[m]
-        } else {
-            (column[m - 1] + column[m]) / 2.0
-        }
-    };
     let mut out = Vec::with_capacity(first.len());
     for i in 0..first.len() {
         let mut p = [0.0; 2];

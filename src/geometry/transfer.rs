@@ -226,14 +226,11 @@ impl ShapeTransfer {
         let j = DMatrix::<f64>::from_element(n, n, 1.0 / n as f64);
         let l = system_matrix(&triangles, n);
         // L + 11ᵀ/n is positive definite exactly when the mesh connects all n landmarks.
-        let inv = (l + &j)
-            .cholesky()
-            .map(|c| c.inverse())
-            .ok_or_else(|| {
-                GeometryError::Degenerate(format!(
-                    "the mesh does not connect all {n} landmarks (its Laplacian has rank < n−1)"
-                ))
-            })?;
+        let inv = (l + &j).cholesky().map(|c| c.inverse()).ok_or_else(|| {
+            GeometryError::Degenerate(format!(
+                "the mesh does not connect all {n} landmarks (its Laplacian has rank < n−1)"
+            ))
+        })?;
         let pinv = inv - j;
         let target_scale = face_scale(target_neutral);
         if target_scale <= 0.0 {
@@ -308,14 +305,16 @@ impl ShapeTransfer {
                 }
             }
         }
-        let sim = super::Similarity::fit(source_neutral, &self.target_neutral, None).ok_or_else(|| {
-            GeometryError::Degenerate("source neutral: cannot align it to the target".into())
-        })?;
+        let sim = super::Similarity::fit(source_neutral, &self.target_neutral, None).ok_or_else(
+            || GeometryError::Degenerate("source neutral: cannot align it to the target".into()),
+        )?;
         // The similarity's rotation, with the ratio of inter-ocular distances as its scale.
         let ratio = inter_ocular(&self.target_neutral) / inter_ocular(source_neutral);
         let (a, b) = (sim.a / sim.scale() * ratio, sim.b / sim.scale() * ratio);
         if !(a.is_finite() && b.is_finite()) {
-            return Err(GeometryError::Degenerate("source neutral: its eyes coincide".into()));
+            return Err(GeometryError::Degenerate(
+                "source neutral: its eyes coincide".into(),
+            ));
         }
         Ok(PreparedSource {
             m,
@@ -612,7 +611,9 @@ mod tests {
         let eyes = |s: &[Point]| {
             let c = |r: std::ops::Range<usize>| {
                 let k = r.len() as f64;
-                let (x, y) = s[r].iter().fold((0.0, 0.0), |(x, y), p| (x + p[0], y + p[1]));
+                let (x, y) = s[r]
+                    .iter()
+                    .fold((0.0, 0.0), |(x, y), p| (x + p[0], y + p[1]));
                 [x / k, y / k]
             };
             let (l, r) = (c(36..42), c(42..48));

@@ -116,7 +116,12 @@ impl<'a> CompositeStage<'a> {
             let out_box = BBox::of(&slot.animated.frame_shape);
             let inside = |b: Option<BBox>| b.is_some_and(|b| b.grown(1.1).inside(w, h, 0.0));
             if !inside(src_box) || !inside(out_box) {
-                tracing::debug!(frame = f.index, ?src_box, ?out_box, "face at the edge: obscured");
+                tracing::debug!(
+                    frame = f.index,
+                    ?src_box,
+                    ?out_box,
+                    "face at the edge: obscured"
+                );
                 let cover = match (src_box, out_box) {
                     (Some(a), Some(b)) => Cover::Boxes(vec![head(a), b]),
                     (Some(a), None) => Cover::Boxes(vec![head(a)]),

@@ -36,7 +36,9 @@ impl Recorded {
             self.frames.pop_front();
         }
         match self.frames.front() {
-            Some((i, _)) if *i == index => self.frames.pop_front().map(|(_, o)| o).unwrap_or_default(),
+            Some((i, _)) if *i == index => {
+                self.frames.pop_front().map(|(_, o)| o).unwrap_or_default()
+            }
             _ => Observed::default(),
         }
     }
@@ -59,9 +61,7 @@ impl Recorded {
 
 /// Whether the input can be read a second time: a regular file (not stdin, a pipe or a device).
 pub(crate) fn rereadable(input: &str) -> bool {
-    input != "-"
-        && !input.contains("://")
-        && std::fs::metadata(input).is_ok_and(|m| m.is_file())
+    input != "-" && !input.contains("://") && std::fs::metadata(input).is_ok_and(|m| m.is_file())
 }
 
 /// The first pass: tracks every frame of `input` (up to `max_frames`, or until `quit`) with the
@@ -157,7 +157,9 @@ mod tests {
             complete: true,
         };
         let mut r = Recorded {
-            frames: [(0, seen(7)), (1, seen(8)), (3, seen(9))].into_iter().collect(),
+            frames: [(0, seen(7)), (1, seen(8)), (3, seen(9))]
+                .into_iter()
+                .collect(),
             ..Recorded::default()
         };
         assert_eq!(r.len(), 3);
@@ -175,6 +177,9 @@ mod tests {
         assert!(!rereadable("udp://127.0.0.1:1234"));
         assert!(!rereadable("/dev/null"));
         assert!(!rereadable("/no/such/file.mp4"));
-        assert!(rereadable(concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.toml")));
+        assert!(rereadable(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/Cargo.toml"
+        )));
     }
 }

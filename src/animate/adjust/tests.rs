@@ -55,7 +55,12 @@ fn a_closed_source_eye_closes_the_target_eye_fully_and_an_open_one_is_left() {
     // A target with larger eyes, scaled and rotated (its own axis).
     let target: Vec<Point> = with_eye(&with_eye(&source, 1.4, true), 1.4, false)
         .iter()
-        .map(|p| [200.0 * (p[0] * 0.96 - p[1] * 0.28), 200.0 * (p[0] * 0.28 + p[1] * 0.96)])
+        .map(|p| {
+            [
+                200.0 * (p[0] * 0.96 - p[1] * 0.28),
+                200.0 * (p[0] * 0.28 + p[1] * 0.96),
+            ]
+        })
         .collect();
     let lids = Lids::new(&source, &target);
     let down = down_axis(&target).unwrap();
@@ -76,9 +81,15 @@ fn a_closed_source_eye_closes_the_target_eye_fully_and_an_open_one_is_left() {
     let right_before: Vec<Point> = (42..48).map(|i| shape[i]).collect();
     close_blinks(&mut shape, &frame, &lids, down);
     let g = gaps(&shape);
-    assert!(g[0].abs() < 1e-9 && g[1].abs() < 1e-9, "left eye closed: {g:?}");
+    assert!(
+        g[0].abs() < 1e-9 && g[1].abs() < 1e-9,
+        "left eye closed: {g:?}"
+    );
     let right_after: Vec<Point> = (42..48).map(|i| shape[i]).collect();
-    assert_eq!(right_before, right_after, "the open eye is left as the transfer made it");
+    assert_eq!(
+        right_before, right_after,
+        "the open eye is left as the transfer made it"
+    );
     // Part of the way down the ramp: the target keeps blink_ramp(r) of its transferred opening
     // (here its whole neutral opening).
     let half = with_eye(&source, 0.6, true);
@@ -86,5 +97,8 @@ fn a_closed_source_eye_closes_the_target_eye_fully_and_an_open_one_is_left() {
     close_blinks(&mut shape, &half, &lids, down);
     let g = gaps(&shape);
     let want = blink_ramp(0.6);
-    assert!((g[0] / t0[0] - want).abs() < 1e-9 && (g[1] / t0[1] - want).abs() < 1e-9, "{g:?} vs {t0:?}");
+    assert!(
+        (g[0] / t0[0] - want).abs() < 1e-9 && (g[1] / t0[1] - want).abs() < 1e-9,
+        "{g:?} vs {t0:?}"
+    );
 }

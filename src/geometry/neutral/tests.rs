@@ -34,8 +34,8 @@ fn talking(rng: &mut ChaCha8Rng, frames: usize) -> Vec<Vec<Point>> {
                 for i in [63, 64, 65, 55, 56, 57, 58, 59] {
                     s[i][1] += open;
                 }
-                for i in 5..=11 {
-                    s[i][1] += open * 0.6;
+                for p in s[5..=11].iter_mut() {
+                    p[1] += open * 0.6;
                 }
             }
             if rng.gen_bool(0.35) {
@@ -77,11 +77,17 @@ fn the_talking_neutral_has_the_mouth_closed_the_brows_at_rest_and_the_eyes_open(
     assert!((est.1 - rest.1).abs() < iod_px, "eyes {est:?} vs {rest:?}");
     assert!((est.2 - rest.2).abs() < iod_px, "brows {est:?} vs {rest:?}");
     // The whole shape is the rest shape within the noise and the band's spread.
-    let err = crate::geometry::mean_displacement(&in_truth_frame(&estimate_talking_neutral(&refs).unwrap()), &truth());
+    let err = crate::geometry::mean_displacement(
+        &in_truth_frame(&estimate_talking_neutral(&refs).unwrap()),
+        &truth(),
+    );
     assert!(err < 1.0, "mean displacement {err}");
     // The median shape, for comparison, has the mouth half open: the reason for this estimator.
     let med = actions(&in_truth_frame(&estimate_neutral(&refs).unwrap())).unwrap();
-    assert!(med.0 - rest.0 > 0.06, "median mouth {med:?} vs rest {rest:?}");
+    assert!(
+        med.0 - rest.0 > 0.06,
+        "median mouth {med:?} vs rest {rest:?}"
+    );
 }
 
 #[test]
@@ -92,7 +98,11 @@ fn the_estimate_follows_the_pose_of_the_first_shape_and_not_the_others() {
     let a = estimate_talking_neutral(&refs).unwrap();
     // The same frames at another set of poses, the first kept: the same estimate.
     let mut moved: Vec<Vec<Point>> = vec![shapes[0].clone()];
-    moved.extend(shapes[1..].iter().map(|s| random_pose(&mut rng).apply_all(s)));
+    moved.extend(
+        shapes[1..]
+            .iter()
+            .map(|s| random_pose(&mut rng).apply_all(s)),
+    );
     let refs: Vec<&[Point]> = moved.iter().map(|s| s.as_slice()).collect();
     let b = estimate_talking_neutral(&refs).unwrap();
     assert!(crate::geometry::mean_displacement(&a, &b) < 0.3);
@@ -121,7 +131,10 @@ fn the_band_picks_the_frames_between_its_percentiles() {
     assert_eq!(mid.len(), 70);
     assert!(mid.iter().all(|&i| (20.0..90.0).contains(&actions[i])));
     // Too few frames in the band: the MIN_FRAMES nearest its middle; fewer frames than that: all.
-    assert_eq!(in_band(&[5.0, 1.0, 3.0, 2.0, 4.0], (0.0, 0.15)).len(), MIN_FRAMES);
+    assert_eq!(
+        in_band(&[5.0, 1.0, 3.0, 2.0, 4.0], (0.0, 0.15)).len(),
+        MIN_FRAMES
+    );
     assert_eq!(in_band(&[1.0, 2.0], (0.0, 0.15)).len(), 2);
     assert_eq!(in_band(&[1.0], (0.5, 0.6)), vec![0]);
 }
@@ -149,6 +162,9 @@ fn a_neutral_whose_regions_would_fold_the_mesh_is_the_median_shape() {
     let refs: Vec<&[Point]> = shapes.iter().map(|s| s.as_slice()).collect();
     let est = estimate_talking_neutral(&refs).unwrap();
     let med = estimate_neutral(&refs).unwrap();
-    assert!(folds(&shapes[0], &rest), "the test's closed frames fold the mesh");
+    assert!(
+        folds(&shapes[0], &rest),
+        "the test's closed frames fold the mesh"
+    );
     assert_eq!(est, med);
 }
