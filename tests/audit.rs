@@ -366,7 +366,8 @@ fn fat_output_of_a_real_clip_passes_and_looks_like_the_target_also_in_deidentify
     // source's pose and expressions).
     let photo = j["target_distance_to_source"].as_f64().unwrap();
     assert!(
-        photo > 0.75 && photo >= j["median_distance_to_source"].as_f64().unwrap(),
+        photo > fat::audit::report::TARGET_TOO_CLOSE
+            && photo >= j["median_distance_to_source"].as_f64().unwrap(),
         "{j}"
     );
     // The expressions are kept (issue 12's targets, with a margin for the short clip's 20 samples).
@@ -404,4 +405,45 @@ fn a_real_clip_re_encoded_or_blurred_fails() {
     assert_eq!(out.status.code(), Some(1), "{j}");
     assert!(j["blurred_frames"].as_u64().unwrap() > 0, "{j}");
     assert_eq!(j["leaked_frames"], 0, "a blur leaves no raw pixels: {j}");
+}
+
+#[test]
+fn deidentify_warns_of_a_target_that_looks_like_the_person() {
+    let (Some(_), Some(data)) = (model(), shared_data("deidentify_warns_of_a_lookalike")) else {
+        return;
+    };
+    let dir = tmp();
+    let london = data.join("london");
+    let video = data.join("obama/s06.mp4");
+    let csv = data.join("obama/s06.openface.csv");
+    // London 038 is 0.73 from Obama to dlib's recognizer, 001 0.86 (see audit::lookalike).
+    for (who, warned) in [("038", true), ("001", false)] {
+        let target = common::make_named_target(
+            dir.path(),
+            who,
+            &london.join(format!("{who}_neutral.jpg")),
+            &london.join(format!("{who}_neutral.pts")),
+        );
+        let out = Command::new(env!("CARGO_BIN_EXE_fat"))
+            .args(["--strict", "deidentify"])
+            .arg(&video)
+            .arg("--landmarks")
+            .arg(&csv)
+            .arg("--target")
+            .arg(&target)
+            .arg("-o")
+            .arg(dir.path().join(format!("{who}.mp4")))
+            .args(["--max-frames", "10"])
+            .env("FAT_LOG", "fat=warn")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.contains("its photo is"), warned, "{who}: {err}");
+        // --strict: the warning fails the run (the output is still written).
+        assert_eq!(
+            out.status.code(),
+            Some(if warned { 1 } else { 0 }),
+            "{who}: {err}"
+        );
+    }
 }

@@ -35,6 +35,7 @@
 mod draw;
 pub mod embed;
 pub mod judge;
+pub mod lookalike;
 pub mod motion;
 pub mod plot;
 pub mod region;

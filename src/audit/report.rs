@@ -115,9 +115,10 @@ fn frames_where(faces: &[&FaceFrame], pred: impl Fn(&FaceFrame) -> bool) -> u64 
 /// A target whose own photo is nearer the source than this (to dlib's recognizer) is named as the
 /// likely cause when the output is re-identified. An output is nearer its source than the target's
 /// photo is (it has the source's pose, expressions, skin tone and mouth interior): measured on the
-/// Obama clips, London 038's photo is 0.73 from Obama and its outputs were re-identified in some
-/// sampled frames of most clips; six other targets, 0.76–0.88 away, in none.
-pub const TARGET_TOO_CLOSE: f64 = 0.75;
+/// Obama clips (both landmark paths), London 038's photo is 0.73 from Obama and its outputs were
+/// re-identified in 45 of 500 sampled frames, 033's (0.76) in 1 of 500, five targets 0.81–0.88 away
+/// in none of 2,500.
+pub const TARGET_TOO_CLOSE: f64 = 0.78;
 
 /// Each face's identity: the mean of its original embeddings.
 pub fn identities(faces: &[FaceFrame]) -> BTreeMap<i64, Embedding> {

@@ -248,6 +248,7 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
         super::audit::check_before_deidentify(&input, &a.output)?;
     }
     let targets = super::faces::load_targets(&a.target)?;
+    warn_lookalike_targets(&input, st.input_format.as_deref(), &a.target);
     let landmarks = match &a.landmarks {
         Some(path) => {
             let track = LandmarkTrack::load(path)?;
@@ -325,4 +326,31 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Warns about each target whose photo already looks like the person in the video (see
+/// [`fat::audit::lookalike`]); needs the face recognition model (`make deps`) and an input that can
+/// be read twice; says nothing otherwise.
+fn warn_lookalike_targets(input: &str, input_format: Option<&str>, targets: &[PathBuf]) {
+    if targets.is_empty() || !Path::new(input).is_file() {
+        return;
+    }
+    match fat::audit::lookalike::target_distances(input, input_format, targets) {
+        Ok(Some(d)) => {
+            for (t, d) in targets.iter().zip(d) {
+                if d < fat::audit::report::TARGET_TOO_CLOSE {
+                    tracing::warn!(
+                        "--target {}: its photo is {d:.2} from the person in {input} to dlib's face \
+                         recognizer (the same person below {}; an output comes nearer its source \
+                         than the photo is), so the output may be recognized: choose a target \
+                         further away, and check the output with `fat audit`",
+                        t.display(),
+                        fat::audit::embed::SAME_PERSON
+                    );
+                }
+            }
+        }
+        Ok(None) => tracing::debug!("look-alike check skipped: no face model or no face found"),
+        Err(e) => tracing::debug!("look-alike check skipped: {e}"),
+    }
 }

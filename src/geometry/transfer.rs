@@ -49,7 +49,7 @@ const SLIVER_RATIO: f64 = 1e-3;
 /// The mouth's pairs (upper or left point, lower or right point): the inner lips and the corners.
 /// The mouth's pairs (upper or left point, lower or right point): the inner lips and the corners.
 /// (The lids' pairs were tried as well: on the Obama clips they changed the audit's eye figures by
-/// −0.02 to +0.01, narrow-eyed targets included, so the lids stay with their triangles.)
+/// −0.05 to 0.00, narrow-eyed targets included, so the lids stay with their triangles.)
 pub const PAIRS: [(usize, usize); 4] = [(60, 65), (61, 64), (62, 63), (48, 54)];
 /// The weight λ of each pair's term (a triangle's terms weigh 1 each; see the module docs).
 pub const PAIR_WEIGHT: f64 = 10.0;
