@@ -2,8 +2,8 @@
 //! (see docs/ARCHITECTURE.md, 'Privacy fails closed': bookkeeping is not proof).
 //!
 //! A face detector runs on the output frame. A face it finds that fat did not draw or obscure there
-//! (less than half of the detection lies in what the composite stage changed for its faces) is a face
-//! that would reach the output: it is filled flat and counted (`verifier_caught`). The detector is
+//! (less than half of the detection lies in what the composite stage changed for its faces, and it
+//! does not frame a drawn face loosely: [`handles`]) is a face that would reach the output: it is filled flat and counted (`verifier_caught`). The detector is
 //! independent of the landmark source (a file, or the tracker whose faces it checks), and runs on a
 //! downscaled luma plane: the smallest face it catches is its `min_face`.
 
