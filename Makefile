@@ -58,13 +58,15 @@ deps:
 build: deps
 	$(CARGO) build --release
 
-# De-identifies the embedded sample clip with the embedded sample target.
+# De-identifies the embedded sample clip with the embedded sample target. (--no-lookalike-check: the
+# sample's two synthetic people are one person to dlib's face recognizer, which would warn.)
 demo: build
 	@mkdir -p $(DEMO_DIR)
 	./target/release/fat target --image samples/target.png --landmarks samples/target.pts -o $(DEMO_DIR)/target.fatt
-	./target/release/fat deidentify samples/clip.mp4 --landmarks samples/clip.csv --target $(DEMO_DIR)/target.fatt \
+	./target/release/fat deidentify samples/clip.mp4 --landmarks samples/clip.csv --target $(DEMO_DIR)/target.fatt --no-lookalike-check \
 		-o $(DEMO_DIR)/clip.deid.mp4 --side-by-side $(DEMO_DIR)/side_by_side.png --report $(DEMO_DIR)/report.json
-	./target/release/fat deidentify samples/clip.mp4 --target $(DEMO_DIR)/target.fatt -o $(DEMO_DIR)/clip.tracked.deid.mp4
+	./target/release/fat deidentify samples/clip.mp4 --target $(DEMO_DIR)/target.fatt --no-lookalike-check \
+		-o $(DEMO_DIR)/clip.tracked.deid.mp4
 	@echo
 	@echo "demo: de-identified clip:   $(DEMO_DIR)/clip.deid.mp4"
 	@echo "demo: the same, landmarks tracked built in (no landmark file): $(DEMO_DIR)/clip.tracked.deid.mp4"

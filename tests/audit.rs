@@ -417,7 +417,11 @@ fn deidentify_warns_of_a_target_that_looks_like_the_person() {
     let video = data.join("obama/s06.mp4");
     let csv = data.join("obama/s06.openface.csv");
     // London 038 is 0.73 from Obama to dlib's recognizer, 001 0.86 (see audit::lookalike).
-    for (who, warned) in [("038", true), ("001", false)] {
+    for (who, check, warned) in [
+        ("038", true, true),
+        ("001", true, false),
+        ("038", false, false),
+    ] {
         let target = common::make_named_target(
             dir.path(),
             who,
@@ -434,6 +438,11 @@ fn deidentify_warns_of_a_target_that_looks_like_the_person() {
             .arg("-o")
             .arg(dir.path().join(format!("{who}.mp4")))
             .args(["--max-frames", "10"])
+            .args(if check {
+                &[][..]
+            } else {
+                &["--no-lookalike-check"][..]
+            })
             .env("FAT_LOG", "fat=warn")
             .output()
             .unwrap();

@@ -41,7 +41,9 @@ fn loud(input: impl AsRef<std::ffi::OsStr>, target: &Path, out: &Path) -> Comman
         .arg("--landmarks")
         .arg(csv())
         .arg("--target")
-        .arg(target);
+        .arg(target)
+        // The sample's source and target are one person to dlib's recognizer (both synthetic).
+        .arg("--no-lookalike-check");
     c.arg("-o").arg(out);
     c
 }
@@ -374,10 +376,16 @@ fn a_truncated_stream_and_surplus_landmark_rows_warn_and_strict_fails() {
             .contains("rows up to frame 90"),
         "{json}"
     );
-    let e = run_err(deidentify(&short, &csv(), &target, &dir.path().join("o.mp4")).arg("--strict"));
+    let e = run_err(
+        deidentify(&short, &csv(), &target, &dir.path().join("o.mp4"))
+            .args(["--strict", "--no-lookalike-check"]),
+    );
     assert!(e.contains("--strict"), "{e}");
     // The complete clip and its own rows: no warning, and --strict passes.
-    run_ok(deidentify(clip(), &csv(), &target, &dir.path().join("o.mp4")).arg("--strict"));
+    run_ok(
+        deidentify(clip(), &csv(), &target, &dir.path().join("o.mp4"))
+            .args(["--strict", "--no-lookalike-check"]),
+    );
 }
 
 #[test]

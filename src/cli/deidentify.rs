@@ -177,6 +177,11 @@ pub struct Settings {
     /// so for stdin, pipes and devices.
     #[arg(long)]
     pub one_pass: bool,
+    /// Do not compare the targets' photos with the person in the video before the work (by default a
+    /// target whose photo already looks like the person is warned of: its output may be
+    /// recognized). dlib's recognizer takes all synthetic faces, such as the samples', for one person.
+    #[arg(long)]
+    pub no_lookalike_check: bool,
     /// Capacity of each channel between pipeline stages.
     #[arg(long, default_value_t = 4)]
     pub channel_capacity: usize,
@@ -248,7 +253,9 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
         super::audit::check_before_deidentify(&input, &a.output)?;
     }
     let targets = super::faces::load_targets(&a.target)?;
-    warn_lookalike_targets(&input, st.input_format.as_deref(), &a.target);
+    if !st.no_lookalike_check {
+        warn_lookalike_targets(&input, st.input_format.as_deref(), &a.target);
+    }
     let landmarks = match &a.landmarks {
         Some(path) => {
             let track = LandmarkTrack::load(path)?;
