@@ -18,6 +18,7 @@ fn main() {
     println!("cargo:rerun-if-changed=src/audit/facerec.cpp");
     println!("cargo:rerun-if-changed=build.rs");
     println!("cargo:rerun-if-changed=src/shim_status.h");
+    println!("cargo:rerun-if-changed=src/dlib_view.h");
 
     let dlib = match pkg_config::Config::new()
         .atleast_version("19.0")

@@ -31,23 +31,16 @@ fn model() -> Option<PathBuf> {
     }
 }
 
-fn ffmpeg(args: &[&str]) {
-    let out = Command::new("ffmpeg")
-        .args(["-loglevel", "error", "-y"])
-        .args(args)
-        .output()
-        .expect("running ffmpeg");
-    assert!(
-        out.status.success(),
-        "ffmpeg {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+/// [`common::ffmpeg`] with string arguments.
+fn ffmpeg_str(args: &[&str]) {
+    let args: Vec<&std::ffi::OsStr> = args.iter().map(std::ffi::OsStr::new).collect();
+    ffmpeg(&args);
 }
 
 /// `input` re-encoded (x264, crf 20) through the filter `vf`, the first `seconds` only.
 fn encode(input: &Path, out: &Path, vf: &str, seconds: &str) {
     let (i, o) = (input.to_str().unwrap(), out.to_str().unwrap());
-    ffmpeg(&[
+    ffmpeg_str(&[
         "-i", i, "-t", seconds, "-an", "-vf", vf, "-c:v", "libx264", "-preset", "veryfast", "-crf",
         "20", "-pix_fmt", "yuv420p", o,
     ]);
@@ -180,7 +173,7 @@ fn a_missing_or_corrupt_face_model_is_a_clear_error_exit_2() {
 /// A still photo as a 1 s video of 10 frames (sides made even).
 fn still(photo: &Path, out: &Path, vf: &str) {
     let vf = format!("{vf},scale=trunc(iw/2)*2:trunc(ih/2)*2,format=yuv420p");
-    ffmpeg(&[
+    ffmpeg_str(&[
         "-loop",
         "1",
         "-i",

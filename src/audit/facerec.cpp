@@ -11,6 +11,7 @@
 #include <cstring>
 #include <exception>
 #include <fstream>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -19,6 +20,8 @@
 #include <dlib/dnn.h>
 #include <dlib/image_processing.h>
 #include <dlib/image_transforms.h>
+
+#include "../dlib_view.h"
 
 namespace fat_facerec_shim {
 
@@ -56,29 +59,7 @@ using anet_type = loss_metric<fc_no_bias<
     128, avg_pool_everything<alevel0<alevel1<alevel2<alevel3<alevel4<max_pool<
              3, 3, 2, 2, relu<affine<con<32, 7, 7, 2, 2, input_rgb_image_sized<150>>>>>>>>>>>>>;
 
-// A read-only view of a packed RGB buffer in dlib's generic image interface (found by ADL).
-struct rgb_view {
-    const unsigned char* data;
-    long width;
-    long height;
-    long stride;
-};
-
-inline long num_rows(const rgb_view& img) { return img.height; }
-inline long num_columns(const rgb_view& img) { return img.width; }
-inline long width_step(const rgb_view& img) { return img.stride; }
-inline const void* image_data(const rgb_view& img) { return img.data; }
-// dlib's interface requires the non-const form; nothing here writes through it.
-inline void* image_data(rgb_view& img) { return const_cast<unsigned char*>(img.data); }
-
 }  // namespace fat_facerec_shim
-
-namespace dlib {
-template <>
-struct image_traits<fat_facerec_shim::rgb_view> {
-    typedef rgb_pixel pixel_type;
-};
-}  // namespace dlib
 
 struct fat_facerec {
     fat_facerec_shim::anet_type net;
@@ -87,47 +68,28 @@ struct fat_facerec {
 extern "C" {
 
 int fat_facerec_load(const char* path, fat_facerec** out, char* err, size_t err_len) {
-    try {
+    const char* not_one = "not dlib's face recognition network: ";
+    return fat_guarded_with<dlib::serialization_error>(not_one, FAT_ERR_FORMAT, err, err_len, [&]() -> int {
         *out = nullptr;
         std::ifstream in(path, std::ios::binary);
         if (!in) {
             put_message(err, err_len, "cannot open the file");
             return FAT_ERR_IO;
         }
-        auto model = new fat_facerec();
-        try {
-            dlib::deserialize(model->net, in);
-        } catch (...) {
-            delete model;
-            throw;
-        }
-        *out = model;
+        auto model = std::make_unique<fat_facerec>();
+        dlib::deserialize(model->net, in);
+        *out = model.release();
         return FAT_OK;
-    } catch (const dlib::serialization_error& e) {
-        put_message(err, err_len, std::string("not dlib's face recognition network: ") + e.what());
-        return FAT_ERR_FORMAT;
-    } catch (const std::exception& e) {
-        put_message(err, err_len, e.what());
-        return FAT_ERR_OTHER;
-    } catch (...) {
-        put_message(err, err_len, "unknown C++ exception");
-        return FAT_ERR_OTHER;
-    }
+    });
 }
 
 // A copy of a loaded network (each thread runs its own: a forward pass writes into the layers).
 int fat_facerec_clone(const fat_facerec* model, fat_facerec** out, char* err, size_t err_len) {
-    try {
+    return fat_guarded(err, err_len, [&]() -> int {
         *out = nullptr;
         *out = new fat_facerec(*model);
         return FAT_OK;
-    } catch (const std::exception& e) {
-        put_message(err, err_len, e.what());
-        return FAT_ERR_OTHER;
-    } catch (...) {
-        put_message(err, err_len, "unknown C++ exception");
-        return FAT_ERR_OTHER;
-    }
+    });
 }
 
 void fat_facerec_free(fat_facerec* model) { delete model; }
@@ -139,12 +101,12 @@ void fat_facerec_free(fat_facerec* model) { delete model; }
 int fat_facerec_embed(fat_facerec* model, const unsigned char* data, long width, long height,
                       long stride, const double* points, size_t count, float* out,
                       unsigned char* chips, char* err, size_t err_len) {
-    try {
+    return fat_guarded(err, err_len, [&]() -> int {
         if (data == nullptr || width <= 0 || height <= 0 || stride < 3 * width) {
             put_message(err, err_len, "invalid image");
             return FAT_ERR_ARGUMENT;
         }
-        fat_facerec_shim::rgb_view img{data, width, height, stride};
+        fat_dlib::packed_view<dlib::rgb_pixel> img{data, width, height, stride};
         std::vector<dlib::matrix<dlib::rgb_pixel>> faces(count);
         for (size_t f = 0; f < count; ++f) {
             std::vector<dlib::point> parts(68);
@@ -180,13 +142,7 @@ int fat_facerec_embed(fat_facerec* model, const unsigned char* data, long width,
             for (long i = 0; i < 128; ++i) out[f * 128 + i] = found[f](i);
         }
         return FAT_OK;
-    } catch (const std::exception& e) {
-        put_message(err, err_len, e.what());
-        return FAT_ERR_OTHER;
-    } catch (...) {
-        put_message(err, err_len, "unknown C++ exception");
-        return FAT_ERR_OTHER;
-    }
+    });
 }
 
 }  // extern "C"

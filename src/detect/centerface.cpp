@@ -13,6 +13,7 @@
 #include <cstring>
 #include <exception>
 #include <fstream>
+#include <memory>
 #include <iterator>
 #include <string>
 #include <vector>
@@ -52,7 +53,8 @@ extern "C" {
 // Loads the model. OpenCV's own worker threads are set to one (a process-wide setting): the pipeline
 // runs its stages on threads of its own.
 int fat_centerface_new(const char* path, fat_centerface** out, char* err, size_t err_len) {
-    try {
+    const char* cannot = "OpenCV cannot read it: ";
+    return fat_guarded_with<cv::Exception>(cannot, FAT_ERR_FORMAT, err, err_len, [&]() -> int {
         *out = nullptr;
         cv::setNumThreads(1);
         std::ifstream in(path, std::ios::binary);
@@ -60,39 +62,24 @@ int fat_centerface_new(const char* path, fat_centerface** out, char* err, size_t
             put_message(err, err_len, "cannot open the file");
             return FAT_ERR_IO;
         }
-        auto cf = new fat_centerface();
-        try {
-            cf->model.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-            cf->net = build(cf->model);
-            std::vector<cv::String> have = cf->net.getUnconnectedOutLayersNames();
-            for (const char* name : OUTPUTS) {
-                bool found = false;
-                for (const auto& h : have) found = found || h == name;
-                if (!found) {
-                    delete cf;
-                    put_message(err, err_len,
-                                std::string("not the CenterFace network (no output named ") +
-                                    name + ")");
-                    return FAT_ERR_FORMAT;
-                }
-                cf->outputs.emplace_back(name);
+        auto cf = std::make_unique<fat_centerface>();
+        cf->model.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+        cf->net = build(cf->model);
+        std::vector<cv::String> have = cf->net.getUnconnectedOutLayersNames();
+        for (const char* name : OUTPUTS) {
+            bool found = false;
+            for (const auto& h : have) found = found || h == name;
+            if (!found) {
+                put_message(err, err_len,
+                            std::string("not the CenterFace network (no output named ") +
+                                name + ")");
+                return FAT_ERR_FORMAT;
             }
-        } catch (...) {
-            delete cf;
-            throw;
+            cf->outputs.emplace_back(name);
         }
-        *out = cf;
+        *out = cf.release();
         return FAT_OK;
-    } catch (const cv::Exception& e) {
-        put_message(err, err_len, std::string("OpenCV cannot read it: ") + e.what());
-        return FAT_ERR_FORMAT;
-    } catch (const std::exception& e) {
-        put_message(err, err_len, e.what());
-        return FAT_ERR_OTHER;
-    } catch (...) {
-        put_message(err, err_len, "unknown C++ exception");
-        return FAT_ERR_OTHER;
-    }
+    });
 }
 
 void fat_centerface_free(fat_centerface* cf) { delete cf; }
@@ -105,7 +92,7 @@ void fat_centerface_free(fat_centerface* cf) { delete cf; }
 int fat_centerface_run(fat_centerface* cf, const unsigned char* data, long width, long height,
                        long stride, long plane_stride, int channels, float* out, size_t cap,
                        char* err, size_t err_len) {
-    try {
+    return fat_guarded(err, err_len, [&]() -> int {
         if (data == nullptr || width <= 0 || height <= 0 || width % 32 != 0 ||
             height % 32 != 0 || stride < width || (channels != 1 && channels != 3) ||
             (channels == 3 && plane_stride < stride * height)) {
@@ -150,13 +137,7 @@ int fat_centerface_run(fat_centerface* cf, const unsigned char* data, long width
             at += CHANNELS[i] * cells;
         }
         return FAT_OK;
-    } catch (const std::exception& e) {
-        put_message(err, err_len, e.what());
-        return FAT_ERR_OTHER;
-    } catch (...) {
-        put_message(err, err_len, "unknown C++ exception");
-        return FAT_ERR_OTHER;
-    }
+    });
 }
 
 }  // extern "C"

@@ -8,6 +8,7 @@
 #include <cstring>
 #include <exception>
 #include <fstream>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -16,31 +17,7 @@
 #include <dlib/image_processing.h>
 #include <dlib/image_processing/frontal_face_detector.h>
 
-namespace fat_shim {
-
-// A read-only view of a grayscale buffer in dlib's generic image interface (found by ADL).
-struct gray_view {
-    const unsigned char* data;
-    long width;
-    long height;
-    long stride;
-};
-
-inline long num_rows(const gray_view& img) { return img.height; }
-inline long num_columns(const gray_view& img) { return img.width; }
-inline long width_step(const gray_view& img) { return img.stride; }
-inline const void* image_data(const gray_view& img) { return img.data; }
-// dlib's interface requires the non-const form; nothing here writes through it.
-inline void* image_data(gray_view& img) { return const_cast<unsigned char*>(img.data); }
-
-}  // namespace fat_shim
-
-namespace dlib {
-template <>
-struct image_traits<fat_shim::gray_view> {
-    typedef unsigned char pixel_type;
-};
-}  // namespace dlib
+#include "../dlib_view.h"
 
 struct fat_shape_model {
     dlib::shape_predictor predictor;
@@ -85,7 +62,8 @@ bool valid_image(const unsigned char* data, long width, long height, long stride
 extern "C" {
 
 int fat_shape_model_load(const char* path, fat_shape_model** out, char* err, size_t err_len) {
-    try {
+    const char* not_one = "not a dlib shape predictor: ";
+    return fat_guarded_with<dlib::serialization_error>(not_one, FAT_ERR_FORMAT, err, err_len, [&]() -> int {
         *out = nullptr;
         std::ifstream probe(path, std::ios::binary);
         if (!probe) {
@@ -103,27 +81,13 @@ int fat_shape_model_load(const char* path, fat_shape_model** out, char* err, siz
         }
         dlib::deserialize(initial, probe);
         probe.close();
-        auto model = new fat_shape_model();
-        try {
-            std::ifstream in(path, std::ios::binary);
-            dlib::deserialize(model->predictor, in);
-        } catch (...) {
-            delete model;
-            throw;
-        }
+        auto model = std::make_unique<fat_shape_model>();
+        std::ifstream in(path, std::ios::binary);
+        dlib::deserialize(model->predictor, in);
         model->mean_shape.assign(initial.begin(), initial.end());
-        *out = model;
+        *out = model.release();
         return FAT_OK;
-    } catch (const dlib::serialization_error& e) {
-        put_message(err, err_len, std::string("not a dlib shape predictor: ") + e.what());
-        return FAT_ERR_FORMAT;
-    } catch (const std::exception& e) {
-        put_message(err, err_len, e.what());
-        return FAT_ERR_OTHER;
-    } catch (...) {
-        put_message(err, err_len, "unknown C++ exception");
-        return FAT_ERR_OTHER;
-    }
+    });
 }
 
 void fat_shape_model_free(fat_shape_model* model) { delete model; }
@@ -144,7 +108,7 @@ size_t fat_shape_model_mean(const fat_shape_model* model, double* out, size_t ca
 int fat_shape_model_fit(const fat_shape_model* model, const unsigned char* data, long width,
                         long height, long stride, long left, long top, long right, long bottom,
                         double* out, size_t cap, char* err, size_t err_len) {
-    try {
+    return fat_guarded(err, err_len, [&]() -> int {
         if (!valid_image(data, width, height, stride) || right <= left || bottom <= top) {
             put_message(err, err_len, "invalid image or rectangle");
             return FAT_ERR_ARGUMENT;
@@ -154,7 +118,7 @@ int fat_shape_model_fit(const fat_shape_model* model, const unsigned char* data,
             put_message(err, err_len, "output buffer too small");
             return FAT_ERR_ARGUMENT;
         }
-        fat_shim::gray_view img{data, width, height, stride};
+        fat_dlib::packed_view<unsigned char> img{data, width, height, stride};
         dlib::full_object_detection shape =
             model->predictor(img, dlib::rectangle(left, top, right, bottom));
         for (size_t i = 0; i < parts; ++i) {
@@ -162,29 +126,17 @@ int fat_shape_model_fit(const fat_shape_model* model, const unsigned char* data,
             out[2 * i + 1] = shape.part(i).y();
         }
         return FAT_OK;
-    } catch (const std::exception& e) {
-        put_message(err, err_len, e.what());
-        return FAT_ERR_OTHER;
-    } catch (...) {
-        put_message(err, err_len, "unknown C++ exception");
-        return FAT_ERR_OTHER;
-    }
+    });
 }
 
 int fat_face_detector_new(fat_face_detector** out, char* err, size_t err_len) {
-    try {
+    return fat_guarded(err, err_len, [&]() -> int {
         *out = nullptr;
         auto det = new fat_face_detector();
         det->detector = prototype_detector();
         *out = det;
         return FAT_OK;
-    } catch (const std::exception& e) {
-        put_message(err, err_len, e.what());
-        return FAT_ERR_OTHER;
-    } catch (...) {
-        put_message(err, err_len, "unknown C++ exception");
-        return FAT_ERR_OTHER;
-    }
+    });
 }
 
 void fat_face_detector_free(fat_face_detector* det) { delete det; }
@@ -194,13 +146,13 @@ void fat_face_detector_free(fat_face_detector* det) { delete det; }
 int fat_face_detector_detect(fat_face_detector* det, const unsigned char* data, long width,
                              long height, long stride, double adjust_threshold, fat_rect* out,
                              size_t cap, size_t* count, char* err, size_t err_len) {
-    try {
+    return fat_guarded(err, err_len, [&]() -> int {
         *count = 0;
         if (!valid_image(data, width, height, stride)) {
             put_message(err, err_len, "invalid image");
             return FAT_ERR_ARGUMENT;
         }
-        fat_shim::gray_view img{data, width, height, stride};
+        fat_dlib::packed_view<unsigned char> img{data, width, height, stride};
         std::vector<dlib::rect_detection> dets;
         det->detector(img, dets, adjust_threshold);
         std::sort(dets.begin(), dets.end(),
@@ -217,13 +169,7 @@ int fat_face_detector_detect(fat_face_detector* det, const unsigned char* data, 
             out[i].sub_detector = static_cast<int>(dets[i].weight_index);
         }
         return FAT_OK;
-    } catch (const std::exception& e) {
-        put_message(err, err_len, e.what());
-        return FAT_ERR_OTHER;
-    } catch (...) {
-        put_message(err, err_len, "unknown C++ exception");
-        return FAT_ERR_OTHER;
-    }
+    });
 }
 
 }  // extern "C"
