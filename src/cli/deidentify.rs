@@ -173,7 +173,7 @@ pub struct Settings {
     #[arg(long)]
     pub neutral_frame: Option<u64>,
     /// With the built-in tracker: do not track the whole clip first; estimate each face's neutral
-    /// from the frames as they come (faster; the first second follows the mouth less well). Always
+    /// from the frames as they come (faster; until the mouth has closed once, it follows the mouth less well). Always
     /// so for stdin, pipes and devices.
     #[arg(long)]
     pub one_pass: bool,
