@@ -23,6 +23,7 @@ pub mod animate;
 pub mod appearance;
 pub mod audit;
 pub mod batch;
+pub mod builtin;
 pub mod composite;
 pub mod container;
 pub mod detect;
