@@ -164,6 +164,10 @@ fn deid(
     for t in &case.targets[..targets] {
         c.arg("--target").arg(t);
     }
+    if targets == 0 {
+        // No target: every face obscured (without this, built-in targets replace them).
+        c.arg("--obscure-all");
+    }
     c.arg("-o").arg(out);
     c
 }
@@ -380,7 +384,10 @@ fn frames_log_has_one_row_per_frame_and_face() {
         assert!(report["verifier_caught"].is_u64(), "{report}");
         let text = std::fs::read_to_string(&log).unwrap();
         let mut lines = text.lines();
-        assert_eq!(lines.next(), Some("frame,pts,face_id,status,x0,y0,x1,y1"));
+        assert_eq!(
+            lines.next(),
+            Some("frame,pts,face_id,status,x0,y0,x1,y1,target")
+        );
         let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
         let first = rows
             .iter()
@@ -391,7 +398,7 @@ fn frames_log_has_one_row_per_frame_and_face() {
         let mut seen = vec![Vec::new(); n];
         let mut counts = std::collections::BTreeMap::<(u32, String), u64>::new();
         for r in &rows {
-            assert_eq!(r.len(), 8, "{r:?}");
+            assert_eq!(r.len(), 9, "{r:?}");
             let frame = r[0].parse::<usize>().unwrap() - first;
             r[1].parse::<f64>().unwrap_or_else(|_| panic!("pts {r:?}"));
             let id: u32 = r[2].parse().unwrap();

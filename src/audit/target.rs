@@ -1,5 +1,6 @@
 //! The target's identity for `--target`: the embedding of a photo (its face found by the built-in
-//! tracker's still-photo search) or of a `.fatt` file's photo (at its stored landmarks).
+//! tracker's still-photo search) or of a `.fatt` file's or a built-in target's (`builtin:NAME`)
+//! photo (at its stored landmarks).
 
 use std::path::Path;
 
@@ -22,8 +23,14 @@ pub fn embedding(
     let is_fatt = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("fatt"));
-    let (photo, face): (image::RgbImage, Vec<crate::Point>) = if is_fatt {
-        let t = Target::load(path).map_err(|e| err(e.to_string()))?;
+    let builtin = path
+        .to_str()
+        .and_then(|p| p.strip_prefix(crate::pipeline::choose::BUILTIN_PREFIX));
+    let (photo, face): (image::RgbImage, Vec<crate::Point>) = if is_fatt || builtin.is_some() {
+        let t = match builtin {
+            Some(name) => crate::builtin::load(name).map_err(|e| err(e.to_string()))?,
+            None => Target::load(path).map_err(|e| err(e.to_string()))?,
+        };
         if t.neutral.len() != crate::N_POINTS {
             return Err(err(format!(
                 "{} landmarks, expected {}",

@@ -11,7 +11,8 @@
 //!   relative path is named so (`P012/session3.mp4`), or its file name is the id or starts with the
 //!   id followed by `_`, `-`, `.` or a space (`P012_session3.mp4`; `P01` does not match `P012_…`).
 //!
-//! `target` is a `.fatt` file, relative to the map's folder unless absolute. A video that matches
+//! `target` is a `.fatt` file, relative to the map's folder unless absolute, or a built-in target
+//! (`builtin:NAME`). A video that matches
 //! rows naming different targets is an error (naming the lines): one person, one face. Videos that
 //! match no row get `--target` (or, without it, every face obscured).
 
@@ -127,7 +128,12 @@ impl TargetMap {
                 line,
                 input: input.clone(),
                 key: key(input).map_err(at)?,
-                target: base.join(target),
+                // A built-in target (`builtin:NAME`) is a name, not a file.
+                target: if target.starts_with(crate::pipeline::choose::BUILTIN_PREFIX) {
+                    PathBuf::from(target)
+                } else {
+                    base.join(target)
+                },
             });
         }
         if rows.is_empty() {
@@ -135,7 +141,13 @@ impl TargetMap {
         }
         let missing: Vec<String> = rows
             .iter()
-            .filter(|r| !r.target.is_file())
+            .filter(|r| {
+                !r.target.is_file()
+                    && !r
+                        .target
+                        .to_string_lossy()
+                        .starts_with(crate::pipeline::choose::BUILTIN_PREFIX)
+            })
             .map(|r| format!("line {}: {}", r.line, r.target.display()))
             .collect();
         if !missing.is_empty() {

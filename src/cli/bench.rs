@@ -201,6 +201,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         },
         min_confidence: 0.5,
         targets: vec![target; a.faces as usize],
+        chooser: None,
         others: a.find.others(),
         method: None,
         composite: Default::default(),

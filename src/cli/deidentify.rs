@@ -58,6 +58,39 @@ pub struct FaceArgs {
     /// What is obscured when the face cannot be replaced.
     #[arg(long, value_enum, default_value_t = Obscure::Box)]
     pub obscure: Obscure,
+    /// Give no face a target: every face is obscured (--others), none replaced. Without this or
+    /// --target, every face gets a built-in target (`fat targets` lists them).
+    #[arg(long, conflicts_with = "target")]
+    pub obscure_all: bool,
+    /// Which built-in targets a face may get: of the person's apparent sex (`match`, to dlib's face
+    /// recognizer), `any`, or only `female` or `male` ones. Among those, each face gets the one
+    /// furthest from the person.
+    #[arg(long, value_enum, default_value_t = TargetSex::Match)]
+    pub target_sex: TargetSex,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum TargetSex {
+    /// The person's own apparent sex.
+    Match,
+    /// Any built-in target.
+    Any,
+    /// Female targets only.
+    Female,
+    /// Male targets only.
+    Male,
+}
+
+impl TargetSex {
+    pub fn policy(self) -> fat::pipeline::choose::SexPolicy {
+        use fat::pipeline::choose::SexPolicy;
+        match self {
+            TargetSex::Match => SexPolicy::Match,
+            TargetSex::Any => SexPolicy::Any,
+            TargetSex::Female => SexPolicy::Female,
+            TargetSex::Male => SexPolicy::Male,
+        }
+    }
 }
 
 impl FaceArgs {
@@ -109,9 +142,10 @@ pub struct Args {
     /// finds every face.
     #[arg(short, long)]
     pub landmarks: Option<PathBuf>,
-    /// A target file made by `fat target`. Give it several times for several people: faces take
-    /// the targets in order of first appearance and keep them; faces beyond them (every face, without
-    /// --target) are obscured (--others).
+    /// A target file made by `fat target`, or a built-in target (`builtin:NAME`, see `fat targets`).
+    /// Give it several times for several people: faces take the targets in order of first
+    /// appearance and keep them; faces beyond them are obscured (--others). Without it, every face
+    /// gets a built-in target, chosen per person (--target-sex; --obscure-all for none).
     #[arg(short, long)]
     pub target: Vec<PathBuf>,
     /// The output video, or `-` for stdout (then --format is needed). With several inputs, a folder
@@ -237,7 +271,7 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
     let quit = super::interrupt_flag();
     let input = a.inputs[0].clone();
     let mut inputs: Vec<&Path> = vec![Path::new(&input)];
-    inputs.extend(a.target.iter().map(PathBuf::as_path));
+    inputs.extend(super::faces::target_files(&a.target));
     inputs.extend(a.landmarks.as_deref());
     super::check_outputs(
         &[
@@ -252,9 +286,12 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
     if st.audit {
         super::audit::check_before_deidentify(&input, &a.output)?;
     }
-    let targets = super::faces::load_targets(&a.target)?;
+    let (targets, chooser) = super::faces::resolve_targets(&a.target, &st.face, quiet)?;
     if !st.no_lookalike_check {
-        warn_lookalike_targets(&input, st.input_format.as_deref(), &a.target);
+        let files: Vec<PathBuf> = super::faces::target_files(&a.target)
+            .map(Path::to_path_buf)
+            .collect();
+        warn_lookalike_targets(&input, st.input_format.as_deref(), &files);
     }
     let landmarks = match &a.landmarks {
         Some(path) => {
@@ -288,6 +325,7 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
         landmarks,
         min_confidence: st.face.min_confidence,
         targets,
+        chooser,
         others: st.find.others(),
         method: st.face.method(),
         composite: st.face.composite(),
@@ -308,7 +346,14 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
     let report = pipeline::run(config).with_context(|| format!("de-identifying {input}"))?;
     eprintln!("fat: {}", report.summary_line());
     let audit = if st.audit && !report.interrupted {
-        let target = a.target.first().cloned();
+        // The first face's target (a built-in one's name, `builtin:NAME`, when chosen by fat).
+        let target = a.target.first().cloned().or_else(|| {
+            report
+                .targets
+                .values()
+                .next()
+                .map(|t| PathBuf::from(&t.name))
+        });
         Some(super::audit::after_deidentify(&input, &a.output, target)?)
     } else {
         None

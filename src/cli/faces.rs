@@ -2,13 +2,16 @@
 //! built-in multi-face tracker and its detector), how the faces without a target are obscured, and
 //! the verifier that checks each composited frame.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::bail;
 use clap::ValueEnum;
 
+use fat::audit::embed::Embedding;
+use fat::builtin::Sex;
 use fat::composite::ObscureStyle;
 use fat::detect::{DetectorConfig, DetectorKind, MIN_FACE_RANGE};
+use fat::pipeline::choose::{ChooserSpec, SexPolicy, BUILTIN_PREFIX};
 use fat::pipeline::VerifyConfig;
 use fat::target::Target;
 use fat::track::MultiTrackerConfig;
@@ -149,8 +152,94 @@ impl FindArgs {
 
 /// Loads the targets of `--target` (given once per target, in the order faces take them).
 pub fn load_targets(paths: &[PathBuf]) -> anyhow::Result<Vec<Target>> {
+    paths.iter().map(|p| load_target(p)).collect()
+}
+
+/// The built-in target named by a `--target builtin:NAME`, if it is one.
+pub fn builtin_name(p: &Path) -> Option<&str> {
+    p.to_str()?.strip_prefix(BUILTIN_PREFIX)
+}
+
+/// The `--target` values that are files (not built-in targets).
+pub fn target_files(paths: &[PathBuf]) -> impl Iterator<Item = &Path> {
     paths
         .iter()
-        .map(|p| Target::load(p).map_err(anyhow::Error::from))
-        .collect()
+        .map(PathBuf::as_path)
+        .filter(|p| builtin_name(p).is_none())
+}
+
+/// One `--target`: a target file, or a built-in target (named `builtin:NAME` in the run).
+pub fn load_target(p: &Path) -> anyhow::Result<Target> {
+    match builtin_name(p) {
+        Some(name) => {
+            let mut t = fat::builtin::load(name)?;
+            t.name = format!("{BUILTIN_PREFIX}{name}");
+            Ok(t)
+        }
+        None => Ok(Target::load(p)?),
+    }
+}
+
+/// The run's targets and how they are handed out: the `--target`s in order; or, without any (and
+/// without --obscure-all), the whole built-in pool, chosen per person by the face recognizer.
+pub fn resolve_targets(
+    paths: &[PathBuf],
+    face: &super::deidentify::FaceArgs,
+    quiet: bool,
+) -> anyhow::Result<(Vec<Target>, Option<ChooserSpec>)> {
+    use super::deidentify::TargetSex;
+    if !paths.is_empty() || face.obscure_all {
+        if face.target_sex != TargetSex::Match {
+            bail!(
+                "--target-sex chooses among the built-in targets, which are used only without \
+                 --target and --obscure-all"
+            );
+        }
+        return Ok((load_targets(paths)?, None));
+    }
+    let pool = fat::builtin::pool().map_err(|e| {
+        anyhow::anyhow!("{e}: give --target FILE (made by `fat target`) or --obscure-all")
+    })?;
+    let policy = face.target_sex.policy();
+    let mut targets = Vec::new();
+    let mut spec = Vec::new();
+    for entry in &pool.targets {
+        let allowed = match policy {
+            SexPolicy::Female => entry.sex == Sex::Female,
+            SexPolicy::Male => entry.sex == Sex::Male,
+            SexPolicy::Match | SexPolicy::Any => true,
+        };
+        if !allowed {
+            continue;
+        }
+        let embedding: Embedding = entry.embedding.as_slice().try_into().map_err(|_| {
+            anyhow::anyhow!(
+                "built-in target {}: its embedding has {} values, expected 128",
+                entry.name,
+                entry.embedding.len()
+            )
+        })?;
+        let mut t = fat::builtin::load(&entry.name)?;
+        t.name = format!("{BUILTIN_PREFIX}{}", entry.name);
+        targets.push(t);
+        spec.push((embedding, entry.sex));
+    }
+    if targets.is_empty() {
+        bail!("no built-in target is {:?}", face.target_sex);
+    }
+    if !quiet {
+        eprintln!(
+            "fat: no --target: every face gets one of {} built-in targets (face averages, nobody's \
+             face; `fat targets` lists them), chosen per person",
+            targets.len()
+        );
+    }
+    Ok((
+        targets,
+        Some(ChooserSpec {
+            targets: spec,
+            classifier: pool.sex_classifier.clone(),
+            policy,
+        }),
+    ))
 }

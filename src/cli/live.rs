@@ -33,8 +33,9 @@ pub struct Args {
     /// Start the input again when it ends (files).
     #[arg(long = "loop")]
     pub looped: bool,
-    /// A target file made by `fat target`; several for several people (faces take them in order of
-    /// first appearance; the other faces are obscured, see --others).
+    /// A target file made by `fat target`, or `builtin:NAME`; several for several people (faces
+    /// take them in order of first appearance; the other faces are obscured, see --others). Without
+    /// it, every face gets a built-in target chosen per person (--target-sex; --obscure-all for none).
     #[arg(short, long)]
     pub target: Vec<PathBuf>,
     /// A landmark file in step with the input (OpenFace CSV; row N is the input's frame N). Without
@@ -144,7 +145,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         input_options.push(("framerate".to_string(), r.clone()));
     }
     let mut inputs: Vec<&std::path::Path> = vec![std::path::Path::new(&a.input)];
-    inputs.extend(a.target.iter().map(PathBuf::as_path));
+    inputs.extend(super::faces::target_files(&a.target));
     inputs.extend(a.landmarks.as_deref());
     super::check_outputs(
         &[
@@ -157,7 +158,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         ],
         &inputs,
     )?;
-    let targets = super::faces::load_targets(&a.target)?;
+    let (targets, chooser) = super::faces::resolve_targets(&a.target, &a.face, quiet)?;
     let landmarks = match (&a.landmarks, &a.landmarks_from) {
         (Some(path), None) => {
             let track = LandmarkTrack::load(path)?;
@@ -191,6 +192,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         landmark_wait: Duration::from_millis(a.landmark_wait_ms),
         min_confidence: a.face.min_confidence,
         targets,
+        chooser,
         others: a.find.others(),
         method: a.face.method(),
         composite: a.face.composite(),

@@ -97,6 +97,9 @@ pub struct LiveConfig {
     /// The targets, handed to the faces in order of first appearance; the other faces are obscured
     /// in the `others` style.
     pub targets: Vec<Target>,
+    /// With the built-in targets: how a new face's target is chosen among them (see
+    /// `pipeline::choose`); `None`: faces take the targets in order.
+    pub chooser: Option<crate::pipeline::choose::ChooserSpec>,
     pub others: ObscureStyle,
     /// The appearance model to start with (the first target's default when `None`); the window's
     /// `m` key cycles through personal, generic, copy and direct (what each target has).
@@ -393,12 +396,18 @@ pub fn run(
         Source::Offline(crate::pipeline::Source::Tracker(_)) => 1,
         _ => 30,
     };
+    let choices = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let chooser = config.chooser.clone().map(|spec| {
+        let recognizer = crate::pipeline::setup::choice_recognizer();
+        crate::pipeline::choose::Chooser::new(spec, recognizer, info.color, choices.clone())
+    });
     let work = LandmarkWork::new(
         config.gate.clone(),
         crate::pipeline::setup::gate_mesh(&config.targets, first_neutral.as_deref())?,
         kits.len(),
         forget_after,
-    );
+    )
+    .with_chooser(chooser);
     let mut shape = ShapeStage::new(&kits, neutrals);
     let mut appearance = AppearanceStage::new(&kits, current.clone(), Default::default());
     let mut composite = CompositeStage::new(&kits, config.composite, config.others);
@@ -697,8 +706,11 @@ pub fn run(
         }
         None => (None, None),
     };
+    let names = crate::pipeline::setup::target_names(&config.targets);
+    let choices = choices.lock().map(|c| c.clone()).unwrap_or_default();
     Ok(LiveReport {
         run: RunReport {
+            targets: sink.tally.targets(&names, &choices),
             dropped: counters.dropped(),
             tracker: tracker_stats.map(|(t, _)| t),
             face_search: tracker_stats.map(|(_, s)| s),

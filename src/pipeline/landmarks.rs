@@ -95,6 +95,9 @@ pub(crate) struct LandmarkWork {
     shots: ShotDetector,
     /// Ids first seen in the last frame decided, with their region.
     new_faces: Vec<(i64, Option<BBox>)>,
+    /// Chooses the built-in target of a new face; without it, faces take the free targets in
+    /// order.
+    chooser: Option<super::choose::Chooser>,
 }
 
 impl LandmarkWork {
@@ -114,7 +117,14 @@ impl LandmarkWork {
             forget_after: forget_after.max(1),
             shots: ShotDetector::default(),
             new_faces: Vec::new(),
+            chooser: None,
         }
+    }
+
+    /// Hands out the targets with `chooser` (built-in targets) instead of in order.
+    pub(crate) fn with_chooser(mut self, chooser: Option<super::choose::Chooser>) -> LandmarkWork {
+        self.chooser = chooser;
+        self
     }
 
     /// Whether face `id` needs landmarks: it has a target, or would get one if it were new.
@@ -163,7 +173,20 @@ impl LandmarkWork {
         for obs in seen.faces {
             present.insert(obs.id);
             if !self.faces.contains_key(&obs.id) {
-                let target = self.free_targets.pop_first();
+                let target = match &mut self.chooser {
+                    None => self.free_targets.pop_first(),
+                    Some(c) => {
+                        let points = match &obs.landmarks {
+                            FrameLandmarks::Good(p) => Some(p.as_slice()),
+                            _ => None,
+                        };
+                        let t = c.choose(obs.id, &f.image, points, &self.free_targets);
+                        if let Some(t) = t {
+                            self.free_targets.remove(&t);
+                        }
+                        t
+                    }
+                };
                 let gate = Gate::new(self.config.clone(), Some((&self.mesh.0, &self.mesh.1)));
                 self.faces.insert(
                     obs.id,

@@ -15,6 +15,7 @@
 //! recycle channel, so the steady state allocates no frame.
 
 mod appearance;
+pub mod choose;
 mod composite;
 mod decode;
 mod encode;
@@ -119,6 +120,9 @@ pub struct DeidentifyConfig {
     /// The targets, handed to the faces in order of first appearance; faces beyond them (all faces,
     /// when there is none) are obscured in the `others` style.
     pub targets: Vec<Target>,
+    /// With the built-in targets: how a new face's target is chosen among them (by the face
+    /// recognizer, `choose`); `None`: faces take the targets in order.
+    pub chooser: Option<choose::ChooserSpec>,
     pub others: ObscureStyle,
     /// The appearance model (the first target's default when `None`).
     pub method: Option<Method>,
@@ -337,13 +341,23 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     let first_neutral = neutrals.as_ref().and_then(|n| n.values().next().cloned());
     // Made before a first pass, so that both passes' gates decide alike.
     let gate_mesh = setup::gate_mesh(&config.targets, first_neutral.as_deref())?;
-    let new_work = || {
+    let recognizer = config
+        .chooser
+        .as_ref()
+        .and_then(|_| setup::choice_recognizer());
+    let choices = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let new_work = |record: Arc<std::sync::Mutex<Vec<choose::Choice>>>| {
+        let chooser = config.chooser.clone().map(|spec| {
+            let r = recognizer.as_ref().and_then(|r| r.try_clone().ok());
+            choose::Chooser::new(spec, r, info.color, record)
+        });
         LandmarkWork::new(
             config.gate.clone(),
             gate_mesh.clone(),
             kits.len(),
             forget_after,
         )
+        .with_chooser(chooser)
     };
     let (mut source, mut neutrals, mut max_frames, mut quit) =
         (source, neutrals, config.max_frames, config.quit.clone());
@@ -363,7 +377,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             &config.input,
             config.input_format.as_deref(),
             &mut source,
-            new_work(),
+            new_work(Arc::default()),
             max_frames,
             config.neutral_frame,
             &quit,
@@ -402,11 +416,13 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         )?,
         _ => Default::default(),
     };
-    let work = new_work();
+    let work = new_work(choices.clone());
+    drop(recognizer);
     let mut verify = VerifyStage::new(&config.verify)?;
     let mut tally = Tally::default();
     if let Some(p) = &config.frames_log {
-        tally.log = Some(FramesLog::create(p)?);
+        let names = config.targets.iter().map(|t| t.name.clone()).collect();
+        tally.log = Some(FramesLog::create(p, names)?);
     }
 
     let encoder = Encoder::create(&write_path, &decoder, &config.encoder)
@@ -544,7 +560,10 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     if let Some(path) = &config.side_by_side {
         write_side_by_side(path, &out.pairs, info.color)?;
     }
+    let names = setup::target_names(&config.targets);
+    let choices = choices.lock().map(|c| c.clone()).unwrap_or_default();
     Ok(RunReport {
+        targets: out.tally.targets(&names, &choices),
         tracker: tracker_stats.map(|(t, _)| t),
         face_search: tracker_stats.map(|(_, s)| s),
         first_pass: first_pass_report,

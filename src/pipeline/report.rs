@@ -43,6 +43,8 @@ pub struct RunReport {
     pub verifier_caught_frames: u64,
     /// Frames per face id.
     pub faces: BTreeMap<String, FaceCounts>,
+    /// The target of each face id that had one (the last it had, when a face changed targets).
+    pub targets: BTreeMap<String, FaceTarget>,
     /// Faces whose own landmarks were unusable, by reason (face-frames).
     pub rejected: BTreeMap<String, u64>,
     /// Shot changes detected.
@@ -77,6 +79,22 @@ pub struct RunReport {
     pub timeline: Vec<(u64, Timings)>,
 }
 
+/// The target a face was given.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct FaceTarget {
+    /// The target's name (a built-in target's, or the user's file's label).
+    pub name: String,
+    /// Whether it is a built-in target.
+    pub builtin: bool,
+    /// The face recognizer's distance from the person to the target, when the target was chosen
+    /// by it (built-in targets).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distance: Option<f64>,
+    /// The person's apparent sex to the classifier, when the target was chosen by it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub apparent_sex: Option<crate::builtin::Sex>,
+}
+
 /// What the first pass did.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
 pub struct FirstPassReport {
@@ -107,6 +125,7 @@ impl RunReport {
             verifier_caught: tally.caught,
             verifier_caught_frames: tally.caught_frames,
             faces: tally.faces_by_id(),
+            targets: BTreeMap::new(),
             rejected: tally.rejected.clone(),
             cuts: tally.cuts,
             tracker: None,
@@ -134,7 +153,17 @@ impl RunReport {
         let faces: Vec<String> = self
             .faces
             .iter()
-            .map(|(id, c)| format!("face {id}: {}/{}/{}", c.replaced, c.held, c.obscured))
+            .map(|(id, c)| {
+                let target = self
+                    .targets
+                    .get(id)
+                    .map(|t| format!(" ({})", t.name))
+                    .unwrap_or_default();
+                format!(
+                    "face {id}{target}: {}/{}/{}",
+                    c.replaced, c.held, c.obscured
+                )
+            })
             .collect();
         format!(
             "{} frames ({:.1} fps): {} replaced, {} held, {} obscured, {} without a face; {} face{} \
@@ -175,29 +204,33 @@ impl RunReport {
     }
 }
 
-/// The per-frame evidence (`--frames-log`): `frame,pts,face_id,status,x0,y0,x1,y1`, one row per frame
-/// and face, and one per face the verifier caught (no face id). The box is what fat changed for that
-/// face (inside the frame), empty when nothing was (a face wholly outside it).
+/// The per-frame evidence (`--frames-log`): `frame,pts,face_id,status,x0,y0,x1,y1,target`, one row
+/// per frame and face, and one per face the verifier caught (no face id). The box is what fat
+/// changed for that face (inside the frame), empty when nothing was (a face wholly outside it); the
+/// target is the name of the face's target, empty for a face without one.
 pub struct FramesLog {
     path: PathBuf,
     file: crate::outfile::OutFile,
     out: std::io::BufWriter<std::fs::File>,
+    /// The run's target names, by index.
+    names: Vec<String>,
 }
 
 impl FramesLog {
     /// Starts the log at `path` (through a temporary name, renamed by [`FramesLog::finish`]).
-    pub fn create(path: &Path) -> Result<FramesLog, PipelineError> {
+    pub fn create(path: &Path, names: Vec<String>) -> Result<FramesLog, PipelineError> {
         let err = |source| PipelineError::Output {
             path: path.to_path_buf(),
             source,
         };
         let file = crate::outfile::OutFile::begin(path, &[])?;
         let mut out = std::io::BufWriter::new(file.create_file().map_err(err)?);
-        writeln!(out, "frame,pts,face_id,status,x0,y0,x1,y1").map_err(err)?;
+        writeln!(out, "frame,pts,face_id,status,x0,y0,x1,y1,target").map_err(err)?;
         Ok(FramesLog {
             path: path.to_path_buf(),
             file,
             out,
+            names,
         })
     }
 
@@ -207,13 +240,19 @@ impl FramesLog {
         id: Option<i64>,
         status: &str,
         b: Option<BBox>,
+        target: Option<usize>,
     ) -> Result<(), PipelineError> {
         let pts = f.pts.map(|p| p.to_string()).unwrap_or_default();
         let id = id.map(|i| i.to_string()).unwrap_or_default();
         let b = b.map_or(",,,".to_string(), |b| {
             format!("{:.0},{:.0},{:.0},{:.0}", b.x0, b.y0, b.x1, b.y1)
         });
-        writeln!(self.out, "{},{pts},{id},{status},{b}", f.index + 1).map_err(|source| {
+        // Names are the user's labels: keep the CSV one field wide.
+        let target: String = target
+            .and_then(|t| self.names.get(t))
+            .map(|n| n.replace([',', '\n', '\r', '"'], "_"))
+            .unwrap_or_default();
+        writeln!(self.out, "{},{pts},{id},{status},{b},{target}", f.index + 1).map_err(|source| {
             PipelineError::Output {
                 path: self.path.clone(),
                 source,
@@ -228,6 +267,7 @@ impl FramesLog {
                 Some(s.id),
                 s.status.name(),
                 super::verify::union_of(&s.touched),
+                s.target,
             )?;
         }
         if f.faces.is_empty() && f.whole_frame.is_some() {
@@ -237,10 +277,10 @@ impl FramesLog {
                 x1: f.image.width as f64,
                 y1: f.image.height as f64,
             };
-            self.row(f, None, "obscured", Some(all))?;
+            self.row(f, None, "obscured", Some(all), None)?;
         }
         for c in &f.caught {
-            self.row(f, None, "caught", Some(*c))?;
+            self.row(f, None, "caught", Some(*c), None)?;
         }
         Ok(())
     }
@@ -269,6 +309,8 @@ pub struct Tally {
     pub caught_frames: u64,
     pub cuts: u64,
     pub faces: BTreeMap<i64, FaceCounts>,
+    /// The last target index each face had.
+    pub face_targets: BTreeMap<i64, usize>,
     pub rejected: BTreeMap<String, u64>,
     pub log: Option<FramesLog>,
 }
@@ -289,6 +331,9 @@ impl Tally {
         self.caught_frames += (!f.caught.is_empty()) as u64;
         for s in &f.faces {
             let c = self.faces.entry(s.id).or_default();
+            if let Some(t) = s.target {
+                self.face_targets.insert(s.id, t);
+            }
             match s.status {
                 FaceStatus::Replaced => c.replaced += 1,
                 FaceStatus::Held => c.held += 1,
@@ -312,6 +357,31 @@ impl Tally {
             log.frame(f)?;
         }
         Ok(())
+    }
+
+    /// Each face's target, named from the run's `names` (built-in ones marked), with the chooser's
+    /// record of how built-in targets were chosen.
+    pub fn targets(
+        &self,
+        names: &[(String, bool)],
+        choices: &[super::choose::Choice],
+    ) -> BTreeMap<String, FaceTarget> {
+        self.face_targets
+            .iter()
+            .filter_map(|(&id, &t)| {
+                let (name, builtin) = names.get(t)?;
+                let choice = choices.iter().rev().find(|c| c.face == id && c.target == t);
+                Some((
+                    id.to_string(),
+                    FaceTarget {
+                        name: name.clone(),
+                        builtin: *builtin,
+                        distance: choice.and_then(|c| c.distance),
+                        apparent_sex: choice.and_then(|c| c.sex),
+                    },
+                ))
+            })
+            .collect()
     }
 
     /// Counts by face id, keyed as strings (JSON object keys).

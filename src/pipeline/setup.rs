@@ -368,3 +368,31 @@ pub(crate) fn kits(
         })
         .collect()
 }
+
+/// The face recognizer that chooses the built-in targets, `None` (with a warning) when its model
+/// is not installed or cannot be read: the targets are then handed out in the pool's order.
+pub(crate) fn choice_recognizer() -> Option<crate::audit::embed::FaceRecognizer> {
+    match crate::audit::embed::FaceRecognizer::open(None) {
+        Ok(r) => Some(r),
+        Err(e) => {
+            tracing::warn!(
+                "built-in targets are given in the pool's order, not chosen by the face recognizer \
+                 (furthest from each person, of the same apparent sex): {e}"
+            );
+            None
+        }
+    }
+}
+
+/// Each target's name, and whether it is built in (named `builtin:NAME`).
+pub(crate) fn target_names(targets: &[Target]) -> Vec<(String, bool)> {
+    targets
+        .iter()
+        .map(|t| {
+            (
+                t.name.clone(),
+                t.name.starts_with(super::choose::BUILTIN_PREFIX),
+            )
+        })
+        .collect()
+}
