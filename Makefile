@@ -58,18 +58,20 @@ deps:
 build: deps
 	$(CARGO) build --release
 
-# De-identifies the embedded sample clip with the embedded sample target. (--no-lookalike-check: the
-# sample's two synthetic people are one person to dlib's face recognizer, which would warn.)
+# De-identifies the embedded sample clip: first as a user would, with no flag but input and output
+# (a built-in target, every face tracked), then with the sample's own target photo and landmark file.
+# (--no-lookalike-check: the sample's two synthetic people are one person to dlib's face recognizer,
+# which would warn.)
 demo: build
 	@mkdir -p $(DEMO_DIR)
+	./target/release/fat deidentify samples/clip.mp4 -o $(DEMO_DIR)/clip.deid.mp4 \
+		--side-by-side $(DEMO_DIR)/side_by_side.png --report $(DEMO_DIR)/report.json
 	./target/release/fat target --image samples/target.png --landmarks samples/target.pts -o $(DEMO_DIR)/target.fatt
 	./target/release/fat deidentify samples/clip.mp4 --landmarks samples/clip.csv --target $(DEMO_DIR)/target.fatt --no-lookalike-check \
-		-o $(DEMO_DIR)/clip.deid.mp4 --side-by-side $(DEMO_DIR)/side_by_side.png --report $(DEMO_DIR)/report.json
-	./target/release/fat deidentify samples/clip.mp4 --target $(DEMO_DIR)/target.fatt --no-lookalike-check \
-		-o $(DEMO_DIR)/clip.tracked.deid.mp4
+		-o $(DEMO_DIR)/clip.sample-target.deid.mp4
 	@echo
-	@echo "demo: de-identified clip:   $(DEMO_DIR)/clip.deid.mp4"
-	@echo "demo: the same, landmarks tracked built in (no landmark file): $(DEMO_DIR)/clip.tracked.deid.mp4"
+	@echo "demo: de-identified clip (the default: a built-in target): $(DEMO_DIR)/clip.deid.mp4"
+	@echo "demo: the same with the sample's target and landmark file: $(DEMO_DIR)/clip.sample-target.deid.mp4"
 	@echo "demo: source | output PNG:  $(DEMO_DIR)/side_by_side.png"
 	@echo "demo: run report (JSON):    $(DEMO_DIR)/report.json"
 

@@ -168,6 +168,7 @@ fn run_pipeline(clip: &Clip, out: &Path) -> f64 {
         landmarks: LandmarkSource::Track(LandmarkTrack::load(&clip.csv).unwrap()),
         min_confidence: 0.5,
         targets: vec![clip.target.clone()],
+        chooser: None,
         others: Default::default(),
         method: None,
         composite: CompositeOptions::default(),

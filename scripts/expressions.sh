@@ -7,8 +7,10 @@
 #   scripts/expressions.sh [OUT] [CLIPS] [TUNED] [HELD_OUT]
 #
 # OUT (default target/expressions) holds the targets, outputs and audits; CLIPS the clip names
-# ("s01 s02 …", default all seven); TUNED and HELD_OUT the London subjects (defaults "001 010 042"
-# and "005 020 033 038"): the table reports the two groups separately. FAT_BIN names the binary
+# ("s01 s02 …", default all seven); TUNED and HELD_OUT the targets (defaults "001 010 042" and
+# "005 020 033 038"): London subjects (a target is made from the photo), built-in targets
+# (`builtin:NAME`), or `default` (no --target: the built-in target fat chooses); the table reports
+# the two groups separately. FAT_BIN names the binary
 # (default target/release/fat); PATHS ("file tracked") the landmark paths.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,16 +24,26 @@ DATA=../shared/data
 [ -d "$DATA/obama" ] || { echo "expressions: $DATA/obama is missing" >&2; exit 1; }
 mkdir -p "$OUT"
 for t in $TUNED $HELD; do
+  case "$t" in builtin:*|default) continue ;; esac
   [ -f "$OUT/t$t.fatt" ] || "$FAT" -q target --image "$DATA/london/${t}_neutral.jpg" \
     --landmarks "$DATA/london/${t}_neutral.pts" -o "$OUT/t$t.fatt"
 done
+# The --target arguments of target $1.
+target_args() {
+  case "$1" in
+    default) ;;
+    builtin:*) echo "--target $1" ;;
+    *) echo "--target $OUT/t$1.fatt" ;;
+  esac
+}
 for c in $CLIPS; do
   for t in $TUNED $HELD; do
     for p in $PATHS; do
       name="$OUT/$c.$t.$p"
       args=()
       [ "$p" = file ] && args=(--landmarks "$DATA/obama/$c.openface.csv")
-      "$FAT" -q deidentify "$DATA/obama/$c.mp4" "${args[@]}" --target "$OUT/t$t.fatt" \
+      # shellcheck disable=SC2046
+      "$FAT" -q deidentify "$DATA/obama/$c.mp4" "${args[@]}" $(target_args "$t") \
         -o "$name.mp4" --report "$name.report.json"
       "$FAT" -q audit "$DATA/obama/$c.mp4" "$name.mp4" --json "$name.audit.json" >/dev/null || true
       echo "expressions: $name" >&2

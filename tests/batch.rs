@@ -238,7 +238,7 @@ fn the_target_map_gives_each_participant_their_own_face() {
     assert_eq!(target_of("P02/s1.mp4"), [t2s]);
     assert!(
         target_of("other.mp4").is_empty(),
-        "no --target: every face obscured"
+        "no --target: the built-in default"
     );
     // The same input with the same target looks the same; with the other target it does not.
     let frame = |rel: &str| decode_all(&out.join(rel)).frames.swap_remove(45).1;
@@ -255,8 +255,11 @@ fn the_target_map_gives_each_participant_their_own_face() {
         same < 0.5 && other > 2.0,
         "same target {same}, other target {other}"
     );
-    let obscured = json(&out.join(".fat-batch/done/other.mp4.json"));
-    assert_eq!(count(&obscured["report"], "obscured"), 90);
+    // A video the map does not name, without --target: a built-in target, as for one video.
+    let other = json(&out.join(".fat-batch/done/other.mp4.json"));
+    assert_eq!(count(&other["report"], "replaced"), 90, "{other}");
+    let name = other["report"]["targets"]["0"]["name"].as_str().unwrap_or_default();
+    assert!(name.starts_with("builtin:"), "{other}");
 }
 
 #[test]

@@ -33,6 +33,7 @@ fn config(landmarks: LiveLandmarks) -> LiveConfig {
         landmark_wait: Duration::from_millis(20),
         min_confidence: 0.5,
         targets: vec![sample_target_in_memory()],
+        chooser: None,
         others: Default::default(),
         method: None,
         composite: Default::default(),

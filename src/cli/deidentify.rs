@@ -60,7 +60,7 @@ pub struct FaceArgs {
     pub obscure: Obscure,
     /// Give no face a target: every face is obscured (--others), none replaced. Without this or
     /// --target, every face gets a built-in target (`fat targets` lists them).
-    #[arg(long, conflicts_with = "target")]
+    #[arg(long)]
     pub obscure_all: bool,
     /// Which built-in targets a face may get: of the person's apparent sex (`match`, to dlib's face
     /// recognizer), `any`, or only `female` or `male` ones. Among those, each face gets the one

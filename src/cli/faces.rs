@@ -188,6 +188,9 @@ pub fn resolve_targets(
     quiet: bool,
 ) -> anyhow::Result<(Vec<Target>, Option<ChooserSpec>)> {
     use super::deidentify::TargetSex;
+    if !paths.is_empty() && face.obscure_all {
+        bail!("--obscure-all gives no face a target; it cannot be combined with --target");
+    }
     if !paths.is_empty() || face.obscure_all {
         if face.target_sex != TargetSex::Match {
             bail!(
