@@ -20,6 +20,9 @@ pub enum Seen {
     Face,
     /// A flat or blocky region: a fill, a mosaic (obscured by design).
     Obscured,
+    /// A flat or blocky region in which a landmark fit still finds the face's features (eyes,
+    /// brows, nose and mouth) where the original's are: a mosaic too fine to hide the face.
+    Readable,
     /// The original's shading without its detail: a blurred copy, which recognizers trained on
     /// blurred faces re-identify. Neither replaced nor obscured.
     Blurred,
@@ -70,6 +73,28 @@ pub struct Judge {
     pub color: ColorSpec,
 }
 
+/// A fitted face's features are where the original's are when their mean distance over the inner
+/// points (brows, eyes, nose, mouth) is at most this many inter-ocular distances of the original.
+pub const READABLE_NME: f64 = 0.1;
+
+/// Whether the face `fit` (68 points) has its features where the original face `orig` has them
+/// (see [`READABLE_NME`]).
+pub fn features_agree(orig: &Face68, fit: &Face68) -> bool {
+    readable_error(orig, fit).is_some_and(|e| e <= READABLE_NME)
+}
+
+/// The mean distance of the inner points (17..68) of two faces, in the first's inter-ocular units.
+pub fn readable_error(orig: &Face68, fit: &Face68) -> Option<f64> {
+    let iod = super::motion::iod(orig);
+    let d: f64 = orig[17..]
+        .iter()
+        .zip(&fit[17..])
+        .map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]))
+        .sum::<f64>()
+        / 51.0;
+    (iod.is_finite() && iod > 1e-6 && d.is_finite()).then(|| d / iod)
+}
+
 impl Judge {
     /// Judges the original face `fa` of `orig` against `out` and its faces `found`; `taken` marks
     /// the output faces already given to another original face.
@@ -102,7 +127,6 @@ impl Judge {
                 taken[k] = true;
                 Some((found[k].points, found[k].embedding))
             }
-            None if measures.is_some_and(|m| m.obscured()) => None,
             None => {
                 // The output's tracker may have missed a face that is there (after a cut, or
                 // between its searches): the shape predictor and its check at the original's
@@ -115,15 +139,22 @@ impl Judge {
             }
         };
         let blurred = measures.is_some_and(|m| m.blurred());
+        // An obscuring is judged by what can still be read in it: a face whose features a landmark
+        // fit finds where the original's are is not hidden, however blocky its pixels.
+        let readable = face
+            .as_ref()
+            .is_some_and(|(p, _)| features_agree(&fa.points, p));
         let seen = match (&face, measures) {
+            (_, Some(m)) if m.obscured() && readable => Seen::Readable,
             (_, Some(m)) if m.obscured() => Seen::Obscured,
             _ if blurred => Seen::Blurred,
             (Some(_), _) => Seen::Face,
             (None, _) => Seen::Lost,
         };
         // A face is embedded where it is; without one, where the original's was (a face that no
-        // tracker finds is still judged). An obscured region is not: the recognizer's answer on a
-        // flat patch means nothing (a flat fill measures 0.67 from the Obama clips' speaker).
+        // tracker finds is still judged). An obscured region is not, unless its features can be
+        // read: the recognizer's answer on a flat patch means nothing (a flat fill measures 0.67
+        // from the Obama clips' speaker).
         let at = face.as_ref().map_or(&fa.points, |(p, _)| p);
         let output_embedding = match (seen, face.as_ref().and_then(|(_, e)| *e)) {
             (Seen::Obscured, _) => None,

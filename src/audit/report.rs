@@ -42,6 +42,8 @@ pub struct FaceReport {
     pub max_left_fraction: Option<f64>,
     pub face_frames: u64,
     pub obscured_frames: u64,
+    /// Frames obscured so lightly that a landmark fit still finds the face's features there.
+    pub readable_frames: u64,
     pub blurred_frames: u64,
     pub lost_frames: u64,
     pub motion_correlation: PerAction,
@@ -75,8 +77,14 @@ pub struct AuditReport {
     pub median_distance_to_source: Option<f64>,
     pub leaked_frames: u64,
     pub obscured_frames: u64,
+    /// Frames with an original face obscured so lightly (a fine mosaic) that a landmark fit still
+    /// finds its features where the original's are: not hidden.
+    pub readable_frames: u64,
     /// Frames with a blurred copy of an original face (neither replaced nor obscured).
     pub blurred_frames: u64,
+    /// The audit found no face in the original in any sampled frame, so it judged nothing: the
+    /// verdict is a fail ("inconclusive"), since a face it cannot find may be in the output as it is.
+    pub inconclusive: bool,
     pub lost_frames: u64,
     /// With `--target`: the share of output faces within the threshold of the target, and their
     /// median distance to it.
@@ -179,6 +187,7 @@ fn face_report(faces: &[&FaceFrame], ids: &BTreeMap<i64, Embedding>, every: u64)
             .reduce(f64::max),
         face_frames: frames_where(faces, |f| f.seen == Seen::Face),
         obscured_frames: frames_where(faces, |f| f.seen == Seen::Obscured),
+        readable_frames: frames_where(faces, |f| f.seen == Seen::Readable),
         blurred_frames: frames_where(faces, |f| f.seen == Seen::Blurred),
         lost_frames: frames_where(faces, |f| f.seen == Seen::Lost),
         motion_correlation: PerAction::from_fn(|k| {
@@ -236,6 +245,8 @@ impl AuditReport {
         let reid = frames_where(&all, |f| reidentified(f, &ids));
         let lost = frames_where(&all, |f| f.seen == Seen::Lost);
         let blurred = frames_where(&all, |f| f.seen == Seen::Blurred);
+        let readable = frames_where(&all, |f| f.seen == Seen::Readable);
+        let inconclusive = frames_compared > 0 && with_face == 0;
         let leaked = frames_where(&all, |f| f.leaked());
         let dists: Vec<f64> = faces.iter().filter_map(|f| to_source(f, &ids)).collect();
         let to_target: Vec<f64> = match target {
@@ -252,6 +263,14 @@ impl AuditReport {
                 .min_by(f64::total_cmp)
         });
         let mut reasons = Vec::new();
+        if inconclusive {
+            reasons.push(format!(
+                "inconclusive: the audit found no face in the original in any of the \
+                 {frames_compared} sampled frames, so it could judge nothing; a face that its \
+                 detector does not see (turned, upside down, squeezed, small) may be in the output \
+                 as it is: look at the output yourself"
+            ));
+        }
         if reid_rate > config.max_reid {
             let mut why = format!(
                 "{reid} of {with_face} sampled frames with a face re-identified (rate {reid_rate:.3}, \
@@ -269,6 +288,13 @@ impl AuditReport {
         }
         if leaked > 0 {
             reasons.push(format!("{leaked} sampled frames leak the original face"));
+        }
+        if readable > 0 {
+            reasons.push(format!(
+                "{readable} sampled frames obscure a face so lightly that its features can still be \
+                 read (a landmark fit finds its eyes, nose and mouth where the original's are): use \
+                 a fill or a coarser mosaic"
+            ));
         }
         if blurred > 0 {
             reasons.push(format!(
@@ -302,7 +328,9 @@ impl AuditReport {
             median_distance_to_source: motion::median(&dists),
             leaked_frames: leaked,
             obscured_frames: frames_where(&all, |f| f.seen == Seen::Obscured),
+            readable_frames: readable,
             blurred_frames: blurred,
+            inconclusive,
             lost_frames: lost,
             target_match_rate: target.map(|_| {
                 let n = to_target.iter().filter(|d| **d < SAME_PERSON).count() as u64;
@@ -339,10 +367,11 @@ impl AuditReport {
             .collect();
         let mut s = format!(
             "audit: {}: {} frames compared (every {}), {} with a face; re-identified {} ({:.1}%, \
-             threshold {}), median distance to the source {}; leaked {}; obscured {}; blurred {}; \
-             lost {}",
+             threshold {}), median distance to the source {}; leaked {}; obscured {}; obscured \
+             but readable {}; blurred {}; lost {}",
             match self.verdict {
                 Verdict::Pass => "PASS",
+                Verdict::Fail if self.inconclusive => "FAIL (inconclusive)",
                 Verdict::Fail => "FAIL",
             },
             self.frames_compared,
@@ -354,6 +383,7 @@ impl AuditReport {
             opt(self.median_distance_to_source),
             self.leaked_frames,
             self.obscured_frames,
+            self.readable_frames,
             self.blurred_frames,
             self.lost_frames,
         );

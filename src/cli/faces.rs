@@ -39,12 +39,16 @@ pub struct FindArgs {
     #[arg(long, value_enum, default_value_t = Detector::Centerface)]
     pub detector: Detector,
     /// The smallest face (its width in pixels) that the whole-frame search must find; smaller values
-    /// find smaller faces and cost more.
+    /// find smaller faces and cost more. Risk: a face smaller than this is never found, and is
+    /// written untouched unless the verifier catches it (a face already tracked is kept while its
+    /// landmarks are confident; one dropped is warned about).
     #[arg(long, default_value_t = 48.0)]
     pub min_face: f64,
     /// Search the whole frame for faces every N frames (offline, the search runs beside the
     /// tracking, up to 2N frames behind, and a face found is also covered in the 5N frames before
-    /// it).
+    /// it). Risk: a face that comes into view is found only by a search, so with a large N a face
+    /// that appears, or one the tracker loses, can stay untouched for up to N frames (more if the
+    /// search misses it); keep N small (the default 5) for anything sensitive.
     #[arg(long, default_value_t = 5)]
     pub detect_every: u32,
     /// Check every N-th composited frame with an independent face detector and obscure any face fat

@@ -12,6 +12,7 @@
 
 use super::{FrameLandmarks, LandmarkError, LandmarkTrack};
 use crate::geometry::BBox;
+use crate::Point;
 
 /// Points further outside the frame than this fraction of its size are "far outside": no face that
 /// is leaving the frame has landmarks that far out.
@@ -142,27 +143,158 @@ pub struct SampledFrame {
     /// 0-based frame index.
     pub frame: u64,
     pub faces: Vec<BBox>,
+    /// The landmarks (66-point scheme) that dlib's shape predictor fits at each detection that its
+    /// own detector confirms ([`fit_detections`]); empty without the shape model, and then the
+    /// boxes are compared instead.
+    pub fits: Vec<Vec<Point>>,
+}
+
+/// A file's face agrees with the face fitted at a detection when its landmarks' centroid is within
+/// this fraction of the fitted face's width (the landmark box's, jaw to jaw)…
+pub const MAX_OFFSET: f64 = 0.06;
+/// …and its size (the spread of the inner points: brows, eyes, nose, mouth) within this ratio.
+pub const MAX_SCALE: f64 = 0.15;
+/// The file is refused when more than this share of the compared faces disagree.
+pub const MAX_DISAGREEING: f64 = 1.0 / 3.0;
+
+/// The landmarks that dlib's shape predictor fits at each of `faces` in `img` (66-point scheme),
+/// for the faces that its own detector confirms in a crop around them (see
+/// [`crate::track::Tracker::follow`]); the others are left out.
+pub fn fit_detections(
+    tracker: &mut crate::track::Tracker,
+    img: &crate::frame::Yuv420,
+    faces: &[BBox],
+) -> Vec<Vec<Point>> {
+    faces
+        .iter()
+        .filter_map(|d| {
+            tracker.reset();
+            let r = tracker.follow(&img.y, img.width, img.height, 0.0, Some(*d));
+            r.points68.as_deref().and_then(super::to_paper66)
+        })
+        .collect()
+}
+
+/// How a file's face compares with the face fitted in the video: the offset of its centroid (pixels)
+/// and its size over the fitted face's, with the fitted face's width.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Agreement {
+    pub frame: u64,
+    pub offset: [f64; 2],
+    pub scale: f64,
+    pub width: f64,
+}
+
+impl Agreement {
+    /// The offset in widths of the fitted face.
+    pub fn relative_offset(&self) -> f64 {
+        self.offset[0].hypot(self.offset[1]) / self.width.max(1e-9)
+    }
+
+    pub fn agrees(&self) -> bool {
+        self.relative_offset() <= MAX_OFFSET && (self.scale - 1.0).abs() <= MAX_SCALE
+    }
+}
+
+/// The centroid and RMS spread of the inner points (brows, eyes, nose, mouth: from 17 on) of a
+/// 66-point face.
+fn centroid_spread(p: &[Point]) -> Option<([f64; 2], f64)> {
+    let inner = p.get(17..)?;
+    if inner.is_empty() || inner.iter().any(|q| !(q[0].is_finite() && q[1].is_finite())) {
+        return None;
+    }
+    let n = inner.len() as f64;
+    let c = inner
+        .iter()
+        .fold([0.0, 0.0], |a, q| [a[0] + q[0] / n, a[1] + q[1] / n]);
+    let s = (inner
+        .iter()
+        .map(|q| (q[0] - c[0]).powi(2) + (q[1] - c[1]).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    (s > 1e-9).then_some((c, s))
+}
+
+/// The comparisons of the file's faces with the faces fitted in the sampled frames: each fitted face
+/// goes to the file's face nearest to it, and a file face compares with the nearest of the fitted
+/// faces that went to it (a file face that none went to is not compared: the detector may have missed
+/// it). In frames with a single file face and a single fitted face they are compared whatever the
+/// distance.
+pub fn agreements(track: &LandmarkTrack, samples: &[SampledFrame]) -> Vec<Agreement> {
+    let mut out = Vec::new();
+    for s in samples {
+        let fits: Vec<([f64; 2], f64, f64)> = s
+            .fits
+            .iter()
+            .filter_map(|p| {
+                let (c, sp) = centroid_spread(p)?;
+                Some((c, sp, BBox::of(p)?.width()))
+            })
+            .collect();
+        let faces: Vec<([f64; 2], f64)> = track
+            .faces_at(s.frame, 0.0)
+            .iter()
+            .filter_map(|f| match &f.landmarks {
+                FrameLandmarks::Good(p) => centroid_spread(p),
+                _ => None,
+            })
+            .collect();
+        if fits.is_empty() || faces.is_empty() {
+            continue;
+        }
+        let d = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+        let mut best: Vec<Option<usize>> = vec![None; faces.len()];
+        for (k, fit) in fits.iter().enumerate() {
+            let Some(i) = (0..faces.len()).min_by(|&i, &j| {
+                d(faces[i].0, fit.0).total_cmp(&d(faces[j].0, fit.0))
+            }) else {
+                continue;
+            };
+            if best[i].is_none_or(|b| d(faces[i].0, fit.0) < d(faces[i].0, fits[b].0)) {
+                best[i] = Some(k);
+            }
+        }
+        for (face, fit) in faces.iter().zip(&best) {
+            if let Some(k) = fit {
+                let (c, sp, w) = fits[*k];
+                out.push(Agreement {
+                    frame: s.frame,
+                    offset: [face.0[0] - c[0], face.0[1] - c[1]],
+                    scale: face.1 / sp,
+                    width: w,
+                });
+            }
+        }
+    }
+    out
 }
 
 /// Whether a landmark box and a detector's box are the same face: their centres are less than a third
-/// of the detection's width apart and their widths agree within a factor of 1.6.
+/// of the detection's width apart and their widths agree within a factor of 1.6 (the check without
+/// the shape model: dlib's boxes and a landmark box differ too much in shape for a tighter one).
 fn agrees(landmarks: &BBox, detection: &BBox) -> bool {
     let ([a, b], [c, d]) = (landmarks.center(), detection.center());
     let ratio = landmarks.width() / detection.width().max(1e-9);
     (a - c).hypot(b - d) < detection.width() / 3.0 && (1.0 / 1.6..=1.6).contains(&ratio)
 }
 
-/// Checks the file's faces against detections in a few frames: in the frames where the detector
-/// found faces and the file has usable rows, most of the file's faces must agree with a detection.
-/// When they do not, the error says whether the file looks scaled or shifted, and by how much.
-/// Frames where the detector found nothing say nothing (a turned or small face): with fewer than two
-/// frames to compare, the check passes.
+/// Checks the file's faces against detections in a few frames. With the shape model's fits
+/// ([`SampledFrame::fits`]): each compared face must be where the face fitted in the video is,
+/// within [`MAX_OFFSET`] of its width, and of its size within [`MAX_SCALE`]; more than
+/// [`MAX_DISAGREEING`] of them disagreeing is an error that says whether the file is scaled,
+/// shifted, or does not follow the faces at all (made for another clip). Without fits, the boxes
+/// are compared, loosely (most must agree). Frames where the detector found nothing say nothing (a
+/// turned or small face): with fewer than two faces to compare, the check passes.
 pub fn check_detections(
     track: &LandmarkTrack,
     samples: &[SampledFrame],
     width: usize,
     height: usize,
 ) -> Result<(), LandmarkError> {
+    if samples.iter().any(|s| !s.fits.is_empty()) {
+        return check_fits(track, samples, width, height);
+    }
     let mut compared = 0usize;
     let mut agreeing = 0usize;
     // (landmark box, nearest detection) of the faces that do not agree, for the scale/offset guess.
@@ -202,29 +334,73 @@ pub fn check_detections(
             let (lc, dc) = (l.center(), d.center());
             (x + (lc[0] - dc[0]) / n, y + (lc[1] - dc[1]) / n)
         });
-        if (scale - 1.0).abs() > 0.2 {
-            let (sw, sh) = (
-                (width as f64 * scale).round(),
-                (height as f64 * scale).round(),
-            );
-            what = format!(
-                " The file's faces are {scale:.2} times the size of the faces in the video, as if made for \
-                 a {sw}x{sh} video; the video is {width}x{height}."
-            );
-        } else {
-            what = format!(
-                " The file's faces are offset by ({dx:+.0}, {dy:+.0}) pixels from the faces in the video."
-            );
-        }
+        what = describe(scale, [dx, dy], true, width, height);
     }
-    Err(err(
+    Err(not_where(track, compared - agreeing, compared, &what))
+}
+
+fn not_where(track: &LandmarkTrack, bad: usize, compared: usize, what: &str) -> LandmarkError {
+    err(
         track,
         format!(
-            "in {} of {compared} sampled faces, the landmarks are not where a face detector finds a face in \
-             the video.{what} Check that the landmarks were made from this video (`fat landmarks` makes them)",
-            compared - agreeing
+            "in {bad} of {compared} sampled faces, the landmarks are not where a face detector finds a face in \
+             the video.{what} Check that the landmarks were made from this video (`fat landmarks` makes them)"
         ),
-    ))
+    )
+}
+
+/// The words for a consistent scale or offset (`consistent`: the offsets of the disagreeing faces
+/// agree with each other), or for landmarks that do not follow the faces.
+fn describe(scale: f64, offset: [f64; 2], consistent: bool, width: usize, height: usize) -> String {
+    if (scale - 1.0).abs() > MAX_SCALE {
+        let (sw, sh) = (
+            (width as f64 * scale).round(),
+            (height as f64 * scale).round(),
+        );
+        format!(
+            " The file's faces are {scale:.2} times the size of the faces in the video, as if made for \
+             a {sw}x{sh} video or for another clip; the video is {width}x{height}."
+        )
+    } else if consistent {
+        format!(
+            " The file's faces are offset by ({:+.0}, {:+.0}) pixels from the faces in the video.",
+            offset[0], offset[1]
+        )
+    } else {
+        " The file's faces do not follow the faces in the video (they are off by different amounts \
+         in different frames), as if the file were made for another clip."
+            .to_string()
+    }
+}
+
+fn check_fits(
+    track: &LandmarkTrack,
+    samples: &[SampledFrame],
+    width: usize,
+    height: usize,
+) -> Result<(), LandmarkError> {
+    let all = agreements(track, samples);
+    tracing::debug!(?all, "landmark check: the file's faces against the fitted faces");
+    let bad: Vec<&Agreement> = all.iter().filter(|a| !a.agrees()).collect();
+    if all.len() < 2 || (bad.len() as f64) <= MAX_DISAGREEING * all.len() as f64 {
+        return Ok(());
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let scale = median(bad.iter().map(|a| a.scale).collect());
+    let offset = [
+        median(bad.iter().map(|a| a.offset[0]).collect()),
+        median(bad.iter().map(|a| a.offset[1]).collect()),
+    ];
+    // The offsets are consistent when each disagreeing face's is within the tolerance (scaled to
+    // its own face) of their median.
+    let consistent = bad.iter().all(|a| {
+        (a.offset[0] - offset[0]).hypot(a.offset[1] - offset[1]) <= 2.0 * MAX_OFFSET * a.width
+    });
+    let what = describe(scale, offset, consistent, width, height);
+    Err(not_where(track, bad.len(), all.len(), &what))
 }
 
 #[cfg(test)]
@@ -263,6 +439,7 @@ mod tests {
             .map(|&f| SampledFrame {
                 frame: f,
                 faces: vec![BBox::of(&face(600.0 + f as f64, 360.0, 95.0)).unwrap()],
+                fits: Vec::new(),
             })
             .collect();
         check_detections(&t, &samples, 1280, 720).unwrap();
@@ -300,6 +477,7 @@ mod tests {
             .map(|&f| SampledFrame {
                 frame: f,
                 faces: vec![BBox::of(&face(400.0, 250.0, 100.0)).unwrap()],
+                fits: Vec::new(),
             })
             .collect();
         let e = check_detections(&t, &samples, 1280, 720)
@@ -316,6 +494,7 @@ mod tests {
             .map(|&f| SampledFrame {
                 frame: f,
                 faces: vec![BBox::of(&face(500.0, 360.0, 100.0)).unwrap()],
+                fits: Vec::new(),
             })
             .collect();
         let e = check_detections(&t, &samples, 1280, 720)
@@ -330,6 +509,7 @@ mod tests {
         let samples = vec![SampledFrame {
             frame: 0,
             faces: vec![],
+            fits: vec![],
         }];
         check_detections(&t, &samples, 1280, 720).unwrap();
     }

@@ -96,6 +96,7 @@ impl RunReport {
         method: String,
         output: String,
     ) -> RunReport {
+        warn_if_mostly_without_a_face(tally.frames, tally.no_face);
         RunReport {
             frames: tally.frames,
             dropped: 0,
@@ -162,6 +163,11 @@ impl RunReport {
                 .map(|t| format!(", tracker lost a face in {} frames", t.no_face))
                 .unwrap_or_default()
                 + &self
+                    .face_search
+                    .filter(|s| s.dropped > 0)
+                    .map(|s| format!(", {} faces dropped unseen", s.dropped))
+                    .unwrap_or_default()
+                + &self
                     .first_pass
                     .map(|p| format!(", first pass {:.1} s ({:.2} ms a frame tracking)", p.wall_s, p.tracker_ms))
                     .unwrap_or_default(),
@@ -172,6 +178,19 @@ impl RunReport {
             },
             stages.join(", ")
         )
+    }
+}
+
+/// A run in which most frames had no face at all is warned about (an error under `--strict`): a face
+/// that neither the landmark source nor the verifier finds (squeezed, turned, too small for
+/// `--min-face`) is written as it is, and nothing else would say so.
+pub fn warn_if_mostly_without_a_face(frames: u64, no_face: u64) {
+    if frames > 0 && no_face * 2 > frames {
+        tracing::warn!(
+            "no face was found in {no_face} of {frames} frames, and those frames are written as they \
+             are: if a face is there that was not found (turned, squeezed, smaller than --min-face), \
+             it is not de-identified: look at the output, and check it with `fat audit`"
+        );
     }
 }
 

@@ -11,7 +11,7 @@ use crate::composite::FaceTexture;
 use crate::detect::{DetectorConfig, DetectorKind};
 use crate::frame::ColorSpec;
 use crate::geometry::Mesh;
-use crate::landmarks::check::{check_detections, check_geometry, SampledFrame};
+use crate::landmarks::check::{check_detections, check_geometry, fit_detections, SampledFrame};
 use crate::landmarks::{FrameLandmarks, LandmarkTrack};
 use crate::target::{ModelKind, Target};
 use crate::video::Decoder;
@@ -254,12 +254,13 @@ pub(crate) fn copy_source(
     )))
 }
 
-/// Frames sampled for the detection check: every 15th of the first 75.
-const SAMPLED: [u64; 5] = [0, 15, 30, 45, 60];
+/// Frames sampled for the detection check: every 15th of the first 120.
+const SAMPLED: [u64; 8] = [0, 15, 30, 45, 60, 75, 90, 105];
 
 /// Checks a landmark file against the video before the run: its geometry against the frame size, and
-/// (for an input that can be read twice, not stdin) its faces against a face detector on a few of the
-/// first frames.
+/// (for an input that can be read twice, not stdin) its faces against a face detector and dlib's
+/// shape predictor on a few of the first frames (without the shape model, against the detector's
+/// boxes alone).
 pub(crate) fn check_track(
     track: &LandmarkTrack,
     input: &str,
@@ -280,16 +281,30 @@ pub(crate) fn check_track(
     };
     let mut finder = crate::detect::open(&detector)
         .map_err(|e| PipelineError::Config(format!("landmark check: {e}")))?;
+    let mut fitter = crate::track::Tracker::new(crate::track::TrackerConfig {
+        smoothing: None,
+        ..Default::default()
+    })
+    .map_err(|e| tracing::debug!("landmark check: no shape model ({e}): boxes compared"))
+    .ok();
     let mut d = Decoder::open(input, input_format)?;
     let mut samples = Vec::new();
     while let Some(f) = d.next_frame(None)? {
         if SAMPLED.contains(&f.index) {
-            let faces = finder
+            let faces: Vec<_> = finder
                 .find(&f.image)
-                .map_err(|e| PipelineError::Config(format!("landmark check: {e}")))?;
+                .map_err(|e| PipelineError::Config(format!("landmark check: {e}")))?
+                .into_iter()
+                .map(|b| b.rect)
+                .collect();
+            let fits = match &mut fitter {
+                Some(t) => fit_detections(t, &f.image, &faces),
+                None => Vec::new(),
+            };
             samples.push(SampledFrame {
                 frame: f.index,
-                faces: faces.into_iter().map(|b| b.rect).collect(),
+                faces,
+                fits,
             });
         }
         if f.index >= *SAMPLED.last().unwrap_or(&0) {

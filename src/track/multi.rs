@@ -62,6 +62,9 @@ struct Followed {
     tracker: Option<Tracker>,
     /// This frame's region (updated every frame).
     region: BBox,
+    /// Its tracker gave confident landmarks in this frame: the face is still there, whatever the
+    /// searches say (a face smaller than the search's smallest, or turned past it).
+    confident: bool,
 }
 
 /// The whole-frame search: on the caller's thread, or on its own.
@@ -81,6 +84,10 @@ pub struct MultiStats {
     pub faces: u64,
     /// Frames where a face with a tracker had no landmarks.
     pub no_landmarks: u64,
+    /// Faces dropped because no search found them for `forget_after` frames while their own
+    /// landmarks were not confident (or they had no tracker). Each is warned about: if the face was
+    /// still there, its later frames are written as they are until a search finds it again.
+    pub dropped: u64,
 }
 
 /// Follows every face of a video (see the module docs).
@@ -235,11 +242,13 @@ impl MultiTracker {
                 Some(tr) if wanted => {
                     let seed = tr.face_box().is_none().then_some(f.found);
                     let r = tr.follow(&img.y, img.width, img.height, t, seed);
+                    f.confident = false;
                     match r.points68.as_deref().and_then(to_paper66) {
                         Some(p) => {
                             if let Some(b) = BBox::of(&p) {
                                 f.region = b;
                             }
+                            f.confident = true;
                             FrameLandmarks::Good(p)
                         }
                         None => {
@@ -254,6 +263,7 @@ impl MultiTracker {
                 }
                 _ => {
                     // Followed by its box alone: grown for the motion since the search, up to 1.5x.
+                    f.confident = false;
                     f.region = f.found.grown(1.0 + (0.1 * since).min(0.5));
                     FrameLandmarks::Missing
                 }
@@ -292,14 +302,30 @@ impl MultiTracker {
                 None => new_faces.push(*d),
             }
         }
-        // Drop faces that no search has found for long.
+        // Drop faces that no search has found for long, unless their own landmarks are still
+        // confident: a face being tracked is not dropped because the search cannot see it (smaller
+        // than its smallest face, or turned further than it goes).
         let forget = self.config.forget_after as u64;
         let per_face = &mut self.per_face;
+        let dropped = &mut self.stats.dropped;
+        let (w, h) = (img.width, img.height);
         self.faces.retain(|f| {
-            let keep = frame - f.found_at < forget;
+            let keep = frame - f.found_at < forget || f.confident;
             if !keep {
                 if let Some(t) = &f.tracker {
                     add_stats(per_face, &t.stats());
+                }
+                // A face whose region has left the frame is gone; one still inside may still be
+                // there, and is written as it is until a search finds it again.
+                if f.region.clipped(w, h).is_some() {
+                    *dropped += 1;
+                    tracing::warn!(
+                        "frame {frame}: face {} dropped: no face search found it for {forget} frames \
+                         and its landmarks were not confident; if it is still there, it is written \
+                         as it is until a search finds it again (lower --min-face or \
+                         --detect-every, or check the output with `fat audit`)",
+                        f.id
+                    );
                 }
             }
             keep
@@ -323,6 +349,7 @@ impl MultiTracker {
                 found_at: frame,
                 tracker: None,
                 region: d.rect,
+                confident: false,
             };
             let mut landmarks = FrameLandmarks::Missing;
             if with_landmarks > 0 {
@@ -335,6 +362,7 @@ impl MultiTracker {
                         if let Some(b) = BBox::of(&p) {
                             f.region = b.union(&d.rect);
                         }
+                        f.confident = true;
                         landmarks = FrameLandmarks::Good(p);
                     } else {
                         self.stats.no_landmarks += 1;

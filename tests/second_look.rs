@@ -1,0 +1,486 @@
+//! Issue 19, "the second look as strong as the first" (items 4, 6 and 7): landmark files a little
+//! off are refused, a video whose faces are not found is not written silently, a tracked face is not
+//! dropped while its landmarks are confident, and `fat audit` fails what it did not see (no face
+//! found in the original), a mosaic whose features can still be read, and measures the mouth as a
+//! per-frame dlib detection does.
+//!
+//! Composed from `../shared/data/obama` with the ffmpeg command line; the clips are a second or
+//! two. Tests skip without the data, the ffmpeg command line or the models (and fail instead under
+//! `FAT_REQUIRE_ALL=1`). The `#[ignore]`d `measure_*` tests print the figures behind the
+//! thresholds (`cargo test --release --test second_look -- --ignored --nocapture`).
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::*;
+use fat::detect::{DetectorConfig, DetectorKind};
+use fat::landmarks::check::{agreements, fit_detections, Agreement, SampledFrame};
+use fat::landmarks::{LandmarkRow, LandmarkTrack};
+use fat::track::{Tracker, TrackerConfig};
+use fat::video::Decoder;
+
+const CLIPS: [&str; 7] = ["s01", "s02", "s03", "s04", "s05", "s06", "s07"];
+
+fn tmp() -> tempfile::TempDir {
+    tempfile::tempdir().unwrap()
+}
+
+fn data(test: &str) -> Option<PathBuf> {
+    if !ffmpeg_cli(test) {
+        return None;
+    }
+    shared_data(test)
+}
+
+fn dlib_model(test: &str) -> bool {
+    let ok = TrackerConfig::default().model.exists();
+    if !ok {
+        skip(&format!("{test}: skipped: no dlib shape model (libdlib-data)"));
+    }
+    ok
+}
+
+fn face_model(test: &str) -> bool {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models")
+        .join(fat::audit::embed::MODEL_FILE);
+    let ok = p.is_file();
+    if !ok {
+        skip(&format!("{test}: skipped: no face recognition model (make deps)"));
+    }
+    ok
+}
+
+fn ffmpeg_str(args: &[&str]) {
+    let args: Vec<&std::ffi::OsStr> = args.iter().map(std::ffi::OsStr::new).collect();
+    ffmpeg(&args);
+}
+
+/// The first `seconds` of `input` through the filter `vf` (x264, crf 18, no audio).
+fn encode(input: &Path, out: &Path, vf: &str, seconds: &str) {
+    ffmpeg_str(&[
+        "-i",
+        input.to_str().unwrap(),
+        "-t",
+        seconds,
+        "-an",
+        "-vf",
+        vf,
+        "-c:v",
+        "libx264",
+        "-preset",
+        "veryfast",
+        "-crf",
+        "18",
+        "-pix_fmt",
+        "yuv420p",
+        out.to_str().unwrap(),
+    ]);
+}
+
+/// `track` with every point mapped by `f`.
+fn mapped(track: &LandmarkTrack, f: impl Fn([f64; 2]) -> [f64; 2]) -> LandmarkTrack {
+    let rows: Vec<LandmarkRow> = track
+        .rows
+        .iter()
+        .map(|r| LandmarkRow {
+            points: r.points.iter().map(|&q| f(q)).collect(),
+            ..r.clone()
+        })
+        .collect();
+    LandmarkTrack::from_rows(track.path.clone(), rows)
+}
+
+/// The centre of the first row's face.
+fn face_centre(track: &LandmarkTrack) -> [f64; 2] {
+    let p = &track.rows[0].points;
+    let n = p.len() as f64;
+    p.iter()
+        .fold([0.0, 0.0], |a, q| [a[0] + q[0] / n, a[1] + q[1] / n])
+}
+
+/// The landmark check's samples of a video (the same frames, detector and fits as
+/// `fat deidentify`'s check).
+fn check_samples(video: &Path) -> Vec<SampledFrame> {
+    let mut d = Decoder::open(&video.to_string_lossy(), None).unwrap();
+    let h = d.info().height;
+    let mut finder = fat::detect::open(&DetectorConfig {
+        kind: DetectorKind::Hog,
+        model: None,
+        min_face: (h as f64 / 12.0).clamp(40.0, 400.0),
+        threshold: 0.0,
+    })
+    .unwrap();
+    let mut fitter = Tracker::new(TrackerConfig {
+        smoothing: None,
+        ..Default::default()
+    })
+    .unwrap();
+    let mut out = Vec::new();
+    while let Some(f) = d.next_frame(None).unwrap() {
+        if f.index % 15 == 0 && f.index <= 105 {
+            let faces: Vec<_> = finder
+                .find(&f.image)
+                .unwrap()
+                .into_iter()
+                .map(|b| b.rect)
+                .collect();
+            let fits = fit_detections(&mut fitter, &f.image, &faces);
+            out.push(SampledFrame {
+                frame: f.index,
+                faces,
+                fits,
+            });
+        }
+    }
+    out
+}
+
+fn worst(a: &[Agreement]) -> (f64, f64, usize) {
+    let off = a.iter().map(|a| a.relative_offset()).fold(0.0, f64::max);
+    let sc = a.iter().map(|a| (a.scale - 1.0).abs()).fold(0.0, f64::max);
+    (off, sc, a.iter().filter(|a| !a.agrees()).count())
+}
+
+/// The check's figures on the seven clips: each clip's own file (must agree), shifted, scaled about
+/// the face and another clip's file (must disagree).
+#[test]
+#[ignore]
+fn measure_landmark_check_margins() {
+    let Some(data) = data("measure_landmark_check_margins") else {
+        return;
+    };
+    let obama = data.join("obama");
+    let samples: Vec<Vec<SampledFrame>> = CLIPS
+        .iter()
+        .map(|c| check_samples(&obama.join(format!("{c}.mp4"))))
+        .collect();
+    let tracks: Vec<LandmarkTrack> = CLIPS
+        .iter()
+        .map(|c| LandmarkTrack::load(&obama.join(format!("{c}.openface.csv"))).unwrap())
+        .collect();
+    for (k, c) in CLIPS.iter().enumerate() {
+        let t = &tracks[k];
+        let own = agreements(t, &samples[k]);
+        let (o, s, bad) = worst(&own);
+        println!(
+            "{c}: own file: {} compared, worst offset {o:.4} widths, worst scale {s:.4}, {bad} disagree; width {:.0}",
+            own.len(),
+            own.first().map_or(0.0, |a| a.width)
+        );
+        let c0 = face_centre(t);
+        let cases: Vec<(String, LandmarkTrack)> = vec![
+            ("shift +20 x".into(), mapped(t, |q| [q[0] + 20.0, q[1]])),
+            ("shift +30 x".into(), mapped(t, |q| [q[0] + 30.0, q[1]])),
+            ("shift -60 y".into(), mapped(t, |q| [q[0], q[1] - 60.0])),
+            ("shift 100".into(), mapped(t, |q| [q[0] + 100.0, q[1]])),
+            (
+                "scale 0.8 about the face".into(),
+                mapped(t, |q| [c0[0] + 0.8 * (q[0] - c0[0]), c0[1] + 0.8 * (q[1] - c0[1])]),
+            ),
+            (
+                "scale 0.85 about the face".into(),
+                mapped(t, |q| [c0[0] + 0.85 * (q[0] - c0[0]), c0[1] + 0.85 * (q[1] - c0[1])]),
+            ),
+            ("scale 0.8 about (0,0)".into(), mapped(t, |q| [0.8 * q[0], 0.8 * q[1]])),
+        ];
+        for (name, m) in cases {
+            let a = agreements(&m, &samples[k]);
+            let (o, s, bad) = worst(&a);
+            let best = a.iter().map(|a| a.relative_offset()).fold(f64::MAX, f64::min);
+            println!(
+                "  {name}: {bad} of {} disagree (least offset {best:.3}, worst {o:.3}, worst scale {s:.3})",
+                a.len()
+            );
+        }
+        for (j, other) in CLIPS.iter().enumerate() {
+            if j != k {
+                let a = agreements(&tracks[j], &samples[k]);
+                let (_, _, bad) = worst(&a);
+                let least = a.iter().map(|a| a.relative_offset()).fold(f64::MAX, f64::min);
+                let sc: Vec<String> = a.iter().map(|a| format!("{:.2}", a.scale)).collect();
+                println!(
+                    "  {other}'s file: {bad} of {} disagree (least offset {least:.3}; scales {})",
+                    a.len(),
+                    sc.join(" ")
+                );
+            }
+        }
+    }
+}
+
+// ---- item 4: landmark files checked against the faces ----
+
+/// `fat deidentify VIDEO --landmarks CSV --target T -o OUT --max-frames 3` (refused before anything
+/// is written, or run on three frames).
+fn deidentify_with(video: &Path, csv: &Path, target: &Path, out: &Path) -> std::process::Command {
+    let mut c = deidentify(video, csv, target, out);
+    c.args(["--max-frames", "3", "--no-lookalike-check"]);
+    c
+}
+
+/// Writes `track` (one face) as an OpenFace CSV (68 points: the inner mouth corners back in).
+fn write_track(track: &LandmarkTrack, path: &Path) {
+    let mut s = String::from("frame, face_id, timestamp, confidence, success");
+    for axis in ["x", "y"] {
+        for i in 0..68 {
+            s.push_str(&format!(", {axis}_{i}"));
+        }
+    }
+    s.push('\n');
+    for r in &track.rows {
+        let p = fat::landmarks::to_ibug68(&r.points);
+        s.push_str(&format!("{}, 0, {:.3}, 0.98, 1", r.frame + 1, r.frame as f64 / 30.0));
+        for axis in 0..2 {
+            for q in &p {
+                s.push_str(&format!(", {:.3}", q[axis]));
+            }
+        }
+        s.push('\n');
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+#[test]
+fn landmark_files_a_little_off_are_refused_and_the_right_one_is_not() {
+    let test = "landmark_files_a_little_off";
+    let Some(data) = data(test) else { return };
+    if !dlib_model(test) {
+        return;
+    }
+    let dir = tmp();
+    let target = sample_target(dir.path());
+    let obama = data.join("obama");
+    let video = obama.join("s03.mp4");
+    let own = obama.join("s03.openface.csv");
+    let t = LandmarkTrack::load(&own).unwrap();
+    let out = dir.path().join("out.mp4");
+    // The clip's own file is accepted.
+    run_ok(deidentify_with(&video, &own, &target, &out));
+    let c0 = face_centre(&t);
+    let cases: Vec<(&str, LandmarkTrack, &str)> = vec![
+        ("shift40", mapped(&t, |q| [q[0] + 40.0, q[1]]), "offset by (+40, +0)"),
+        ("up60", mapped(&t, |q| [q[0], q[1] - 60.0]), "offset by (+0, -60)"),
+        (
+            "scale08",
+            mapped(&t, |q| {
+                [c0[0] + 0.8 * (q[0] - c0[0]), c0[1] + 0.8 * (q[1] - c0[1])]
+            }),
+            "0.80 times the size",
+        ),
+    ];
+    for (name, m, says) in cases {
+        let csv = dir.path().join(format!("{name}.csv"));
+        write_track(&m, &csv);
+        let e = run_err(deidentify_with(&video, &csv, &target, &out));
+        assert!(
+            e.contains("not where a face detector finds a face") && e.contains(says),
+            "{name}: {e}"
+        );
+    }
+    // Another clip's file of the same setting.
+    let e = run_err(deidentify_with(
+        &video,
+        &obama.join("s05.openface.csv"),
+        &target,
+        &out,
+    ));
+    assert!(e.contains("not where a face detector finds a face"), "{e}");
+}
+
+// ---- item 6: no silent misses ----
+
+/// The first second of s01 squeezed to a third of its width (the faces no detector finds).
+fn squeezed(dir: &Path, data: &Path) -> PathBuf {
+    let v = dir.join("squeezed.mp4");
+    encode(&data.join("obama/s01.mp4"), &v, "scale=426:720,setsar=1", "1");
+    v
+}
+
+#[test]
+fn a_video_whose_faces_are_not_found_warns_and_strict_fails() {
+    let test = "faces_not_found_warn";
+    let Some(data) = data(test) else { return };
+    let dir = tmp();
+    let target = sample_target(dir.path());
+    let v = squeezed(dir.path(), &data);
+    let out = dir.path().join("out.mp4");
+    let report = dir.path().join("run.json");
+    let run = |strict: bool| {
+        let mut c = fat();
+        if strict {
+            c.arg("--strict");
+        }
+        c.arg("deidentify")
+            .arg(&v)
+            .arg("--target")
+            .arg(&target)
+            .arg("-o")
+            .arg(&out)
+            .arg("--report")
+            .arg(&report)
+            .arg("--no-lookalike-check");
+        c
+    };
+    run_ok(run(false));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let frames = r["frames"].as_u64().unwrap();
+    assert!(r["no_face"].as_u64().unwrap() * 2 > frames, "{r}");
+    let warned = r["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|w| w.as_str().unwrap().contains("no face was found in"));
+    assert!(warned, "the report has the warning: {r}");
+    let e = run_err(run(true));
+    assert!(e.contains("--strict") && e.contains("no face was found in"), "{e}");
+}
+
+#[test]
+fn a_small_tracked_face_is_kept_while_its_landmarks_are_confident() {
+    let test = "small_tracked_face_kept";
+    let Some(data) = data(test) else { return };
+    if !dlib_model(test) {
+        return;
+    }
+    let dir = tmp();
+    let target = sample_target(dir.path());
+    // s01 at 0.4 (a face of about 110 px) on a 1280x720 canvas, 75 frames; the search looks for
+    // faces of 160 px and up every 10 frames, so after the first frames only the tracker sees it.
+    let src = faces::Source::obama(&data, "s01");
+    let clip = faces::Clip::small(dir.path(), &src, 75, 0.4, 400, 200);
+    let out = dir.path().join("out.mp4");
+    let report = dir.path().join("run.json");
+    run_ok(
+        fat()
+            .arg("deidentify")
+            .arg(&clip.video)
+            .arg("--target")
+            .arg(&target)
+            .arg("-o")
+            .arg(&out)
+            .args(["--min-face", "60", "--detect-every", "10"])
+            .arg("--report")
+            .arg(&report)
+            .arg("--no-lookalike-check"),
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["no_face"], 0, "every frame has the face: {r}");
+    assert_eq!(r["face_search"]["dropped"], 0, "{r}");
+}
+
+// ---- item 7: the audit ----
+
+/// `fat audit ORIG OUT --json J` (and extra flags): the exit code and the JSON.
+fn audit(orig: &Path, out: &Path, dir: &Path, extra: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let json = dir.join(format!("{}.json", out.file_stem().unwrap().to_string_lossy()));
+    let o = fat()
+        .arg("audit")
+        .arg(orig)
+        .arg(out)
+        .arg("--json")
+        .arg(&json)
+        .args(extra)
+        .output()
+        .expect("running fat audit");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let text = std::fs::read_to_string(&json)
+        .unwrap_or_else(|e| panic!("no audit JSON ({e}): {stderr}"));
+    (o.status.code(), serde_json::from_str(&text).unwrap())
+}
+
+#[test]
+fn the_audit_of_an_untouched_face_it_cannot_find_is_inconclusive() {
+    let test = "audit_inconclusive";
+    let Some(data) = data(test) else { return };
+    if !face_model(test) {
+        return;
+    }
+    let dir = tmp();
+    let s01 = data.join("obama/s01.mp4");
+    for (name, vf) in [
+        ("squeezed", "scale=426:720,setsar=1"),
+        ("upside_down", "vflip"),
+        ("turned", "transpose=1"),
+    ] {
+        let v = dir.path().join(format!("{name}.mp4"));
+        encode(&s01, &v, vf, "1");
+        let (code, j) = audit(&v, &v, dir.path(), &[]);
+        assert_eq!(code, Some(1), "{name}: {j}");
+        assert_eq!(j["verdict"], "fail", "{name}");
+        assert_eq!(j["inconclusive"], true, "{name}: {j}");
+        assert_eq!(j["frames_with_face"], 0, "{name}");
+        let why = j["reasons"][0].as_str().unwrap();
+        assert!(why.starts_with("inconclusive: the audit found no face"), "{why}");
+    }
+}
+
+/// s01's face region over its first `frames` frames, grown 1.3 times: `(x, y, w, h)`, even.
+fn face_region(data: &Path, frames: usize) -> (usize, usize, usize, usize) {
+    let src = faces::Source::obama(data, "s01");
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, 0.0f64, 0.0f64);
+    for p in &src.faces[..frames] {
+        for q in p {
+            (x0, y0, x1, y1) = (x0.min(q[0]), y0.min(q[1]), x1.max(q[0]), y1.max(q[1]));
+        }
+    }
+    let (cx, cy, w, h) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0, 1.3 * (x1 - x0), 1.3 * (y1 - y0));
+    let even = |v: f64| (v / 2.0).round() as usize * 2;
+    (even(cx - w / 2.0), even(cy - h / 2.0), even(w), even(h))
+}
+
+/// The first second of s01 with its face region a mosaic of `block`-pixel blocks.
+fn mosaic(data: &Path, out: &Path, block: usize) {
+    let (x, y, w, h) = face_region(data, 30);
+    let (sw, sh) = ((w / block).max(1), (h / block).max(1));
+    let filter = format!(
+        "[0:v]split[a][b];[b]crop={w}:{h}:{x}:{y},scale={sw}:{sh}:flags=area,\
+         scale={w}:{h}:flags=neighbor[m];[a][m]overlay={x}:{y}[v]"
+    );
+    ffmpeg_str(&[
+        "-i",
+        data.join("obama/s01.mp4").to_str().unwrap(),
+        "-t",
+        "1",
+        "-an",
+        "-filter_complex",
+        &filter,
+        "-map",
+        "[v]",
+        "-c:v",
+        "libx264",
+        "-preset",
+        "veryfast",
+        "-crf",
+        "18",
+        "-pix_fmt",
+        "yuv420p",
+        out.to_str().unwrap(),
+    ]);
+}
+
+#[test]
+fn a_mosaic_whose_features_can_be_read_fails_and_a_coarse_one_passes() {
+    let test = "audit_mosaic";
+    let Some(data) = data(test) else { return };
+    if !face_model(test) {
+        return;
+    }
+    let dir = tmp();
+    let orig = dir.path().join("s01.mp4");
+    encode(&data.join("obama/s01.mp4"), &orig, "null", "1");
+    let fine = dir.path().join("mosaic16.mp4");
+    mosaic(&data, &fine, 16);
+    let (code, j) = audit(&orig, &fine, dir.path(), &[]);
+    assert_eq!(code, Some(1), "{j}");
+    assert!(j["readable_frames"].as_u64().unwrap() > 0, "{j}");
+    let coarse = dir.path().join("mosaic64.mp4");
+    mosaic(&data, &coarse, 64);
+    let (code, j) = audit(&orig, &coarse, dir.path(), &[]);
+    assert_eq!(j["readable_frames"], 0, "{j}");
+    assert_eq!(code, Some(0), "{j}");
+}
