@@ -10,6 +10,8 @@
 //! thresholds (`cargo test --release --test second_look -- --ignored --nocapture`).
 
 mod common;
+#[path = "common/faces.rs"]
+mod faces;
 
 use std::path::{Path, PathBuf};
 
@@ -347,10 +349,11 @@ fn a_small_tracked_face_is_kept_while_its_landmarks_are_confident() {
     }
     let dir = tmp();
     let target = sample_target(dir.path());
-    // s01 at 0.4 (a face of about 110 px) on a 1280x720 canvas, 75 frames; the search looks for
-    // faces of 160 px and up every 10 frames, so after the first frames only the tracker sees it.
+    // The settings: s01 at 0.3 (a face of about 85 px) on a 1280x720 canvas, 90 frames,
+    // searched for faces of 120 px and up every 10 frames. Every frame must have the face (the
+    // unit test in src/track/multi.rs drives the searches that miss it).
     let src = faces::Source::obama(&data, "s01");
-    let clip = faces::Clip::small(dir.path(), &src, 75, 0.4, 400, 200);
+    let clip = faces::Clip::small(dir.path(), &src, 90, 0.3, 400, 200);
     let out = dir.path().join("out.mp4");
     let report = dir.path().join("run.json");
     run_ok(
@@ -361,7 +364,7 @@ fn a_small_tracked_face_is_kept_while_its_landmarks_are_confident() {
             .arg(&target)
             .arg("-o")
             .arg(&out)
-            .args(["--min-face", "60", "--detect-every", "10"])
+            .args(["--min-face", "120", "--detect-every", "10"])
             .arg("--report")
             .arg(&report)
             .arg("--no-lookalike-check"),
@@ -370,6 +373,7 @@ fn a_small_tracked_face_is_kept_while_its_landmarks_are_confident() {
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(r["no_face"], 0, "every frame has the face: {r}");
     assert_eq!(r["face_search"]["dropped"], 0, "{r}");
+    assert_eq!(r["faces"]["0"]["replaced"], 90, "{r}");
 }
 
 // ---- item 7: the audit ----
@@ -433,7 +437,8 @@ fn face_region(data: &Path, frames: usize) -> (usize, usize, usize, usize) {
     (even(cx - w / 2.0), even(cy - h / 2.0), even(w), even(h))
 }
 
-/// The first second of s01 with its face region a mosaic of `block`-pixel blocks.
+/// The first second of s01 with its face region a mosaic of `block`-pixel blocks, encoded losslessly
+/// (so that its blocks stay flat, as a mosaic drawn by an editor into a high-quality master is).
 fn mosaic(data: &Path, out: &Path, block: usize) {
     let (x, y, w, h) = face_region(data, 30);
     let (sw, sh) = ((w / block).max(1), (h / block).max(1));
@@ -454,9 +459,9 @@ fn mosaic(data: &Path, out: &Path, block: usize) {
         "-c:v",
         "libx264",
         "-preset",
-        "veryfast",
+        "ultrafast",
         "-crf",
-        "18",
+        "0",
         "-pix_fmt",
         "yuv420p",
         out.to_str().unwrap(),
@@ -483,4 +488,115 @@ fn a_mosaic_whose_features_can_be_read_fails_and_a_coarse_one_passes() {
     let (code, j) = audit(&orig, &coarse, dir.path(), &[]);
     assert_eq!(j["readable_frames"], 0, "{j}");
     assert_eq!(code, Some(0), "{j}");
+}
+
+/// The mouth's opening (inner lips' midpoints over the outer eye corners) of every `every`-th
+/// frame of a video, measured as a per-frame dlib detection does: dlib's HOG detector searches the
+/// whole frame afresh (no tracking) and the shape predictor fits in its box.
+fn per_frame_mouth(video: &Path, every: u64) -> Vec<(u64, f64)> {
+    let mut d = Decoder::open(&video.to_string_lossy(), None).unwrap();
+    let mut t = Tracker::new(TrackerConfig {
+        smoothing: None,
+        ..Default::default()
+    })
+    .unwrap();
+    let mut out = Vec::new();
+    while let Some(f) = d.next_frame(None).unwrap() {
+        if f.index % every != 0 {
+            continue;
+        }
+        t.reset();
+        let r = t.track(&f.image.y, f.image.width, f.image.height, 0.0);
+        if let Some(p) = r.points68 {
+            let dist = |a: usize, b: usize| (p[a][0] - p[b][0]).hypot(p[a][1] - p[b][1]);
+            out.push((f.index, dist(62, 66) / dist(36, 45)));
+        }
+    }
+    out
+}
+
+/// The correlation of the mouth's opening of two videos, per-frame dlib on both.
+fn per_frame_mouth_correlation(orig: &Path, out: &Path, every: u64) -> f64 {
+    let (a, b) = (per_frame_mouth(orig, every), per_frame_mouth(out, every));
+    let (x, y): (Vec<f64>, Vec<f64>) = a
+        .iter()
+        .filter_map(|(f, v)| b.iter().find(|(g, _)| g == f).map(|(_, w)| (*v, *w)))
+        .unzip();
+    fat::audit::motion::pearson(&x, &y).unwrap()
+}
+
+/// The first 2 s of clip `name` and fat's output of it (London 001 as the target, faces tracked).
+fn deidentified(dir: &Path, data: &Path, name: &str) -> (PathBuf, PathBuf) {
+    let orig = dir.join(format!("{name}.mp4"));
+    encode(&data.join(format!("obama/{name}.mp4")), &orig, "null", "2");
+    let london = data.join("london");
+    let target = make_named_target(
+        dir,
+        "t001",
+        &london.join("001_neutral.jpg"),
+        &london.join("001_neutral.pts"),
+    );
+    let out = dir.join(format!("{name}.deid.mp4"));
+    run_ok(
+        fat()
+            .arg("deidentify")
+            .arg(&orig)
+            .arg("--target")
+            .arg(&target)
+            .arg("-o")
+            .arg(&out)
+            .arg("--no-lookalike-check"),
+    );
+    (orig, out)
+}
+
+fn audit_mouth(orig: &Path, out: &Path, fit_each_sample: bool) -> f64 {
+    let mut c = fat::audit::AuditConfig::new(
+        orig.to_string_lossy().into_owned(),
+        out.to_string_lossy().into_owned(),
+    );
+    c.fit_each_sample = fit_each_sample;
+    let a = fat::audit::run(&c).unwrap();
+    a.report.motion_correlation.mouth_open.unwrap()
+}
+
+/// The audit's mouth correlation with the tracker's landmarks and with a fit at each sample,
+/// against a per-frame dlib detection on both videos.
+#[test]
+#[ignore]
+fn measure_audit_mouth_against_per_frame_dlib() {
+    let test = "measure_audit_mouth";
+    let Some(data) = data(test) else { return };
+    if !face_model(test) {
+        return;
+    }
+    let dir = tmp();
+    for name in ["s01", "s03", "s05"] {
+        let (orig, out) = deidentified(dir.path(), &data, name);
+        let reference = per_frame_mouth_correlation(&orig, &out, 3);
+        let tracked = audit_mouth(&orig, &out, false);
+        let fitted = audit_mouth(&orig, &out, true);
+        println!(
+            "{name}: per-frame dlib {reference:.3}; audit, tracker's landmarks {tracked:.3}; audit, fitted at each sample {fitted:.3}"
+        );
+    }
+}
+
+#[test]
+fn the_audit_reads_the_mouth_as_a_per_frame_dlib_detection_does() {
+    let test = "audit_mouth_per_frame";
+    let Some(data) = data(test) else { return };
+    if !face_model(test) {
+        return;
+    }
+    let dir = tmp();
+    let (orig, out) = deidentified(dir.path(), &data, "s01");
+    let reference = per_frame_mouth_correlation(&orig, &out, 3);
+    let (code, j) = audit(&orig, &out, dir.path(), &[]);
+    let audit = j["motion_correlation"]["mouth_open"].as_f64().unwrap();
+    assert!(
+        (audit - reference).abs() <= 0.05,
+        "audit {audit:.3}, per-frame dlib {reference:.3}: {j}"
+    );
+    assert_eq!(code, Some(0), "fat's output passes: {j}");
 }

@@ -75,7 +75,7 @@ pub struct Judge {
 
 /// A fitted face's features are where the original's are when their mean distance over the inner
 /// points (brows, eyes, nose, mouth) is at most this many inter-ocular distances of the original.
-pub const READABLE_NME: f64 = 0.1;
+pub const READABLE_NME: f64 = 0.2;
 
 /// Whether the face `fit` (68 points) has its features where the original face `orig` has them
 /// (see [`READABLE_NME`]).
@@ -161,7 +161,14 @@ impl Judge {
             (_, Some(e)) => Some(e),
             (_, None) => self.recognizer.embed_frame(out, self.color, at, None)?,
         };
-        tracing::debug!(frame, id = fa.id, ?measures, ?seen, "audit: face judged");
+        tracing::debug!(
+            frame,
+            id = fa.id,
+            ?measures,
+            ?seen,
+            readable_error = face.as_ref().and_then(|(p, _)| readable_error(&fa.points, p)),
+            "audit: face judged"
+        );
         Ok(FaceFrame {
             frame,
             time,

@@ -362,9 +362,12 @@ fn describe(scale: f64, offset: [f64; 2], consistent: bool, width: usize, height
              a {sw}x{sh} video or for another clip; the video is {width}x{height}."
         )
     } else if consistent {
+        // Whole pixels, and no "-0".
+        let px = |v: f64| v.round() + 0.0;
         format!(
             " The file's faces are offset by ({:+.0}, {:+.0}) pixels from the faces in the video.",
-            offset[0], offset[1]
+            px(offset[0]),
+            px(offset[1])
         )
     } else {
         " The file's faces do not follow the faces in the video (they are off by different amounts \
@@ -512,5 +515,96 @@ mod tests {
             fits: vec![],
         }];
         check_detections(&t, &samples, 1280, 720).unwrap();
+    }
+    /// Samples whose fits are the file's own faces moved by `shift(frame)` and scaled by `scale`
+    /// about their centre.
+    fn fitted(frames: &[u64], shift: impl Fn(u64) -> [f64; 2], scale: f64) -> Vec<SampledFrame> {
+        frames
+            .iter()
+            .map(|&f| {
+                let [dx, dy] = shift(f);
+                let (cx, cy) = (600.0 + f as f64 + dx, 350.0 + dy);
+                let fit: Vec<[f64; 2]> = face(600.0 + f as f64, 350.0, 100.0)
+                    .iter()
+                    .map(|q| {
+                        let (x, y) = (q[0] - 600.0 - f as f64, q[1] - 350.0);
+                        [cx + x * scale, cy + y * scale]
+                    })
+                    .collect();
+                SampledFrame {
+                    frame: f,
+                    faces: vec![BBox::of(&fit).unwrap()],
+                    fits: vec![fit],
+                }
+            })
+            .collect()
+    }
+
+    const FRAMES: [u64; 6] = [0, 15, 30, 45, 60, 75];
+
+    #[test]
+    fn fits_where_the_file_is_agree() {
+        let t = track(|f| face(600.0 + f as f64, 350.0, 100.0), 90);
+        let s = fitted(&FRAMES, |_| [2.0, -1.0], 1.02);
+        check_detections(&t, &s, 1280, 720).unwrap();
+        assert!(agreements(&t, &s).iter().all(|a| a.agrees()));
+    }
+
+    #[test]
+    fn a_file_shifted_by_a_few_tens_of_pixels_is_refused_with_the_offset() {
+        let t = track(|f| face(600.0 + f as f64, 350.0, 100.0), 90);
+        // The faces in the video are 30 px to the left of the file's: the file is offset by +30.
+        let s = fitted(&FRAMES, |_| [-30.0, 0.0], 1.0);
+        let e = check_detections(&t, &s, 1280, 720).unwrap_err().to_string();
+        assert!(e.contains("offset by (+30, +0)") && e.contains("6 of 6"), "{e}");
+    }
+
+    #[test]
+    fn a_file_scaled_by_0_8_is_refused_with_the_scale() {
+        let t = track(|f| face(600.0 + f as f64, 350.0, 100.0), 90);
+        let s = fitted(&FRAMES, |_| [0.0, 0.0], 1.25);
+        let e = check_detections(&t, &s, 1280, 720).unwrap_err().to_string();
+        assert!(e.contains("0.80 times the size"), "{e}");
+        // 10% is within the tolerance.
+        check_detections(&t, &fitted(&FRAMES, |_| [0.0, 0.0], 1.1), 1280, 720).unwrap();
+    }
+
+    #[test]
+    fn a_file_that_does_not_follow_the_faces_is_named_as_for_another_clip() {
+        let t = track(|f| face(600.0 + f as f64, 350.0, 100.0), 90);
+        let s = fitted(&FRAMES, |f| [40.0 * ((f / 15) as f64 - 2.5), 0.0], 1.0);
+        let e = check_detections(&t, &s, 1280, 720).unwrap_err().to_string();
+        assert!(e.contains("do not follow the faces"), "{e}");
+    }
+
+    #[test]
+    fn one_stray_frame_of_three_does_not_refuse() {
+        let t = track(|f| face(600.0 + f as f64, 350.0, 100.0), 90);
+        let s = fitted(&FRAMES, |f| if f == 30 { [80.0, 0.0] } else { [0.0, 0.0] }, 1.0);
+        check_detections(&t, &s, 1280, 720).unwrap();
+    }
+
+    #[test]
+    fn a_second_file_face_that_the_detector_missed_is_not_compared() {
+        // Two faces in the file; the detector fitted only the first.
+        let rows = |cx: f64| {
+            (0..90u64)
+                .map(|f| LandmarkRow {
+                    frame: f,
+                    timestamp: None,
+                    confidence: Some(1.0),
+                    success: true,
+                    points: face(cx + f as f64, 350.0, 100.0),
+                })
+                .collect::<Vec<_>>()
+        };
+        let mut t = track(|f| face(600.0 + f as f64, 350.0, 100.0), 90);
+        t.faces.push(crate::landmarks::FaceRows {
+            id: 1,
+            rows: rows(1000.0),
+        });
+        let s = fitted(&FRAMES, |_| [0.0, 0.0], 1.0);
+        assert_eq!(agreements(&t, &s).len(), FRAMES.len());
+        check_detections(&t, &s, 1280, 720).unwrap();
     }
 }

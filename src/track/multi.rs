@@ -502,4 +502,40 @@ mod tests {
         assert_eq!(after[0].id, 0);
         assert!(after[0].region.unwrap().x0 > 250.0);
     }
+    #[test]
+    fn a_face_tracked_with_confident_landmarks_is_not_dropped_when_the_searches_miss_it() {
+        // The sample target's face, found by the first search only (as a face smaller than the
+        // search's smallest would be): its own tracker keeps it.
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/samples/target.png");
+        let rgb = image::open(path).unwrap().to_rgb8();
+        let img = Yuv420::from_rgb(&rgb, crate::frame::ColorSpec::default());
+        let pts = crate::landmarks::formats::read_pts(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/samples/target.pts"
+        )));
+        let face = BBox::of(&pts.unwrap()).unwrap();
+        let Some(mut mt) = tracker(vec![vec![face], vec![]], 1) else {
+            return;
+        };
+        let all = |_: i64| true;
+        for k in 0..20 {
+            let f = mt.track(&img, k as f64 / 30.0, &all, 1);
+            assert_eq!(f.len(), 1, "frame {k}: the face is still followed");
+            assert!(
+                matches!(f[0].landmarks, FrameLandmarks::Good(_)),
+                "frame {k}: {:?}",
+                f[0].landmarks
+            );
+        }
+        assert_eq!(mt.stats().dropped, 0);
+        // A face followed by its box alone is dropped, and counted.
+        let Some(mut mt) = tracker(vec![vec![face], vec![]], 1) else {
+            return;
+        };
+        let none = |_: i64| false;
+        for k in 0..8 {
+            mt.track(&img, k as f64 / 30.0, &none, 0);
+        }
+        assert_eq!(mt.stats().dropped, 1);
+    }
 }
