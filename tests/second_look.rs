@@ -38,7 +38,9 @@ fn data(test: &str) -> Option<PathBuf> {
 fn dlib_model(test: &str) -> bool {
     let ok = TrackerConfig::default().model.exists();
     if !ok {
-        skip(&format!("{test}: skipped: no dlib shape model (libdlib-data)"));
+        skip(&format!(
+            "{test}: skipped: no dlib shape model (libdlib-data)"
+        ));
     }
     ok
 }
@@ -49,7 +51,9 @@ fn face_model(test: &str) -> bool {
         .join(fat::audit::embed::MODEL_FILE);
     let ok = p.is_file();
     if !ok {
-        skip(&format!("{test}: skipped: no face recognition model (make deps)"));
+        skip(&format!(
+            "{test}: skipped: no face recognition model (make deps)"
+        ));
     }
     ok
 }
@@ -179,18 +183,28 @@ fn measure_landmark_check_margins() {
             ("shift 100".into(), mapped(t, |q| [q[0] + 100.0, q[1]])),
             (
                 "scale 0.8 about the face".into(),
-                mapped(t, |q| [c0[0] + 0.8 * (q[0] - c0[0]), c0[1] + 0.8 * (q[1] - c0[1])]),
+                mapped(t, |q| {
+                    [c0[0] + 0.8 * (q[0] - c0[0]), c0[1] + 0.8 * (q[1] - c0[1])]
+                }),
             ),
             (
                 "scale 0.85 about the face".into(),
-                mapped(t, |q| [c0[0] + 0.85 * (q[0] - c0[0]), c0[1] + 0.85 * (q[1] - c0[1])]),
+                mapped(t, |q| {
+                    [c0[0] + 0.85 * (q[0] - c0[0]), c0[1] + 0.85 * (q[1] - c0[1])]
+                }),
             ),
-            ("scale 0.8 about (0,0)".into(), mapped(t, |q| [0.8 * q[0], 0.8 * q[1]])),
+            (
+                "scale 0.8 about (0,0)".into(),
+                mapped(t, |q| [0.8 * q[0], 0.8 * q[1]]),
+            ),
         ];
         for (name, m) in cases {
             let a = agreements(&m, &samples[k]);
             let (o, s, bad) = worst(&a);
-            let best = a.iter().map(|a| a.relative_offset()).fold(f64::MAX, f64::min);
+            let best = a
+                .iter()
+                .map(|a| a.relative_offset())
+                .fold(f64::MAX, f64::min);
             println!(
                 "  {name}: {bad} of {} disagree (least offset {best:.3}, worst {o:.3}, worst scale {s:.3})",
                 a.len()
@@ -200,7 +214,10 @@ fn measure_landmark_check_margins() {
             if j != k {
                 let a = agreements(&tracks[j], &samples[k]);
                 let (_, _, bad) = worst(&a);
-                let least = a.iter().map(|a| a.relative_offset()).fold(f64::MAX, f64::min);
+                let least = a
+                    .iter()
+                    .map(|a| a.relative_offset())
+                    .fold(f64::MAX, f64::min);
                 let sc: Vec<String> = a.iter().map(|a| format!("{:.2}", a.scale)).collect();
                 println!(
                     "  {other}'s file: {bad} of {} disagree (least offset {least:.3}; scales {})",
@@ -233,7 +250,11 @@ fn write_track(track: &LandmarkTrack, path: &Path) {
     s.push('\n');
     for r in &track.rows {
         let p = fat::landmarks::to_ibug68(&r.points);
-        s.push_str(&format!("{}, 0, {:.3}, 0.98, 1", r.frame + 1, r.frame as f64 / 30.0));
+        s.push_str(&format!(
+            "{}, 0, {:.3}, 0.98, 1",
+            r.frame + 1,
+            r.frame as f64 / 30.0
+        ));
         for axis in 0..2 {
             for q in &p {
                 s.push_str(&format!(", {:.3}", q[axis]));
@@ -262,8 +283,16 @@ fn landmark_files_a_little_off_are_refused_and_the_right_one_is_not() {
     run_ok(deidentify_with(&video, &own, &target, &out));
     let c0 = face_centre(&t);
     let cases: Vec<(&str, LandmarkTrack, &str)> = vec![
-        ("shift40", mapped(&t, |q| [q[0] + 40.0, q[1]]), "offset by (+40, +0)"),
-        ("up60", mapped(&t, |q| [q[0], q[1] - 60.0]), "offset by (+0, -60)"),
+        (
+            "shift40",
+            mapped(&t, |q| [q[0] + 40.0, q[1]]),
+            "offset by (+40, +0)",
+        ),
+        (
+            "up60",
+            mapped(&t, |q| [q[0], q[1] - 60.0]),
+            "offset by (+0, -60)",
+        ),
         (
             "scale08",
             mapped(&t, |q| {
@@ -296,7 +325,12 @@ fn landmark_files_a_little_off_are_refused_and_the_right_one_is_not() {
 /// The first second of s01 squeezed to a third of its width (the faces no detector finds).
 fn squeezed(dir: &Path, data: &Path) -> PathBuf {
     let v = dir.join("squeezed.mp4");
-    encode(&data.join("obama/s01.mp4"), &v, "scale=426:720,setsar=1", "1");
+    encode(
+        &data.join("obama/s01.mp4"),
+        &v,
+        "scale=426:720,setsar=1",
+        "1",
+    );
     v
 }
 
@@ -337,7 +371,10 @@ fn a_video_whose_faces_are_not_found_warns_and_strict_fails() {
         .any(|w| w.as_str().unwrap().contains("no face was found in"));
     assert!(warned, "the report has the warning: {r}");
     let e = run_err(run(true));
-    assert!(e.contains("--strict") && e.contains("no face was found in"), "{e}");
+    assert!(
+        e.contains("--strict") && e.contains("no face was found in"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -380,7 +417,10 @@ fn a_small_tracked_face_is_kept_while_its_landmarks_are_confident() {
 
 /// `fat audit ORIG OUT --json J` (and extra flags): the exit code and the JSON.
 fn audit(orig: &Path, out: &Path, dir: &Path, extra: &[&str]) -> (Option<i32>, serde_json::Value) {
-    let json = dir.join(format!("{}.json", out.file_stem().unwrap().to_string_lossy()));
+    let json = dir.join(format!(
+        "{}.json",
+        out.file_stem().unwrap().to_string_lossy()
+    ));
     let o = fat()
         .arg("audit")
         .arg(orig)
@@ -392,8 +432,8 @@ fn audit(orig: &Path, out: &Path, dir: &Path, extra: &[&str]) -> (Option<i32>, s
         .expect("running fat audit");
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(!stderr.contains("panicked"), "{stderr}");
-    let text = std::fs::read_to_string(&json)
-        .unwrap_or_else(|e| panic!("no audit JSON ({e}): {stderr}"));
+    let text =
+        std::fs::read_to_string(&json).unwrap_or_else(|e| panic!("no audit JSON ({e}): {stderr}"));
     (o.status.code(), serde_json::from_str(&text).unwrap())
 }
 
@@ -419,7 +459,10 @@ fn the_audit_of_an_untouched_face_it_cannot_find_is_inconclusive() {
         assert_eq!(j["inconclusive"], true, "{name}: {j}");
         assert_eq!(j["frames_with_face"], 0, "{name}");
         let why = j["reasons"][0].as_str().unwrap();
-        assert!(why.starts_with("inconclusive: the audit found no face"), "{why}");
+        assert!(
+            why.starts_with("inconclusive: the audit found no face"),
+            "{why}"
+        );
     }
 }
 
@@ -432,7 +475,12 @@ fn face_region(data: &Path, frames: usize) -> (usize, usize, usize, usize) {
             (x0, y0, x1, y1) = (x0.min(q[0]), y0.min(q[1]), x1.max(q[0]), y1.max(q[1]));
         }
     }
-    let (cx, cy, w, h) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0, 1.3 * (x1 - x0), 1.3 * (y1 - y0));
+    let (cx, cy, w, h) = (
+        (x0 + x1) / 2.0,
+        (y0 + y1) / 2.0,
+        1.3 * (x1 - x0),
+        1.3 * (y1 - y0),
+    );
     let even = |v: f64| (v / 2.0).round() as usize * 2;
     (even(cx - w / 2.0), even(cy - h / 2.0), even(w), even(h))
 }
@@ -550,18 +598,16 @@ fn deidentified(dir: &Path, data: &Path, name: &str) -> (PathBuf, PathBuf) {
     (orig, out)
 }
 
-fn audit_mouth(orig: &Path, out: &Path, fit_each_sample: bool) -> f64 {
-    let mut c = fat::audit::AuditConfig::new(
+fn audit_mouth(orig: &Path, out: &Path) -> f64 {
+    let c = fat::audit::AuditConfig::new(
         orig.to_string_lossy().into_owned(),
         out.to_string_lossy().into_owned(),
     );
-    c.fit_each_sample = fit_each_sample;
     let a = fat::audit::run(&c).unwrap();
     a.report.motion_correlation.mouth_open.unwrap()
 }
 
-/// The audit's mouth correlation with the tracker's landmarks and with a fit at each sample,
-/// against a per-frame dlib detection on both videos.
+/// The audit's mouth correlation against a per-frame dlib detection on both videos.
 #[test]
 #[ignore]
 fn measure_audit_mouth_against_per_frame_dlib() {
@@ -574,11 +620,8 @@ fn measure_audit_mouth_against_per_frame_dlib() {
     for name in ["s01", "s03", "s05"] {
         let (orig, out) = deidentified(dir.path(), &data, name);
         let reference = per_frame_mouth_correlation(&orig, &out, 3);
-        let tracked = audit_mouth(&orig, &out, false);
-        let fitted = audit_mouth(&orig, &out, true);
-        println!(
-            "{name}: per-frame dlib {reference:.3}; audit, tracker's landmarks {tracked:.3}; audit, fitted at each sample {fitted:.3}"
-        );
+        let audit = audit_mouth(&orig, &out);
+        println!("{name}: per-frame dlib {reference:.3}; audit {audit:.3}");
     }
 }
 

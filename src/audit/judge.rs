@@ -166,7 +166,9 @@ impl Judge {
             id = fa.id,
             ?measures,
             ?seen,
-            readable_error = face.as_ref().and_then(|(p, _)| readable_error(&fa.points, p)),
+            readable_error = face
+                .as_ref()
+                .and_then(|(p, _)| readable_error(&fa.points, p)),
             "audit: face judged"
         );
         Ok(FaceFrame {

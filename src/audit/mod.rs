@@ -132,13 +132,6 @@ pub struct AuditConfig {
     pub keep_worst: usize,
     /// Stop after this many frames of the original.
     pub max_frames: Option<u64>,
-    /// Fit each sampled face's landmarks afresh at dlib's own detection of it (a detection in a
-    /// crop around the tracked face, then the shape predictor in dlib's box), as a per-frame dlib
-    /// measurement does, instead of taking the tracker's: the tracker fits each frame in the box
-    /// implied by the landmarks it followed, which grows and drops with an opening jaw and so
-    /// reads the mouth's opening smaller (the mouth's correlation of an output that follows its
-    /// source read 0.75 where a per-frame detection read 0.97). On by default.
-    pub fit_each_sample: bool,
 }
 
 impl AuditConfig {
@@ -159,7 +152,6 @@ impl AuditConfig {
             detector: DetectorConfig::default(),
             keep_worst: 0,
             max_frames: None,
-            fit_each_sample: true,
         }
     }
 

@@ -16,7 +16,6 @@ use super::report::AuditReport;
 use super::worst::{Kept, Worst};
 use super::{AuditConfig, AuditError, IDENTITY_EVERY, IDENTITY_MIN};
 use crate::frame::Yuv420;
-use crate::geometry::BBox;
 use crate::landmarks::{to_ibug68, FrameLandmarks};
 use crate::track::{MultiTracker, ShotDetector, Tracker};
 use crate::video::Decoder;
@@ -152,13 +151,6 @@ fn read(
     let mut sending = true;
     let mut shots = ShotDetector::default();
     let mut recycled = None;
-    // Each face's landmarks are fitted afresh at dlib's own detection of it in every sampled frame
-    // (see [`AuditConfig::fit_each_sample`]).
-    let mut fitter = if config.fit_each_sample {
-        Some(Tracker::new(config.tracker.tracker.clone())?)
-    } else {
-        None
-    };
     let path = video.path().to_string();
     let video_err = |e: crate::video::VideoError| AuditError::Video {
         path: path.clone(),
@@ -195,16 +187,9 @@ fn read(
                 tracing::debug!(frame = f.index, id = face.id, landmarks = ?face.landmarks, region = ?face.region, path = %path, "audit: no landmarks");
                 continue;
             };
-            let Ok(mut points) = Face68::try_from(to_ibug68(&p)) else {
+            let Ok(points) = Face68::try_from(to_ibug68(&p)) else {
                 continue;
             };
-            if let Some(fit) = fitter.as_mut().and_then(|t| {
-                t.reset();
-                let r = t.follow(&f.image.y, f.image.width, f.image.height, time, BBox::of(&p));
-                r.points68.and_then(|q| Face68::try_from(q).ok())
-            }) {
-                points = fit;
-            }
             let n = embedded.entry(face.id).or_insert(0);
             let wanted = match embed {
                 Embed::All => true,

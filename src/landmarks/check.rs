@@ -200,7 +200,11 @@ impl Agreement {
 /// 66-point face.
 fn centroid_spread(p: &[Point]) -> Option<([f64; 2], f64)> {
     let inner = p.get(17..)?;
-    if inner.is_empty() || inner.iter().any(|q| !(q[0].is_finite() && q[1].is_finite())) {
+    if inner.is_empty()
+        || inner
+            .iter()
+            .any(|q| !(q[0].is_finite() && q[1].is_finite()))
+    {
         return None;
     }
     let n = inner.len() as f64;
@@ -246,9 +250,9 @@ pub fn agreements(track: &LandmarkTrack, samples: &[SampledFrame]) -> Vec<Agreem
         let d = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
         let mut best: Vec<Option<usize>> = vec![None; faces.len()];
         for (k, fit) in fits.iter().enumerate() {
-            let Some(i) = (0..faces.len()).min_by(|&i, &j| {
-                d(faces[i].0, fit.0).total_cmp(&d(faces[j].0, fit.0))
-            }) else {
+            let Some(i) = (0..faces.len())
+                .min_by(|&i, &j| d(faces[i].0, fit.0).total_cmp(&d(faces[j].0, fit.0)))
+            else {
                 continue;
             };
             if best[i].is_none_or(|b| d(faces[i].0, fit.0) < d(faces[i].0, fits[b].0)) {
@@ -383,7 +387,10 @@ fn check_fits(
     height: usize,
 ) -> Result<(), LandmarkError> {
     let all = agreements(track, samples);
-    tracing::debug!(?all, "landmark check: the file's faces against the fitted faces");
+    tracing::debug!(
+        ?all,
+        "landmark check: the file's faces against the fitted faces"
+    );
     let bad: Vec<&Agreement> = all.iter().filter(|a| !a.agrees()).collect();
     if all.len() < 2 || (bad.len() as f64) <= MAX_DISAGREEING * all.len() as f64 {
         return Ok(());
@@ -556,7 +563,10 @@ mod tests {
         // The faces in the video are 30 px to the left of the file's: the file is offset by +30.
         let s = fitted(&FRAMES, |_| [-30.0, 0.0], 1.0);
         let e = check_detections(&t, &s, 1280, 720).unwrap_err().to_string();
-        assert!(e.contains("offset by (+30, +0)") && e.contains("6 of 6"), "{e}");
+        assert!(
+            e.contains("offset by (+30, +0)") && e.contains("6 of 6"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -580,7 +590,11 @@ mod tests {
     #[test]
     fn one_stray_frame_of_three_does_not_refuse() {
         let t = track(|f| face(600.0 + f as f64, 350.0, 100.0), 90);
-        let s = fitted(&FRAMES, |f| if f == 30 { [80.0, 0.0] } else { [0.0, 0.0] }, 1.0);
+        let s = fitted(
+            &FRAMES,
+            |f| if f == 30 { [80.0, 0.0] } else { [0.0, 0.0] },
+            1.0,
+        );
         check_detections(&t, &s, 1280, 720).unwrap();
     }
 
