@@ -68,9 +68,7 @@ pub struct Pool {
 /// Errors of the built-in pool.
 #[derive(Debug, thiserror::Error)]
 pub enum BuiltinError {
-    #[error(
-        "built-in targets: this build has none (builtin/targets/index.json is missing or empty)"
-    )]
+    #[error("built-in targets: this build has none (builtin/targets/index.json is missing or empty)")]
     Empty,
     #[error("built-in targets: no target named {name:?} (`fat targets` lists them)")]
     Unknown { name: String },
