@@ -21,7 +21,11 @@
 //!   original.
 //! - **What the output shows** where each original face is: a face (the output's tracker's, or one
 //!   the shape predictor finds there), an obscuring (a flat or blocky region: a fill, a mosaic), a
-//!   blurred copy of the original (its shading without its detail), or nothing (lost).
+//!   blurred copy of the original (its shading without its detail), or nothing (lost). An obscuring
+//!   is judged by what can still be read in it: when dlib's detector and shape predictor find a face
+//!   there whose features (brows, eyes, nose, mouth) lie within [`judge::READABLE_NME`] of the
+//!   original's, it is *readable* (a mosaic too fine to hide the face) and it is embedded and
+//!   judged by the recognizer like any face.
 //! - **Expression** (`motion.rs`). Four actions per face and frame, in inter-ocular units (mouth
 //!   opening, mouth width, brow raise, eye opening), from both videos' landmarks: their correlation
 //!   over time, their gain (the output's spread over the original's), the expression error after a
@@ -29,7 +33,9 @@
 //!
 //! The verdict (`report.rs`): pass when the re-identified rate is at most
 //! [`AuditConfig::max_reid`] (0 by default: no frame), no face leaks, and every sampled frame that
-//! had a face still has one or has it obscured (a blurred copy is neither). `plot.rs` draws the action curves, `sheet.rs` a
+//! had a face still has one or has it obscured (a blurred copy or a readable obscuring is neither).
+//! An audit that found no face in the original in any sampled frame judged nothing: it fails as
+//! *inconclusive* (an untouched face that its detector does not see would otherwise pass). `plot.rs` draws the action curves, `sheet.rs` a
 //! contact sheet of the worst frames; `draw.rs` holds their raster helpers.
 
 mod draw;

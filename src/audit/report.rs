@@ -4,7 +4,8 @@
 //! Rates count sampled frames: a frame is re-identified when any of its faces is, leaked when any
 //! leaks, blurred or lost when any original face has neither a face nor an obscuring at its place in
 //! the output. The verdict passes when the re-identified rate (of the sampled frames with a face) is
-//! at most `max_reid`, and no frame leaked, blurred or lost a face.
+//! at most `max_reid`, and no frame leaked, blurred, obscured readably or lost a face; an audit that
+//! found no face in the original at all fails as inconclusive.
 
 use std::collections::BTreeMap;
 
