@@ -64,6 +64,20 @@ pub enum TargetError {
     Invalid { path: PathBuf, message: String },
     #[error("target: {0}")]
     Build(String),
+    /// A model's predictor for this target would predict no appearance change (rank 0 or zero):
+    /// refused rather than stored as Personal or Generic.
+    #[error("target: the {kind:?} predictor is unusable: {source}; build the target with `--model none` for a direct warp, or with another model")]
+    ZeroPredictor {
+        kind: ModelKind,
+        source: crate::model::regress::RegressionError,
+    },
+    /// A file whose Personal or Generic predictor predicts nothing (rank 0, or all zeros).
+    #[error("target {path}: the {kind:?} predictor {what}: it would draw no appearance change under the name {kind:?}; build the target again with `fat target` (`--model none` for a direct warp)")]
+    Degenerate {
+        path: PathBuf,
+        kind: ModelKind,
+        what: String,
+    },
 }
 
 /// Which appearance model produced the predictor in a target file.
@@ -215,9 +229,27 @@ impl Target {
             model.mesh.clone(),
         )?;
         let luma = crate::model::data::luma_of(&image::DynamicImage::ImageRgb8(t.photo.clone()));
-        let (personal, generic) = model
-            .personalize(&luma, &t.neutral)
-            .map_err(|e| TargetError::Build(e.to_string()))?;
+        let (personal, generic) = model.personalize(&luma, &t.neutral).map_err(|e| match e {
+            crate::model::file::ModelError::Personalize(source) => TargetError::ZeroPredictor {
+                kind: ModelKind::Personal,
+                source,
+            },
+            e => TargetError::Build(e.to_string()),
+        })?;
+        let hint = "the model predicts nothing";
+        generic
+            .require_nonzero("the generic model", 0.0, hint)
+            .map_err(|source| TargetError::ZeroPredictor {
+                kind: ModelKind::Generic,
+                source,
+            })?;
+        // Below a millionth of the generic map, the personal one is zero in all but name.
+        personal
+            .require_nonzero("the personalized predictor", 1e-6 * generic.norm(), hint)
+            .map_err(|source| TargetError::ZeroPredictor {
+                kind: ModelKind::Personal,
+                source,
+            })?;
         let direct = t.predictors.remove(0);
         let build = |e: crate::model::regress::SizeMismatch| TargetError::Build(e.to_string());
         t.predictors = vec![
@@ -354,6 +386,26 @@ impl Target {
                 cursor.len()
             )));
         }
+        // A model's predictor that predicts nothing is a direct warp under another name.
+        for (kind, p) in &predictors {
+            if *kind == ModelKind::Direct {
+                continue;
+            }
+            let what = if p.k == 0 {
+                Some("has rank 0".to_string())
+            } else if p.b.iter().all(|&x| x == 0.0) || p.a.iter().all(|&x| x == 0.0) {
+                Some(format!("of rank {} is all zeros", p.k))
+            } else {
+                None
+            };
+            if let Some(what) = what {
+                return Err(TargetError::Degenerate {
+                    path: p_path(path),
+                    kind: *kind,
+                    what,
+                });
+            }
+        }
         // A mesh of an older version gets the mouth corners (`Mesh::upgraded`).
         let mesh = header.mesh.upgraded(&header.template_shape);
         let target = Target {
@@ -389,6 +441,10 @@ impl Target {
             })?;
         Self::from_bytes(&bytes, path)
     }
+}
+
+fn p_path(p: &Path) -> PathBuf {
+    p.to_path_buf()
 }
 
 fn take<'a>(cursor: &mut &'a [u8], n: usize) -> Option<&'a [u8]> {

@@ -28,8 +28,10 @@ pub struct Args {
     /// The target file to write (.fatt).
     #[arg(short, long)]
     pub output: PathBuf,
-    /// A trained model (`fat train`): the target gets its personalized B_t, A_t (and the generic model).
-    #[arg(long)]
+    /// The appearance model: by default the shipped one (trained on the London face set; the
+    /// target gets its personalized B_t, A_t and the generic model), `none` for a direct warp (the
+    /// appearance does not change with expression), or a model file trained with `fat train`.
+    #[arg(long, value_name = "PATH|none")]
     pub model: Option<PathBuf>,
     /// A label stored in the file (default: the photo's file name).
     #[arg(long)]
@@ -37,10 +39,11 @@ pub struct Args {
 }
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
+    let model_file = a.model.as_deref().filter(|m| *m != std::path::Path::new("none"));
     let inputs: Vec<&std::path::Path> = [Some(a.image.as_path()), a.landmarks.as_deref()]
         .into_iter()
         .flatten()
-        .chain(a.model.as_deref())
+        .chain(model_file)
         .chain(a.dlib_model.as_deref())
         .collect();
     super::check_outputs(
@@ -92,24 +95,49 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default()
     });
-    let target = match &a.model {
+    // Which model, and how the message names it.
+    let (model, source) = match (&a.model, model_file) {
+        (Some(_), None) => (None, "--model none".to_string()),
+        (_, Some(m)) => (
+            Some(fat::model::file::Model::load(m)?),
+            format!("model {}", m.display()),
+        ),
+        (None, _) => match fat::builtin::model::default_model()
+            .context("loading the shipped appearance model")?
+        {
+            Some(m) => (Some(m), fat::builtin::model::NAME.to_string()),
+            None => (
+                None,
+                "this build ships no appearance model; give one with --model".to_string(),
+            ),
+        },
+    };
+    let target = match &model {
         None => Target::from_photo(&name, &photo, &landmarks),
-        Some(m) => {
-            let model = fat::model::file::Model::load(m)?;
-            Target::from_photo_with_model(&name, &photo, &landmarks, &model)
-        }
+        Some(model) => Target::from_photo_with_model(&name, &photo, &landmarks, model),
     }
     .with_context(|| format!("building a target from {}", a.image.display()))?;
     target.save(&a.output)?;
     if !quiet {
         eprintln!(
-            "fat: wrote {} ({}x{} face crop, {} triangles, appearance model: {:?})",
+            "fat: wrote {} ({}x{} face crop, {} triangles, {})",
             a.output.display(),
             target.photo.width(),
             target.photo.height(),
             target.mesh.len(),
-            target.default_kind()
+            describe(&target, &source)
         );
     }
     Ok(())
+}
+
+/// "appearance model: Personal (shipped London model, rank 5)", or Direct and why.
+pub fn describe(target: &Target, source: &str) -> String {
+    let kind = target.default_kind();
+    let rank = target
+        .predictor(kind)
+        .map(|p| p.k)
+        .filter(|&k| k > 0)
+        .map_or(String::new(), |k| format!(", rank {k}"));
+    format!("appearance model: {kind:?} ({source}{rank})")
 }

@@ -50,6 +50,17 @@ pub struct TrainArgs {
     /// The model file to write (.fatm).
     #[arg(short, long)]
     pub output: PathBuf,
+    /// Subjects (ids, comma-separated or repeated) left out of the training and of its template,
+    /// so that the model can be checked on people it never saw; recorded in a --compact file.
+    #[arg(long, value_delimiter = ',')]
+    pub hold_out: Vec<String>,
+    /// Write the compact form (format 2: only what personalizing a target needs, the large
+    /// matrices quantized to 16 bits), as the shipped model is.
+    #[arg(long)]
+    pub compact: bool,
+    /// The credit of the training data, stored in a --compact file (its licence may require one).
+    #[arg(long, requires = "compact")]
+    pub credit: Option<String>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -93,7 +104,11 @@ impl FitArgs {
 
 impl TrainArgs {
     pub fn validate(&self) -> anyhow::Result<()> {
-        self.fit.validate()
+        self.fit.validate()?;
+        if let Some(id) = self.hold_out.iter().find(|s| s.trim().is_empty()) {
+            bail!("invalid --hold-out {id:?} (expected subject ids)");
+        }
+        Ok(())
     }
 }
 
@@ -133,11 +148,24 @@ fn check(
 fn load(
     path: &std::path::Path,
     template_size: usize,
+    held_out: &[String],
     quiet: bool,
 ) -> anyhow::Result<data::Dataset> {
     let t0 = Instant::now();
-    let d = data::load(path, template_size, !quiet && super::stderr_is_terminal())
-        .with_context(|| format!("reading the dataset {}", path.display()))?;
+    let d = data::load_except(
+        path,
+        template_size,
+        held_out,
+        !quiet && super::stderr_is_terminal(),
+    )
+    .with_context(|| format!("reading the dataset {}", path.display()))?;
+    if !held_out.is_empty() {
+        eprintln!(
+            "fat: held out of the training: {} subjects ({})",
+            held_out.len(),
+            held_out.join(", ")
+        );
+    }
     let s = &d.summary;
     eprintln!(
         "fat: {}: {} subjects, {} sequences, {} images read, {} skipped ({:.1} s); template d = {}",
@@ -212,7 +240,7 @@ fn search(folds: usize, rank: Option<usize>, fixed: [Option<f64>; 4]) -> anyhow:
 pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
     super::check_outputs(&[("-o", Some(a.output.as_path()))], &[&a.fit.dataset])?;
     let t0 = Instant::now();
-    let d = load(&a.fit.dataset, a.fit.template_size, quiet)?;
+    let d = load(&a.fit.dataset, a.fit.template_size, &a.hold_out, quiet)?;
     let prep = Prepared::new(&d);
     let base = Hyper {
         iterations: a.fit.iterations,
@@ -238,8 +266,22 @@ pub fn run_train(a: TrainArgs, quiet: bool) -> anyhow::Result<()> {
         &name,
         &mut log,
         &mut progress,
-    );
-    model.save(&a.output)?;
+    )
+    .with_context(|| format!("training on {}", a.fit.dataset.display()))?;
+    if a.compact {
+        let provenance = fat::model::file::Provenance {
+            credit: a.credit.clone().unwrap_or_default(),
+            held_out: a.hold_out.clone(),
+            command: std::env::args()
+                .skip(1)
+                .filter(|x| x != "--quiet" && x != "-q")
+                .collect::<Vec<_>>()
+                .join(" "),
+        };
+        model.save_compact(&a.output, &provenance)?;
+    } else {
+        model.save(&a.output)?;
+    }
     let i = &model.info;
     eprintln!(
         "fat: wrote {} ({} subjects, {} images; rank {}, ridge {}, factor ridge {}, bandwidths shape {} appearance {}) in {:.1} s",
@@ -264,7 +306,7 @@ pub fn run_eval(a: EvalArgs, quiet: bool) -> anyhow::Result<()> {
         }
     }
     let t0 = Instant::now();
-    let d = load(&a.fit.dataset, a.fit.template_size, quiet)?;
+    let d = load(&a.fit.dataset, a.fit.template_size, &[], quiet)?;
     let prep = Prepared::new(&d);
     let cfg = EvalConfig {
         repeats: a.repeats,

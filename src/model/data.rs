@@ -54,6 +54,8 @@ pub struct ReadSummary {
     /// Images read into the kept subjects (neutral and expressive).
     pub images: usize,
     pub skipped: Vec<(PathBuf, String)>,
+    /// Subjects left out on purpose ([`load_except`]), in the order asked for.
+    pub held_out: Vec<String>,
 }
 
 /// A dataset on a template.
@@ -99,6 +101,8 @@ pub enum DataError {
         skipped: usize,
         first: String,
     },
+    #[error("dataset {path}: --hold-out {id}: the set has no subject {id}")]
+    HeldOut { path: PathBuf, id: String },
     #[error("dataset {path}: cannot build the template: {message}")]
     Template { path: PathBuf, message: String },
 }
@@ -133,6 +137,41 @@ struct Entry {
 /// by a similarity fitted on all 66 points; the template is the Procrustes mean of the subjects'
 /// neutral shapes.
 pub fn load(path: &Path, template_size: usize, progress: bool) -> Result<Dataset, DataError> {
+    load_with(path, template_size, None, &[], progress)
+}
+
+/// Reads a dataset without the subjects `held_out` (by id), which take no part in anything, the
+/// template included, so that a model trained on the rest has never seen them. An id the set does
+/// not have is an error (a typo would otherwise hold out nobody).
+pub fn load_except(
+    path: &Path,
+    template_size: usize,
+    held_out: &[String],
+    progress: bool,
+) -> Result<Dataset, DataError> {
+    load_with(path, template_size, None, held_out, progress)
+}
+
+/// Reads a dataset onto the template of another one (`like`: its mean shape, mesh and size), so
+/// that the two sets' subjects can be pooled in one training (e.g. real faces and the project's
+/// synthetic ones).
+pub fn load_onto(path: &Path, like: &Dataset, progress: bool) -> Result<Dataset, DataError> {
+    load_with(
+        path,
+        like.template_size,
+        Some((&like.mean_shape, &like.template.mesh)),
+        &[],
+        progress,
+    )
+}
+
+fn load_with(
+    path: &Path,
+    template_size: usize,
+    fixed: Option<(&[Point], &Mesh)>,
+    held_out: &[String],
+    progress: bool,
+) -> Result<Dataset, DataError> {
     if !path.exists() {
         return Err(DataError::Missing {
             path: path.to_path_buf(),
@@ -159,6 +198,17 @@ pub fn load(path: &Path, template_size: usize, progress: bool) -> Result<Dataset
             path: path.to_path_buf(),
         });
     };
+    let mut entries = entries;
+    if let Some(id) = held_out
+        .iter()
+        .find(|id| !entries.iter().any(|e| &e.subject == *id))
+    {
+        return Err(DataError::HeldOut {
+            path: path.to_path_buf(),
+            id: id.clone(),
+        });
+    }
+    entries.retain(|e| !held_out.contains(&e.subject));
     if entries.is_empty() {
         return Err(match skipped.first() {
             None => DataError::NoImages {
@@ -171,7 +221,9 @@ pub fn load(path: &Path, template_size: usize, progress: bool) -> Result<Dataset
             },
         });
     }
-    build(path, entries, skipped, template_size, progress)
+    let mut d = build(path, entries, skipped, template_size, fixed, progress)?;
+    d.summary.held_out = held_out.to_vec();
+    Ok(d)
 }
 
 /// The changes of a subject's samples relative to its neutral: X_Δ (v×n, shapes) and Y_Δ (d×n,
@@ -506,6 +558,7 @@ fn build(
     entries: Vec<Entry>,
     mut skipped: Vec<(PathBuf, String)>,
     template_size: usize,
+    fixed: Option<(&[Point], &Mesh)>,
     progress: bool,
 ) -> Result<Dataset, DataError> {
     // Pass 1: landmarks.
@@ -587,9 +640,15 @@ fn build(
         path: path.to_path_buf(),
         message,
     };
-    let mean = procrustes_mean(&subject_neutrals, &reference)
-        .ok_or_else(|| template_err("the neutral shapes cannot be aligned".into()))?;
-    let mesh = mesh_of_mean(&mean).map_err(|e| template_err(e.to_string()))?;
+    let (mean, mesh) = match fixed {
+        Some((shape, mesh)) => (shape.to_vec(), mesh.clone()),
+        None => {
+            let mean = procrustes_mean(&subject_neutrals, &reference)
+                .ok_or_else(|| template_err("the neutral shapes cannot be aligned".into()))?;
+            let mesh = mesh_of_mean(&mean).map_err(|e| template_err(e.to_string()))?;
+            (mean, mesh)
+        }
+    };
     let template =
         Template::new(&mean, &mesh, template_size).map_err(|e| template_err(e.to_string()))?;
 

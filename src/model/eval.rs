@@ -22,7 +22,7 @@ use rand::SeedableRng;
 use serde::Serialize;
 
 use crate::model::data::Dataset;
-use crate::model::regress::{reduced_rank, LowRank, SizeMismatch};
+use crate::model::regress::{reduced_rank, LowRank, RegressionError};
 use crate::model::train::{cross_validate, fit, Hyper, Prepared, Search};
 
 /// The methods of Table 1, in the order printed.
@@ -153,13 +153,14 @@ fn abs_diff_sum(a: &[f32], b: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// Runs the protocol. The regressions are fitted here on `data`'s own sizes, so an error is a size
-/// mismatch between them (a bug), reported rather than scored as "no change".
+/// mismatch between them (a bug) or a fit that would predict nothing, reported rather than scored
+/// as "no change".
 pub fn evaluate(
     data: &Dataset,
     prep: &Prepared,
     cfg: &EvalConfig,
     log: &mut dyn FnMut(String),
-) -> Result<EvalResult, SizeMismatch> {
+) -> Result<EvalResult, RegressionError> {
     let p = data.subjects.len();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut pooled: BTreeMap<&'static str, Vec<f64>> = BTreeMap::new();
@@ -186,14 +187,14 @@ pub fn evaluate(
                 h
             }
         };
-        let f = fit(prep, train, h, &mut |_, _| {});
+        let f = fit(prep, train, h, &mut |_, _| {})?;
         let mut num: BTreeMap<&'static str, f64> = BTreeMap::new();
         let mut den_total = 0.0;
         let mut images: Vec<ImageResult> = Vec::new();
         let mut regs = BTreeMap::new();
         for &t in test {
             let s = &data.subjects[t];
-            let personal = f.personalize(&prep.shape_features[t], &prep.appearance_features[t]);
+            let personal = f.personalize(&prep.shape_features[t], &prep.appearance_features[t])?;
             let per_spec = reduced_rank(&prep.stats[t], h.rank, h.ridge * prep.ridge_unit);
             let generic = &f.generic;
             let mut pred = vec![0.0; s.neutral_appearance.len()];

@@ -27,10 +27,13 @@ use crate::appearance::template::GrayF32;
 use crate::appearance::Template;
 use crate::geometry::{Mesh, Similarity};
 use crate::model::kernel::{appearance_feature, shape_feature, GaussianKernel};
-use crate::model::regress::{LowRank, PersonalModel};
+use crate::model::regress::{LowRank, PersonalModel, RegressionError};
 use crate::Point;
 
 mod check;
+pub mod compact;
+
+pub use compact::Provenance;
 
 pub const MAGIC: &[u8; 8] = b"FATM\r\n\x1a\n";
 pub const VERSION: u32 = 1;
@@ -60,6 +63,16 @@ pub enum ModelError {
     Checksum { path: PathBuf },
     #[error("model {path}: {message}")]
     Invalid { path: PathBuf, message: String },
+    /// A regression of the file that would predict nothing (rank 0, all-zero factors): refused on
+    /// load instead of personalizing every target into a direct warp named Personal.
+    #[error("model {path}: {source}; the file is unusable: train a model again with `fat train`, or use `fat target --model none` for a direct warp")]
+    Degenerate {
+        path: PathBuf,
+        source: RegressionError,
+    },
+    /// A target the model cannot personalize (its predictor would be zero or the sizes disagree).
+    #[error("model: cannot personalize the target: {0}")]
+    Personalize(#[from] RegressionError),
     #[error("model: {0}")]
     Other(String),
 }
@@ -144,6 +157,60 @@ fn centers_matrix(c: &[Vec<f64>]) -> DMatrix<f64> {
     DMatrix::from_fn(c.len(), cols, |i, j| c[i][j])
 }
 
+/// Checks a model file's framing (magic, `version`, length, checksum) and returns its payload.
+fn unwrap_framing<'a>(bytes: &'a [u8], version: u32, path: &Path) -> Result<&'a [u8], ModelError> {
+    use crate::container::FramingError as F;
+    let p = || path.to_path_buf();
+    crate::container::unwrap(bytes, MAGIC, version).map_err(|e| match e {
+        F::BadMagic => ModelError::BadMagic { path: p() },
+        F::Version { found, expected } => ModelError::Version {
+            path: p(),
+            found,
+            expected,
+        },
+        F::Truncated { found, expected } => ModelError::Truncated {
+            path: p(),
+            found,
+            expected,
+        },
+        F::Trailing { extra } => ModelError::Invalid {
+            path: p(),
+            message: format!("{extra} bytes of trailing data"),
+        },
+        F::Checksum => ModelError::Checksum { path: p() },
+    })
+}
+
+/// The model from a checked header and its six matrices ([`check::MATRICES`] order).
+fn assemble(header: Header, mats: Vec<DMatrix<f64>>) -> Result<Model, ModelError> {
+    let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> {
+        (0..m.nrows())
+            .map(|i| m.row(i).iter().copied().collect())
+            .collect()
+    };
+    let [sc, ac, t_b, t_a, b, a]: [DMatrix<f64>; 6] = mats
+        .try_into()
+        .map_err(|_| ModelError::Other("a model has six matrices".into()))?;
+    let rank = header.info.rank;
+    Ok(Model {
+        // A mesh of an older version gets the mouth corners (`Mesh::upgraded`).
+        mesh: header.mesh.upgraded(&header.template_shape),
+        template_shape: header.template_shape,
+        template_size: header.template_size,
+        shape_kernel: GaussianKernel {
+            centers: rows(&sc),
+            sigma: sigma_from_json(header.shape_sigma),
+        },
+        appearance_kernel: GaussianKernel {
+            centers: rows(&ac),
+            sigma: sigma_from_json(header.appearance_sigma),
+        },
+        personal: PersonalModel { t_b, t_a, rank },
+        generic: LowRank { b, a },
+        info: header.info,
+    })
+}
+
 impl Model {
     /// The template this model works on (a model read from a file always has one: see `check.rs`).
     pub fn template(&self) -> Result<Template, ModelError> {
@@ -171,7 +238,27 @@ impl Model {
             template.width,
             &template.pixels,
         ));
-        Ok((self.personal.personalize(&kx, &ky), self.generic.clone()))
+        let personal = self.personal.personalize(&kx, &ky)?;
+        Ok((personal, self.generic.clone()))
+    }
+
+    /// Refuses a model whose regressions would predict nothing: rank 0, or T_B, T_A, B or A all
+    /// zeros (`path` names the file in the error).
+    pub fn check_nonzero(&self, path: &Path) -> Result<(), ModelError> {
+        let hint = "the training learned nothing";
+        let t = LowRank {
+            b: self.personal.t_b.clone(),
+            a: self.personal.t_a.clone(),
+        };
+        t.require_nonzero("Personal's T_B, T_A", 0.0, hint)
+            .and_then(|_| {
+                self.generic
+                    .require_nonzero("the generic model's B, A", 0.0, hint)
+            })
+            .map_err(|source| ModelError::Degenerate {
+                path: path.to_path_buf(),
+                source,
+            })
     }
 
     pub fn to_bytes(&self) -> Result<Vec<u8>, ModelError> {
@@ -206,27 +293,14 @@ impl Model {
         Ok(crate::container::wrap(MAGIC, VERSION, &payload))
     }
 
+    /// Parses a model file of either format: version 1 as `fat train` writes it, or the compact
+    /// version 2 ([`compact`]). `path` only names the file in errors.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Model, ModelError> {
-        use crate::container::FramingError as F;
+        if compact::version_of(bytes) == Some(compact::VERSION) {
+            return compact::read(bytes, path).map(|(m, _)| m);
+        }
         let p = || path.to_path_buf();
-        let payload = crate::container::unwrap(bytes, MAGIC, VERSION).map_err(|e| match e {
-            F::BadMagic => ModelError::BadMagic { path: p() },
-            F::Version { found, expected } => ModelError::Version {
-                path: p(),
-                found,
-                expected,
-            },
-            F::Truncated { found, expected } => ModelError::Truncated {
-                path: p(),
-                found,
-                expected,
-            },
-            F::Trailing { extra } => ModelError::Invalid {
-                path: p(),
-                message: format!("{extra} bytes of trailing data"),
-            },
-            F::Checksum => ModelError::Checksum { path: p() },
-        })?;
+        let payload = unwrap_framing(bytes, VERSION, path)?;
         let invalid = |message: String| ModelError::Invalid { path: p(), message };
         let mut cur = payload;
         let mut take = |n: usize| -> Option<&[u8]> {
@@ -269,31 +343,9 @@ impl Model {
             return Err(invalid(format!("{} unread bytes", cur.len())));
         }
         check::contents(&header, &mats).map_err(invalid)?;
-        let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> {
-            (0..m.nrows())
-                .map(|i| m.row(i).iter().copied().collect())
-                .collect()
-        };
-        let [sc, ac, t_b, t_a, b, a]: [DMatrix<f64>; 6] =
-            mats.try_into().map_err(|_| invalid("matrices".into()))?;
-        let rank = header.info.rank;
-        Ok(Model {
-            // A mesh of an older version gets the mouth corners (`Mesh::upgraded`).
-            mesh: header.mesh.upgraded(&header.template_shape),
-            template_shape: header.template_shape,
-            template_size: header.template_size,
-            shape_kernel: GaussianKernel {
-                centers: rows(&sc),
-                sigma: sigma_from_json(header.shape_sigma),
-            },
-            appearance_kernel: GaussianKernel {
-                centers: rows(&ac),
-                sigma: sigma_from_json(header.appearance_sigma),
-            },
-            personal: PersonalModel { t_b, t_a, rank },
-            generic: LowRank { b, a },
-            info: header.info,
-        })
+        let model = assemble(header, mats)?;
+        model.check_nonzero(path)?;
+        Ok(model)
     }
 
     /// Writes atomically (temporary name, then rename).

@@ -56,7 +56,7 @@
 use nalgebra::{DMatrix, DMatrixView};
 
 use super::cg::{self, blocks, par_mul, per_subject, KronPreconditioner, Sylvester};
-use super::regress::{LowRank, SubjectStats};
+use super::regress::{LowRank, RegressionError, SubjectStats};
 
 /// Personal's hyper-parameters. The ridges are absolute (in the units of the data; see
 /// [`super::regress::ridge_scale`]) and, like the rank, the bandwidths and the iteration count,
@@ -104,33 +104,41 @@ impl PersonalModel {
     }
 
     /// B_t = T_B (k_y ⊗ I_k), A_t = T_A (k_x ⊗ I_k) — computed as weighted sums of column blocks.
-    /// Kernel vectors of the wrong length give the zero regressor (direct warp), with a warning.
-    pub fn personalize(&self, kx: &[f64], ky: &[f64]) -> LowRank {
-        let (d, v, k, p) = (
-            self.t_b.nrows(),
-            self.t_a.nrows(),
-            self.rank,
-            self.subjects(),
-        );
-        if k == 0 || kx.len() != p || ky.len() != p || self.t_a.ncols() != k * p {
-            if k > 0 {
-                tracing::warn!(
-                    "personalize: kernel vectors of length {} and {}, expected {p}",
-                    kx.len(),
-                    ky.len()
-                );
-            }
-            return LowRank::zero(d, v);
+    /// A model of rank 0, kernel vectors of the wrong length, or a result that is all zeros (every
+    /// kernel value underflowed: a target far from all training subjects with narrow kernels) is an
+    /// error, never a silent direct warp.
+    pub fn personalize(&self, kx: &[f64], ky: &[f64]) -> Result<LowRank, RegressionError> {
+        let (k, p) = (self.rank, self.subjects());
+        if k == 0 {
+            return Err(RegressionError::Rank0 {
+                what: "the Personal model".into(),
+            });
+        }
+        if kx.len() != p || ky.len() != p || self.t_a.ncols() != k * p || self.t_b.ncols() != k * p
+        {
+            return Err(RegressionError::KernelLength {
+                what: "personalize".into(),
+                shape: kx.len(),
+                appearance: ky.len(),
+                expected: p,
+            });
         }
         let combine = |t: &DMatrix<f64>, w: &[f64]| {
             let w = DMatrix::from_column_slice(p, 1, w);
             let flat = blocks(t, k) * w;
             DMatrix::from_column_slice(t.nrows(), k, flat.as_slice())
         };
-        LowRank {
+        let lr = LowRank {
             b: combine(&self.t_b, ky),
             a: combine(&self.t_a, kx),
-        }
+        };
+        lr.require_nonzero(
+            "the personalized predictor",
+            0.0,
+            "the target's neutral is too far from every training subject for the kernels \
+             (a wider bandwidth, or the generic model, would give it one)",
+        )?;
+        Ok(lr)
     }
 }
 
@@ -591,7 +599,7 @@ mod tests {
             let mut e = cfg.ridge_b * fit.model.t_b.norm_squared()
                 + cfg.ridge_a * fit.model.t_a.norm_squared();
             for (s, kvec) in stats.iter().zip(&kv) {
-                e += fit.model.personalize(kvec, kvec).error(s);
+                e += fit.model.personalize(kvec, kvec).unwrap().error(s);
             }
             assert!((e - last).abs() <= 1e-9 * e, "{e} vs {last}");
         }
@@ -626,7 +634,7 @@ mod tests {
         let one = vec![vec![1.0]];
         for init in [&wrong, &per_spec] {
             let fit = personal(&stats, &one, &one, init, &cfg, &mut |_, _| {});
-            let lr = fit.model.personalize(&[1.0], &[1.0]);
+            let lr = fit.model.personalize(&[1.0], &[1.0]).unwrap();
             let ours = &lr.b * (lr.a.transpose() * &x);
             let want = &per_spec.b * (per_spec.a.transpose() * &x);
             let rel = (&ours - &want).norm() / want.norm();
@@ -685,12 +693,29 @@ mod tests {
         };
         let kx: Vec<f64> = (0..p).map(|_| rng.gen_range(0.0..1.0)).collect();
         let ky: Vec<f64> = (0..p).map(|_| rng.gen_range(0.0..1.0)).collect();
-        let lr = model.personalize(&kx, &ky);
+        let lr = model.personalize(&kx, &ky).unwrap();
         let eye = DMatrix::<f64>::identity(k, k);
         let b = &model.t_b * DMatrix::from_column_slice(p, 1, &ky).kronecker(&eye);
         let a = &model.t_a * DMatrix::from_column_slice(p, 1, &kx).kronecker(&eye);
         assert!((&lr.b - &b).norm() < 1e-12 && (&lr.a - &a).norm() < 1e-12);
-        assert_eq!(model.personalize(&kx[1..], &ky).rank(), 0);
+        let err = model.personalize(&kx[1..], &ky).unwrap_err();
+        assert!(
+            matches!(err, RegressionError::KernelLength { shape: 3, appearance: 4, expected: 4, .. }),
+            "{err}"
+        );
+        // Kernel values that all underflowed give a zero predictor: refused, not a direct warp.
+        let err = model.personalize(&kx, &[0.0; 4]).unwrap_err();
+        assert!(matches!(err, RegressionError::Zero { .. }), "{err}");
+        assert!(err.to_string().contains("B, 9x3, is all zeros"), "{err}");
+        let rank0 = PersonalModel {
+            t_b: DMatrix::zeros(d, 0),
+            t_a: DMatrix::zeros(v, 0),
+            rank: 0,
+        };
+        assert!(matches!(
+            rank0.personalize(&[], &[]),
+            Err(RegressionError::Rank0 { .. })
+        ));
     }
 
     /// Iteration 0 is Generic on the training subjects: exactly with the kernel switched off, to the
@@ -711,7 +736,7 @@ mod tests {
             let kv = kernel_vectors(&train, &train, scale);
             let fit = personal(&stats, &kv, &kv, &init, &cfg, &mut |_, _| {});
             for (p, kvec) in train.iter().zip(&kv) {
-                let lr = fit.model.personalize(kvec, kvec);
+                let lr = fit.model.personalize(kvec, kvec).unwrap();
                 let ours = &lr.b * (lr.a.transpose() * &p.x);
                 let want = &init.b * (init.a.transpose() * &p.x);
                 let rel = (&ours - &want).norm() / want.norm();
@@ -746,7 +771,7 @@ mod tests {
             let s = SubjectStats::from_deltas(&p.x, &p.y);
             total += s.yy;
             e_gen += init.error(&s);
-            e_per += fit.model.personalize(kvec, kvec).error(&s);
+            e_per += fit.model.personalize(kvec, kvec).unwrap().error(&s);
             e_spec += reduced_rank(&s, k, 0.1).error(&s);
         }
         let (g, pe, sp) = (e_gen / total, e_per / total, e_spec / total);

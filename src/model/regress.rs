@@ -114,6 +114,39 @@ pub struct SizeMismatch {
     pub expected: usize,
 }
 
+/// Why a regression cannot be used for a target or stored in a model: it is the wrong size, or it
+/// would predict no appearance change at all (rank 0, or all-zero factors), which is a direct warp
+/// under another name. Never turned into "no change" silently.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RegressionError {
+    #[error(transparent)]
+    Size(#[from] SizeMismatch),
+    #[error(
+        "{what} has rank 0: it predicts no appearance change (a direct warp, not a model); \
+         train with a rank of at least 1, or ask for the direct warp by name"
+    )]
+    Rank0 { what: String },
+    #[error(
+        "{what} is zero ({detail}): it predicts no appearance change (a direct warp, not a model); \
+         {hint}"
+    )]
+    Zero {
+        what: String,
+        detail: String,
+        hint: String,
+    },
+    #[error(
+        "{what}: kernel vectors of length {shape} (shape) and {appearance} (appearance), \
+         expected {expected} (one per training subject)"
+    )]
+    KernelLength {
+        what: String,
+        shape: usize,
+        appearance: usize,
+        expected: usize,
+    },
+}
+
 fn agree(what: &'static str, got: usize, expected: usize) -> Result<(), SizeMismatch> {
     if got == expected {
         Ok(())
@@ -193,6 +226,44 @@ impl LowRank {
             b: self.b.iter().map(|&x| x as f32).collect(),
             a: self.a.iter().map(|&x| x as f32).collect(),
         })
+    }
+
+    /// ‖B Aᵀ‖_F, from the k×k Gram matrices (no d×v product): tr((BᵀB)(AᵀA)).
+    pub fn norm(&self) -> f64 {
+        if self.check().is_err() || self.rank() == 0 {
+            return 0.0;
+        }
+        let gb = self.b.tr_mul(&self.b);
+        let ga = self.a.tr_mul(&self.a);
+        gb.dot(&ga).max(0.0).sqrt()
+    }
+
+    /// Refuses a regressor that would predict nothing: rank 0, factors that are all zero, or a map
+    /// B Aᵀ below `floor` in Frobenius norm (`floor` = 0 checks only for exact zeros); `what` names
+    /// it in the error, `hint` says what to do.
+    pub fn require_nonzero(&self, what: &str, floor: f64, hint: &str) -> Result<(), RegressionError> {
+        self.check()?;
+        if self.rank() == 0 {
+            return Err(RegressionError::Rank0 {
+                what: what.to_string(),
+            });
+        }
+        let zero = |detail: String| RegressionError::Zero {
+            what: what.to_string(),
+            detail,
+            hint: hint.to_string(),
+        };
+        if self.b.iter().all(|&x| x == 0.0) {
+            return Err(zero(format!("B, {}x{}, is all zeros", self.b.nrows(), self.b.ncols())));
+        }
+        if self.a.iter().all(|&x| x == 0.0) {
+            return Err(zero(format!("A, {}x{}, is all zeros", self.a.nrows(), self.a.ncols())));
+        }
+        let n = self.norm();
+        if !n.is_finite() || n <= floor {
+            return Err(zero(format!("‖B Aᵀ‖ = {n:.3e}, at most {floor:.3e}")));
+        }
+        Ok(())
     }
 
     /// B and A have the same rank (number of columns).

@@ -13,7 +13,7 @@ use crate::model::data::{subject_deltas, Dataset};
 use crate::model::file::{Model, TrainingInfo};
 use crate::model::kernel::{appearance_feature, median_distance, shape_feature, GaussianKernel};
 use crate::model::regress::{
-    personal, reduced_rank, LowRank, PersonalConfig, PersonalModel, SubjectStats,
+    personal, reduced_rank, LowRank, PersonalConfig, PersonalModel, RegressionError, SubjectStats,
 };
 
 /// Per-subject quantities computed once for a dataset.
@@ -128,8 +128,13 @@ pub struct Fit {
 }
 
 impl Fit {
-    /// The personalized regressor of a subject from its neutral features.
-    pub fn personalize(&self, shape_feature: &[f64], appearance_feature: &[f64]) -> LowRank {
+    /// The personalized regressor of a subject from its neutral features (an error, never a zero
+    /// regressor, when it would predict nothing: see [`PersonalModel::personalize`]).
+    pub fn personalize(
+        &self,
+        shape_feature: &[f64],
+        appearance_feature: &[f64],
+    ) -> Result<LowRank, RegressionError> {
         let kx = self.shape_kernel.vector(shape_feature);
         let ky = self.appearance_kernel.vector(appearance_feature);
         self.personal.personalize(&kx, &ky)
@@ -156,13 +161,15 @@ pub fn fit_generic(prep: &Prepared, idx: &[usize], rank: usize, ridge: f64) -> L
     )
 }
 
-/// Generic and Personal on the training subjects `idx`.
+/// Generic and Personal on the training subjects `idx`. A fit that comes out of rank 0 or zero
+/// (no subjects, no shape change in the data, rank 0) is an error: it would be a direct warp stored
+/// under the names Generic and Personal.
 pub fn fit(
     prep: &Prepared,
     idx: &[usize],
     hyper: Hyper,
     progress: &mut dyn FnMut(usize, f64),
-) -> Fit {
+) -> Result<Fit, RegressionError> {
     let generic = fit_generic(prep, idx, hyper.rank, hyper.ridge);
     let shape_kernel = kernel(&prep.shape_features, idx, hyper.shape_bandwidth);
     let appearance_kernel = kernel(&prep.appearance_features, idx, hyper.appearance_bandwidth);
@@ -185,14 +192,22 @@ pub fn fit(
         iterations: hyper.iterations,
         ..PersonalConfig::default()
     };
+    let hint = "the training data has no expression change to learn from, or the rank is 0";
+    generic.require_nonzero("the generic model", 0.0, hint)?;
     let fitted = personal(&stats, &kx, &ky, &generic, &cfg, progress);
-    Fit {
+    let m = &fitted.model;
+    LowRank {
+        b: m.t_b.clone(),
+        a: m.t_a.clone(),
+    }
+    .require_nonzero("the Personal model's T_B, T_A", 0.0, hint)?;
+    Ok(Fit {
         generic,
         personal: fitted.model,
         shape_kernel,
         appearance_kernel,
         hyper,
-    }
+    })
 }
 
 fn folds(idx: &[usize], k: usize) -> Vec<(Vec<usize>, Vec<usize>)> {
@@ -269,15 +284,19 @@ pub fn cross_validate(
     ));
     // Stage 2: Personal's factor ridge at the middle bandwidths, then stage 3: the bandwidth pair at
     // that ridge (a staged search: the full grid would cost |ridges|·|bandwidths|² fits per fold).
+    // A setting that cannot give some subject a predictor (its fit is zero, or a validation
+    // subject's kernel values all underflow) is never chosen: it scores ∞.
     let score = |h: Hyper| -> f64 {
         splits
             .iter()
             .map(|(t, v)| {
-                let f = fit(prep, t, h, &mut |_, _| {});
+                let Ok(f) = fit(prep, t, h, &mut |_, _| {}) else {
+                    return f64::INFINITY;
+                };
                 v.iter()
                     .map(|&i| {
                         f.personalize(&prep.shape_features[i], &prep.appearance_features[i])
-                            .error(&prep.stats[i])
+                            .map_or(f64::INFINITY, |r| r.error(&prep.stats[i]))
                     })
                     .sum::<f64>()
             })
@@ -371,11 +390,28 @@ pub fn train(
     dataset_name: &str,
     log: &mut dyn FnMut(String),
     progress: &mut dyn FnMut(usize, f64),
-) -> Model {
+) -> Result<Model, RegressionError> {
     let idx: Vec<usize> = (0..prep.stats.len()).collect();
-    let hyper = cross_validate(prep, &idx, search, base, seed, log);
-    let f = fit(prep, &idx, hyper, progress);
-    Model {
+    train_on(data, prep, &idx, search, base, seed, dataset_name, log, progress)
+}
+
+/// Trains on the subjects `idx` of a dataset (the others are held out): cross-validation over them,
+/// then the final fit on all of them.
+#[allow(clippy::too_many_arguments)]
+pub fn train_on(
+    data: &Dataset,
+    prep: &Prepared,
+    idx: &[usize],
+    search: &Search,
+    base: Hyper,
+    seed: u64,
+    dataset_name: &str,
+    log: &mut dyn FnMut(String),
+    progress: &mut dyn FnMut(usize, f64),
+) -> Result<Model, RegressionError> {
+    let hyper = cross_validate(prep, idx, search, base, seed, log);
+    let f = fit(prep, idx, hyper, progress)?;
+    Ok(Model {
         template_shape: data.mean_shape.clone(),
         template_size: data.template_size,
         mesh: data.template.mesh.clone(),
@@ -386,7 +422,7 @@ pub fn train(
         info: TrainingInfo {
             dataset: dataset_name.to_string(),
             subjects: idx.len(),
-            images: prep.images,
+            images: idx.iter().map(|&i| prep.stats[i].n).sum(),
             rank: hyper.rank,
             ridge: hyper.ridge,
             personal_ridge: hyper.personal_ridge,
@@ -394,5 +430,5 @@ pub fn train(
             appearance_bandwidth: hyper.appearance_bandwidth,
             iterations: hyper.iterations,
         },
-    }
+    })
 }

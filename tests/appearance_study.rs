@@ -1,0 +1,369 @@
+//! The measurements behind docs/appearance-model.md: why Personal does not beat Generic on the
+//! London set (one smile a person) and what the paper's method allows to try. Every test here is
+//! `#[ignore]`d (minutes each, on the real data); run one by hand, e.g.
+//!
+//! ```text
+//! cargo test --release --test appearance_study -- --ignored --nocapture diagnose
+//! ```
+//!
+//! All figures are pooled RAE (Σ|y − ŷ| / Σ|y − y_neu| over the test half's images) on random half
+//! splits by subject, mean over splits, with the hyper-parameters fixed per line (no
+//! cross-validation inside, so the lines compare settings, not the selection of them).
+
+mod common;
+
+use std::path::PathBuf;
+
+use fat::model::data::{self, Dataset};
+use fat::model::regress::LowRank;
+use fat::model::train::{fit, fit_generic, Hyper, Prepared};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+
+fn london() -> Option<PathBuf> {
+    let p = common::shared_data("appearance_study")?.join("london");
+    p.join("manifest.csv").is_file().then_some(p)
+}
+
+fn splits(p: usize, repeats: usize, seed: u64) -> Vec<(Vec<usize>, Vec<usize>)> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..repeats)
+        .map(|_| {
+            let mut idx: Vec<usize> = (0..p).collect();
+            idx.shuffle(&mut rng);
+            let (a, b) = idx.split_at(p / 2);
+            (a.to_vec(), b.to_vec())
+        })
+        .collect()
+}
+
+/// Σ|y − y_neu − ŷ| and Σ|y − y_neu| over a subject's samples (`truth` is the raw set).
+fn errors(truth: &Dataset, t: usize, reg: &LowRank) -> (f64, f64) {
+    let s = &truth.subjects[t];
+    let mut pred = vec![0.0; s.neutral_appearance.len()];
+    let (mut num, mut den) = (0.0, 0.0);
+    for sample in &s.samples {
+        let dx: Vec<f64> = sample
+            .shape
+            .iter()
+            .zip(&s.neutral_shape)
+            .map(|(a, b)| a - b)
+            .collect();
+        reg.predict(&dx, &mut pred).unwrap();
+        for ((y, n), p) in sample
+            .appearance
+            .iter()
+            .zip(&s.neutral_appearance)
+            .zip(&pred)
+        {
+            let delta = f64::from(*y) - f64::from(*n);
+            num += (delta - p).abs();
+            den += delta.abs();
+        }
+    }
+    (num, den)
+}
+
+struct Scores {
+    generic: Vec<f64>,
+    personal: Vec<f64>,
+}
+
+impl Scores {
+    fn line(&self, label: &str) {
+        let m = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let sd = |v: &[f64]| {
+            let mu = m(v);
+            (v.iter().map(|x| (x - mu).powi(2)).sum::<f64>() / (v.len().max(2) - 1) as f64).sqrt()
+        };
+        eprintln!(
+            "{label:<58} generic {:.3} ± {:.3}   personal {:.3} ± {:.3}",
+            m(&self.generic),
+            sd(&self.generic),
+            m(&self.personal),
+            sd(&self.personal)
+        );
+    }
+}
+
+/// Fits on each split's training half of `train_set` (plus `extra` subjects of the same set, always
+/// in training) and scores on the test half of `truth` (the same subjects, unmodified).
+fn score(
+    train_set: &Prepared,
+    truth: &Dataset,
+    truth_prep: &Prepared,
+    splits: &[(Vec<usize>, Vec<usize>)],
+    extra: &[usize],
+    h: Hyper,
+    personal: bool,
+) -> Scores {
+    let mut out = Scores {
+        generic: Vec::new(),
+        personal: Vec::new(),
+    };
+    for (train, test) in splits {
+        let mut idx = train.clone();
+        idx.extend_from_slice(extra);
+        let (g, f) = if personal {
+            let f = fit(train_set, &idx, h, &mut |_, _| {}).unwrap();
+            (f.generic.clone(), Some(f))
+        } else {
+            (fit_generic(train_set, &idx, h.rank, h.ridge), None)
+        };
+        let (mut ng, mut np, mut den) = (0.0, 0.0, 0.0);
+        for &t in test {
+            let (e, d) = errors(truth, t, &g);
+            ng += e;
+            den += d;
+            if let Some(f) = &f {
+                let reg = f.personalize(
+                    &truth_prep.shape_features[t],
+                    &truth_prep.appearance_features[t],
+                )
+                .unwrap();
+                np += errors(truth, t, &reg).0;
+            }
+        }
+        out.generic.push(ng / den);
+        if f.is_some() {
+            out.personal.push(np / den);
+        }
+    }
+    out
+}
+
+fn base() -> Hyper {
+    Hyper {
+        rank: 5,
+        ridge: 1.0,
+        personal_ridge: 1e5,
+        shape_bandwidth: 2.0,
+        appearance_bandwidth: 1.0,
+        iterations: 15,
+    }
+}
+
+/// How much of the direct warp's error is a global change of the photo's brightness and contrast
+/// between the neutral and the smiling photo (which no expression model can predict), and how the
+/// error is spread over the face.
+#[test]
+#[ignore]
+fn diagnose() {
+    let Some(path) = london() else { return };
+    let d = data::load(&path, 112, false).unwrap();
+    let (mut den, mut off, mut aff) = (0.0, 0.0, 0.0);
+    let mut means = Vec::new();
+    for s in &d.subjects {
+        for sample in &s.samples {
+            let y: Vec<f64> = sample.appearance.iter().map(|&v| f64::from(v)).collect();
+            let n: Vec<f64> = s.neutral_appearance.iter().map(|&v| f64::from(v)).collect();
+            let k = y.len() as f64;
+            let dm = y.iter().zip(&n).map(|(a, b)| a - b).sum::<f64>() / k;
+            means.push(dm);
+            let (my, mn) = (y.iter().sum::<f64>() / k, n.iter().sum::<f64>() / k);
+            let cov: f64 = y.iter().zip(&n).map(|(a, b)| (a - my) * (b - mn)).sum();
+            let var: f64 = n.iter().map(|b| (b - mn).powi(2)).sum();
+            let gain = cov / var;
+            for (a, b) in y.iter().zip(&n) {
+                den += (a - b).abs();
+                off += (a - b - dm).abs();
+                aff += (a - (my + gain * (b - mn))).abs();
+            }
+        }
+    }
+    means.sort_by(f64::total_cmp);
+    let q = |f: f64| means[((means.len() - 1) as f64 * f) as usize];
+    eprintln!(
+        "mean brightness change smile − neutral: median {:.2}, 10% {:.2}, 90% {:.2} grey levels",
+        q(0.5),
+        q(0.1),
+        q(0.9)
+    );
+    eprintln!(
+        "direct warp RAE after removing each photo's global offset: {:.3}; offset and gain: {:.3}",
+        off / den,
+        aff / den
+    );
+}
+
+/// Generic's rank and ridge, and Personal's factor ridge and bandwidths (10 splits).
+#[test]
+#[ignore]
+fn sweep() {
+    let Some(path) = london() else { return };
+    let d = data::load(&path, 112, false).unwrap();
+    let prep = Prepared::new(&d);
+    let sp = splits(d.subjects.len(), 10, 1);
+    for rank in [1, 2, 3, 5, 10] {
+        for ridge in [0.1, 1.0, 10.0] {
+            let h = Hyper {
+                rank,
+                ridge,
+                ..base()
+            };
+            score(&prep, &d, &prep, &sp, &[], h, false)
+                .line(&format!("generic rank {rank} ridge {ridge}"));
+        }
+    }
+    for pr in [1e2, 1e3, 1e4, 1e5, 1e6] {
+        let h = Hyper {
+            personal_ridge: pr,
+            ..base()
+        };
+        score(&prep, &d, &prep, &sp, &[], h, true)
+            .line(&format!("personal factor ridge {pr:e} (bw 2, 1)"));
+    }
+    for (bx, by) in [
+        (f64::INFINITY, 1.0),
+        (2.0, f64::INFINITY),
+        (4.0, 4.0),
+        (1.0, 1.0),
+    ] {
+        for pr in [1e3, 1e5] {
+            let h = Hyper {
+                personal_ridge: pr,
+                shape_bandwidth: bx,
+                appearance_bandwidth: by,
+                ..base()
+            };
+            score(&prep, &d, &prep, &sp, &[], h, true)
+                .line(&format!("personal bw {bx} {by} factor ridge {pr:e}"));
+        }
+    }
+}
+
+/// Larger ridges than the default grid (Generic, then Personal at the best of them).
+#[test]
+#[ignore]
+fn ridges() {
+    let Some(path) = london() else { return };
+    let d = data::load(&path, 112, false).unwrap();
+    let prep = Prepared::new(&d);
+    let sp = splits(d.subjects.len(), 10, 1);
+    for rank in [1, 3, 5, 10] {
+        for ridge in [30.0, 100.0, 300.0, 1000.0] {
+            let h = Hyper {
+                rank,
+                ridge,
+                ..base()
+            };
+            score(&prep, &d, &prep, &sp, &[], h, false)
+                .line(&format!("generic rank {rank} ridge {ridge}"));
+        }
+    }
+    let sp = splits(d.subjects.len(), 5, 1);
+    for ridge in [10.0, 100.0] {
+        for (bx, by) in [(2.0, 1.0), (2.0, f64::INFINITY)] {
+            for pr in [1e3, 1e5] {
+                let h = Hyper {
+                    ridge,
+                    personal_ridge: pr,
+                    shape_bandwidth: bx,
+                    appearance_bandwidth: by,
+                    ..base()
+                };
+                score(&prep, &d, &prep, &sp, &[], h, true).line(&format!(
+                    "personal ridge {ridge} bw {bx} {by} factor ridge {pr:e}"
+                ));
+            }
+        }
+    }
+}
+
+/// Each smiling photo's global brightness change removed before training (the test truth stays the
+/// raw photo), and the template's size.
+#[test]
+#[ignore]
+fn photometric_and_template() {
+    let Some(path) = london() else { return };
+    for size in [64, 80, 112] {
+        let d = data::load(&path, size, false).unwrap();
+        let prep = Prepared::new(&d);
+        let sp = splits(d.subjects.len(), 10, 1);
+        let h = Hyper {
+            ridge: 100.0,
+            ..base()
+        };
+        score(&prep, &d, &prep, &sp, &[], h, false)
+            .line(&format!("template {size}: generic ridge 100"));
+        if size != 112 {
+            continue;
+        }
+        let mut n = data::load(&path, size, false).unwrap();
+        for s in &mut n.subjects {
+            for sample in &mut s.samples {
+                let k = sample.appearance.len() as f64;
+                let off = sample
+                    .appearance
+                    .iter()
+                    .zip(&s.neutral_appearance)
+                    .map(|(a, b)| f64::from(*a) - f64::from(*b))
+                    .sum::<f64>()
+                    / k;
+                sample.appearance.iter_mut().for_each(|v| *v -= off as f32);
+            }
+        }
+        let nprep = Prepared::new(&n);
+        for ridge in [10.0, 100.0] {
+            let h = Hyper { ridge, ..base() };
+            score(&nprep, &d, &prep, &sp, &[], h, false).line(&format!(
+                "offset removed in training: generic ridge {ridge} (raw truth)"
+            ));
+            score(&nprep, &n, &prep, &sp, &[], h, false).line(&format!(
+                "offset removed in training: generic ridge {ridge} (truth offset removed)"
+            ));
+        }
+    }
+}
+
+/// More examples a person: the project's synthetic faces (many frames of several expressions each)
+/// added to every training half, on the London template; tested on London's test halves.
+#[test]
+#[ignore]
+fn synthetic_examples() {
+    let Some(path) = london() else { return };
+    let d = data::load(&path, 112, false).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let spec = fat::synth::dataset::CkSpec {
+        subjects: 40,
+        seed: 21,
+        width: 480,
+        height: 368,
+        sequences: (3, 4),
+        frames: (6, 8),
+        colour_fraction: 0.25,
+    };
+    fat::synth::dataset::write_ck_dataset_with(dir.path(), &spec, false).unwrap();
+    let s = data::load_onto(dir.path(), &d, false).unwrap();
+    let p = d.subjects.len();
+    let mut both = data::load(&path, 112, false).unwrap();
+    both.subjects.extend(s.subjects);
+    let prep_both = Prepared::new(&both);
+    let prep = Prepared::new(&d);
+    let extra: Vec<usize> = (p..both.subjects.len()).collect();
+    let sp = splits(p, 10, 1);
+    for (bx, by) in [(2.0, 1.0), (2.0, f64::INFINITY)] {
+        for pr in [1e3, 1e5] {
+            let h = Hyper {
+                ridge: 10.0,
+                personal_ridge: pr,
+                shape_bandwidth: bx,
+                appearance_bandwidth: by,
+                ..base()
+            };
+            score(&prep_both, &d, &prep, &sp, &extra, h, true).line(&format!(
+                "London + 40 synthetic: bw {bx} {by} factor ridge {pr:e}"
+            ));
+        }
+    }
+    // The synthetic faces alone (no London subject in training).
+    let only: Vec<(Vec<usize>, Vec<usize>)> =
+        sp.iter().map(|(_, t)| (Vec::new(), t.clone())).collect();
+    let h = Hyper {
+        ridge: 10.0,
+        shape_bandwidth: 2.0,
+        appearance_bandwidth: f64::INFINITY,
+        ..base()
+    };
+    score(&prep_both, &d, &prep, &only, &extra, h, true).line("40 synthetic only, bw 2 inf");
+}
