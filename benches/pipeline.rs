@@ -158,6 +158,47 @@ fn per_frame(c: &mut Criterion) {
     }
 }
 
+/// The appearance stage at 720p with the shipped model (`fat::builtin::model`): a target built from
+/// the synthetic photo by `Target::from_photo_with_model`, its Personal predictor, on the model's
+/// template. `cargo bench --bench pipeline -- appearance_shipped`.
+fn shipped_appearance(c: &mut Criterion) {
+    let Some(model) = fat::builtin::model::default_model().unwrap() else {
+        eprintln!("appearance_shipped: this build ships no model");
+        return;
+    };
+    let clip = make_clip(1280, 720, 8);
+    let (photo, lm) = fat::synth::target_photo(99, 480, 560);
+    let t = Target::from_photo_with_model("bench", &photo, &to_paper66(&lm).unwrap(), &model)
+        .unwrap();
+    assert_eq!(t.default_kind(), ModelKind::Personal);
+    let template = Template::new(&t.template_shape, &t.mesh, t.template_size).unwrap();
+    let predictor = t.predictors[0].1.clone();
+    let k = predictor.k;
+    let animator =
+        Animator::new(&t.mesh, &t.neutral, &template, &clip.frames[0].1, predictor).unwrap();
+    let mut animated = Animated::default();
+    animator.shape(&clip.frames[3].1, &mut animated).unwrap();
+    let (mut s1, mut s2) = (Vec::new(), Vec::new());
+    let mut delta = GrayF32 {
+        width: 0,
+        height: 0,
+        data: Vec::new(),
+    };
+    assert!(animator
+        .appearance(&animated, &template, &mut s1, &mut s2, &mut delta)
+        .unwrap());
+    c.bench_function(
+        &format!("appearance_shipped/720p (d = {}, rank {k})", template.d()),
+        |b| {
+            b.iter(|| {
+                animator
+                    .appearance(&animated, &template, &mut s1, &mut s2, &mut delta)
+                    .unwrap()
+            })
+        },
+    );
+}
+
 fn run_pipeline(clip: &Clip, out: &Path) -> f64 {
     let t0 = Instant::now();
     let config = DeidentifyConfig {
@@ -223,5 +264,5 @@ fn whole_pipeline(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, per_frame, whole_pipeline);
+criterion_group!(benches, per_frame, shipped_appearance, whole_pipeline);
 criterion_main!(benches);

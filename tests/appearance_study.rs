@@ -251,22 +251,35 @@ fn ridges() {
                 .line(&format!("generic rank {rank} ridge {ridge}"));
         }
     }
+}
+
+/// Personal at Generic's best ridge (10): bandwidths and factor ridges (5 splits).
+#[test]
+#[ignore]
+fn personal_at_ridge_10() {
+    let Some(path) = london() else { return };
+    let d = data::load(&path, 112, false).unwrap();
+    let prep = Prepared::new(&d);
     let sp = splits(d.subjects.len(), 5, 1);
-    for ridge in [10.0, 100.0] {
-        for (bx, by) in [(2.0, 1.0), (2.0, f64::INFINITY)] {
-            for pr in [1e3, 1e5] {
-                let h = Hyper {
-                    ridge,
-                    personal_ridge: pr,
-                    shape_bandwidth: bx,
-                    appearance_bandwidth: by,
-                    ..base()
-                };
-                score(&prep, &d, &prep, &sp, &[], h, true).line(&format!(
-                    "personal ridge {ridge} bw {bx} {by} factor ridge {pr:e}"
-                ));
-            }
-        }
+    let inf = f64::INFINITY;
+    for (bx, by, pr) in [
+        (2.0, 1.0, 1e3),
+        (2.0, 1.0, 1e5),
+        (2.0, inf, 1e5),
+        (2.0, inf, 1e4),
+        (inf, 1.0, 1e5),
+        (4.0, inf, 1e5),
+    ] {
+        let h = Hyper {
+            ridge: 10.0,
+            personal_ridge: pr,
+            shape_bandwidth: bx,
+            appearance_bandwidth: by,
+            ..base()
+        };
+        score(&prep, &d, &prep, &sp, &[], h, true).line(&format!(
+            "personal ridge 10 bw {bx} {by} factor ridge {pr:e}"
+        ));
     }
 }
 
@@ -366,4 +379,125 @@ fn synthetic_examples() {
         ..base()
     };
     score(&prep_both, &d, &prep, &only, &extra, h, true).line("40 synthetic only, bw 2 inf");
+}
+
+/// How much room personalization has: Generic's prediction scaled by the best scalar for each test
+/// subject (an oracle, fitted on the test smile itself), and how that scalar relates to age.
+/// Then region weighting: each pixel's prediction scaled by a gain fitted on the training half
+/// (two inner folds: fit on one, least-squares gain of the predictions on the other, clamped to
+/// [0, 1]).
+#[test]
+#[ignore]
+fn oracle_and_region_weighting() {
+    let Some(path) = london() else { return };
+    let d = data::load(&path, 112, false).unwrap();
+    let prep = Prepared::new(&d);
+    let sp = splits(d.subjects.len(), 10, 1);
+    let ages: Vec<Option<f64>> = {
+        let text = std::fs::read_to_string(path.join("manifest.csv")).unwrap();
+        d.subjects
+            .iter()
+            .map(|s| {
+                text.lines()
+                    .find(|l| l.starts_with(&format!("{},neutral", s.id)))
+                    .and_then(|l| l.split(',').nth(4))
+                    .and_then(|a| a.parse().ok())
+            })
+            .collect()
+    };
+    let (rank, ridge) = (5, 10.0);
+    let (mut gen, mut orc, mut reg) = (Vec::new(), Vec::new(), Vec::new());
+    let mut gains: Vec<(f64, f64)> = Vec::new();
+    let dxs = |t: usize| -> Vec<Vec<f64>> {
+        let s = &d.subjects[t];
+        s.samples
+            .iter()
+            .map(|x| x.shape.iter().zip(&s.neutral_shape).map(|(a, b)| a - b).collect())
+            .collect()
+    };
+    let ydelta = |t: usize, j: usize| -> Vec<f64> {
+        let s = &d.subjects[t];
+        s.samples[j]
+            .appearance
+            .iter()
+            .zip(&s.neutral_appearance)
+            .map(|(a, b)| f64::from(*a) - f64::from(*b))
+            .collect()
+    };
+    let dim = d.template.d();
+    for (train, test) in &sp {
+        let g = fit_generic(&prep, train, rank, ridge);
+        // Region weights from two inner folds of the training half.
+        let (mut num, mut den2) = (vec![0.0; dim], vec![0.0; dim]);
+        let half = train.len() / 2;
+        for (a, b) in [(&train[..half], &train[half..]), (&train[half..], &train[..half])] {
+            let gi = fit_generic(&prep, a, rank, ridge);
+            let mut pred = vec![0.0; dim];
+            for &t in b {
+                for (j, dx) in dxs(t).iter().enumerate() {
+                    gi.predict(dx, &mut pred).unwrap();
+                    for ((n, q), (p, y)) in num
+                        .iter_mut()
+                        .zip(den2.iter_mut())
+                        .zip(pred.iter().zip(ydelta(t, j)))
+                    {
+                        *n += p * y;
+                        *q += p * p;
+                    }
+                }
+            }
+        }
+        let w: Vec<f64> = num
+            .iter()
+            .zip(&den2)
+            .map(|(n, q)| if *q > 0.0 { (n / q).clamp(0.0, 1.0) } else { 0.0 })
+            .collect();
+        let (mut eg, mut eo, mut er, mut den) = (0.0, 0.0, 0.0, 0.0);
+        let mut pred = vec![0.0; dim];
+        for &t in test {
+            for (j, dx) in dxs(t).iter().enumerate() {
+                g.predict(dx, &mut pred).unwrap();
+                let y = ydelta(t, j);
+                let a = pred.iter().zip(&y).map(|(p, y)| p * y).sum::<f64>()
+                    / pred.iter().map(|p| p * p).sum::<f64>().max(1e-12);
+                if let Some(age) = ages[t] {
+                    gains.push((age, a));
+                }
+                for ((p, y), wp) in pred.iter().zip(&y).zip(&w) {
+                    den += y.abs();
+                    eg += (y - p).abs();
+                    eo += (y - a * p).abs();
+                    er += (y - wp * p).abs();
+                }
+            }
+        }
+        gen.push(eg / den);
+        orc.push(eo / den);
+        reg.push(er / den);
+    }
+    let m = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    eprintln!(
+        "generic rank {rank} ridge {ridge}: {:.3}; with each test subject's best gain (oracle): {:.3}; \
+         region-weighted: {:.3}",
+        m(&gen),
+        m(&orc),
+        m(&reg)
+    );
+    let n = gains.len() as f64;
+    let (ma, mg) = (
+        gains.iter().map(|g| g.0).sum::<f64>() / n,
+        gains.iter().map(|g| g.1).sum::<f64>() / n,
+    );
+    let cov = gains.iter().map(|g| (g.0 - ma) * (g.1 - mg)).sum::<f64>();
+    let va = gains.iter().map(|g| (g.0 - ma).powi(2)).sum::<f64>();
+    let vg = gains.iter().map(|g| (g.1 - mg).powi(2)).sum::<f64>();
+    let mut sorted: Vec<f64> = gains.iter().map(|g| g.1).collect();
+    sorted.sort_by(f64::total_cmp);
+    eprintln!(
+        "oracle gains: median {:.2}, 10% {:.2}, 90% {:.2}; correlation with age {:.2}",
+        sorted[sorted.len() / 2],
+        sorted[sorted.len() / 10],
+        sorted[sorted.len() * 9 / 10],
+        cov / (va * vg).sqrt()
+    );
 }

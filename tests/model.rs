@@ -51,6 +51,7 @@ fn personal_beats_generic_on_held_out_subjects_and_the_model_round_trips() {
         bandwidths: vec![f64::INFINITY],
         appearance_bandwidths: Some(vec![1.0]),
         folds: 2,
+        metric: Default::default(),
     };
     let cfg = EvalConfig {
         repeats: 2,

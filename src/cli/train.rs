@@ -41,6 +41,16 @@ pub struct FitArgs {
     /// Fix the appearance kernel's bandwidth (× median distance; `inf` switches it off).
     #[arg(long)]
     pub appearance_bandwidth: Option<f64>,
+    /// What cross-validation minimizes: `rae` (Σ|y − ŷ|, the measure the evaluation reports) or
+    /// `squared` (Σ‖y − ŷ‖², from the sufficient statistics alone).
+    #[arg(long, value_enum, default_value_t = CvMetricArg::Rae)]
+    pub cv_metric: CvMetricArg,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum CvMetricArg {
+    Rae,
+    Squared,
 }
 
 #[derive(Debug, clap::Args)]
@@ -89,6 +99,10 @@ impl FitArgs {
     }
 
     fn search(&self) -> anyhow::Result<Search> {
+        let metric = match self.cv_metric {
+            CvMetricArg::Rae => fat::model::train::CvMetric::Rae,
+            CvMetricArg::Squared => fat::model::train::CvMetric::Squared,
+        };
         search(
             self.folds,
             self.rank,
@@ -99,6 +113,7 @@ impl FitArgs {
                 self.appearance_bandwidth,
             ],
         )
+        .map(|s| Search { metric, ..s })
     }
 }
 

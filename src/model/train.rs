@@ -1,11 +1,16 @@
 //! Training: sufficient statistics per subject, hyper-parameters by cross-validation over training
 //! subjects, and the fit of Generic and Personal (see docs/ARCHITECTURE.md, 'The regressions').
 //!
-//! Cross-validation scores a setting by the squared prediction error on held-out subjects, computed
-//! from their sufficient statistics alone (no pass over images). Its search is staged to stay cheap:
+//! Cross-validation scores a setting by its prediction error on held-out subjects: by default the
+//! L1 error Σ|y − ŷ| (the numerator of RAE, the measure `fat eval` reports), from each subject's
+//! X_Δ and Y_Δ kept in [`Prepared`]; or the squared error from the sufficient statistics alone
+//! ([`CvMetric::Squared`]). The two disagree on real faces: on the London set the squared error
+//! picks Generic's ridge 1, the L1 error 10, which is also what the pooled RAE of held-out subjects
+//! prefers (docs/appearance-model.md). Its search is staged to stay cheap:
 //! rank and ridge on Generic (a closed form per setting), then the two kernel bandwidths (multiples of
 //! the median distance between training neutrals; ∞ switches a kernel off) on Personal.
 
+use nalgebra::DMatrix;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
@@ -24,6 +29,8 @@ pub struct Prepared {
     /// The mean of trace(G_i)/v over subjects: the scale ridges are given in.
     pub ridge_unit: f64,
     pub images: usize,
+    /// Each subject's X_Δ (v×n) and Y_Δ (d×n, f32), for cross-validation by RAE.
+    pub deltas: Vec<(DMatrix<f64>, DMatrix<f32>)>,
 }
 
 impl Prepared {
@@ -32,11 +39,13 @@ impl Prepared {
         let mut stats = Vec::with_capacity(data.subjects.len());
         let mut shape_features = Vec::new();
         let mut appearance_features = Vec::new();
+        let mut deltas = Vec::new();
         let mut images = 0;
         for s in &data.subjects {
             let (x, y) = subject_deltas(s);
             images += x.ncols();
             stats.push(SubjectStats::from_deltas(&x, &y));
+            deltas.push((x, y.map(|v| v as f32)));
             shape_features.push(shape_feature(&s.neutral_shape));
             appearance_features.push(appearance_feature(
                 &s.neutral_appearance,
@@ -54,8 +63,45 @@ impl Prepared {
             appearance_features,
             ridge_unit,
             images,
+            deltas,
         }
     }
+
+    /// Σ|Y_Δ − B Aᵀ X_Δ| over subject `i`'s images: the numerator of its RAE (NaN when the sizes
+    /// disagree).
+    pub fn l1_error(&self, i: usize, reg: &LowRank) -> f64 {
+        let (x, y) = &self.deltas[i];
+        if reg.check().is_err() || reg.a.nrows() != x.nrows() || reg.b.nrows() != y.nrows() {
+            return f64::NAN;
+        }
+        if reg.rank() == 0 {
+            return y.iter().map(|v| f64::from(v.abs())).sum();
+        }
+        let z = reg.a.tr_mul(x);
+        let pred = &reg.b * z;
+        y.iter()
+            .zip(pred.iter())
+            .map(|(a, p)| (f64::from(*a) - p).abs())
+            .sum()
+    }
+
+    /// A subject's validation error under `metric`.
+    pub fn error(&self, i: usize, reg: &LowRank, metric: CvMetric) -> f64 {
+        match metric {
+            CvMetric::Rae => self.l1_error(i, reg),
+            CvMetric::Squared => reg.error(&self.stats[i]),
+        }
+    }
+}
+
+/// What cross-validation minimizes over the validation subjects.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CvMetric {
+    /// Σ|y − ŷ|, the numerator of pooled RAE (the paper's measure, and what `fat eval` reports).
+    #[default]
+    Rae,
+    /// Σ‖y − ŷ‖², from the sufficient statistics alone.
+    Squared,
 }
 
 /// The hyper-parameters of a fit.
@@ -95,6 +141,7 @@ pub struct Search {
     pub bandwidths: Vec<f64>,
     pub appearance_bandwidths: Option<Vec<f64>>,
     pub folds: usize,
+    pub metric: CvMetric,
 }
 
 impl Search {
@@ -109,11 +156,12 @@ impl Default for Search {
     fn default() -> Self {
         Search {
             ranks: vec![5, 10],
-            ridges: vec![0.01, 0.1, 1.0],
-            personal_ridges: vec![10.0, 100.0, 1000.0, 1e4, 1e5],
+            ridges: vec![0.1, 1.0, 10.0, 100.0],
+            personal_ridges: vec![10.0, 100.0, 1000.0, 1e4, 1e5, 1e6],
             bandwidths: vec![1.0, 2.0, f64::INFINITY],
             appearance_bandwidths: None,
             folds: 2,
+            metric: CvMetric::Rae,
         }
     }
 }
@@ -262,7 +310,9 @@ pub fn cross_validate(
                 .iter()
                 .map(|(t, v)| {
                     let g = fit_generic(prep, t, rank, ridge);
-                    v.iter().map(|&i| g.error(&prep.stats[i])).sum::<f64>()
+                    v.iter()
+                        .map(|&i| prep.error(i, &g, search.metric))
+                        .sum::<f64>()
                 })
                 .sum();
             if err < best.0 {
@@ -296,7 +346,7 @@ pub fn cross_validate(
                 v.iter()
                     .map(|&i| {
                         f.personalize(&prep.shape_features[i], &prep.appearance_features[i])
-                            .map_or(f64::INFINITY, |r| r.error(&prep.stats[i]))
+                            .map_or(f64::INFINITY, |r| prep.error(i, &r, search.metric))
                     })
                     .sum::<f64>()
             })

@@ -99,7 +99,7 @@ pub(super) fn contents(h: &Header, mats: &[DMatrix<f64>]) -> Result<(), String> 
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     //! Each test writes an inconsistent model with the format's own writer (so the framing and its
     //! checksum are right and only these checks can catch it) and asserts the message.
 

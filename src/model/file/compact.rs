@@ -392,3 +392,168 @@ pub fn provenance(bytes: &[u8], path: &Path) -> Result<Option<Provenance>, Model
         _ => Ok(None),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use nalgebra::DMatrix;
+
+    use super::*;
+    use crate::model::file::check::tests::sample;
+    use crate::model::regress::RegressionError;
+
+    fn provenance() -> Provenance {
+        Provenance {
+            credit: "test data".into(),
+            held_out: vec!["003".into(), "021".into()],
+            command: "fat train test".into(),
+        }
+    }
+
+    /// A luminance image and landmarks for the sample model's template (its own mean shape).
+    fn face(m: &Model) -> (crate::appearance::GrayF32, Vec<Point>) {
+        let t = m.template().unwrap();
+        let luma = crate::appearance::GrayF32 {
+            width: t.width,
+            height: t.height,
+            data: (0..t.width * t.height)
+                .map(|i| ((i * 37) % 251) as f32)
+                .collect(),
+        };
+        (luma, t.shape.clone())
+    }
+
+    /// max |a − b| over max |a|.
+    fn rel(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
+        (a - b).amax() / a.amax()
+    }
+
+    #[test]
+    fn quantization_is_within_half_a_step_of_each_column() {
+        let m = DMatrix::from_fn(50, 3, |i, j| {
+            ((i as f64 * 0.37 + j as f64).sin() * 10f64.powi(j as i32 - 1)) + 1e-3
+        });
+        let mut bytes = Vec::new();
+        push_i16(&mut bytes, &m);
+        assert_eq!(bytes.len(), 3 * 4 + 50 * 3 * 2);
+        let scales: Vec<f64> = bytes[..12]
+            .chunks_exact(4)
+            .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
+            .collect();
+        for (j, col) in m.column_iter().enumerate() {
+            // The scale is the column's max over 32767 (in f32).
+            assert!((scales[j] * 32767.0 - col.amax()).abs() <= 1e-6 * col.amax());
+            for (i, &x) in col.iter().enumerate() {
+                let o = 12 + 2 * (j * 50 + i);
+                let q = f64::from(i16::from_le_bytes([bytes[o], bytes[o + 1]]));
+                assert!((q * scales[j] - x).abs() <= 0.5 * scales[j] * (1.0 + 1e-6));
+            }
+        }
+        // An all-zero column stores zeros (scale 0), not NaN.
+        let mut z = Vec::new();
+        push_i16(&mut z, &DMatrix::zeros(4, 1));
+        assert!(z.iter().all(|&b| b == 0));
+    }
+
+    /// With the appearance kernel off the compact file personalizes to the same B_t (up to the
+    /// 16-bit quantization of Σ_j T_B^(j)) and the same A_t (f32), and keeps its provenance.
+    #[test]
+    fn kernel_off_personalizes_like_the_full_model() {
+        let m = sample(); // σ_y = ∞
+        assert!(m.appearance_kernel.sigma.is_infinite());
+        let bytes = m.to_compact_bytes(&provenance()).unwrap();
+        let full = m.to_bytes().unwrap();
+        assert!(bytes.len() * 3 < full.len(), "{} vs {}", bytes.len(), full.len());
+        let path = Path::new("c.fatm");
+        let back = Model::from_bytes(&bytes, path).unwrap();
+        assert_eq!(super::provenance(&bytes, path).unwrap(), Some(provenance()));
+        assert_eq!(super::provenance(&full, path).unwrap(), None);
+        assert_eq!(back.info, m.info);
+        assert_eq!(back.mesh, m.mesh);
+        let (luma, shape) = face(&m);
+        let (p0, g0) = m.personalize(&luma, &shape).unwrap();
+        let (p1, g1) = back.personalize(&luma, &shape).unwrap();
+        // Half a quantization step of a column sum of 3 blocks: ≤ 1/65534 of its max, relative.
+        assert!(rel(&p0.b, &p1.b) <= 1.0 / 65534.0 + 1e-7, "{}", rel(&p0.b, &p1.b));
+        assert!(rel(&p0.a, &p1.a) <= 1e-6, "{}", rel(&p0.a, &p1.a));
+        assert!(rel(&g0.b, &g1.b) <= 1.0 / 65534.0 + 1e-7);
+        assert!(rel(&g0.a, &g1.a) <= 1e-6);
+        // Saved and read again: the same model to the bit (what is read is what is stored).
+        let again = Model::from_bytes(&back.to_compact_bytes(&provenance()).unwrap(), path).unwrap();
+        assert_eq!(again.personal.t_a, back.personal.t_a);
+        assert_eq!(again.generic.b, back.generic.b);
+    }
+
+    /// With the appearance kernel on, T_B goes through its truncated SVD: B_t within the SVD's
+    /// tolerance plus quantization.
+    #[test]
+    fn kernel_on_keeps_t_b_within_the_svd_tolerance() {
+        let mut m = sample();
+        m.appearance_kernel.sigma = 0.8;
+        let bytes = m.to_compact_bytes(&provenance()).unwrap();
+        let back = Model::from_bytes(&bytes, Path::new("c.fatm")).unwrap();
+        let err = (&back.personal.t_b - &m.personal.t_b).norm() / m.personal.t_b.norm();
+        assert!(err <= SVD_TOLERANCE + 1e-4, "{err}");
+        let (luma, shape) = face(&m);
+        let (p0, _) = m.personalize(&luma, &shape).unwrap();
+        let (p1, _) = back.personalize(&luma, &shape).unwrap();
+        let e = (&p1.b - &p0.b).norm() / p0.b.norm();
+        assert!(e < 1e-2, "{e}");
+    }
+
+    #[test]
+    fn rank_zero_and_zero_models_are_refused_on_load() {
+        let path = Path::new("z.fatm");
+        for compact in [false, true] {
+            let write = |m: &Model| {
+                if compact {
+                    m.to_compact_bytes(&provenance()).unwrap()
+                } else {
+                    m.to_bytes().unwrap()
+                }
+            };
+            let mut m = sample();
+            let (d, v, p) = (m.personal.t_b.nrows(), m.personal.t_a.nrows(), 3);
+            m.personal = PersonalModel {
+                t_b: DMatrix::zeros(d, 0),
+                t_a: DMatrix::zeros(v, 0),
+                rank: 0,
+            };
+            m.generic = LowRank {
+                b: DMatrix::zeros(d, 0),
+                a: DMatrix::zeros(v, 0),
+            };
+            let err = Model::from_bytes(&write(&m), path).unwrap_err();
+            assert!(
+                matches!(
+                    err,
+                    ModelError::Degenerate {
+                        source: RegressionError::Rank0 { .. },
+                        ..
+                    }
+                ),
+                "{err}"
+            );
+            let msg = err.to_string();
+            assert!(msg.contains("has rank 0") && msg.contains("fat train"), "{msg}");
+            let mut m = sample();
+            m.personal.t_b = DMatrix::zeros(d, 2 * p);
+            let err = Model::from_bytes(&write(&m), path).unwrap_err();
+            assert!(
+                matches!(
+                    err,
+                    ModelError::Degenerate {
+                        source: RegressionError::Zero { .. },
+                        ..
+                    }
+                ),
+                "{err}"
+            );
+            let mut m = sample();
+            m.generic.a = DMatrix::zeros(v, 2);
+            let err = Model::from_bytes(&write(&m), path).unwrap_err();
+            assert!(err.to_string().contains("the generic model's B, A is zero"), "{err}");
+        }
+    }
+}
