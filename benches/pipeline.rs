@@ -168,8 +168,8 @@ fn shipped_appearance(c: &mut Criterion) {
     };
     let clip = make_clip(1280, 720, 8);
     let (photo, lm) = fat::synth::target_photo(99, 480, 560);
-    let t = Target::from_photo_with_model("bench", &photo, &to_paper66(&lm).unwrap(), &model)
-        .unwrap();
+    let t =
+        Target::from_photo_with_model("bench", &photo, &to_paper66(&lm).unwrap(), &model).unwrap();
     assert_eq!(t.default_kind(), ModelKind::Personal);
     let template = Template::new(&t.template_shape, &t.mesh, t.template_size).unwrap();
     let predictor = t.predictors[0].1.clone();

@@ -116,11 +116,12 @@ fn score(
             ng += e;
             den += d;
             if let Some(f) = &f {
-                let reg = f.personalize(
-                    &truth_prep.shape_features[t],
-                    &truth_prep.appearance_features[t],
-                )
-                .unwrap();
+                let reg = f
+                    .personalize(
+                        &truth_prep.shape_features[t],
+                        &truth_prep.appearance_features[t],
+                    )
+                    .unwrap();
                 np += errors(truth, t, &reg).0;
             }
         }
@@ -412,7 +413,13 @@ fn oracle_and_region_weighting() {
         let s = &d.subjects[t];
         s.samples
             .iter()
-            .map(|x| x.shape.iter().zip(&s.neutral_shape).map(|(a, b)| a - b).collect())
+            .map(|x| {
+                x.shape
+                    .iter()
+                    .zip(&s.neutral_shape)
+                    .map(|(a, b)| a - b)
+                    .collect()
+            })
             .collect()
     };
     let ydelta = |t: usize, j: usize| -> Vec<f64> {
@@ -430,7 +437,10 @@ fn oracle_and_region_weighting() {
         // Region weights from two inner folds of the training half.
         let (mut num, mut den2) = (vec![0.0; dim], vec![0.0; dim]);
         let half = train.len() / 2;
-        for (a, b) in [(&train[..half], &train[half..]), (&train[half..], &train[..half])] {
+        for (a, b) in [
+            (&train[..half], &train[half..]),
+            (&train[half..], &train[..half]),
+        ] {
             let gi = fit_generic(&prep, a, rank, ridge);
             let mut pred = vec![0.0; dim];
             for &t in b {
@@ -450,7 +460,13 @@ fn oracle_and_region_weighting() {
         let w: Vec<f64> = num
             .iter()
             .zip(&den2)
-            .map(|(n, q)| if *q > 0.0 { (n / q).clamp(0.0, 1.0) } else { 0.0 })
+            .map(|(n, q)| {
+                if *q > 0.0 {
+                    (n / q).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                }
+            })
             .collect();
         let (mut eg, mut eo, mut er, mut den) = (0.0, 0.0, 0.0, 0.0);
         let mut pred = vec![0.0; dim];

@@ -39,7 +39,11 @@ fn the_shipped_model_loads_is_not_rank_0_and_records_its_held_out_subjects() {
     assert!(prov.credit.contains("DeBruine"), "{}", prov.credit);
     assert!(prov.command.contains("--hold-out"), "{}", prov.command);
     // A few MB at most.
-    assert!(fat::builtin::model::size() < 4_000_000, "{} bytes", fat::builtin::model::size());
+    assert!(
+        fat::builtin::model::size() < 4_000_000,
+        "{} bytes",
+        fat::builtin::model::size()
+    );
 }
 
 /// The held-out subject's neutral and smile on the model's template, and the predicted change.
@@ -172,7 +176,13 @@ fn fat_target_uses_the_shipped_model_unless_model_none() {
     shipped().save(&user).unwrap();
     let out = dir.path().join("user.fatt");
     let msg = run(&["--model", user.to_str().unwrap()], &out);
-    assert!(msg.contains(&format!("appearance model: Personal (model {}", user.display())), "{msg}");
+    assert!(
+        msg.contains(&format!(
+            "appearance model: Personal (model {}",
+            user.display()
+        )),
+        "{msg}"
+    );
 }
 
 /// A model of rank 0, or with an all-zero regression, is refused on load (typed error, a message
@@ -230,7 +240,10 @@ fn rank_0_and_zero_models_are_refused() {
         .arg(&bad);
     let msg = run_err(c);
     assert!(msg.contains("has rank 0"), "{msg}");
-    assert!(msg.contains("fat train") && msg.contains("--model none"), "{msg}");
+    assert!(
+        msg.contains("fat train") && msg.contains("--model none"),
+        "{msg}"
+    );
     assert!(!dir.path().join("t.fatt").exists());
 }
 
@@ -283,7 +296,11 @@ fn rank_0_and_zero_predictors_are_refused_in_targets() {
         );
         let msg = err.to_string();
         assert!(
-            msg.contains(if zero_rank { "has rank 0" } else { "is all zeros" }),
+            msg.contains(if zero_rank {
+                "has rank 0"
+            } else {
+                "is all zeros"
+            }),
             "{msg}"
         );
     }

@@ -39,7 +39,10 @@ pub struct Args {
 }
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
-    let model_file = a.model.as_deref().filter(|m| *m != std::path::Path::new("none"));
+    let model_file = a
+        .model
+        .as_deref()
+        .filter(|m| *m != std::path::Path::new("none"));
     let inputs: Vec<&std::path::Path> = [Some(a.image.as_path()), a.landmarks.as_deref()]
         .into_iter()
         .flatten()

@@ -700,7 +700,15 @@ mod tests {
         assert!((&lr.b - &b).norm() < 1e-12 && (&lr.a - &a).norm() < 1e-12);
         let err = model.personalize(&kx[1..], &ky).unwrap_err();
         assert!(
-            matches!(err, RegressionError::KernelLength { shape: 3, appearance: 4, expected: 4, .. }),
+            matches!(
+                err,
+                RegressionError::KernelLength {
+                    shape: 3,
+                    appearance: 4,
+                    expected: 4,
+                    ..
+                }
+            ),
             "{err}"
         );
         // Kernel values that all underflowed give a zero predictor: refused, not a direct warp.

@@ -241,7 +241,12 @@ impl LowRank {
     /// Refuses a regressor that would predict nothing: rank 0, factors that are all zero, or a map
     /// B Aᵀ below `floor` in Frobenius norm (`floor` = 0 checks only for exact zeros); `what` names
     /// it in the error, `hint` says what to do.
-    pub fn require_nonzero(&self, what: &str, floor: f64, hint: &str) -> Result<(), RegressionError> {
+    pub fn require_nonzero(
+        &self,
+        what: &str,
+        floor: f64,
+        hint: &str,
+    ) -> Result<(), RegressionError> {
         self.check()?;
         if self.rank() == 0 {
             return Err(RegressionError::Rank0 {
@@ -254,10 +259,18 @@ impl LowRank {
             hint: hint.to_string(),
         };
         if self.b.iter().all(|&x| x == 0.0) {
-            return Err(zero(format!("B, {}x{}, is all zeros", self.b.nrows(), self.b.ncols())));
+            return Err(zero(format!(
+                "B, {}x{}, is all zeros",
+                self.b.nrows(),
+                self.b.ncols()
+            )));
         }
         if self.a.iter().all(|&x| x == 0.0) {
-            return Err(zero(format!("A, {}x{}, is all zeros", self.a.nrows(), self.a.ncols())));
+            return Err(zero(format!(
+                "A, {}x{}, is all zeros",
+                self.a.nrows(),
+                self.a.ncols()
+            )));
         }
         let n = self.norm();
         if !n.is_finite() || n <= floor {

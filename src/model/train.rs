@@ -442,7 +442,17 @@ pub fn train(
     progress: &mut dyn FnMut(usize, f64),
 ) -> Result<Model, RegressionError> {
     let idx: Vec<usize> = (0..prep.stats.len()).collect();
-    train_on(data, prep, &idx, search, base, seed, dataset_name, log, progress)
+    train_on(
+        data,
+        prep,
+        &idx,
+        search,
+        base,
+        seed,
+        dataset_name,
+        log,
+        progress,
+    )
 }
 
 /// Trains on the subjects `idx` of a dataset (the others are held out): cross-validation over them,

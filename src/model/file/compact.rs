@@ -247,7 +247,11 @@ pub(super) fn read(bytes: &[u8], path: &Path) -> Result<(Model, Provenance), Mod
     let sum = match h.t_b.as_str() {
         "sum" => true,
         "svd" => false,
-        other => return Err(invalid(format!("T_B stored as {other:?}, expected sum or svd"))),
+        other => {
+            return Err(invalid(format!(
+                "T_B stored as {other:?}, expected sum or svd"
+            )))
+        }
     };
     let expected_blobs = if sum { 5 } else { 7 };
     if h.blobs.len() != expected_blobs {
@@ -258,16 +262,17 @@ pub(super) fn read(bytes: &[u8], path: &Path) -> Result<(Model, Provenance), Mod
     }
     let mut mats = Vec::new();
     for b in &h.blobs {
-        let n = b
-            .rows
-            .checked_mul(b.cols)
-            .ok_or_else(|| invalid(format!("{}: the size {}x{} overflows", b.name, b.rows, b.cols)))?;
+        let n = b.rows.checked_mul(b.cols).ok_or_else(|| {
+            invalid(format!(
+                "{}: the size {}x{} overflows",
+                b.name, b.rows, b.cols
+            ))
+        })?;
         let m = match b.encoding.as_str() {
             "f32" => {
-                let raw = n
-                    .checked_mul(4)
-                    .and_then(&mut take)
-                    .ok_or_else(|| invalid(format!("{} ({}x{}) cut short", b.name, b.rows, b.cols)))?;
+                let raw = n.checked_mul(4).and_then(&mut take).ok_or_else(|| {
+                    invalid(format!("{} ({}x{}) cut short", b.name, b.rows, b.cols))
+                })?;
                 let vals: Vec<f64> = raw
                     .chunks_exact(4)
                     .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
@@ -284,10 +289,9 @@ pub(super) fn read(bytes: &[u8], path: &Path) -> Result<(Model, Provenance), Mod
                     .chunks_exact(4)
                     .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
                     .collect();
-                let raw = n
-                    .checked_mul(2)
-                    .and_then(&mut take)
-                    .ok_or_else(|| invalid(format!("{} ({}x{}) cut short", b.name, b.rows, b.cols)))?;
+                let raw = n.checked_mul(2).and_then(&mut take).ok_or_else(|| {
+                    invalid(format!("{} ({}x{}) cut short", b.name, b.rows, b.cols))
+                })?;
                 let vals: Vec<f64> = raw
                     .chunks_exact(2)
                     .enumerate()
@@ -401,7 +405,7 @@ mod tests {
 
     use super::*;
     use crate::model::file::check::tests::sample;
-    use crate::model::regress::RegressionError;
+    use crate::model::regress::{LowRank, PersonalModel, RegressionError};
 
     fn provenance() -> Provenance {
         Provenance {
@@ -464,7 +468,12 @@ mod tests {
         assert!(m.appearance_kernel.sigma.is_infinite());
         let bytes = m.to_compact_bytes(&provenance()).unwrap();
         let full = m.to_bytes().unwrap();
-        assert!(bytes.len() * 3 < full.len(), "{} vs {}", bytes.len(), full.len());
+        assert!(
+            bytes.len() * 3 < full.len(),
+            "{} vs {}",
+            bytes.len(),
+            full.len()
+        );
         let path = Path::new("c.fatm");
         let back = Model::from_bytes(&bytes, path).unwrap();
         assert_eq!(super::provenance(&bytes, path).unwrap(), Some(provenance()));
@@ -475,12 +484,17 @@ mod tests {
         let (p0, g0) = m.personalize(&luma, &shape).unwrap();
         let (p1, g1) = back.personalize(&luma, &shape).unwrap();
         // Half a quantization step of a column sum of 3 blocks: ≤ 1/65534 of its max, relative.
-        assert!(rel(&p0.b, &p1.b) <= 1.0 / 65534.0 + 1e-7, "{}", rel(&p0.b, &p1.b));
+        assert!(
+            rel(&p0.b, &p1.b) <= 1.0 / 65534.0 + 1e-7,
+            "{}",
+            rel(&p0.b, &p1.b)
+        );
         assert!(rel(&p0.a, &p1.a) <= 1e-6, "{}", rel(&p0.a, &p1.a));
         assert!(rel(&g0.b, &g1.b) <= 1.0 / 65534.0 + 1e-7);
         assert!(rel(&g0.a, &g1.a) <= 1e-6);
         // Saved and read again: the same model to the bit (what is read is what is stored).
-        let again = Model::from_bytes(&back.to_compact_bytes(&provenance()).unwrap(), path).unwrap();
+        let again =
+            Model::from_bytes(&back.to_compact_bytes(&provenance()).unwrap(), path).unwrap();
         assert_eq!(again.personal.t_a, back.personal.t_a);
         assert_eq!(again.generic.b, back.generic.b);
     }
@@ -536,7 +550,10 @@ mod tests {
                 "{err}"
             );
             let msg = err.to_string();
-            assert!(msg.contains("has rank 0") && msg.contains("fat train"), "{msg}");
+            assert!(
+                msg.contains("has rank 0") && msg.contains("fat train"),
+                "{msg}"
+            );
             let mut m = sample();
             m.personal.t_b = DMatrix::zeros(d, 2 * p);
             let err = Model::from_bytes(&write(&m), path).unwrap_err();
@@ -553,7 +570,10 @@ mod tests {
             let mut m = sample();
             m.generic.a = DMatrix::zeros(v, 2);
             let err = Model::from_bytes(&write(&m), path).unwrap_err();
-            assert!(err.to_string().contains("the generic model's B, A is zero"), "{err}");
+            assert!(
+                err.to_string().contains("the generic model's B, A is zero"),
+                "{err}"
+            );
         }
     }
 }
