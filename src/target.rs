@@ -268,6 +268,19 @@ impl Target {
             .map(|(_, p)| p)
     }
 
+    /// Makes the predictor of `kind` the default (first), keeping the others in their order;
+    /// false (and nothing changes) when the target has none of that kind.
+    pub fn prefer(&mut self, kind: ModelKind) -> bool {
+        match self.predictors.iter().position(|(k, _)| *k == kind) {
+            Some(i) => {
+                let p = self.predictors.remove(i);
+                self.predictors.insert(0, p);
+                true
+            }
+            None => false,
+        }
+    }
+
     /// The kind of the default (first) predictor.
     pub fn default_kind(&self) -> ModelKind {
         self.predictors

@@ -151,12 +151,13 @@ fn fat_target_uses_the_shipped_model_unless_model_none() {
     let rank = shipped().personal.rank;
     assert!(
         msg.contains(&format!(
-            "appearance model: Personal (shipped London model, rank {rank})"
+            "appearance model: Generic (rank {rank}, shipped London model; its Personal predictor \
+             is in the file too: --method personal)"
         )),
         "{msg}"
     );
     let t = Target::load(&out).unwrap();
-    assert_eq!(t.default_kind(), ModelKind::Personal);
+    assert_eq!(t.default_kind(), fat::builtin::model::PREFERRED);
     assert_eq!(t.predictor(ModelKind::Personal).unwrap().k, rank);
     assert!(t.predictor(ModelKind::Generic).is_some());
     assert!(t.predictor(ModelKind::Direct).unwrap().is_zero());
@@ -174,11 +175,23 @@ fn fat_target_uses_the_shipped_model_unless_model_none() {
     // A user's model file, named in the message.
     let user = dir.path().join("user.fatm");
     shipped().save(&user).unwrap();
+    eprintln!(
+        "sizes: shipped (compact) {} bytes, the same model as fat train writes it {} bytes, \
+         a target personalized with it {} bytes, a direct-warp target {} bytes",
+        fat::builtin::model::size(),
+        std::fs::metadata(&user).unwrap().len(),
+        std::fs::metadata(dir.path().join("default.fatt"))
+            .unwrap()
+            .len(),
+        std::fs::metadata(dir.path().join("none.fatt"))
+            .unwrap()
+            .len()
+    );
     let out = dir.path().join("user.fatt");
     let msg = run(&["--model", user.to_str().unwrap()], &out);
     assert!(
         msg.contains(&format!(
-            "appearance model: Personal (model {}",
+            "appearance model: Personal (rank {rank}, model {})",
             user.display()
         )),
         "{msg}"

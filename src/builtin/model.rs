@@ -13,6 +13,12 @@ use crate::model::file::{Model, ModelError, Provenance};
 /// The embedded file.
 static BYTES: &[u8] = include_bytes!("../../builtin/model/london.fatm");
 
+/// The predictor a target personalized with the shipped model should draw by default: Generic,
+/// because on London subjects held out by subject the Personal predictor of this model is not
+/// better than the Generic one (docs/appearance-model.md: one smile a person gives Personal
+/// nothing to learn from). Both are in every such target (`--method personal` picks the other).
+pub const PREFERRED: crate::target::ModelKind = crate::target::ModelKind::Generic;
+
 /// How messages name it.
 pub const NAME: &str = "shipped London model";
 

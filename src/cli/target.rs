@@ -99,6 +99,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
             .unwrap_or_default()
     });
     // Which model, and how the message names it.
+    let mut shipped = false;
     let (model, source) = match (&a.model, model_file) {
         (Some(_), None) => (None, "--model none".to_string()),
         (_, Some(m)) => (
@@ -108,18 +109,27 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         (None, _) => match fat::builtin::model::default_model()
             .context("loading the shipped appearance model")?
         {
-            Some(m) => (Some(m), fat::builtin::model::NAME.to_string()),
+            Some(m) => {
+                shipped = true;
+                (Some(m), fat::builtin::model::NAME.to_string())
+            }
             None => (
                 None,
                 "this build ships no appearance model; give one with --model".to_string(),
             ),
         },
     };
-    let target = match &model {
+    let mut target = match &model {
         None => Target::from_photo(&name, &photo, &landmarks),
         Some(model) => Target::from_photo_with_model(&name, &photo, &landmarks, model),
     }
     .with_context(|| format!("building a target from {}", a.image.display()))?;
+    // The shipped model's measured better predictor first (docs/appearance-model.md).
+    let source = if shipped && target.prefer(fat::builtin::model::PREFERRED) {
+        format!("{source}; its Personal predictor is in the file too: --method personal")
+    } else {
+        source
+    };
     target.save(&a.output)?;
     if !quiet {
         eprintln!(
@@ -141,6 +151,6 @@ pub fn describe(target: &Target, source: &str) -> String {
         .predictor(kind)
         .map(|p| p.k)
         .filter(|&k| k > 0)
-        .map_or(String::new(), |k| format!(", rank {k}"));
-    format!("appearance model: {kind:?} ({source}{rank})")
+        .map_or(String::new(), |k| format!("rank {k}, "));
+    format!("appearance model: {kind:?} ({rank}{source})")
 }
