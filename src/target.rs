@@ -399,8 +399,20 @@ impl Target {
                 cursor.len()
             )));
         }
+        // A mesh of an older version gets the mouth corners (`Mesh::upgraded`).
+        let mesh = header.mesh.upgraded(&header.template_shape);
+        let target = Target {
+            name: header.name,
+            photo,
+            neutral: header.neutral,
+            template_shape: header.template_shape,
+            template_size: header.template_size,
+            mesh,
+            predictors,
+        };
+        target.validate().map_err(invalid)?;
         // A model's predictor that predicts nothing is a direct warp under another name.
-        for (kind, p) in &predictors {
+        for (kind, p) in &target.predictors {
             if *kind == ModelKind::Direct {
                 continue;
             }
@@ -419,18 +431,6 @@ impl Target {
                 });
             }
         }
-        // A mesh of an older version gets the mouth corners (`Mesh::upgraded`).
-        let mesh = header.mesh.upgraded(&header.template_shape);
-        let target = Target {
-            name: header.name,
-            photo,
-            neutral: header.neutral,
-            template_shape: header.template_shape,
-            template_size: header.template_size,
-            mesh,
-            predictors,
-        };
-        target.validate().map_err(invalid)?;
         Ok(target)
     }
 

@@ -504,7 +504,8 @@ mod tests {
     #[test]
     fn kernel_on_keeps_t_b_within_the_svd_tolerance() {
         let mut m = sample();
-        m.appearance_kernel.sigma = 0.8;
+        // On, and wide enough that the random centres give the test face non-zero kernel values.
+        m.appearance_kernel.sigma = 1e3;
         let bytes = m.to_compact_bytes(&provenance()).unwrap();
         let back = Model::from_bytes(&bytes, Path::new("c.fatm")).unwrap();
         let err = (&back.personal.t_b - &m.personal.t_b).norm() / m.personal.t_b.norm();
