@@ -268,6 +268,19 @@ impl Target {
             .map(|(_, p)| p)
     }
 
+    /// Makes the predictor of `kind` the default (first), keeping the others in their order;
+    /// false (and nothing changes) when the target has none of that kind.
+    pub fn prefer(&mut self, kind: ModelKind) -> bool {
+        match self.predictors.iter().position(|(k, _)| *k == kind) {
+            Some(i) => {
+                let p = self.predictors.remove(i);
+                self.predictors.insert(0, p);
+                true
+            }
+            None => false,
+        }
+    }
+
     /// The kind of the default (first) predictor.
     pub fn default_kind(&self) -> ModelKind {
         self.predictors
@@ -386,8 +399,20 @@ impl Target {
                 cursor.len()
             )));
         }
+        // A mesh of an older version gets the mouth corners (`Mesh::upgraded`).
+        let mesh = header.mesh.upgraded(&header.template_shape);
+        let target = Target {
+            name: header.name,
+            photo,
+            neutral: header.neutral,
+            template_shape: header.template_shape,
+            template_size: header.template_size,
+            mesh,
+            predictors,
+        };
+        target.validate().map_err(invalid)?;
         // A model's predictor that predicts nothing is a direct warp under another name.
-        for (kind, p) in &predictors {
+        for (kind, p) in &target.predictors {
             if *kind == ModelKind::Direct {
                 continue;
             }
@@ -406,18 +431,6 @@ impl Target {
                 });
             }
         }
-        // A mesh of an older version gets the mouth corners (`Mesh::upgraded`).
-        let mesh = header.mesh.upgraded(&header.template_shape);
-        let target = Target {
-            name: header.name,
-            photo,
-            neutral: header.neutral,
-            template_shape: header.template_shape,
-            template_size: header.template_size,
-            mesh,
-            predictors,
-        };
-        target.validate().map_err(invalid)?;
         Ok(target)
     }
 
