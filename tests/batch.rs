@@ -255,11 +255,16 @@ fn the_target_map_gives_each_participant_their_own_face() {
         same < 0.5 && other > 2.0,
         "same target {same}, other target {other}"
     );
-    // A video the map does not name, without --target: a built-in target, as for one video.
+    // A video the map does not name, without --target: a built-in target, as for one video (or,
+    // in a build that ships none, every face obscured).
     let other = json(&out.join(".fat-batch/done/other.mp4.json"));
-    assert_eq!(count(&other["report"], "replaced"), 90, "{other}");
-    let name = other["report"]["targets"]["0"]["name"].as_str().unwrap_or_default();
-    assert!(name.starts_with("builtin:"), "{other}");
+    match other["report"]["targets"]["0"]["name"].as_str() {
+        Some(name) => {
+            assert!(name.starts_with("builtin:"), "{other}");
+            assert_eq!(count(&other["report"], "replaced"), 90, "{other}");
+        }
+        None => assert_eq!(count(&other["report"], "obscured"), 90, "{other}"),
+    }
 }
 
 #[test]

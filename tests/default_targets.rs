@@ -11,6 +11,40 @@ use std::path::{Path, PathBuf};
 
 use common::{fat, ffmpeg, ffmpeg_cli, run_err, run_ok, shared_data, skip};
 
+/// Whether this build ships built-in targets. While `builtin/targets/` is empty (the pool is built
+/// by `fat targets build`; see docs/builtin-targets.md) the tests of the pool's default say so and
+/// return, also in CI: that is the state of the build, not a missing input, and the test
+/// `a_build_without_builtin_targets_obscures_every_face` checks what such a build does instead.
+fn has_pool(test: &str) -> bool {
+    let out = fat().args(["targets", "--json"]).output().expect("running fat");
+    let ok = out.status.success() && !pool_sexes_of(&out.stdout).is_empty();
+    if !ok {
+        eprintln!("{test}: not run: this build ships no built-in targets");
+    }
+    ok
+}
+
+fn pool_sexes_of(json: &[u8]) -> BTreeMap<String, String> {
+    let Ok(v) = serde_json::from_slice::<serde_json::Value>(json) else {
+        return BTreeMap::new();
+    };
+    let Some(list) = v
+        .get("targets")
+        .and_then(|t| t.as_array())
+        .or_else(|| v.as_array())
+    else {
+        return BTreeMap::new();
+    };
+    list.iter()
+        .filter_map(|t| {
+            Some((
+                format!("builtin:{}", t["name"].as_str()?),
+                t["sex"].as_str()?.to_string(),
+            ))
+        })
+        .collect()
+}
+
 /// The built-in targets' sexes, from `fat targets --json`.
 fn pool_sexes() -> BTreeMap<String, String> {
     let out = run_ok(fat().args(["targets", "--json"]));
@@ -111,7 +145,7 @@ fn the_default_replaces_a_man_and_a_woman_with_two_builtin_targets_of_their_sex(
     let Some(data) = shared_data(test) else {
         return;
     };
-    if !ffmpeg_cli(test) || !models(test) {
+    if !ffmpeg_cli(test) || !models(test) || !has_pool(test) {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -180,7 +214,7 @@ fn the_default_on_a_landmark_file_replaces_every_frame_and_obscure_all_keeps_the
     let Some(data) = shared_data(test) else {
         return;
     };
-    if !models(test) {
+    if !models(test) || !has_pool(test) {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -248,7 +282,51 @@ fn the_default_on_a_landmark_file_replaces_every_frame_and_obscure_all_keeps_the
 }
 
 #[test]
+fn a_build_without_builtin_targets_obscures_every_face() {
+    let test = "a_build_without_builtin_targets_obscures_every_face";
+    let out = fat().args(["targets", "--json"]).output().expect("running fat");
+    if out.status.success() && !pool_sexes_of(&out.stdout).is_empty() {
+        eprintln!("{test}: not run: this build ships built-in targets");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let samples = common::samples();
+    let (video, report) = (dir.path().join("o.mp4"), dir.path().join("r.json"));
+    let run = fat()
+        .arg("deidentify")
+        .arg(samples.join("clip.mp4"))
+        .arg("--landmarks")
+        .arg(samples.join("clip.csv"))
+        .arg("-o")
+        .arg(&video)
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    assert!(stderr.contains("no built-in targets"), "{stderr}");
+    let r = read_json(&report);
+    assert_eq!(r["obscured"], r["frames"], "{r}");
+    // With --strict the warning is an error (the output is still written).
+    let strict = fat()
+        .arg("--strict")
+        .arg("deidentify")
+        .arg(samples.join("clip.mp4"))
+        .arg("--landmarks")
+        .arg(samples.join("clip.csv"))
+        .arg("-o")
+        .arg(&video)
+        .output()
+        .unwrap();
+    assert_eq!(strict.status.code(), Some(1));
+}
+
+#[test]
 fn builtin_targets_by_name_and_flag_errors() {
+    if !has_pool("builtin_targets_by_name_and_flag_errors") {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let samples = common::samples();
     let out = dir.path().join("o.mp4");

@@ -204,9 +204,24 @@ pub fn resolve_targets(
         }
         return Ok((load_targets(paths)?, None));
     }
-    let pool = fat::builtin::pool().map_err(|e| {
-        anyhow::anyhow!("{e}: give --target FILE (made by `fat target`) or --obscure-all")
-    })?;
+    let pool = match fat::builtin::pool() {
+        Ok(pool) => pool,
+        // Fails closed: with no target every face is obscured, and the run says so (a warning,
+        // an error under --strict).
+        Err(fat::builtin::BuiltinError::Empty) => {
+            tracing::warn!(
+                "this build ships no built-in targets (builtin/targets/ is empty; `fat targets \
+                 build` makes them): every face is obscured; give --target FILE (made by `fat \
+                 target`) to replace faces"
+            );
+            return Ok((Vec::new(), None));
+        }
+        Err(e) => {
+            return Err(anyhow::anyhow!(
+                "{e}: give --target FILE (made by `fat target`) or --obscure-all"
+            ))
+        }
+    };
     let policy = face.target_sex.policy();
     let mut targets = Vec::new();
     let mut spec = Vec::new();
