@@ -10,6 +10,7 @@ mod landmarks;
 mod live;
 mod synth;
 mod target;
+mod targets;
 mod train;
 mod transfer;
 mod window;
@@ -67,6 +68,9 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Evaluate Direct warp, Copy, Generic, Per-Spec and Personal with the paper's protocol (Table 1).
     Eval(train::EvalArgs),
+    /// The built-in targets (face averages that are nobody): list them, or build them from the
+    /// London set.
+    Targets(targets::Args),
 }
 
 impl Command {
@@ -86,6 +90,7 @@ impl Command {
             Command::Eval(a) => a.validate(),
             // The audit checks its own flags: its errors exit 2, as its verdicts exit 0 and 1.
             Command::Audit(_) => Ok(()),
+            Command::Targets(_) => Ok(()),
         }
     }
 }
@@ -145,6 +150,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Bench(a) => bench::run(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Train(a) => train::run_train(a, quiet).map(|_| ExitCode::SUCCESS),
         Command::Eval(a) => train::run_eval(a, quiet).map(|_| ExitCode::SUCCESS),
+        Command::Targets(a) => targets::run(a, quiet).map(|_| ExitCode::SUCCESS),
     }
 }
 
