@@ -42,11 +42,15 @@ pub struct Options {
     pub model: ModelChoice,
     /// Targets to build (at least 12), split between the sexes.
     pub count: usize,
-    /// The distance aimed at (a margin over [`REQUIRED`]).
+    /// The distance the search aims at (it stops there).
     pub aim: f64,
+    /// The distance a target must reach to be kept (a margin over [`REQUIRED`]).
+    pub accept: f64,
     /// The distance aimed at between targets.
     pub separation: f64,
     pub seed: u64,
+    /// Evaluations at most per target and band width.
+    pub budget: usize,
     pub threads: usize,
     /// The recognizer's model (default: where `fat audit` looks).
     pub recognizer: Option<PathBuf>,
@@ -155,16 +159,22 @@ pub fn build(o: &Options, say: &(dyn Fn(&str) + Sync)) -> Result<Report, Builtin
         let all = bands(&people, sex, n);
         for b in 0..n {
             let mut found = None;
-            for w in [0, 3, 6] {
+            let mut last = Vec::new();
+            for w in [6, 14, people.len()] {
                 let band = widened(&all, b, w);
+                if band == last {
+                    continue;
+                }
+                last = band.clone();
                 let embs: Vec<Embedding> = chosen.iter().map(|c| c.1.embedding).collect();
                 let goal = Goal {
                     band: &band,
                     used: &used,
                     aim: o.aim,
                     separation: o.separation,
-                    steps: 14,
+                    budget: o.budget,
                     tries_per_step: 2 * recs.len(),
+                    patience: 4,
                 };
                 let (c, e) = search(&world, &mut recs, &goal, &embs, &mut rng)?;
                 evaluations += e;
@@ -179,7 +189,7 @@ pub fn build(o: &Options, say: &(dyn Fn(&str) + Sync)) -> Result<Report, Builtin
                     c.min_distance,
                     c.to_targets
                 ));
-                if c.min_distance >= o.aim {
+                if c.min_distance >= o.accept && c.to_targets >= o.separation {
                     found = Some(c);
                     break;
                 }
@@ -315,6 +325,7 @@ fn check_out(out: &Path) -> Result<(), BuiltinError> {
     let names: Vec<String> = entries
         .filter_map(|e| e.ok())
         .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n != "README.md")
         .collect();
     if !names.is_empty() && !names.iter().any(|n| n == "index.json") {
         return Err(inv(format!(

@@ -34,8 +34,6 @@ pub struct Candidate {
     pub group: Vec<usize>,
     pub average: RgbImage,
     pub points: Vec<crate::Point>,
-    /// The direct-warp target built from the average (its photo and neutral are what ships).
-    pub target: Target,
     pub embedding: Embedding,
     /// The smallest distance to any London photo, and whose photo that is.
     pub min_distance: f64,
@@ -101,10 +99,9 @@ fn evaluate(
         })
         .collect();
     let avg = average(&faces, &world.frame, None)?;
-    let p66 = crate::landmarks::to_paper66(&avg.points)
-        .ok_or_else(|| BuiltinError::Invalid("average shape".into()))?;
-    let target = Target::from_photo("average", &avg.image, &p66)?;
-    let embedding = embed_target(rec, &target)?;
+    // The whole frame holds the recognizer's chip, so this is the embedding of the target's crop
+    // too (the writer measures the written files again).
+    let embedding = embed(rec, &avg.image, &avg.points)?;
     let (min_distance, nearest) = nearest(&embedding, world.photos);
     let to_targets = chosen
         .iter()
@@ -114,7 +111,6 @@ fn evaluate(
         group: group.to_vec(),
         average: avg.image,
         points: avg.points,
-        target,
         embedding,
         min_distance,
         nearest,
@@ -166,8 +162,12 @@ pub struct Goal<'a> {
     pub used: &'a [usize],
     pub aim: f64,
     pub separation: f64,
-    pub steps: usize,
+    /// Evaluations at most.
+    pub budget: usize,
+    /// Changes tried at each step (a multiple of the threads).
     pub tries_per_step: usize,
+    /// Steps without progress before the search starts again from a new group.
+    pub patience: usize,
 }
 
 /// Searches a group for one target; returns the best candidate found (which may miss the goal)
@@ -179,44 +179,66 @@ pub fn search(
     chosen: &[Embedding],
     rng: &mut impl Rng,
 ) -> Result<(Candidate, usize), BuiltinError> {
-    if goal.band.len() < MIN_GROUP {
+    if goal.band.len() < MIN_GROUP + 1 {
         return Err(BuiltinError::Invalid(format!(
-            "an age band of {} people (at least {MIN_GROUP} are needed)",
-            goal.band.len()
+            "an age band of {} people (at least {} are needed)",
+            goal.band.len(),
+            MIN_GROUP + 1
         )));
     }
-    let start = {
+    let score = |c: &Candidate| c.score(goal.aim, goal.separation);
+    let mut evaluations = 0;
+    let mut best: Option<Candidate> = None;
+    while evaluations < goal.budget {
+        // A start: the least used people of the band, in a seeded order.
         let mut order = goal.band.to_vec();
         order.shuffle(rng);
         order.sort_by_key(|&i| goal.used[i]);
-        let n = 6.min(order.len());
+        let n = rng.gen_range(MIN_GROUP..=7).min(order.len() - 1);
         let mut g = order[..n].to_vec();
         g.sort_unstable();
-        g
-    };
-    let mut best = evaluate_all(world, recs, &[start], chosen)?.remove(0);
-    let mut evaluations = 1;
-    for _ in 0..goal.steps {
-        if best.score(goal.aim, goal.separation) >= 0.0 {
-            break;
-        }
-        let tries: Vec<Vec<usize>> = (0..goal.tries_per_step)
-            .filter_map(|k| neighbour(&best, world, goal, k, rng))
-            .collect();
-        if tries.is_empty() {
-            break;
-        }
-        evaluations += tries.len();
-        for c in evaluate_all(world, recs, &tries, chosen)? {
-            if c.score(goal.aim, goal.separation) > best.score(goal.aim, goal.separation) {
-                best = c;
+        let mut current = evaluate_all(world, recs, &[g], chosen)?.remove(0);
+        evaluations += 1;
+        let mut stale = 0;
+        while stale < goal.patience && evaluations < goal.budget && score(&current) < 0.0 {
+            let tries: Vec<Vec<usize>> = (0..goal.tries_per_step)
+                .filter_map(|k| neighbour(&current, world, goal, k, rng))
+                .collect();
+            if tries.is_empty() {
+                break;
+            }
+            evaluations += tries.len();
+            let step = evaluate_all(world, recs, &tries, chosen)?
+                .into_iter()
+                .max_by(|a, b| score(a).total_cmp(&score(b)));
+            match step {
+                Some(c) if score(&c) > score(&current) => {
+                    current = c;
+                    stale = 0;
+                }
+                _ => stale += 1,
             }
         }
+        let done = score(&current) >= 0.0;
+        if best.as_ref().is_none_or(|b| score(&current) > score(b)) {
+            best = Some(current);
+        }
+        if done {
+            break;
+        }
     }
+    let best = best.ok_or_else(|| BuiltinError::Invalid("no evaluation".into()))?;
     Ok((best, evaluations))
 }
 
-/// The `k`-th kind of change of `c`'s group (None when it cannot be made).
+/// The neutral embedding of person `i` (the world's photos are each person's neutral, then smile).
+fn own<'a>(world: &World<'a>, i: usize) -> &'a Embedding {
+    &world.photos[2 * i].0
+}
+
+/// The `k`-th kind of change of `c`'s group (None when it cannot be made). The changes move the
+/// average away from the London person nearest to it (the "hub"): the contributor most like the
+/// hub leaves (the hub itself, when a contributor), and someone unlike the hub may join.
 fn neighbour(
     c: &Candidate,
     world: &World,
@@ -224,48 +246,39 @@ fn neighbour(
     k: usize,
     rng: &mut impl Rng,
 ) -> Option<Vec<usize>> {
+    let hub = own(world, c.nearest);
     let outside: Vec<usize> = goal
         .band
         .iter()
         .copied()
         .filter(|i| !c.group.contains(i))
         .collect();
-    // The contributor whose photos are nearest to the average.
-    let closest = *c.group.iter().min_by(|&&a, &&b| {
-        let d = |i: usize| {
-            world
-                .photos
-                .iter()
-                .filter(|(_, who)| *who == i)
-                .map(|(e, _)| distance(e, &c.embedding))
-                .fold(f64::INFINITY, f64::min)
-        };
-        d(a).total_cmp(&d(b))
-    })?;
+    // The outside people unlike the hub: the farther half.
+    let mut far = outside.clone();
+    far.sort_by(|&a, &b| distance(own(world, b), hub).total_cmp(&distance(own(world, a), hub)));
+    far.truncate(far.len().div_ceil(2).max(1));
+    let like_hub = if c.group.contains(&c.nearest) {
+        c.nearest
+    } else {
+        *c.group.iter().min_by(|&&a, &&b| {
+            distance(own(world, a), hub).total_cmp(&distance(own(world, b), hub))
+        })?
+    };
     let mut g = c.group.clone();
     match k % 4 {
-        // Swap out the nearest contributor (or the nearest person, if a contributor).
         0 => {
-            let out = if g.contains(&c.nearest) {
-                c.nearest
-            } else {
-                closest
-            };
-            g.retain(|&i| i != out);
-            g.push(*outside.choose(rng)?);
+            g.retain(|&i| i != like_hub);
+            g.push(*far.choose(rng)?);
         }
-        // Swap a random contributor.
         1 => {
             let at = rng.gen_range(0..g.len());
             g[at] = *outside.choose(rng)?;
         }
-        // Add someone.
-        2 if g.len() < MAX_GROUP => g.push(*outside.choose(rng)?),
-        // Drop the nearest contributor.
-        _ if g.len() > MIN_GROUP => g.retain(|&i| i != closest),
+        2 if g.len() < MAX_GROUP => g.push(*far.choose(rng)?),
+        3 if g.len() > MIN_GROUP => g.retain(|&i| i != like_hub),
         _ => {
-            let at = rng.gen_range(0..g.len());
-            g[at] = *outside.choose(rng)?;
+            g.retain(|&i| i != like_hub);
+            g.push(*outside.choose(rng)?);
         }
     }
     g.sort_unstable();

@@ -47,12 +47,19 @@ pub struct BuildArgs {
     /// The distance to every London photo that the search aims at (at least 0.65 ships).
     #[arg(long, default_value_t = 0.67)]
     pub aim: f64,
+    /// The distance to every London photo that a target must reach to be kept (a margin over the
+    /// 0.65 that the tests check).
+    #[arg(long, default_value_t = 0.655)]
+    pub accept: f64,
     /// The distance to the targets chosen before that the search aims at.
-    #[arg(long, default_value_t = 0.40)]
+    #[arg(long, default_value_t = 0.25)]
     pub separation: f64,
     /// The search's seed (the build is deterministic for a seed).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Groups evaluated at most per target (and band width) before the band is widened.
+    #[arg(long, default_value_t = 150)]
+    pub budget: usize,
     /// Threads (recognizers) to evaluate groups on (default: the cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -119,8 +126,12 @@ fn build(b: BuildArgs, quiet: bool) -> anyhow::Result<()> {
             b.london.display()
         );
     }
-    if !(0.65..=1.5).contains(&b.aim) {
-        anyhow::bail!("invalid --aim {} (expected 0.65 ..= 1.5)", b.aim);
+    if !(0.65..=1.5).contains(&b.accept) || b.aim < b.accept || b.aim > 1.5 {
+        anyhow::bail!(
+            "invalid --accept {} / --aim {} (expected 0.65 <= accept <= aim <= 1.5)",
+            b.accept,
+            b.aim
+        );
     }
     if !(0.0..=1.5).contains(&b.separation) {
         anyhow::bail!("invalid --separation {} (expected 0 ..= 1.5)", b.separation);
@@ -143,8 +154,10 @@ fn build(b: BuildArgs, quiet: bool) -> anyhow::Result<()> {
         model,
         count: b.count,
         aim: b.aim,
+        accept: b.accept,
         separation: b.separation,
         seed: b.seed,
+        budget: b.budget.max(1),
         threads,
         recognizer: b.recognizer,
     };
