@@ -160,7 +160,7 @@ pub fn build(o: &Options, say: &(dyn Fn(&str) + Sync)) -> Result<Report, Builtin
         for b in 0..n {
             let mut found = None;
             let mut last = Vec::new();
-            for w in [6, 14, people.len()] {
+            for w in [14, people.len()] {
                 let band = widened(&all, b, w);
                 if band == last {
                     continue;
