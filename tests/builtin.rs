@@ -28,11 +28,13 @@ fn model() -> Option<PathBuf> {
     p.is_file().then_some(p)
 }
 
+/// The London people, the embeddings of their photos with whose they are, the recognizer's file.
+type London = (Vec<Person>, Vec<(Embedding, usize)>, PathBuf);
+
 /// The London people and the embeddings of all their photos (each person's neutral, then smile),
 /// computed once for all the tests; `None` (after saying why) without the data or the model.
-fn london(test: &str) -> Option<&'static (Vec<Person>, Vec<(Embedding, usize)>, PathBuf)> {
-    static DATA: OnceLock<Option<(Vec<Person>, Vec<(Embedding, usize)>, PathBuf)>> =
-        OnceLock::new();
+fn london(test: &str) -> Option<&'static London> {
+    static DATA: OnceLock<Option<London>> = OnceLock::new();
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/london");
     if !dir.join("manifest.csv").is_file() {
         skip(&format!(
@@ -189,7 +191,7 @@ fn the_sex_classifier_is_as_accurate_as_index_json_says() {
         "{acc} vs {}",
         c.neutral_accuracy
     );
-    let per_person: Vec<(Vec<&[f32]>, Sex, &[f32])> = photos
+    let per_person: Vec<fat::builtin::sex::PersonSamples> = photos
         .chunks(2)
         .map(|p| {
             (

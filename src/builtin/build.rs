@@ -301,7 +301,7 @@ fn classifier(
         .collect();
     let mut c = super::sex::fit(&all).ok_or_else(|| inv("the sex classifier cannot be fitted"))?;
     // photos holds each person's neutral, then their smile.
-    let per_person: Vec<(Vec<&[f32]>, Sex, &[f32])> = photos
+    let per_person: Vec<super::sex::PersonSamples> = photos
         .chunks(2)
         .map(|p| {
             (

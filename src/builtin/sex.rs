@@ -64,9 +64,12 @@ pub fn accuracy(classifier: &SexClassifier, tests: &[(&[f32], Sex)]) -> f64 {
     right as f64 / tests.len().max(1) as f64
 }
 
+/// One person for [`leave_one_out`]: their photos' embeddings, their sex, the embedding to test.
+pub type PersonSamples<'a> = (Vec<&'a [f32]>, Sex, &'a [f32]);
+
 /// Leave-one-person-out accuracy: `people[i]` is (that person's photos' embeddings, their sex,
 /// the embedding to test: their neutral); each person is classified by a fit on everyone else.
-pub fn leave_one_out(people: &[(Vec<&[f32]>, Sex, &[f32])]) -> Option<f64> {
+pub fn leave_one_out(people: &[PersonSamples]) -> Option<f64> {
     let mut right = 0;
     for (i, (_, sex, test)) in people.iter().enumerate() {
         let train: Vec<(&[f32], Sex)> = people
