@@ -105,8 +105,7 @@ mod tests {
         let c = fit(&samples).unwrap();
         assert!(accuracy(&c, &samples) > 0.97);
         assert!(c.weights[3] > 0.0, "female is positive");
-        let people: Vec<(Vec<&[f32]>, Sex, &[f32])> =
-            samples.iter().map(|(e, s)| (vec![*e], *s, *e)).collect();
+        let people: Vec<PersonSamples> = samples.iter().map(|(e, s)| (vec![*e], *s, *e)).collect();
         assert!(leave_one_out(&people).unwrap() > 0.95);
         // Swapped labels: a classifier that gets everything wrong.
         let swapped: Vec<(&[f32], Sex)> = samples

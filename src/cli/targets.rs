@@ -114,7 +114,7 @@ fn list(json: bool) -> anyhow::Result<()> {
         "{} targets: face averages of the London set ({}; the images were averaged). min \
          distance: dlib's recognizer, to the nearest of its photos (0.6 = same person).",
         pool.targets.len(),
-        "DeBruine & Jones 2017, doi:10.6084/m9.figshare.5047666.v5, CC BY 4.0"
+        fat::builtin::CREDIT
     );
     Ok(())
 }
