@@ -288,8 +288,8 @@ fn rank_0_and_zero_predictors_are_refused_in_targets() {
     let good = Target::from_photo_with_model("t", &photo, &points, &shipped()).unwrap();
     for zero_rank in [true, false] {
         let mut t = good.clone();
-        let p = &mut t.predictors[0].1;
         assert_eq!(t.predictors[0].0, ModelKind::Personal);
+        let p = &mut t.predictors[0].1;
         if zero_rank {
             *p = fat::appearance::Predictor::zero(p.d, p.v);
         } else {
