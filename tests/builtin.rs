@@ -77,6 +77,20 @@ fn london(test: &str) -> Option<&'static London> {
     data.as_ref()
 }
 
+/// The embedded pool, or `None` (saying so) while the build ships none: `builtin/targets/` is
+/// written by `fat targets build` (docs/builtin-targets.md), and until it is, the pool's tests have
+/// nothing to check (also in CI; `tests/default_targets.rs` checks what such a build does instead).
+fn shipped_pool(test: &str) -> Option<&'static fat::builtin::Pool> {
+    match fat::builtin::pool() {
+        Ok(p) => Some(p),
+        Err(fat::builtin::BuiltinError::Empty) => {
+            eprintln!("{test}: not run: this build ships no built-in targets");
+            None
+        }
+        Err(e) => panic!("{test}: the embedded pool: {e}"),
+    }
+}
+
 fn nearest(e: &Embedding, photos: &[(Embedding, usize)]) -> (f64, usize) {
     photos
         .iter()
@@ -86,7 +100,9 @@ fn nearest(e: &Embedding, photos: &[(Embedding, usize)]) -> (f64, usize) {
 
 #[test]
 fn the_pool_has_twelve_or_more_distinct_targets_of_both_sexes_and_each_loads() {
-    let pool = fat::builtin::pool().expect("the embedded pool");
+    let Some(pool) = shipped_pool("the pool") else {
+        return;
+    };
     assert!(pool.targets.len() >= 12, "{} targets", pool.targets.len());
     for sex in [Sex::Female, Sex::Male] {
         assert!(
@@ -131,6 +147,9 @@ fn the_pool_has_twelve_or_more_distinct_targets_of_both_sexes_and_each_loads() {
 
 #[test]
 fn every_target_is_far_from_every_london_photo() {
+    if shipped_pool("builtin targets vs London").is_none() {
+        return;
+    }
     let Some((people, photos, path)) = london("builtin targets vs London") else {
         return;
     };
@@ -176,6 +195,9 @@ fn every_target_is_far_from_every_london_photo() {
 
 #[test]
 fn the_sex_classifier_is_as_accurate_as_index_json_says() {
+    if shipped_pool("builtin sex classifier").is_none() {
+        return;
+    }
     let Some((people, photos, _)) = london("builtin sex classifier") else {
         return;
     };
@@ -213,6 +235,14 @@ fn the_sex_classifier_is_as_accurate_as_index_json_says() {
 
 #[test]
 fn fat_targets_lists_the_pool() {
+    if shipped_pool("fat targets").is_none() {
+        let out = fat().arg("targets").output().unwrap();
+        assert!(
+            !out.status.success(),
+            "an empty pool is an error, not an empty list"
+        );
+        return;
+    }
     let out = run_ok(fat().arg("targets"));
     let text = String::from_utf8_lossy(&out.stdout);
     for e in &fat::builtin::pool().unwrap().targets {

@@ -16,7 +16,10 @@ use common::{fat, ffmpeg, ffmpeg_cli, run_err, run_ok, shared_data, skip};
 /// return, also in CI: that is the state of the build, not a missing input, and the test
 /// `a_build_without_builtin_targets_obscures_every_face` checks what such a build does instead.
 fn has_pool(test: &str) -> bool {
-    let out = fat().args(["targets", "--json"]).output().expect("running fat");
+    let out = fat()
+        .args(["targets", "--json"])
+        .output()
+        .expect("running fat");
     let ok = out.status.success() && !pool_sexes_of(&out.stdout).is_empty();
     if !ok {
         eprintln!("{test}: not run: this build ships no built-in targets");
@@ -241,7 +244,11 @@ fn the_default_on_a_landmark_file_replaces_every_frame_and_obscure_all_keeps_the
     let t = &r["targets"]["0"];
     let name = t["name"].as_str().unwrap();
     assert_eq!(pool_sexes()[name], "male", "{r}");
-    assert_ne!(r["method"].as_str(), Some("direct"), "the shipped model: {r}");
+    assert_ne!(
+        r["method"].as_str(),
+        Some("direct"),
+        "the shipped model: {r}"
+    );
     let summary = String::from_utf8_lossy(&stderr);
     assert!(summary.contains(&format!("face 0 ({name})")), "{summary}");
 
@@ -284,7 +291,10 @@ fn the_default_on_a_landmark_file_replaces_every_frame_and_obscure_all_keeps_the
 #[test]
 fn a_build_without_builtin_targets_obscures_every_face() {
     let test = "a_build_without_builtin_targets_obscures_every_face";
-    let out = fat().args(["targets", "--json"]).output().expect("running fat");
+    let out = fat()
+        .args(["targets", "--json"])
+        .output()
+        .expect("running fat");
     if out.status.success() && !pool_sexes_of(&out.stdout).is_empty() {
         eprintln!("{test}: not run: this build ships built-in targets");
         return;

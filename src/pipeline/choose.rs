@@ -196,6 +196,7 @@ mod tests {
                 weights,
                 bias: -0.5,
                 loo_accuracy: 1.0,
+                neutral_accuracy: 1.0,
             },
             policy,
         }
