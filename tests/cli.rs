@@ -477,8 +477,28 @@ fn appearance_methods_copy_and_missing_models() {
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
     assert_eq!(json["method"], "copy");
     assert_eq!(decode_all(&copy).frames.len(), 90);
-    // A target built without a model has only direct warp.
-    let e = run_err(base(&dir.path().join("p.mp4")).args(["--method", "personal"]));
+    // A target built without a model (`--model none`) has only direct warp.
+    let direct = dir.path().join("direct.fatt");
+    run_ok(
+        fat()
+            .arg("target")
+            .arg("--image")
+            .arg(samples().join("target.png"))
+            .arg("--landmarks")
+            .arg(samples().join("target.pts"))
+            .args(["--model", "none", "-o"])
+            .arg(&direct),
+    );
+    let mut c = fat();
+    c.arg("deidentify")
+        .arg(samples().join("clip.mp4"))
+        .arg("-l")
+        .arg(samples().join("clip.csv"))
+        .arg("-t")
+        .arg(&direct)
+        .arg("-o")
+        .arg(dir.path().join("p.mp4"));
+    let e = run_err(c.args(["--method", "personal"]));
     assert!(
         e.contains("no personal model") && e.contains("--model"),
         "{e}"

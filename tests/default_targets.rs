@@ -302,7 +302,8 @@ fn a_build_without_builtin_targets_obscures_every_face() {
     let dir = tempfile::tempdir().unwrap();
     let samples = common::samples();
     let (video, report) = (dir.path().join("o.mp4"), dir.path().join("r.json"));
-    let run = fat()
+    // Not --quiet: the warning is what is checked.
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_fat"))
         .arg("deidentify")
         .arg(samples.join("clip.mp4"))
         .arg("--landmarks")

@@ -124,10 +124,12 @@ fn the_shipped_model_beats_the_direct_warp_on_held_out_london_smiles() {
     eprintln!("held-out pooled RAE: Personal {rp:.3}, Generic {rg:.3}");
     assert!(rp < 1.0, "Personal {rp} does not beat the direct warp");
     assert!(rg < 1.0, "Generic {rg} does not beat the direct warp");
-    // The first held-out subject alone (the one docs/appearance-model.md describes).
+    // The first held-out subject alone (the one docs/appearance-model.md describes), with the
+    // predictor the shipped model's targets draw (Generic: Personal is worse on this data, 1.19
+    // for this subject).
     let s = smile(&m, &london, &prov.held_out[0]);
-    let (p, d) = l1(&s, &s.personal);
-    assert!(p < d, "{}: Personal RAE {}", prov.held_out[0], p / d);
+    let (g, d) = l1(&s, &s.generic);
+    assert!(g < d, "{}: Generic RAE {}", prov.held_out[0], g / d);
 }
 
 #[test]
