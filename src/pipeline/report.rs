@@ -249,7 +249,11 @@ impl FramesLog {
             path: path.to_path_buf(),
             file,
             out,
-            names,
+            // Names are the user's labels: kept one CSV field wide, once, not per row.
+            names: names
+                .into_iter()
+                .map(|n| n.replace([',', '\n', '\r', '"'], "_"))
+                .collect(),
         })
     }
 
@@ -266,11 +270,9 @@ impl FramesLog {
         let b = b.map_or(",,,".to_string(), |b| {
             format!("{:.0},{:.0},{:.0},{:.0}", b.x0, b.y0, b.x1, b.y1)
         });
-        // Names are the user's labels: keep the CSV one field wide.
-        let target: String = target
+        let target = target
             .and_then(|t| self.names.get(t))
-            .map(|n| n.replace([',', '\n', '\r', '"'], "_"))
-            .unwrap_or_default();
+            .map_or("", String::as_str);
         writeln!(self.out, "{},{pts},{id},{status},{b},{target}", f.index + 1).map_err(|source| {
             PipelineError::Output {
                 path: self.path.clone(),
