@@ -75,9 +75,10 @@ demo: build
 	@echo "demo: source | output PNG:  $(DEMO_DIR)/side_by_side.png"
 	@echo "demo: run report (JSON):    $(DEMO_DIR)/report.json"
 
+# The benchmarks are type-checked by CI's clippy (`--all-targets --features bench`); building them
+# here too cost CI a second optimized build of the crate.
 test: deps
 	$(CARGO) test --release
-	$(CARGO) bench --no-run --features bench
 
 bench: deps
 	$(CARGO) bench --features bench

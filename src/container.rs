@@ -81,6 +81,53 @@ pub fn unwrap<'a>(
     Ok(payload)
 }
 
+/// Reads an unwrapped payload front to back: the JSON header (its length as a little-endian u32,
+/// then the JSON) that target and model files start with, then the blobs after it. Errors are
+/// messages for the file's own error type.
+pub struct Reader<'a> {
+    rest: &'a [u8],
+}
+
+impl<'a> Reader<'a> {
+    pub fn new(payload: &'a [u8]) -> Reader<'a> {
+        Reader { rest: payload }
+    }
+
+    /// The next `n` bytes, `None` when fewer are left.
+    pub fn take(&mut self, n: usize) -> Option<&'a [u8]> {
+        if self.rest.len() < n {
+            return None;
+        }
+        let (head, tail) = self.rest.split_at(n);
+        self.rest = tail;
+        Some(head)
+    }
+
+    /// The JSON header.
+    pub fn header<T: serde::de::DeserializeOwned>(&mut self) -> Result<T, String> {
+        let json = self
+            .take(4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+            .and_then(|n| self.take(n))
+            .ok_or_else(|| "header cut short".to_string())?;
+        serde_json::from_slice(json).map_err(|e| format!("header: {}", json_error(&e)))
+    }
+
+    /// `n` little-endian f32 values, `None` when fewer are left (or `n` overflows).
+    pub fn f32s(&mut self, n: usize) -> Option<impl Iterator<Item = f32> + 'a> {
+        let raw = self.take(n.checked_mul(4)?)?;
+        Some(
+            raw.chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])),
+        )
+    }
+
+    /// Bytes not read yet.
+    pub fn left(&self) -> usize {
+        self.rest.len()
+    }
+}
+
 /// A JSON error as a message of bounded length: serde_json quotes an offending string whole, which in
 /// a corrupt header (or a garbage feed line) can be thousands of characters. The position it names
 /// is kept.

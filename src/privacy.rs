@@ -7,11 +7,13 @@
 //! than a face moves between two frames, or when the mesh on them is degenerate (many flipped
 //! triangles, a collapsed face). Then:
 //! - the last good landmarks are used again ("held") for at most `hold_frames` frames (never more than
-//!   [`MAX_HOLD_FRAMES`]), and only while the face is not known to be elsewhere: when the landmark source
-//!   says where the face is now (a tracker's box, the rejected points themselves) and that is not where
-//!   the last good face was, nothing is held;
+//!   [`MAX_HOLD_FRAMES`]), and only where the landmark source places the face now (a tracker's box,
+//!   a detection, the rejected points themselves) and that is where the last good face was: a face
+//!   whose place is unknown in this frame (a landmark file without its row) is never held, since it
+//!   may have moved;
 //! - otherwise the face is obscured where it is now *and* where it was (both boxes, grown), or, when
-//!   its place is unknown, the last box grown more the longer the gap lasts; after a shot change
+//!   its place is unknown, where it may have got to: the last box grown, more the longer the gap
+//!   lasts, and widened by the face's measured velocity times the frames since; after a shot change
 //!   ([`Gate::cut`]) or before any face was seen, a face of unknown place obscures the whole frame.
 
 use crate::geometry::{face_scale, mean_displacement, BBox, Mesh};
@@ -88,6 +90,24 @@ pub enum Rejection {
     Degenerate,
     /// The face is partly outside the frame: its visible part is obscured, not drawn.
     Edge,
+    /// A face search found the face where its landmarks do not put it (a bad fit, a rolled head):
+    /// drawn there, the real face would show beside the target's.
+    Misplaced,
+}
+
+/// Whether landmarks whose box is `drawn` lie over the face that a search found at `detection`: the
+/// detection's centre inside the landmarks' box, the landmarks' centre inside the detection's, and
+/// sizes within a factor of 1.6. A fit that has slid off the face (half a face away, or a head
+/// rolled past what the shape predictor follows) fails; a fit on the face passes, whichever detector
+/// drew the box (detectors' boxes reach from the forehead to the chin, a little wider than the jaw).
+pub fn lies_over(drawn: &BBox, detection: &BBox) -> bool {
+    let inside =
+        |b: &BBox, p: crate::Point| p[0] >= b.x0 && p[0] <= b.x1 && p[1] >= b.y0 && p[1] <= b.y1;
+    let size = |b: &BBox| b.width().max(b.height());
+    let ratio = size(drawn).max(1e-9) / size(detection).max(1e-9);
+    inside(drawn, detection.center())
+        && inside(detection, drawn.center())
+        && (1.0 / 1.6..=1.6).contains(&ratio)
 }
 
 /// What is obscured.
@@ -135,6 +155,10 @@ pub struct Gate {
     /// Signed areas' signs of the mesh triangles on a reference shape, for the flip test.
     mesh: Option<(Mesh, Vec<f64>)>,
     last_good: Option<Vec<Point>>,
+    /// The face's centre's motion in pixels a frame, from the last two good frames of the shot.
+    velocity: Point,
+    /// The centre of the last good face, and the frames between it and the good face before.
+    last_center: Option<Point>,
     prev_raw: Option<Vec<Point>>,
     /// The frame's before `prev_raw`, for a steady motion's confirmation.
     prev2_raw: Option<Vec<Point>>,
@@ -173,6 +197,8 @@ impl Gate {
             config,
             mesh,
             last_good: None,
+            velocity: [0.0, 0.0],
+            last_center: None,
             prev_raw: None,
             prev2_raw: None,
             since_good: 0,
@@ -184,6 +210,8 @@ impl Gate {
     /// landmarks are taken without the jump test.
     pub fn cut(&mut self) {
         self.cut = true;
+        self.velocity = [0.0, 0.0];
+        self.last_center = None;
         self.prev_raw = None;
         self.prev2_raw = None;
     }
@@ -275,8 +303,8 @@ impl Gate {
             && !self.cut
             && !(rejection == Rejection::Jump && here.is_some());
         if let (Some(last), Some(last_box), true) = (&self.last_good, last_box, may_hold) {
-            // Hold only while the face is where it was (or its place is not known otherwise).
-            if here.is_none_or(|h| last_box.grown(1.5).same_place(&h)) {
+            // Hold only where the face is known to be now, and that is where it was.
+            if here.is_some_and(|h| last_box.grown(1.5).same_place(&h)) {
                 return Decision::Hold(last.clone(), rejection);
             }
         }
@@ -295,7 +323,18 @@ impl Gate {
         // was seen elsewhere (a jump may be a glitch): then the known place suffices.
         let recent = self.since_good <= self.config.hold_frames + 1;
         match last_box {
-            Some(l) if !self.cut && (here.is_none() || recent) => boxes.push(l.grown(grow)),
+            Some(l) if !self.cut && (here.is_none() || recent) => {
+                // Where it may have got to at the speed it moved.
+                let n = self.since_good as f64;
+                let (dx, dy) = (self.velocity[0].abs() * n, self.velocity[1].abs() * n);
+                let g = l.grown(grow);
+                boxes.push(BBox {
+                    x0: g.x0 - dx,
+                    y0: g.y0 - dy,
+                    x1: g.x1 + dx,
+                    y1: g.y1 + dy,
+                });
+            }
             // After a cut the old place says nothing; with no place known at all, the whole frame.
             _ if boxes.is_empty() => return Decision::Obscure(Cover::Frame, rejection),
             _ => {}
@@ -304,6 +343,12 @@ impl Gate {
     }
 
     fn accept(&mut self, points: Vec<Point>) -> Decision {
+        let center = BBox::of(&points).map(|b| b.center());
+        if let (Some(c), Some(l), false) = (center, self.last_center, self.cut) {
+            let n = self.since_good as f64 + 1.0;
+            self.velocity = [(c[0] - l[0]) / n, (c[1] - l[1]) / n];
+        }
+        self.last_center = center;
         self.since_good = 0;
         self.cut = false;
         self.last_good = Some(points.clone());
@@ -340,12 +385,14 @@ mod tests {
             g.decide(FrameLandmarks::Good(face(0.0, 50.0)), None),
             Decision::Replace(_)
         ));
+        // The source places the face where it was: held.
+        let here = BBox::of(&face(1.0, 50.0));
         assert!(matches!(
-            g.decide(FrameLandmarks::Missing, None),
+            g.decide(FrameLandmarks::Missing, here),
             Decision::Hold(_, Rejection::Missing)
         ));
         assert!(matches!(
-            g.decide(FrameLandmarks::Invalid, None),
+            g.decide(FrameLandmarks::Invalid, here),
             Decision::Hold(_, Rejection::Invalid)
         ));
         let Decision::Obscure(Cover::Boxes(b), Rejection::Failed) =
@@ -482,6 +529,58 @@ mod tests {
     }
 
     #[test]
+    fn a_face_of_unknown_place_is_not_held_but_covered_where_its_speed_may_take_it() {
+        let mut g = Gate::new(GateConfig::default(), None);
+        // Panning right at 40 px a frame (1200 px/s at 30 fps: the grown box alone falls behind).
+        for k in 0..8 {
+            g.decide(FrameLandmarks::Good(face(40.0 * k as f64, 50.0)), None);
+        }
+        for n in 1..=3u32 {
+            // Rows missing: never held, and the cover reaches where the face has got to by now.
+            let Decision::Obscure(Cover::Boxes(boxes), Rejection::Missing) =
+                g.decide(FrameLandmarks::Missing, None)
+            else {
+                panic!("a face of unknown place was held in gap frame {n}")
+            };
+            let now = BBox::of(&face(40.0 * (7 + n) as f64, 50.0)).unwrap();
+            assert!(
+                boxes
+                    .iter()
+                    .any(|b| b.intersection_area(&now) >= now.width() * now.height() - 1e-6),
+                "gap frame {n}: {now:?} not covered by {boxes:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn landmarks_lie_over_their_detection_unless_slid_off_or_the_wrong_size() {
+        // Landmarks brows to chin; a detector's box forehead to chin, a little wider.
+        let drawn = BBox::of(&face(0.0, 50.0)).unwrap();
+        let (w, h) = (drawn.width(), drawn.height());
+        let detection = BBox {
+            x0: drawn.x0 - 0.05 * w,
+            y0: drawn.y0 - 0.25 * h,
+            x1: drawn.x1 + 0.05 * w,
+            y1: drawn.y1,
+        };
+        assert!(lies_over(&drawn, &detection));
+        assert!(lies_over(&drawn, &drawn));
+        // Slid off by more than half a face, sideways or down: not over it.
+        let moved = |dx: f64, dy: f64| BBox {
+            x0: detection.x0 + dx,
+            x1: detection.x1 + dx,
+            y0: detection.y0 + dy,
+            y1: detection.y1 + dy,
+        };
+        assert!(!lies_over(&drawn, &moved(0.6 * w, 0.0)));
+        assert!(!lies_over(&drawn, &moved(0.0, 0.7 * h)));
+        assert!(lies_over(&drawn, &moved(0.2 * w, 0.0)));
+        // Twice the size (a fit shrunk onto part of the face): not over it.
+        assert!(!lies_over(&drawn, &detection.grown(2.0)));
+        assert!(!lies_over(&drawn.grown(0.5), &detection));
+    }
+
+    #[test]
     fn holds_are_capped() {
         let cfg = GateConfig {
             hold_frames: 100_000,
@@ -490,8 +589,9 @@ mod tests {
         assert!(cfg.validate().unwrap_err().contains("0 ..= 10"));
         let mut g = Gate::new(cfg, None);
         g.decide(FrameLandmarks::Good(face(0.0, 50.0)), None);
+        let here = BBox::of(&face(0.0, 50.0));
         let holds = (0..50)
-            .take_while(|_| matches!(g.decide(FrameLandmarks::Missing, None), Decision::Hold(..)))
+            .take_while(|_| matches!(g.decide(FrameLandmarks::Missing, here), Decision::Hold(..)))
             .count();
         assert_eq!(holds, MAX_HOLD_FRAMES as usize);
     }
@@ -508,14 +608,15 @@ mod tests {
             g.decide(FrameLandmarks::Good(reference.clone()), None),
             Decision::Replace(_)
         ));
+        let here = BBox::of(&reference);
         assert!(matches!(
-            g.decide(FrameLandmarks::Good(vec![[5.0, 5.0]; 66]), None),
+            g.decide(FrameLandmarks::Good(vec![[5.0, 5.0]; 66]), here),
             Decision::Hold(_, Rejection::Degenerate)
         ));
         // A mirrored face flips every triangle.
         let mirrored: Vec<Point> = reference.iter().map(|p| [200.0 - p[0], p[1]]).collect();
         assert!(matches!(
-            g.decide(FrameLandmarks::Good(mirrored), None),
+            g.decide(FrameLandmarks::Good(mirrored), here),
             Decision::Hold(_, Rejection::Degenerate)
         ));
     }

@@ -349,15 +349,10 @@ impl Target {
             F::Checksum => TargetError::Checksum { path: p() },
         })?;
         let invalid = |message: String| TargetError::Invalid { path: p(), message };
-        let mut cursor = payload;
-        let json_len = take(&mut cursor, 4)
-            .map(|b| u32::from_le_bytes(b.try_into().unwrap_or_default()) as usize);
-        let json = json_len
-            .and_then(|n| take(&mut cursor, n))
-            .ok_or_else(|| invalid("header cut short".into()))?;
-        let header: Header = serde_json::from_slice(json)
-            .map_err(|e| invalid(format!("header: {}", crate::container::json_error(&e))))?;
-        let png = take(&mut cursor, header.photo_png_len as usize)
+        let mut r = crate::container::Reader::new(payload);
+        let header: Header = r.header().map_err(invalid)?;
+        let png = r
+            .take(header.photo_png_len as usize)
             .ok_or_else(|| invalid("photo cut short".into()))?;
         let photo = image::load_from_memory_with_format(png, image::ImageFormat::Png)
             .map_err(|e| invalid(format!("photo: {e}")))?
@@ -371,13 +366,8 @@ impl Target {
                 ph.v.checked_mul(ph.k)
                     .ok_or_else(|| invalid("predictor size overflows".into()))?;
             let mut read = |n: usize| -> Result<Vec<f32>, TargetError> {
-                let raw = n
-                    .checked_mul(4)
-                    .and_then(|nb| take(&mut cursor, nb))
-                    .ok_or_else(|| invalid(format!("{:?} predictor cut short", ph.kind)))?;
-                Ok(raw
-                    .chunks_exact(4)
-                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                Ok(r.f32s(n)
+                    .ok_or_else(|| invalid(format!("{:?} predictor cut short", ph.kind)))?
                     .collect())
             };
             let b = read(n_b)?;
@@ -393,11 +383,8 @@ impl Target {
                 },
             ));
         }
-        if !cursor.is_empty() {
-            return Err(invalid(format!(
-                "{} unread bytes in the payload",
-                cursor.len()
-            )));
+        if r.left() > 0 {
+            return Err(invalid(format!("{} unread bytes in the payload", r.left())));
         }
         // A mesh of an older version gets the mouth corners (`Mesh::upgraded`).
         let mesh = header.mesh.upgraded(&header.template_shape);
@@ -458,15 +445,6 @@ impl Target {
 
 fn p_path(p: &Path) -> PathBuf {
     p.to_path_buf()
-}
-
-fn take<'a>(cursor: &mut &'a [u8], n: usize) -> Option<&'a [u8]> {
-    if cursor.len() < n {
-        return None;
-    }
-    let (head, tail) = cursor.split_at(n);
-    *cursor = tail;
-    Some(head)
 }
 
 #[cfg(test)]

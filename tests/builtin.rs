@@ -84,8 +84,7 @@ fn shipped_pool(test: &str) -> Option<&'static fat::builtin::Pool> {
     match fat::builtin::pool() {
         Ok(p) => Some(p),
         Err(fat::builtin::BuiltinError::Empty) => {
-            eprintln!("{test}: not run: this build ships no built-in targets");
-            None
+            panic!("{test}: this build ships no built-in targets (builtin/targets/ is empty)")
         }
         Err(e) => panic!("{test}: the embedded pool: {e}"),
     }
@@ -125,10 +124,22 @@ fn the_pool_has_twelve_or_more_distinct_targets_of_both_sexes_and_each_loads() {
             e.name,
             e.ages
         );
-        assert!(e.min_distance >= REQUIRED && e.smile_min_distance >= REQUIRED);
+        assert!(e.min_distance >= REQUIRED);
         assert_eq!(e.embedding.len(), 128);
-        assert_eq!(e.smile_landmarks.len(), 66);
-        for file in [format!("{}.png", e.name), format!("{}_smile.png", e.name)] {
+        // A smile average ships only when it is itself far enough from everyone.
+        let smile = format!("{}_smile.png", e.name);
+        match e.smile_min_distance {
+            Some(d) => assert!(d >= REQUIRED && e.smile_landmarks.len() == 66, "{}", e.name),
+            None => assert!(
+                fat::builtin::embedded(&smile).is_none() && e.smile_landmarks.is_empty(),
+                "{}: a smile file without its distance",
+                e.name
+            ),
+        }
+        let files = [format!("{}.png", e.name)]
+            .into_iter()
+            .chain(e.smile_min_distance.map(|_| smile));
+        for file in files {
             let bytes = fat::builtin::embedded(&file).unwrap_or_else(|| panic!("{file}"));
             let img = image::load_from_memory(bytes).unwrap();
             assert_eq!((img.width(), img.height()), t.photo.dimensions(), "{file}");
@@ -159,16 +170,9 @@ fn every_target_is_far_from_every_london_photo() {
     for e in &pool.targets {
         let t = fat::builtin::load(&e.name).unwrap();
         let (d, who) = nearest(&embed_target(&mut rec, &t).unwrap(), photos);
-        let smile = image::load_from_memory(
-            fat::builtin::embedded(&format!("{}_smile.png", e.name)).unwrap(),
-        )
-        .unwrap()
-        .to_rgb8();
-        let smile68 = fat::landmarks::to_ibug68(&e.smile_landmarks);
-        let (ds, who_s) = nearest(&embed(&mut rec, &smile, &smile68).unwrap(), photos);
         eprintln!(
-            "{}: {d:.3} from London {} (recorded {:.3}); smile {ds:.3} from {}",
-            e.name, people[who].id, e.min_distance, people[who_s].id
+            "{}: {d:.3} from London {} (recorded {:.3})",
+            e.name, people[who].id, e.min_distance
         );
         assert!(
             d >= REQUIRED,
@@ -176,19 +180,27 @@ fn every_target_is_far_from_every_london_photo() {
             e.name,
             people[who].id
         );
-        assert!(
-            ds >= REQUIRED,
-            "{}'s smile is {ds:.3} from {}",
-            e.name,
-            people[who_s].id
-        );
+        worst = worst.min(d);
+        // The smile average, where it ships.
+        if let Some(smile) = fat::builtin::embedded(&format!("{}_smile.png", e.name)) {
+            let smile = image::load_from_memory(smile).unwrap().to_rgb8();
+            let smile68 = fat::landmarks::to_ibug68(&e.smile_landmarks);
+            let (ds, who_s) = nearest(&embed(&mut rec, &smile, &smile68).unwrap(), photos);
+            eprintln!("{}: smile {ds:.3} from {}", e.name, people[who_s].id);
+            assert!(
+                ds >= REQUIRED,
+                "{}'s smile is {ds:.3} from {}",
+                e.name,
+                people[who_s].id
+            );
+            worst = worst.min(ds);
+        }
         assert!(
             (d - e.min_distance).abs() < 2e-3,
             "{}: index.json says {}",
             e.name,
             e.min_distance
         );
-        worst = worst.min(d).min(ds);
     }
     eprintln!("smallest distance of any target to any London photo: {worst:.3}");
 }

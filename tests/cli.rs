@@ -423,7 +423,7 @@ fn interrupt_finalizes_a_playable_file() {
 }
 
 /// A landmark file shorter than the video: documented behaviour is a warning, then the frames past its
-/// end are held for --hold-frames and obscured after that, never shown.
+/// end are obscured, never shown (nor held: nothing says where the face is in them).
 #[test]
 fn short_landmark_file_obscures_the_rest() {
     let dir = tempfile::tempdir().unwrap();
@@ -446,8 +446,8 @@ fn short_landmark_file_obscures_the_rest() {
     assert!(out.status.success(), "{stderr}");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
     assert_eq!(json["replaced"].as_u64(), Some(50), "{json}");
-    assert_eq!(json["held"].as_u64(), Some(3), "{json}");
-    assert_eq!(json["obscured"].as_u64(), Some(37), "{json}");
+    assert_eq!(json["held"].as_u64(), Some(0), "{json}");
+    assert_eq!(json["obscured"].as_u64(), Some(40), "{json}");
     assert_eq!(json["rejected"]["missing"].as_u64(), Some(40), "{json}");
 }
 
@@ -455,14 +455,14 @@ fn short_landmark_file_obscures_the_rest() {
 fn appearance_methods_copy_and_missing_models() {
     let dir = tempfile::tempdir().unwrap();
     let target = sample_target(dir.path());
-    let base = |out: &std::path::Path| {
+    let base = |target: &std::path::Path, out: &std::path::Path| {
         let mut c = fat();
         c.arg("deidentify")
             .arg(samples().join("clip.mp4"))
             .arg("-l")
             .arg(samples().join("clip.csv"))
             .arg("-t")
-            .arg(&target)
+            .arg(target)
             .arg("-o")
             .arg(out);
         c
@@ -470,7 +470,7 @@ fn appearance_methods_copy_and_missing_models() {
     let copy = dir.path().join("copy.mp4");
     let report = dir.path().join("r.json");
     run_ok(
-        base(&copy)
+        base(&target, &copy)
             .args(["--method", "copy", "--report"])
             .arg(&report),
     );
@@ -478,26 +478,14 @@ fn appearance_methods_copy_and_missing_models() {
     assert_eq!(json["method"], "copy");
     assert_eq!(decode_all(&copy).frames.len(), 90);
     // A target built without a model (`--model none`) has only direct warp.
-    let direct = dir.path().join("direct.fatt");
-    run_ok(
-        fat()
-            .arg("target")
-            .arg("--image")
-            .arg(samples().join("target.png"))
-            .arg("--landmarks")
-            .arg(samples().join("target.pts"))
-            .args(["--model", "none", "-o"])
-            .arg(&direct),
+    let direct = common::make_target_with(
+        dir.path(),
+        "direct",
+        &samples().join("target.png"),
+        &samples().join("target.pts"),
+        &["--model", "none"],
     );
-    let mut c = fat();
-    c.arg("deidentify")
-        .arg(samples().join("clip.mp4"))
-        .arg("-l")
-        .arg(samples().join("clip.csv"))
-        .arg("-t")
-        .arg(&direct)
-        .arg("-o")
-        .arg(dir.path().join("p.mp4"));
+    let mut c = base(&direct, &dir.path().join("p.mp4"));
     let e = run_err(c.args(["--method", "personal"]));
     assert!(
         e.contains("no personal model") && e.contains("--model"),

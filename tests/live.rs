@@ -180,7 +180,8 @@ fn a_landmark_source_that_stops_fails_closed() {
     assert_eq!(r.run.frames, d.shown.len() as u64);
     assert_eq!(r.landmark_rows, Some(30));
     // Unpaced, the newest-frame policy drops frames; the gate sees those it is given. Of the frames
-    // shown, those with a row are replaced, the next 3 hold the last face, the rest are obscured.
+    // shown, those with a row are replaced and the rest obscured: a face whose row did not come is
+    // never held (nothing says where it is now).
     let shown: Vec<u64> = r.run.timeline.iter().map(|(i, _)| *i).collect();
     assert_eq!(shown.len() as u64, r.run.frames);
     assert!(shown.windows(2).all(|w| w[0] < w[1]), "{shown:?}");
@@ -189,7 +190,7 @@ fn a_landmark_source_that_stops_fails_closed() {
     assert!(after > 3, "{shown:?}");
     assert_eq!(
         (r.run.replaced, r.run.held, r.run.obscured),
-        (with_rows, 3, after - 3),
+        (with_rows, 0, after),
         "{:?}",
         r.run.rejected
     );

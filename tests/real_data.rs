@@ -132,10 +132,12 @@ fn injected_landmark_faults_never_show_the_original_face() {
     let b = decode_all(&out);
     assert_eq!(a.frames.len(), b.frames.len());
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
-    // 40-49: 3 held + 7 obscured; 100-114: 3 held + 12 obscured; 20, 21 and 60 held; 80 (the jump)
-    // obscured where the jumped landmarks are and where the face was, never held at the old place.
-    assert_eq!(json["obscured"].as_u64(), Some(20), "{json}");
-    assert_eq!(json["held"].as_u64(), Some(9), "{json}");
+    // 40-49: 3 held + 7 obscured; 100-114: 3 held + 12 obscured; 20 and 21 (rows missing) and 60
+    // (a NaN point: the row's box is unknown) obscured, not held, since nothing places the face;
+    // 80 (the jump) obscured where the jumped landmarks are and where the face was, never held at
+    // the old place.
+    assert_eq!(json["obscured"].as_u64(), Some(23), "{json}");
+    assert_eq!(json["held"].as_u64(), Some(6), "{json}");
     let mut worst = f64::NEG_INFINITY;
     for (i, (fa, fb)) in a.frames.iter().zip(&b.frames).enumerate() {
         let fat::landmarks::FrameLandmarks::Good(p) = truth.get(i as u64, 0.5) else {

@@ -23,7 +23,7 @@ use image::RgbImage;
 use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
 
 use crate::appearance::raster::{for_each_span, Clip};
-use crate::geometry::{centroid, face_scale, Similarity};
+use crate::geometry::{centroid, face_scale, Affine, Similarity};
 use crate::Point;
 
 use super::BuiltinError;
@@ -169,30 +169,6 @@ pub fn triangulate(points: &[Point]) -> Result<Vec<[usize; 3]>, BuiltinError> {
     Ok(tris)
 }
 
-/// (x, y) ↦ (m0 x + m1 y + m2, m3 x + m4 y + m5): the affine map of triangle `from` onto `to`.
-fn affine(from: [Point; 3], to: [Point; 3]) -> Option<[f64; 6]> {
-    let (a1, a2) = (sub(from[1], from[0]), sub(from[2], from[0]));
-    let det = a1[0] * a2[1] - a2[0] * a1[1];
-    if !det.is_finite() || det.abs() < 1e-12 {
-        return None;
-    }
-    let inv = [a2[1] / det, -a2[0] / det, -a1[1] / det, a1[0] / det];
-    let (b1, b2) = (sub(to[1], to[0]), sub(to[2], to[0]));
-    let m = [
-        b1[0] * inv[0] + b2[0] * inv[2],
-        b1[0] * inv[1] + b2[0] * inv[3],
-        b1[1] * inv[0] + b2[1] * inv[2],
-        b1[1] * inv[1] + b2[1] * inv[3],
-    ];
-    let c = to[0][0] - m[0] * from[0][0] - m[1] * from[0][1];
-    let f = to[0][1] - m[2] * from[0][0] - m[3] * from[0][1];
-    Some([m[0], m[1], c, m[2], m[3], f])
-}
-
-fn sub(a: Point, b: Point) -> Point {
-    [a[0] - b[0], a[1] - b[1]]
-}
-
 /// The bilinear sample of an RGB image at (x, y), clamped to its pixels.
 fn sample(img: &RgbImage, x: f64, y: f64) -> [f32; 3] {
     let (w, h) = (img.width() as usize, img.height() as usize);
@@ -237,15 +213,14 @@ pub fn warp_add(
         let (Some(dst), Some(src)) = (corners(to, t), corners(from, t)) else {
             continue;
         };
-        let Some(m) = affine(dst, src) else { continue };
+        let Some(m) = Affine::between(dst, src) else {
+            continue;
+        };
         for_each_span(dst, clip, 1, |y, xs, xe| {
             for x in xs..xe {
                 let (xf, yf) = (x as f64, y as f64);
-                let rgb = sample(
-                    photo,
-                    m[0] * xf + m[1] * yf + m[2],
-                    m[3] * xf + m[4] * yf + m[5],
-                );
+                let [sx, sy] = m.apply(xf, yf);
+                let rgb = sample(photo, sx, sy);
                 let o = 3 * (y * width as usize + x);
                 for c in 0..3 {
                     sum[o + c] += rgb[c];

@@ -61,11 +61,12 @@ pub struct Entry {
     /// The recognizer's embedding of the average's neutral photo.
     pub embedding: Vec<f32>,
     /// The smallest recognizer distance from the average of the same people's smiles
-    /// (`NAME_smile.png`) to any London photo.
+    /// (`NAME_smile.png`) to any London photo; `None` when the smile average is not shipped (it
+    /// came nearer than 0.65 to a London photo: only the neutral average, which fat draws, ships).
     #[serde(default)]
-    pub smile_min_distance: f64,
+    pub smile_min_distance: Option<f64>,
     /// The smile average's 66 landmarks in `NAME_smile.png` pixels (averaged landmarks: no single
-    /// person's).
+    /// person's); empty without a smile.
     #[serde(default)]
     pub smile_landmarks: Vec<Point>,
 }

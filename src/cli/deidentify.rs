@@ -51,8 +51,8 @@ pub struct FaceArgs {
     /// Landmark rows with a lower confidence count as missing.
     #[arg(long, default_value_t = 0.5)]
     pub min_confidence: f64,
-    /// Frames without usable landmarks that keep the last good face (where the face still is) before
-    /// the face is obscured (at most 10).
+    /// Frames without usable landmarks that keep the last good face before the face is obscured (at
+    /// most 10); only where the tracker or the row places the face now, and that is where it was.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(0..=10))]
     pub hold_frames: u32,
     /// What is obscured when the face cannot be replaced.

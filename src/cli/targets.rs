@@ -41,15 +41,16 @@ pub struct BuildArgs {
     /// warp while none ships), `none` (direct warp), or a `.fatm` file.
     #[arg(long, default_value = "default")]
     pub model: String,
-    /// The number of targets (at least 12), split between the sexes, one per age band.
-    #[arg(long, default_value_t = 14)]
+    /// The number of age bands (at least 12), split between the sexes, one target each; a band
+    /// that finds no group far enough is skipped, and the build fails under 12 targets.
+    #[arg(long, default_value_t = 16)]
     pub count: usize,
     /// The distance to every London photo that the search aims at (at least 0.65 ships).
-    #[arg(long, default_value_t = 0.67)]
+    #[arg(long, default_value_t = 0.66)]
     pub aim: f64,
-    /// The distance to every London photo that a target must reach to be kept (a margin over the
-    /// 0.65 that the tests check).
-    #[arg(long, default_value_t = 0.655)]
+    /// The distance to every London photo that a target must reach to be kept (at least the 0.65
+    /// that the tests check).
+    #[arg(long, default_value_t = 0.65)]
     pub accept: f64,
     /// The distance to the targets chosen before that the search aims at.
     #[arg(long, default_value_t = 0.25)]
@@ -58,7 +59,7 @@ pub struct BuildArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Groups evaluated at most per target (and band width) before the band is widened.
-    #[arg(long, default_value_t = 150)]
+    #[arg(long, default_value_t = 300)]
     pub budget: usize,
     /// Threads (recognizers) to evaluate groups on (default: the cores).
     #[arg(long)]
@@ -189,7 +190,7 @@ fn build(b: BuildArgs, quiet: bool) -> anyhow::Result<()> {
             format!("{}-{}", e.ages.0, e.ages.1),
             e.contributors.len(),
             e.min_distance,
-            e.smile_min_distance,
+            e.smile_min_distance.unwrap_or(f64::NAN),
             nearest,
             e.contributors.join(" ")
         );

@@ -10,7 +10,7 @@ use crate::appearance::raster::{for_each_span, Clip};
 use crate::appearance::template::bilinear;
 use crate::appearance::GrayF32;
 use crate::frame::Yuv420;
-use crate::geometry::Mesh;
+use crate::geometry::{Affine, Mesh};
 use crate::Point;
 
 /// What a set of triangles is drawn from: an image, the shape's points in it, and the per-channel
@@ -161,46 +161,6 @@ impl<'a> View<'a> {
             && v.u.len() >= v.cw * v.ch
             && v.v.len() >= v.cw * v.ch)
             .then_some(v)
-    }
-}
-
-/// (x, y) ↦ (a x + b y + c, d x + e y + f).
-#[derive(Debug, Clone, Copy)]
-struct Affine([f64; 6]);
-
-impl Affine {
-    /// The affine map taking triangle `from` onto triangle `to` (None when `from` is degenerate).
-    fn between(from: [Point; 3], to: [Point; 3]) -> Option<Affine> {
-        let (a1, a2) = (
-            [from[1][0] - from[0][0], from[1][1] - from[0][1]],
-            [from[2][0] - from[0][0], from[2][1] - from[0][1]],
-        );
-        let det = a1[0] * a2[1] - a2[0] * a1[1];
-        if det.is_nan() || det.abs() <= 1e-9 {
-            return None;
-        }
-        // Inverse of [a1 a2] (columns).
-        let inv = [a2[1] / det, -a2[0] / det, -a1[1] / det, a1[0] / det];
-        let (b1, b2) = (
-            [to[1][0] - to[0][0], to[1][1] - to[0][1]],
-            [to[2][0] - to[0][0], to[2][1] - to[0][1]],
-        );
-        let m = [
-            b1[0] * inv[0] + b2[0] * inv[2],
-            b1[0] * inv[1] + b2[0] * inv[3],
-            b1[1] * inv[0] + b2[1] * inv[2],
-            b1[1] * inv[1] + b2[1] * inv[3],
-        ];
-        let c = to[0][0] - m[0] * from[0][0] - m[1] * from[0][1];
-        let f = to[0][1] - m[2] * from[0][0] - m[3] * from[0][1];
-        let out = Affine([m[0], m[1], c, m[2], m[3], f]);
-        out.0.iter().all(|v| v.is_finite()).then_some(out)
-    }
-
-    #[inline]
-    fn apply(&self, x: f64, y: f64) -> [f64; 2] {
-        let m = &self.0;
-        [m[0] * x + m[1] * y + m[2], m[3] * x + m[4] * y + m[5]]
     }
 }
 

@@ -3,12 +3,14 @@
 
 use crate::Point;
 
+pub mod affine;
 pub mod mesh;
 pub mod neutral;
 pub mod pose;
 pub mod reference;
 pub mod transfer;
 
+pub use affine::Affine;
 pub use mesh::Mesh;
 pub use neutral::estimate_talking_neutral;
 pub use pose::{estimate_neutral, Similarity, STABLE_POINTS};

@@ -530,6 +530,7 @@ pub fn run(
                                         Vec::new()
                                     },
                                     complete,
+                                    sightings: Vec::new(),
                                 }
                             }
                         };

@@ -302,21 +302,8 @@ impl Model {
         let p = || path.to_path_buf();
         let payload = unwrap_framing(bytes, VERSION, path)?;
         let invalid = |message: String| ModelError::Invalid { path: p(), message };
-        let mut cur = payload;
-        let mut take = |n: usize| -> Option<&[u8]> {
-            if cur.len() < n {
-                return None;
-            }
-            let (h, t) = cur.split_at(n);
-            cur = t;
-            Some(h)
-        };
-        let jl = take(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
-        let json = jl
-            .and_then(&mut take)
-            .ok_or_else(|| invalid("header cut short".into()))?;
-        let header: Header = serde_json::from_slice(json)
-            .map_err(|e| invalid(format!("header: {}", crate::container::json_error(&e))))?;
+        let mut r = crate::container::Reader::new(payload);
+        let header: Header = r.header().map_err(invalid)?;
         if header.dims.len() != 6 {
             return Err(invalid(format!(
                 "{} matrices, expected 6",
@@ -324,23 +311,22 @@ impl Model {
             )));
         }
         let mut mats = Vec::new();
-        for (&(r, c), name) in header.dims.iter().zip(check::MATRICES) {
-            let n = r
+        for (&(rows, c), name) in header.dims.iter().zip(check::MATRICES) {
+            let n = rows
                 .checked_mul(c)
-                .and_then(|n| n.checked_mul(4))
-                .ok_or_else(|| invalid(format!("{name}: the size {r}x{c} overflows")))?;
-            let raw = take(n).ok_or_else(|| invalid(format!("{name} ({r}x{c}) cut short")))?;
-            let vals: Vec<f64> = raw
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64)
+                .ok_or_else(|| invalid(format!("{name}: the size {rows}x{c} overflows")))?;
+            let vals: Vec<f64> = r
+                .f32s(n)
+                .ok_or_else(|| invalid(format!("{name} ({rows}x{c}) cut short")))?
+                .map(f64::from)
                 .collect();
             if let Some(v) = vals.iter().find(|v| !v.is_finite()) {
                 return Err(invalid(format!("{name} holds {v} (not finite)")));
             }
-            mats.push(DMatrix::from_vec(r, c, vals));
+            mats.push(DMatrix::from_vec(rows, c, vals));
         }
-        if !cur.is_empty() {
-            return Err(invalid(format!("{} unread bytes", cur.len())));
+        if r.left() > 0 {
+            return Err(invalid(format!("{} unread bytes", r.left())));
         }
         check::contents(&header, &mats).map_err(invalid)?;
         let model = assemble(header, mats)?;

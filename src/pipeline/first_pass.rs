@@ -155,6 +155,7 @@ mod tests {
                 region: None,
             }],
             complete: true,
+            sightings: Vec::new(),
         };
         let mut r = Recorded {
             frames: [(0, seen(7)), (1, seen(8)), (3, seen(9))]

@@ -28,6 +28,9 @@ pub struct Observed {
     /// feed whose row did not come, knows nothing: with no face known yet the whole frame is
     /// obscured. A tracker that found no face did look.
     pub complete: bool,
+    /// Faces followed that a face search found, apart from their landmarks: (frame index, face id,
+    /// box). A search in the background reports a frame a few frames back.
+    pub sightings: Vec<(u64, i64, BBox)>,
 }
 
 /// Where the landmarks of each frame come from.
@@ -53,6 +56,7 @@ impl Source {
                 Observed {
                     complete: !faces.is_empty(),
                     faces,
+                    sightings: Vec::new(),
                 }
             }
             Source::Tracker(t) => {
@@ -65,9 +69,16 @@ impl Source {
                     &|id| work.wants_landmarks(id),
                     work.free_targets(),
                 );
+                let sightings = t
+                    .sightings()
+                    .iter()
+                    .filter(|s| s.frames_ago <= f.index)
+                    .map(|s| (f.index - s.frames_ago, s.id, s.rect))
+                    .collect();
                 Observed {
                     faces,
                     complete: true,
+                    sightings,
                 }
             }
             Source::Recorded(r) => r.take(f.index),
@@ -95,6 +106,8 @@ pub(crate) struct LandmarkWork {
     shots: ShotDetector,
     /// Ids first seen in the last frame decided, with their region.
     new_faces: Vec<(i64, Option<BBox>)>,
+    /// The source's sightings of the last frame decided (`Observed::sightings`).
+    sightings: Vec<(u64, i64, BBox)>,
     /// Chooses the built-in target of a new face; without it, faces take the free targets in
     /// order.
     chooser: Option<super::choose::Chooser>,
@@ -117,6 +130,7 @@ impl LandmarkWork {
             forget_after: forget_after.max(1),
             shots: ShotDetector::default(),
             new_faces: Vec::new(),
+            sightings: Vec::new(),
             chooser: None,
         }
     }
@@ -151,8 +165,9 @@ impl LandmarkWork {
     }
 
     /// Decides every face of `f` from what the source saw, filling `f.faces`.
-    pub(crate) fn decide(&mut self, f: &mut Frame, seen: Observed) {
+    pub(crate) fn decide(&mut self, f: &mut Frame, mut seen: Observed) {
         self.new_faces.clear();
+        self.sightings = std::mem::take(&mut seen.sightings);
         if f.cut && seen.complete {
             // A new shot that the source looked at: the faces of the last shot that it does not see
             // in this one are gone (their targets go to the faces of the new shot).
@@ -230,6 +245,39 @@ impl LandmarkWork {
             // face whose own place is unknown, `Cover::Frame`, is filled whole by the composite.)
             f.whole_frame = Some(Rejection::Missing);
         }
+        self.check_sightings(f);
+    }
+
+    /// Checks the faces of `f` against the searches that saw them in it: a face whose landmarks
+    /// do not lie over its detection is not drawn there but obscured, over its landmarks and over
+    /// the detection. (Frames still in the look-behind are checked by [`LookBehind::push`].)
+    pub(crate) fn check_sightings(&self, f: &mut Frame) {
+        for &(index, id, rect) in &self.sightings {
+            if index != f.index || !rect.is_finite() {
+                continue;
+            }
+            for slot in f.faces.iter_mut().filter(|s| s.id == id) {
+                let Some(drawn) = slot.decision.shape().and_then(BBox::of) else {
+                    continue;
+                };
+                if crate::privacy::lies_over(&drawn, &rect) {
+                    continue;
+                }
+                tracing::debug!(
+                    frame = f.index,
+                    id,
+                    ?drawn,
+                    ?rect,
+                    "landmarks not over the face found: obscured"
+                );
+                let cover = Cover::Boxes(vec![
+                    super::composite::head(drawn),
+                    super::composite::head(rect),
+                ]);
+                slot.decision = Decision::Obscure(cover, Rejection::Misplaced);
+                slot.status = super::FaceStatus::Obscured;
+            }
+        }
     }
 
     /// Ids first seen in the last frame decided, with where they were.
@@ -283,6 +331,9 @@ impl LookBehind {
                     Decision::Obscure(cover, Rejection::Missing),
                 );
             }
+        }
+        for (_, earlier) in self.frames.iter_mut() {
+            work.check_sightings(earlier);
         }
         self.frames.push_back((self.shot, f));
         if self.frames.len() > self.depth {

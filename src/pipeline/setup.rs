@@ -337,7 +337,7 @@ pub(crate) fn open_source(
                 if last + 1 < n {
                     tracing::warn!(
                         "{} has landmarks up to frame {} but the video has {n} frames: the frames after it \
-                         have no landmarks and their faces will be held, then obscured",
+                         have no landmarks and their faces will be obscured",
                         track.path.display(),
                         last + 1
                     );

@@ -62,13 +62,14 @@ pub mod multi;
 pub(crate) mod resample;
 mod shape;
 mod shots;
+mod upright;
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, Weak};
 
 pub use dlib::{Detection, FaceDetector, Gray, ShapeModel};
 pub use euro::{OneEuro, OneEuroParams, ShapeFilter};
-pub use multi::{MultiTracker, MultiTrackerConfig};
+pub use multi::{MultiTracker, MultiTrackerConfig, Sighting};
 pub use shape::{implied_rect, iou, shape_residual};
 pub use shots::ShotDetector;
 
@@ -351,6 +352,9 @@ pub struct Tracker {
     face: Option<Face>,
     /// The last face rectangle and the frame it was seen in, for the search after a loss.
     hint: Option<(BBox, u64)>,
+    /// The roll (radians) of the last face landmarked: the first tried when the face is found
+    /// again (`upright`).
+    roll_hint: f64,
     smoother: Option<ShapeFilter>,
     stats: TrackStats,
 }
@@ -387,6 +391,7 @@ impl Tracker {
             scratch: Vec::new(),
             face: None,
             hint: None,
+            roll_hint: 0.0,
             smoother,
             stats: TrackStats::default(),
         })
@@ -511,6 +516,12 @@ impl Tracker {
             .and_then(|f| implied_rect(mean, &f.points))
             .map(|(r, _)| r);
         let since = self.face.as_ref().map_or(0, |f| f.since_search);
+        // A face rolled past what dlib follows is landmarked in an upright view (`upright`).
+        let mut roll = self
+            .face
+            .as_ref()
+            .and_then(|f| upright::roll_of(&f.points))
+            .unwrap_or(0.0);
         let due = self.config.redetect_every > 0 && since + 1 >= self.config.redetect_every;
         let searched = external.is_none() && (predicted.is_none() || due);
         let mut rect = predicted;
@@ -529,11 +540,12 @@ impl Tracker {
                 x1: cx + side / 2.0,
                 y1: cy + side / 2.0 + 0.05 * side,
             };
-            match self.check_detection(img, &square)? {
-                Some(d) => {
+            match self.acquire(img, &square)? {
+                Some((d, r)) => {
                     rect = Some(d.rect);
                     score = Some(d.score);
                     detected = true;
+                    roll = r;
                 }
                 None => {
                     return Ok(TrackResult {
@@ -585,9 +597,9 @@ impl Tracker {
         }
         let checked = detected || self.config.check_each_frame;
         if !detected && self.config.check_each_frame {
-            score = self.check(img, &rect)?;
+            score = self.check_rolled(img, &rect, roll)?.map(|d| d.score);
         }
-        let points = model.fit(img, &rect)?;
+        let points = self.fit_rolled(img, &rect, roll)?;
         let residual = shape_residual(mean, &points);
         let confidence = confidence(score, residual, checked);
         tracing::trace!(
@@ -617,6 +629,7 @@ impl Tracker {
             None => points.clone(),
             Some(s) => s.filter(&points, t, rect.width()),
         };
+        self.roll_hint = upright::roll_of(&points).unwrap_or(roll);
         self.face = Some(Face {
             points,
             since_search: if searched { 0 } else { since + 1 },
@@ -648,13 +661,8 @@ impl Tracker {
         self.detect_region(img, region, dw, dh, SEARCH_THRESHOLD)
     }
 
-    /// The detector's score for the face in `rect`: the best detection overlapping it in a crop
+    /// The detection that confirms the face in `rect`: the best detection overlapping it in a crop
     /// around it, `None` when there is none.
-    fn check(&mut self, img: Gray<'_>, rect: &BBox) -> Result<Option<f64>, TrackError> {
-        Ok(self.check_detection(img, rect)?.map(|d| d.score))
-    }
-
-    /// The best detection overlapping `rect` in a crop around it (see [`Tracker::check`]).
     fn check_detection(
         &mut self,
         img: Gray<'_>,
@@ -736,7 +744,9 @@ impl Tracker {
         rect: &BBox,
     ) -> Option<f64> {
         let img = Gray::new(luma, width, height, width).expect("a tight luma plane");
-        self.check(img, rect).expect("check")
+        self.check_detection(img, rect)
+            .expect("check")
+            .map(|d| d.score)
     }
 
     pub fn bench_model(&self) -> &Arc<ShapeModel> {

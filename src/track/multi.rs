@@ -67,6 +67,15 @@ struct Followed {
     confident: bool,
 }
 
+/// A face followed that a whole-frame search found: where, and in which frame (counted back from the
+/// frame just tracked: a search in the background reports a few frames late).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sighting {
+    pub id: i64,
+    pub rect: BBox,
+    pub frames_ago: u64,
+}
+
 /// The whole-frame search: on the caller's thread, or on its own.
 enum Finder {
     Here(Box<dyn FaceFinder>),
@@ -105,6 +114,8 @@ pub struct MultiTracker {
     after_cut: bool,
     stats: MultiStats,
     per_face: super::TrackStats,
+    /// The faces followed that the search reported in the last frame tracked.
+    sightings: Vec<Sighting>,
 }
 
 impl MultiTracker {
@@ -138,11 +149,19 @@ impl MultiTracker {
             after_cut: true,
             stats: MultiStats::default(),
             per_face: super::TrackStats::default(),
+            sightings: Vec::new(),
         })
     }
 
     pub fn stats(&self) -> MultiStats {
         self.stats
+    }
+
+    /// The faces already followed that the search reported in the last frame tracked, with the
+    /// frame it searched: independent evidence of where each face is, which its landmarks must agree
+    /// with (`crate::privacy::lies_over`).
+    pub fn sightings(&self) -> &[Sighting] {
+        &self.sightings
     }
 
     /// The per-face trackers' counters, summed (trackers of faces dropped included).
@@ -187,6 +206,8 @@ impl MultiTracker {
         let search = self.searches_next();
         self.frame += 1;
         self.search_now = false;
+        self.sightings.clear();
+        let mut searched_at = self.frame;
         let (found, failed) = match &mut self.finder {
             Finder::Here(finder) => match search.then(|| {
                 self.stats.searches += 1;
@@ -215,6 +236,9 @@ impl MultiTracker {
                         // A search is still running: this frame's is taken by the next one.
                         self.search_now = true;
                     }
+                }
+                if let Some((k, _)) = &done {
+                    searched_at = *k;
                 }
                 match done {
                     Some((_, Ok(f))) => (Some(f), None),
@@ -298,6 +322,11 @@ impl MultiTracker {
                     taken[i] = true;
                     self.faces[i].found = d.rect;
                     self.faces[i].found_at = frame;
+                    self.sightings.push(Sighting {
+                        id: self.faces[i].id,
+                        rect: d.rect,
+                        frames_ago: frame.saturating_sub(searched_at),
+                    });
                 }
                 None => new_faces.push(*d),
             }
@@ -537,5 +566,33 @@ mod tests {
             mt.track(&img, k as f64 / 30.0, &none, 0);
         }
         assert_eq!(mt.stats().dropped, 1);
+    }
+
+    #[test]
+    fn a_search_that_finds_a_followed_face_reports_it_as_a_sighting() {
+        let Some(mut mt) = tracker(
+            vec![vec![b(100.0, 100.0, 60.0)], vec![b(104.0, 100.0, 60.0)]],
+            2,
+        ) else {
+            return;
+        };
+        let img = Yuv420::new(640, 360);
+        let none = |_: i64| false;
+        // The first search starts the face: a new face, not a sighting.
+        mt.track(&img, 0.0, &none, 0);
+        assert!(mt.sightings().is_empty());
+        // No search in this frame: nothing reported.
+        mt.track(&img, 0.03, &none, 0);
+        assert!(mt.sightings().is_empty());
+        // The next search finds it again: reported with its box, for this frame.
+        mt.track(&img, 0.07, &none, 0);
+        assert_eq!(
+            mt.sightings(),
+            &[Sighting {
+                id: 0,
+                rect: b(104.0, 100.0, 60.0),
+                frames_ago: 0
+            }]
+        );
     }
 }

@@ -242,6 +242,39 @@ impl Clip {
         )
     }
 
+    /// A rolled head: the first `n` frames of `src` rotated by `degrees` clockwise about the frame's
+    /// centre (ffmpeg's `rotate`, corners filled black), the frame size kept. A face partly outside
+    /// keeps its row; a face wholly outside has none.
+    pub fn rotated(dir: &Path, src: &Source, n: usize, degrees: f64) -> Clip {
+        let a = degrees.to_radians();
+        let filter = format!("{},rotate={a}:fillcolor=black", src.trim(0, n));
+        let (cx, cy) = (src.width as f64 / 2.0, src.height as f64 / 2.0);
+        let (c, s) = (a.cos(), a.sin());
+        // Pixel centres: point q is at q + 0.5 in the rotation's continuous coordinates.
+        let turn = |q: [f64; 2]| {
+            let (x, y) = (q[0] + 0.5 - cx, q[1] + 0.5 - cy);
+            [cx + c * x - s * y - 0.5, cy + s * x + c * y - 0.5]
+        };
+        let frames = (0..n)
+            .map(|i| {
+                let p = map(&src.faces[i], turn);
+                let inside = p.iter().any(|q| {
+                    q[0] >= 0.0
+                        && q[1] >= 0.0
+                        && q[0] < src.width as f64
+                        && q[1] < src.height as f64
+                });
+                if inside {
+                    vec![(0, p)]
+                } else {
+                    vec![]
+                }
+            })
+            .collect();
+        let name = format!("rotated{}", degrees.round() as i64);
+        compose(dir, &name, &[src], &filter, src.width, src.height, frames)
+    }
+
     /// A small face: `src` scaled by `s` and placed at (x, y) (even) on a black 1280x720 canvas.
     pub fn small(dir: &Path, src: &Source, n: usize, s: f64, x: usize, y: usize) -> Clip {
         let (w, h) = (even(src.width as f64 * s), even(src.height as f64 * s));

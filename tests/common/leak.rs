@@ -16,15 +16,27 @@ pub const LEFT_FRACTION: f64 = 0.5;
 pub const MIN_VISIBLE: f64 = 0.1;
 
 /// The face's visible region: the convex hull of its 68 points and of its brows raised by 20% of the
-/// face height (the forehead), minus the inner mouth (points 60..67, whose pixels `fat` copies from
-/// the source on purpose); as (pixel indices inside the frame, pixel count of the whole region).
+/// face height (the forehead; "up" is from the chin to the brows, so that a rolled face's forehead is
+/// where it is), minus the inner mouth (points 60..67, whose pixels `fat` copies from the source on
+/// purpose); as (pixel indices inside the frame, pixel count of the whole region).
 pub fn face_region(p: &Pts, w: usize, h: usize) -> (Vec<usize>, usize) {
-    let (ymin, ymax) = p
+    let brows = p[17..27]
         .iter()
-        .fold((f64::MAX, f64::MIN), |(a, b), q| (a.min(q[1]), b.max(q[1])));
-    let lift = 0.2 * (ymax - ymin);
+        .fold([0.0, 0.0], |a, q| [a[0] + q[0] / 10.0, a[1] + q[1] / 10.0]);
+    let (dx, dy) = (brows[0] - p[8][0], brows[1] - p[8][1]);
+    let n = dx.hypot(dy).max(1e-9);
+    let up = [dx / n, dy / n];
+    let (lo, hi) = p.iter().fold((f64::MAX, f64::MIN), |(a, b), q| {
+        let t = q[0] * up[0] + q[1] * up[1];
+        (a.min(t), b.max(t))
+    });
+    let lift = 0.2 * (hi - lo);
     let mut all: Vec<[f64; 2]> = p.clone();
-    all.extend(p[17..27].iter().map(|q| [q[0], q[1] - lift]));
+    all.extend(
+        p[17..27]
+            .iter()
+            .map(|q| [q[0] + lift * up[0], q[1] + lift * up[1]]),
+    );
     let hull = convex_hull(all);
     let mouth = &p[60..68];
     let (x0, x1) = hull

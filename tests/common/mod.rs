@@ -154,8 +154,19 @@ pub fn make_target(dir: &Path, image: &Path, landmarks: &Path) -> PathBuf {
     make_named_target(dir, "target", image, landmarks)
 }
 
-/// Builds `dir/NAME.fatt` from a photo and its landmarks.
+/// Builds `dir/NAME.fatt` from a photo and its landmarks (with the shipped appearance model).
 pub fn make_named_target(dir: &Path, name: &str, image: &Path, landmarks: &Path) -> PathBuf {
+    make_target_with(dir, name, image, landmarks, &[])
+}
+
+/// Builds `dir/NAME.fatt` from a photo and its landmarks, with more `fat target` flags.
+pub fn make_target_with(
+    dir: &Path,
+    name: &str,
+    image: &Path,
+    landmarks: &Path,
+    flags: &[&str],
+) -> PathBuf {
     let out = dir.join(format!("{name}.fatt"));
     run_ok(
         fat()
@@ -164,6 +175,7 @@ pub fn make_named_target(dir: &Path, name: &str, image: &Path, landmarks: &Path)
             .arg(image)
             .arg("--landmarks")
             .arg(landmarks)
+            .args(flags)
             .arg("-o")
             .arg(&out),
     );

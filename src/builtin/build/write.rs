@@ -73,11 +73,20 @@ pub(super) fn write(
             &embed(rec, &smile_back, &to_ibug68(&smile66))?,
             world.photos,
         );
-        if min_distance < REQUIRED || smile_min_distance < REQUIRED {
+        if min_distance < REQUIRED {
             return Err(inv(format!(
-                "{name}: as written, {min_distance:.3} (neutral) and {smile_min_distance:.3} \
-                 (smile) from the nearest London photo, under {REQUIRED}"
+                "{name}: as written, {min_distance:.3} from the nearest London photo, under \
+                 {REQUIRED}"
             )));
+        }
+        // A smile average nearer than that to someone is not shipped (fat draws the neutral).
+        let smile = (smile_min_distance >= REQUIRED).then_some((smile_min_distance, smile66));
+        if smile.is_none() {
+            std::fs::remove_file(o.out.join(format!("{name}_smile.png"))).map_err(inv)?;
+            tracing::info!(
+                "{name}: the smile average is {smile_min_distance:.3} from the nearest London photo, \
+                 under {REQUIRED}: not shipped"
+            );
         }
         let ages: Vec<u32> = c.group.iter().filter_map(|&i| people[i].age).collect();
         entries.push(Entry {
@@ -90,8 +99,8 @@ pub(super) fn write(
             ),
             min_distance,
             embedding: embedding.to_vec(),
-            smile_min_distance,
-            smile_landmarks: smile66,
+            smile_min_distance: smile.as_ref().map(|s| s.0),
+            smile_landmarks: smile.map(|s| s.1).unwrap_or_default(),
         });
     }
     let pairwise: Vec<Vec<f64>> = entries

@@ -229,21 +229,8 @@ pub(super) fn read(bytes: &[u8], path: &Path) -> Result<(Model, Provenance), Mod
     let p = || path.to_path_buf();
     let payload = super::unwrap_framing(bytes, VERSION, path)?;
     let invalid = |message: String| ModelError::Invalid { path: p(), message };
-    let mut cur = payload;
-    let mut take = |n: usize| -> Option<&[u8]> {
-        if cur.len() < n {
-            return None;
-        }
-        let (h, t) = cur.split_at(n);
-        cur = t;
-        Some(h)
-    };
-    let jl = take(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
-    let json = jl
-        .and_then(&mut take)
-        .ok_or_else(|| invalid("header cut short".into()))?;
-    let h: CompactHeader = serde_json::from_slice(json)
-        .map_err(|e| invalid(format!("header: {}", crate::container::json_error(&e))))?;
+    let mut r = crate::container::Reader::new(payload);
+    let h: CompactHeader = r.header().map_err(invalid)?;
     let sum = match h.t_b.as_str() {
         "sum" => true,
         "svd" => false,
@@ -270,26 +257,22 @@ pub(super) fn read(bytes: &[u8], path: &Path) -> Result<(Model, Provenance), Mod
         })?;
         let m = match b.encoding.as_str() {
             "f32" => {
-                let raw = n.checked_mul(4).and_then(&mut take).ok_or_else(|| {
-                    invalid(format!("{} ({}x{}) cut short", b.name, b.rows, b.cols))
-                })?;
-                let vals: Vec<f64> = raw
-                    .chunks_exact(4)
-                    .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
+                let vals: Vec<f64> = r
+                    .f32s(n)
+                    .ok_or_else(|| {
+                        invalid(format!("{} ({}x{}) cut short", b.name, b.rows, b.cols))
+                    })?
+                    .map(f64::from)
                     .collect();
                 DMatrix::from_vec(b.rows, b.cols, vals)
             }
             "i16" => {
-                let scales = b
-                    .cols
-                    .checked_mul(4)
-                    .and_then(&mut take)
-                    .ok_or_else(|| invalid(format!("{}: scales cut short", b.name)))?;
-                let scales: Vec<f64> = scales
-                    .chunks_exact(4)
-                    .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
+                let scales: Vec<f64> = r
+                    .f32s(b.cols)
+                    .ok_or_else(|| invalid(format!("{}: scales cut short", b.name)))?
+                    .map(f64::from)
                     .collect();
-                let raw = n.checked_mul(2).and_then(&mut take).ok_or_else(|| {
+                let raw = n.checked_mul(2).and_then(|n| r.take(n)).ok_or_else(|| {
                     invalid(format!("{} ({}x{}) cut short", b.name, b.rows, b.cols))
                 })?;
                 let vals: Vec<f64> = raw
@@ -313,8 +296,8 @@ pub(super) fn read(bytes: &[u8], path: &Path) -> Result<(Model, Provenance), Mod
         }
         mats.push(m);
     }
-    if !cur.is_empty() {
-        return Err(invalid(format!("{} unread bytes", cur.len())));
+    if r.left() > 0 {
+        return Err(invalid(format!("{} unread bytes", r.left())));
     }
     let k = h.info.rank;
     let template = Template::new(&h.template_shape, &h.mesh, h.template_size)
