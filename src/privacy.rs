@@ -157,7 +157,7 @@ pub struct Gate {
     last_good: Option<Vec<Point>>,
     /// The face's centre's motion in pixels a frame, from the last two good frames of the shot.
     velocity: Point,
-    /// The centre of the last good face, and the frames between it and the good face before.
+    /// The centre of the last good face (of the shot).
     last_center: Option<Point>,
     prev_raw: Option<Vec<Point>>,
     /// The frame's before `prev_raw`, for a steady motion's confirmation.

@@ -355,6 +355,8 @@ pub struct Tracker {
     /// The roll (radians) of the last face landmarked: the first tried when the face is found
     /// again (`upright`).
     roll_hint: f64,
+    /// The pixels of the last upright view (`upright`), reused.
+    view_buffer: Vec<u8>,
     smoother: Option<ShapeFilter>,
     stats: TrackStats,
 }
@@ -392,6 +394,7 @@ impl Tracker {
             face: None,
             hint: None,
             roll_hint: 0.0,
+            view_buffer: Vec::new(),
             smoother,
             stats: TrackStats::default(),
         })

@@ -44,14 +44,23 @@ pub(crate) struct View {
 impl View {
     /// The view of `img` around `centre`, `extent` frame pixels across, turned by `roll` (radians,
     /// clockwise in the image as y points down) so that a face rolled by `roll` stands upright.
-    /// Samples outside the frame repeat its edge; bilinear.
-    pub(crate) fn new(img: Gray<'_>, centre: Point, extent: f64, roll: f64) -> Option<View> {
+    /// Samples outside the frame repeat its edge; bilinear. `pixels` is a buffer to reuse (take it
+    /// back with [`View::into_buffer`]).
+    pub(crate) fn new(
+        img: Gray<'_>,
+        centre: Point,
+        extent: f64,
+        roll: f64,
+        mut pixels: Vec<u8>,
+    ) -> Option<View> {
         if !(extent.is_finite() && extent >= 8.0 && centre.iter().all(|v| v.is_finite())) {
             return None;
         }
         let side = (extent.round() as usize).clamp(8, MAX_VIEW);
+        pixels.clear();
+        pixels.resize(side * side, 0);
         let mut v = View {
-            pixels: vec![0; side * side],
+            pixels,
             side,
             centre,
             cos: roll.cos(),
@@ -74,6 +83,11 @@ impl View {
             }
         }
         Some(v)
+    }
+
+    /// The view's pixel buffer, for the next view.
+    pub(crate) fn into_buffer(self) -> Vec<u8> {
+        self.pixels
     }
 
     pub(crate) fn gray(&self) -> Option<Gray<'_>> {
@@ -142,7 +156,7 @@ impl super::Tracker {
     /// dlib's 68 points for the face in the square `rect`, rolled by `roll`: fitted as they are, or
     /// in an upright view when the roll is past [`UPRIGHT_BELOW`].
     pub(super) fn fit_rolled(
-        &self,
+        &mut self,
         img: Gray<'_>,
         rect: &BBox,
         roll: f64,
@@ -150,14 +164,21 @@ impl super::Tracker {
         if roll.abs() < UPRIGHT_BELOW {
             return self.model.fit(img, rect);
         }
-        let Some(view) = View::new(img, rect.center(), rect.width() * FIT_EXTENT, roll) else {
+        let buffer = std::mem::take(&mut self.view_buffer);
+        let extent = rect.width() * FIT_EXTENT;
+        let Some(view) = View::new(img, rect.center(), extent, roll, buffer) else {
             return self.model.fit(img, rect);
         };
-        let gray = view
-            .gray()
-            .ok_or_else(|| super::TrackError::Image(format!("upright view {0}x{0}", view.side)))?;
-        let points = self.model.fit(gray, &view.box_to_view(rect))?;
-        Ok(points.into_iter().map(|p| view.to_frame(p)).collect())
+        let fitted = match view.gray() {
+            Some(gray) => self.model.fit(gray, &view.box_to_view(rect)),
+            None => Err(super::TrackError::Image(format!(
+                "upright view {0}x{0}",
+                view.side
+            ))),
+        };
+        let points = fitted.map(|p| p.into_iter().map(|p| view.to_frame(p)).collect());
+        self.view_buffer = view.into_buffer();
+        points
     }
 
     /// The crop check ([`super::Tracker::check_detection`]) of the face in `rect` rolled by `roll`:
@@ -173,17 +194,22 @@ impl super::Tracker {
         }
         // Room for the check's crop (1.5 boxes) at any angle.
         let extent = rect.width() * super::CHECK_GROW * std::f64::consts::SQRT_2;
-        let Some(view) = View::new(img, rect.center(), extent, roll) else {
+        let buffer = std::mem::take(&mut self.view_buffer);
+        let Some(view) = View::new(img, rect.center(), extent, roll, buffer) else {
             return Ok(None);
         };
-        let Some(gray) = view.gray() else {
-            return Ok(None);
+        let found = match view.gray() {
+            Some(gray) => self.check_detection(gray, &view.box_to_view(rect)),
+            None => Ok(None),
         };
-        let found = self.check_detection(gray, &view.box_to_view(rect))?;
-        Ok(found.map(|d| super::Detection {
-            rect: view.box_to_frame(&d.rect),
-            ..d
-        }))
+        let found = found.map(|f| {
+            f.map(|d| super::Detection {
+                rect: view.box_to_frame(&d.rect),
+                ..d
+            })
+        });
+        self.view_buffer = view.into_buffer();
+        found
     }
 
     /// A face found by another detector at `square`, with the roll it was found at: checked at the
@@ -245,7 +271,7 @@ mod tests {
         let (px, py) = (130usize, 70usize);
         data[py * w + px] = 255;
         let img = Gray::new(&data, w, h, w).unwrap();
-        let v = View::new(img, [110.0, 80.0], 90.0, 60f64.to_radians()).unwrap();
+        let v = View::new(img, [110.0, 80.0], 90.0, 60f64.to_radians(), Vec::new()).unwrap();
         for p in [[0.0, 0.0], [12.5, 70.25], [89.0, 3.0]] {
             let q = v.to_view(v.to_frame(p));
             assert!((q[0] - p[0]).abs() < 1e-9 && (q[1] - p[1]).abs() < 1e-9);
@@ -270,7 +296,7 @@ mod tests {
         assert!((roll - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
         let data = vec![0u8; 300 * 300];
         let img = Gray::new(&data, 300, 300, 300).unwrap();
-        let v = View::new(img, [100.0, 130.0], 120.0, roll).unwrap();
+        let v = View::new(img, [100.0, 130.0], 120.0, roll, Vec::new()).unwrap();
         let (a, b) = (v.to_view(pts[36]), v.to_view(pts[45]));
         assert!((a[1] - b[1]).abs() < 1e-9 && b[0] > a[0], "{a:?} {b:?}");
     }
