@@ -229,11 +229,11 @@ fn the_default_on_a_landmark_file_replaces_every_frame_and_obscure_all_keeps_the
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    // s01: on s02 the apparent-sex classifier calls the same man female (a known defect: the
-    // choice embeds one frame; see `apparent_sex_from_one_frame_of_s02_is_wrong`).
+    // s02: its first frame alone makes the apparent-sex classifier say female (every later frame
+    // says male); the choice reads the face's first frames ahead of the run and takes their mean.
     let (video, csv) = (
-        data.join("obama/s01.mp4"),
-        data.join("obama/s01.openface.csv"),
+        data.join("obama/s02.mp4"),
+        data.join("obama/s02.openface.csv"),
     );
     let (out, report) = (dir.path().join("out.mp4"), dir.path().join("r.json"));
     let stderr = run_ok(deid(&video, Some(&csv), &[], &out, Some(&report))).stderr;
@@ -321,14 +321,12 @@ fn builtin_targets_by_name_and_flag_errors() {
     assert!(e.contains("--target-sex"), "{e}");
 }
 
-/// A known defect, kept visible: the apparent sex is read from the embedding of one frame (the face's
-/// first with usable landmarks), and on `obama/s02` that frame makes the classifier say female on both
-/// paths (`builtin:bea`; s01 says male). Run with `--ignored`; fixed when the choice uses the face's
-/// mean embedding over its first frames (the first pass has them).
+/// The apparent sex is judged on the face's first frames, not its first alone: on `obama/s02` the
+/// first frame makes the classifier say female (and the choice was once `builtin:bea`), every later
+/// one male. The tracked path's first pass gathers the frames.
 #[test]
-#[ignore]
-fn apparent_sex_from_one_frame_of_s02_is_wrong() {
-    let test = "apparent_sex_from_one_frame_of_s02_is_wrong";
+fn the_apparent_sex_of_a_tracked_face_is_judged_on_its_first_frames() {
+    let test = "the_apparent_sex_of_a_tracked_face_is_judged_on_its_first_frames";
     let Some(data) = shared_data(test) else {
         return;
     };

@@ -9,16 +9,20 @@
 //!
 //! | region | points | frames taken (percentiles of the region's action) |
 //! |---|---|---|
-//! | mouth and jaw | 48–65, 0–16 | inner-lip gap at or below its 15th percentile: closed, relaxed lips |
+//! | mouth and jaw | 48–65, 0–16 | every frame, each coordinate regressed on the inner-lip gap and taken at the gap of closed, relaxed lips (the median of the frames at or below its 15th percentile) |
 //! | eyes | 36–47 | lid opening between its 20th and 90th: no blink, no stare |
 //! | brows | 17–26 | brow height between its 10th and 50th: at rest, not raised for emphasis |
 //! | the rest | | every frame |
 //!
-//! Within a region the estimate is the per-coordinate median of those frames (at least
+//! Within the eyes and the brows the estimate is the per-coordinate median of those frames (at least
 //! [`MIN_FRAMES`] of them, or all frames when fewer). Brows go up when a speaker stresses a word and
 //! rest lower; lids close in blinks; lips meet between syllables: each rule picks the rest state.
-//! The jaw is taken whole with the mouth, so that its outline comes from one set of frames (a head
-//! turned a little differently in the closed-mouth frames would otherwise kink it). Should the
+//! The mouth and the jaw are not the median of their few closed frames: a head turns and nods while
+//! it talks, which moves the jaw against the eyes and nose in a way no similarity removes, and the
+//! few closed frames keep the turn they happened to have (on a real talking head, the jaw's ends 20
+//! px off the clip's median, which the transfer then drew as a jaw swept out to the ear). A line
+//! through every frame, taken at the closed mouth's gap, averages the turns out ([`at_action`]). The
+//! jaw goes with the mouth, so that its outline comes from one rule. Should the
 //! regions still fold a triangle of the reference mesh against the median shape, the median shape
 //! is returned instead (a neutral that folds would make the transfer blow up).
 
@@ -41,6 +45,9 @@ struct Region {
     points: &'static [std::ops::RangeInclusive<usize>],
     action: fn(&[Point], &Axes) -> f64,
     band: (f64, f64),
+    /// The region's points are regressed on the action over every frame and taken at the band's
+    /// action, rather than the median of the band's frames (see [`at_action`]).
+    regress: bool,
 }
 
 const REGIONS: [Region; 3] = [
@@ -48,16 +55,19 @@ const REGIONS: [Region; 3] = [
         points: &[48..=65, 0..=16],
         action: mouth_open,
         band: (0.0, 0.15),
+        regress: true,
     },
     Region {
         points: &[36..=47],
         action: eye_open,
         band: (0.20, 0.90),
+        regress: false,
     },
     Region {
         points: &[BROWS],
         action: brow_height,
         band: (0.10, 0.50),
+        regress: false,
     },
 ];
 
@@ -144,7 +154,17 @@ pub fn estimate_talking_neutral(shapes: &[&[Point]]) -> Option<Vec<Point>> {
     for region in &REGIONS {
         let actions: Vec<f64> = aligned.iter().map(|s| (region.action)(s, &axes)).collect();
         let chosen = in_band(&actions, region.band);
+        column.clear();
+        column.extend(chosen.iter().map(|&f| actions[f]));
+        let rest = median(&mut column);
         for i in region.points.iter().flat_map(|r| r.clone()) {
+            if region.regress {
+                for k in 0..2 {
+                    let ys: Vec<f64> = aligned.iter().map(|s| s[i][k]).collect();
+                    out[i][k] = at_action(&actions, &ys, rest, &mut column);
+                }
+                continue;
+            }
             for k in 0..2 {
                 column.clear();
                 column.extend(chosen.iter().map(|&f| aligned[f][i][k]));
@@ -157,6 +177,26 @@ pub fn estimate_talking_neutral(shapes: &[&[Point]]) -> Option<Vec<Point>> {
         return Some(median_shape);
     }
     Some(out)
+}
+
+/// A coordinate `ys` (one a frame) where the action `xs` is `at`: a least-squares line through
+/// every frame, its intercept the median of the residuals. Pose changes that a similarity does not
+/// remove (a turn or a nod moves the jaw against the eyes) are noise uncorrelated with the action
+/// here, where the median of the few frames in a band would keep their pose: on a talking head the
+/// jaw of the closed-mouth frames was 20 px off the clip's median, and the transfer drew the
+/// difference as a jaw swept out to the ear.
+fn at_action(xs: &[f64], ys: &[f64], at: f64, scratch: &mut Vec<f64>) -> f64 {
+    let n = xs.len() as f64;
+    let (mx, my) = (xs.iter().sum::<f64>() / n, ys.iter().sum::<f64>() / n);
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for (x, y) in xs.iter().zip(ys) {
+        sxy += (x - mx) * (y - my);
+        sxx += (x - mx) * (x - mx);
+    }
+    let slope = if sxx > 1e-12 { sxy / sxx } else { 0.0 };
+    scratch.clear();
+    scratch.extend(xs.iter().zip(ys).map(|(x, y)| y - slope * x));
+    median(scratch) + slope * at
 }
 
 /// Whether a triangle of the reference mesh has opposite orientations in `a` and `b` (or none in

@@ -11,11 +11,18 @@
 //! the target they had, when it is free. Everything here is deterministic: the same frames give the
 //! same choice, so the tracker's first pass and the run itself agree.
 //!
+//! Where the run can look ahead, the person is not judged on one frame (one frame of an Obama clip
+//! is called female, every later one male): the tracker's first pass, and a short read of the
+//! frames of a landmark file, embed each face in up to [`IDENTITY_SAMPLES`] of its first frames
+//! with usable landmarks (every [`IDENTITY_EVERY`]th), and the choice takes their mean
+//! ([`Chooser::with_identities`]). Without a look ahead (stdin, a pipe, `fat live`, `--one-pass`)
+//! the face's first frame is all there is.
+//!
 //! Without the recognizer's model (`make deps` fetches it) or without usable landmarks at a face's
 //! first frame, the choice falls back to the pool's order (the first free, unused target), and the
 //! run warns once.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::{Arc, Mutex};
 
 use crate::audit::embed::{self, Embedding, FaceRecognizer};
@@ -28,6 +35,60 @@ pub const BUILTIN_PREFIX: &str = "builtin:";
 
 /// Two embeddings nearer than this are taken for the same person coming back.
 pub const SAME_PERSON: f64 = 0.5;
+
+/// A face's identity is the mean embedding of at most this many of its first frames...
+pub const IDENTITY_SAMPLES: usize = 8;
+/// ... one every this many of its frames with usable landmarks (8 samples span 36 frames, 1.2 s at
+/// 30 fps: a few expressions and head poses).
+pub const IDENTITY_EVERY: usize = 5;
+
+/// A face id and how many times before it was new to the landmark stage (a tracker gives a face's id
+/// to the face of the next shot; a face forgotten and back is new again).
+pub(crate) type Appearance = (i64, u32);
+
+/// Each appearance's identity (its mean embedding), gathered before the run.
+pub(crate) type Identities = BTreeMap<Appearance, Embedding>;
+
+/// The embeddings of each face's first frames, gathered before the run (see the module docs).
+#[derive(Debug, Default)]
+pub(crate) struct IdentitySamples {
+    /// Per appearance: how many usable frames were offered, and the embeddings taken.
+    faces: BTreeMap<Appearance, (usize, Vec<Embedding>)>,
+}
+
+impl IdentitySamples {
+    /// Whether the next usable frame of appearance `id` is to be embedded (and counts it).
+    pub(crate) fn wants(&mut self, id: Appearance) -> bool {
+        let (offered, taken) = self.faces.entry(id).or_default();
+        let wanted = taken.len() < IDENTITY_SAMPLES && offered.is_multiple_of(IDENTITY_EVERY);
+        *offered += 1;
+        wanted
+    }
+
+    pub(crate) fn add(&mut self, id: Appearance, e: Embedding) {
+        self.faces.entry(id).or_default().1.push(e);
+    }
+
+    /// Each appearance's mean embedding.
+    pub(crate) fn means(&self) -> Identities {
+        self.faces
+            .iter()
+            .filter_map(|(&id, (_, e))| embed::mean(e).map(|m| (id, m)))
+            .collect()
+    }
+}
+
+/// The embedding of a face given by its 66 landmarks in `image` (`None` when it cannot be cut from
+/// the frame or the recognizer fails).
+pub(crate) fn embed_face(
+    r: &mut FaceRecognizer,
+    image: &Yuv420,
+    color: ColorSpec,
+    points: &[Point],
+) -> Option<Embedding> {
+    let face: [Point; 68] = crate::landmarks::to_ibug68(points).try_into().ok()?;
+    r.embed_frame(image, color, &face, None).ok().flatten()
+}
 
 /// Which targets a face may get, by apparent sex (`--target-sex`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -70,6 +131,11 @@ pub(crate) struct Chooser {
     color: ColorSpec,
     used: BTreeSet<usize>,
     people: Vec<(Embedding, usize)>,
+    /// Identities gathered before the run (used instead of the face's first frame).
+    known: Identities,
+    /// Samples being gathered (the first pass's chooser), when `sampling`.
+    samples: IdentitySamples,
+    sampling: bool,
     /// Where the choices are recorded (read by the run after its threads are joined).
     record: Arc<Mutex<Vec<Choice>>>,
 }
@@ -87,28 +153,62 @@ impl Chooser {
             color,
             used: BTreeSet::new(),
             people: Vec::new(),
+            known: BTreeMap::new(),
+            samples: IdentitySamples::default(),
+            sampling: false,
             record,
         }
+    }
+
+    /// Chooses for these faces from their identity here rather than from their first frame.
+    pub(crate) fn with_identities(mut self, known: Identities) -> Chooser {
+        self.known = known;
+        self
+    }
+
+    /// Gathers identities from the frames offered ([`Chooser::sample`]).
+    pub(crate) fn sampling(mut self) -> Chooser {
+        self.sampling = true;
+        self
+    }
+
+    /// Offers a usable frame of appearance `id` for its identity ([`IdentitySamples`]).
+    pub(crate) fn sample(&mut self, id: Appearance, image: &Yuv420, points: &[Point]) {
+        if !self.sampling || self.recognizer.is_none() || !self.samples.wants(id) {
+            return;
+        }
+        if let Some(e) = self.embed(image, points) {
+            self.samples.add(id, e);
+        }
+    }
+
+    /// The identities sampled so far.
+    pub(crate) fn identities(&self) -> Identities {
+        self.samples.means()
     }
 
     /// The embedding of a face given by its 66 landmarks in `image` (`None` without the model or
     /// when the face cannot be cut from the frame).
     fn embed(&mut self, image: &Yuv420, points: &[Point]) -> Option<Embedding> {
         let r = self.recognizer.as_mut()?;
-        let face: [Point; 68] = crate::landmarks::to_ibug68(points).try_into().ok()?;
-        r.embed_frame(image, self.color, &face, None).ok().flatten()
+        embed_face(r, image, self.color, points)
     }
 
-    /// The target for new face `id` among `free` (`None` when none is free), given its landmarks in
-    /// this frame when they are usable.
+    /// The target for the face new in this frame (`seen`: its id and appearance) among `free`
+    /// (`None` when none is free), from its identity gathered before the run, else from its
+    /// landmarks in this frame when they are usable.
     pub(crate) fn choose(
         &mut self,
-        id: i64,
+        seen: Appearance,
         image: &Yuv420,
         points: Option<&[Point]>,
         free: &BTreeSet<usize>,
     ) -> Option<usize> {
-        let identity = points.and_then(|p| self.embed(image, p));
+        let id = seen.0;
+        let identity = match self.known.get(&seen) {
+            Some(e) => Some(*e),
+            None => points.and_then(|p| self.embed(image, p)),
+        };
         let chosen = self.pick(identity.as_ref(), free)?;
         if let Some(e) = identity {
             self.people.push((e, chosen));
@@ -258,6 +358,46 @@ mod tests {
         let mut back = a;
         back[5] = 0.1;
         assert_eq!(c.pick(Some(&back), &free), Some(ta));
+    }
+
+    #[test]
+    fn identity_samples_take_every_fifth_usable_frame_up_to_eight_and_average_them() {
+        let mut s = IdentitySamples::default();
+        // Each frame wanted is embedded (an embedding that fails is not counted).
+        let mut t = IdentitySamples::default();
+        let taken: Vec<usize> = (0..60)
+            .filter(|_| {
+                let w = t.wants((0, 0));
+                if w {
+                    t.add((0, 0), unit(0));
+                }
+                w
+            })
+            .collect();
+        assert_eq!((IDENTITY_SAMPLES, IDENTITY_EVERY), (8, 5));
+        assert_eq!(taken, [0, 5, 10, 15, 20, 25, 30, 35]);
+        // Another appearance of the same id is counted apart.
+        assert!(s.wants((0, 1)));
+        s.add((0, 0), unit(1));
+        s.add((0, 0), unit(2));
+        s.add((0, 1), unit(3));
+        let m = s.means();
+        assert_eq!(m[&(0, 0)][1], 0.5);
+        assert_eq!(m[&(0, 0)][2], 0.5);
+        assert_eq!(m[&(0, 1)], unit(3));
+    }
+
+    #[test]
+    fn a_known_identity_is_chosen_for_instead_of_the_first_frame() {
+        // Without a recognizer the first frame cannot be embedded: only the known identity (a
+        // man near male target 3) can make the choice male target 1 rather than the pool's order.
+        let known: Identities = [((7, 0), person(false, 3))].into_iter().collect();
+        let mut c = chooser(SexPolicy::Match).with_identities(known);
+        let free: BTreeSet<usize> = (0..4).collect();
+        let img = Yuv420::new(16, 16);
+        assert_eq!(c.choose((7, 0), &img, None, &free), Some(1));
+        // Its next appearance has no known identity: the pool's order (first unused).
+        assert_eq!(c.choose((7, 1), &img, None, &free), Some(0));
     }
 
     #[test]

@@ -15,8 +15,13 @@ use crate::landmarks::FrameLandmarks;
 use crate::video::Decoder;
 use crate::Point;
 
+use super::choose::{embed_face, Identities, IdentitySamples, IDENTITY_EVERY, IDENTITY_SAMPLES};
 use super::landmarks::{LandmarkWork, Observed, Source};
+use super::setup::Neutrals;
 use super::{Frame, PipelineError};
+use crate::audit::embed::FaceRecognizer;
+use crate::frame::ColorSpec;
+use crate::landmarks::LandmarkTrack;
 
 /// What the tracker saw in every frame of the first pass, replayed in the second.
 #[derive(Debug, Default)]
@@ -65,9 +70,10 @@ pub(crate) fn rereadable(input: &str) -> bool {
 }
 
 /// The first pass: tracks every frame of `input` (up to `max_frames`, or until `quit`) with the
-/// landmark stage's own decisions, and returns the observations and the neutral of every face id:
-/// its landmarks in `neutral_frame` (0-based) when it has good ones there, else its talking neutral.
-/// `progress` counts the frames.
+/// landmark stage's own decisions, and returns the observations, the neutral of every face id (its
+/// landmarks in `neutral_frame` (0-based) when it has good ones there, else its talking neutral),
+/// and the identities that `work`'s chooser gathered (see [`super::choose`]). `progress` counts
+/// the frames.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn record(
     input: &str,
@@ -78,7 +84,7 @@ pub(crate) fn record(
     neutral_frame: Option<u64>,
     quit: &AtomicBool,
     progress: Option<&indicatif::ProgressBar>,
-) -> Result<(Recorded, BTreeMap<i64, Vec<Point>>), PipelineError> {
+) -> Result<(Recorded, Neutrals, Identities), PipelineError> {
     let started = std::time::Instant::now();
     let mut decoder = Decoder::open(input, input_format)?;
     let mut clock = super::decode::FrameClock::new(decoder.info());
@@ -139,8 +145,62 @@ pub(crate) fn record(
         let frames = shapes.get(id).map_or(0, Vec::len);
         tracing::debug!(id, frames, "first pass: the face's neutral from its frames");
     }
-    Ok((recorded, neutrals))
+    let identities = work.identities();
+    Ok((recorded, neutrals, identities))
 }
+
+/// A landmark file's faces read ahead of the run: each face embedded in its sample frames (every
+/// [`IDENTITY_EVERY`]th usable row, at most [`IDENTITY_SAMPLES`]), decoding the input up to the
+/// last sample but no further than [`READ_AHEAD`] frames (faces first seen later are judged on
+/// their first frame).
+pub(crate) fn file_identities(
+    input: &str,
+    input_format: Option<&str>,
+    track: &LandmarkTrack,
+    min_confidence: f64,
+    recognizer: &mut FaceRecognizer,
+    color: ColorSpec,
+) -> Result<Identities, PipelineError> {
+    // (frame, face id) -> its points, for every sample frame.
+    let mut wanted: BTreeMap<u64, Vec<(i64, Vec<Point>)>> = BTreeMap::new();
+    for face in &track.faces {
+        let usable = face
+            .rows
+            .iter()
+            .filter_map(|r| match r.classify(min_confidence) {
+                FrameLandmarks::Good(p) => Some((r.frame, p)),
+                _ => None,
+            });
+        for (frame, p) in usable.step_by(IDENTITY_EVERY).take(IDENTITY_SAMPLES) {
+            if frame < READ_AHEAD {
+                wanted.entry(frame).or_default().push((face.id, p));
+            }
+        }
+    }
+    let mut samples = IdentitySamples::default();
+    let Some(&last) = wanted.keys().next_back() else {
+        return Ok(samples.means());
+    };
+    let mut decoder = Decoder::open(input, input_format)?;
+    let mut image = None;
+    while let Some(d) = decoder.next_frame(image.take())? {
+        if let Some(faces) = wanted.get(&d.index) {
+            for (id, p) in faces {
+                if let Some(e) = embed_face(recognizer, &d.image, color, p) {
+                    samples.add((*id, 0), e);
+                }
+            }
+        }
+        if d.index >= last {
+            break;
+        }
+        image = Some(d.image);
+    }
+    Ok(samples.means())
+}
+
+/// How far [`file_identities`] reads: 10 s at 30 fps.
+const READ_AHEAD: u64 = 300;
 
 #[cfg(test)]
 mod tests {

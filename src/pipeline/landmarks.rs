@@ -92,6 +92,8 @@ struct Known {
     target: Option<usize>,
     /// Consecutive frames in which the source said nothing of it.
     absent: u32,
+    /// Which appearance of its id this is (see [`super::choose::Appearance`]).
+    appearance: u32,
 }
 
 /// The per-face privacy decisions and target assignment (see the module docs).
@@ -111,6 +113,8 @@ pub(crate) struct LandmarkWork {
     /// Chooses the built-in target of a new face; without it, faces take the free targets in
     /// order.
     chooser: Option<super::choose::Chooser>,
+    /// How many times each face id has been new (see [`super::choose::Appearance`]).
+    appearances: BTreeMap<i64, u32>,
 }
 
 impl LandmarkWork {
@@ -132,7 +136,16 @@ impl LandmarkWork {
             new_faces: Vec::new(),
             sightings: Vec::new(),
             chooser: None,
+            appearances: BTreeMap::new(),
         }
+    }
+
+    /// The identities the chooser gathered (a first pass's, see [`super::choose`]).
+    pub(crate) fn identities(&self) -> super::choose::Identities {
+        self.chooser
+            .as_ref()
+            .map(|c| c.identities())
+            .unwrap_or_default()
     }
 
     /// Hands out the targets with `chooser` (built-in targets) instead of in order.
@@ -188,6 +201,9 @@ impl LandmarkWork {
         for obs in seen.faces {
             present.insert(obs.id);
             if !self.faces.contains_key(&obs.id) {
+                let count = self.appearances.entry(obs.id).or_default();
+                let appearance = (obs.id, *count);
+                *count += 1;
                 let target = match &mut self.chooser {
                     None => self.free_targets.pop_first(),
                     Some(c) => {
@@ -195,7 +211,7 @@ impl LandmarkWork {
                             FrameLandmarks::Good(p) => Some(p.as_slice()),
                             _ => None,
                         };
-                        let t = c.choose(obs.id, &f.image, points, &self.free_targets);
+                        let t = c.choose(appearance, &f.image, points, &self.free_targets);
                         if let Some(t) = t {
                             self.free_targets.remove(&t);
                         }
@@ -209,6 +225,7 @@ impl LandmarkWork {
                         gate,
                         target,
                         absent: 0,
+                        appearance: appearance.1,
                     },
                 );
                 self.new_faces.push((obs.id, obs.region));
@@ -217,6 +234,9 @@ impl LandmarkWork {
                 continue;
             };
             k.absent = 0;
+            if let (Some(c), FrameLandmarks::Good(p)) = (&mut self.chooser, &obs.landmarks) {
+                c.sample((obs.id, k.appearance), &f.image, p);
+            }
             let d = k.gate.decide(obs.landmarks, obs.region);
             f.push_face(obs.id, k.target, d);
         }

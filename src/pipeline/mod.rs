@@ -346,10 +346,17 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         .as_ref()
         .and_then(|_| setup::choice_recognizer());
     let choices = Arc::new(std::sync::Mutex::new(Vec::new()));
-    let new_work = |record: Arc<std::sync::Mutex<Vec<choose::Choice>>>| {
+    let new_work = |record: Arc<std::sync::Mutex<Vec<choose::Choice>>>,
+                    sampling: bool,
+                    known: choose::Identities| {
         let chooser = config.chooser.clone().map(|spec| {
             let r = recognizer.as_ref().and_then(|r| r.try_clone().ok());
-            choose::Chooser::new(spec, r, info.color, record)
+            let c = choose::Chooser::new(spec, r, info.color, record).with_identities(known);
+            if sampling {
+                c.sampling()
+            } else {
+                c
+            }
         });
         LandmarkWork::new(
             config.gate.clone(),
@@ -365,6 +372,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     let started = Instant::now();
     let mut tracker_stats = None;
     let mut first_pass_report = None;
+    let mut identities = choose::Identities::new();
     if config.first_pass
         && matches!(source, Source::Tracker(_))
         && first_pass::rereadable(&config.input)
@@ -373,11 +381,11 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         if let Some(pb) = &pb {
             pb.set_prefix("pass 1 of 2, tracking: ");
         }
-        let (recorded, found) = first_pass::record(
+        let (recorded, found, sampled) = first_pass::record(
             &config.input,
             config.input_format.as_deref(),
             &mut source,
-            new_work(Arc::default()),
+            new_work(Arc::default(), true, Default::default()),
             max_frames,
             config.neutral_frame,
             &quit,
@@ -397,6 +405,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         first_pass_report = Some(recorded.report());
         source = Source::Recorded(recorded);
         neutrals = Some(found);
+        identities = sampled;
     } else if config.neutral_frame.is_some() && matches!(source, Source::Tracker(_)) {
         return Err(PipelineError::Config(
             "--neutral-frame with the built-in tracker needs an input file read twice (not stdin, \
@@ -416,7 +425,30 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         )?,
         _ => Default::default(),
     };
-    let work = new_work(choices.clone());
+    // A landmark file's faces: their identities from a short read of their first frames.
+    let look_ahead = config.chooser.is_some() && first_pass::rereadable(&config.input);
+    if let (
+        Source::File {
+            track,
+            min_confidence,
+        },
+        Some(Ok(mut r)),
+        true,
+    ) = (
+        &source,
+        recognizer.as_ref().map(|r| r.try_clone()),
+        look_ahead,
+    ) {
+        identities = first_pass::file_identities(
+            &config.input,
+            config.input_format.as_deref(),
+            track,
+            *min_confidence,
+            &mut r,
+            info.color,
+        )?;
+    }
+    let work = new_work(choices.clone(), false, identities);
     drop(recognizer);
     let mut verify = VerifyStage::new(&config.verify)?;
     let mut tally = Tally::default();

@@ -168,3 +168,61 @@ fn a_neutral_whose_regions_would_fold_the_mesh_is_the_median_shape() {
     );
     assert_eq!(est, med);
 }
+
+#[test]
+fn a_turn_of_the_head_in_the_closed_mouth_frames_does_not_move_the_neutral_jaw() {
+    // A talking face whose head turns from frame to frame: the jaw's outline slides across the face
+    // (up to ±15 px against the eyes and nose, which a similarity cannot remove), independently of
+    // the mouth. The closed-mouth frames are few, so their median keeps their turn; the neutral's
+    // jaw must instead be the clip's, with the mouth closed.
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let rest = truth();
+    let shapes: Vec<Vec<Point>> = (0..300)
+        .map(|_| {
+            let mut s = rest.clone();
+            if rng.gen_bool(0.85) {
+                let open = rng.gen_range(6.0..28.0);
+                for i in [63, 64, 65, 55, 56, 57, 58, 59] {
+                    s[i][1] += open;
+                }
+                for p in s[5..=11].iter_mut() {
+                    p[1] += open * 0.6;
+                }
+            }
+            let turn = rng.gen_range(-15.0..15.0);
+            for p in s[0..=16].iter_mut() {
+                p[0] += turn;
+            }
+            random_pose(&mut rng).apply_all(&s)
+        })
+        .collect();
+    let refs: Vec<&[Point]> = shapes.iter().map(|s| s.as_slice()).collect();
+    let est = in_truth_frame(&estimate_talking_neutral(&refs).unwrap());
+    let jaw_err = |s: &[Point]| (0..=16).map(|i| (s[i][0] - rest[i][0]).abs()).sum::<f64>() / 17.0;
+    // The chin is where a closed mouth puts it.
+    let chin = (5..=11)
+        .map(|i| (est[i][1] - rest[i][1]).abs())
+        .sum::<f64>()
+        / 7.0;
+    // What the median of the closed frames alone gives (the estimator before): their turn stays.
+    let shut = actions(&rest).unwrap().0 + 0.02;
+    let closed: Vec<&[Point]> = refs
+        .iter()
+        .copied()
+        .filter(|s| actions(s).unwrap().0 < shut)
+        .collect();
+    assert!(
+        (20..80).contains(&closed.len()),
+        "{} closed frames",
+        closed.len()
+    );
+    let band = in_truth_frame(&estimate_neutral(&closed).unwrap());
+    assert!(jaw_err(&est) < 0.5, "jaw across {:.2} px", jaw_err(&est));
+    assert!(chin < 1.0, "chin {chin:.2} px");
+    assert!(
+        jaw_err(&band) > 1.5 * jaw_err(&est),
+        "the closed frames' median {:.2} px, the estimate {:.2} px",
+        jaw_err(&band),
+        jaw_err(&est)
+    );
+}
