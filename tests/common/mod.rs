@@ -168,6 +168,18 @@ pub fn make_target_with(
     flags: &[&str],
 ) -> PathBuf {
     let out = dir.join(format!("{name}.fatt"));
+    // Many tests build the same targets (about 3 s of CPU each): built once per build of `fat`,
+    // kept under Cargo's test scratch folder by the inputs' content and the flags.
+    let cached = target_cache_key(image, landmarks, flags).map(|k| {
+        Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .join("targets")
+            .join(format!("{k:016x}.fatt"))
+    });
+    if let Some(c) = cached.as_ref().filter(|c| c.is_file()) {
+        if std::fs::copy(c, &out).is_ok() {
+            return out;
+        }
+    }
     run_ok(
         fat()
             .arg("target")
@@ -179,7 +191,29 @@ pub fn make_target_with(
             .arg("-o")
             .arg(&out),
     );
+    if let Some(c) = cached {
+        // Written under a name of its own and renamed: tests running at once never read half a file.
+        let tmp = c.with_extension(format!("{}.tmp", std::process::id()));
+        let _ = std::fs::create_dir_all(c.parent().unwrap());
+        if std::fs::copy(&out, &tmp).is_ok() {
+            let _ = std::fs::rename(&tmp, &c);
+        }
+    }
     out
+}
+
+/// What a built target depends on: the `fat` binary (its size and time), the photo's and the
+/// landmarks' bytes, and the flags. `None` when one of them cannot be read (no caching).
+fn target_cache_key(image: &Path, landmarks: &Path, flags: &[&str]) -> Option<u64> {
+    use std::hash::{Hash, Hasher};
+    let bin = std::fs::metadata(env!("CARGO_BIN_EXE_fat")).ok()?;
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    bin.len().hash(&mut h);
+    bin.modified().ok()?.hash(&mut h);
+    std::fs::read(image).ok()?.hash(&mut h);
+    std::fs::read(landmarks).ok()?.hash(&mut h);
+    flags.hash(&mut h);
+    Some(h.finish())
 }
 
 /// The bundled sample target (`samples/target.png` and `.pts`) as a target file in `dir`.
