@@ -151,6 +151,7 @@ pub fn estimate_talking_neutral(shapes: &[&[Point]]) -> Option<Vec<Point>> {
     }
     let mut out = median_shape.clone();
     let mut column = Vec::with_capacity(aligned.len());
+    let mut ys = Vec::with_capacity(aligned.len());
     for region in &REGIONS {
         let actions: Vec<f64> = aligned.iter().map(|s| (region.action)(s, &axes)).collect();
         let chosen = in_band(&actions, region.band);
@@ -160,7 +161,8 @@ pub fn estimate_talking_neutral(shapes: &[&[Point]]) -> Option<Vec<Point>> {
         for i in region.points.iter().flat_map(|r| r.clone()) {
             if region.regress {
                 for k in 0..2 {
-                    let ys: Vec<f64> = aligned.iter().map(|s| s[i][k]).collect();
+                    ys.clear();
+                    ys.extend(aligned.iter().map(|s| s[i][k]));
                     out[i][k] = at_action(&actions, &ys, rest, &mut column);
                 }
                 continue;

@@ -205,7 +205,9 @@ impl Chooser {
         free: &BTreeSet<usize>,
     ) -> Option<usize> {
         let id = seen.0;
-        let identity = match self.known.get(&seen) {
+        // Known before the run; else this frame's, which a sampling chooser has just taken.
+        let sampled = self.samples.faces.get(&seen).and_then(|(_, e)| e.first());
+        let identity = match self.known.get(&seen).or(sampled) {
             Some(e) => Some(*e),
             None => points.and_then(|p| self.embed(image, p)),
         };
@@ -362,28 +364,25 @@ mod tests {
 
     #[test]
     fn identity_samples_take_every_fifth_usable_frame_up_to_eight_and_average_them() {
-        let mut s = IdentitySamples::default();
         // Each frame wanted is embedded (an embedding that fails is not counted).
-        let mut t = IdentitySamples::default();
+        let mut s = IdentitySamples::default();
         let taken: Vec<usize> = (0..60)
-            .filter(|_| {
-                let w = t.wants((0, 0));
+            .filter(|&k| {
+                let w = s.wants((0, 0));
                 if w {
-                    t.add((0, 0), unit(0));
+                    s.add((0, 0), unit(k % 2));
                 }
                 w
             })
             .collect();
         assert_eq!((IDENTITY_SAMPLES, IDENTITY_EVERY), (8, 5));
         assert_eq!(taken, [0, 5, 10, 15, 20, 25, 30, 35]);
-        // Another appearance of the same id is counted apart.
+        // Another appearance of the same id is counted apart: its first frame is wanted.
         assert!(s.wants((0, 1)));
-        s.add((0, 0), unit(1));
-        s.add((0, 0), unit(2));
         s.add((0, 1), unit(3));
         let m = s.means();
-        assert_eq!(m[&(0, 0)][1], 0.5);
-        assert_eq!(m[&(0, 0)][2], 0.5);
+        // Frames 0, 10, 20, 30 gave unit(0), the others unit(1).
+        assert_eq!((m[&(0, 0)][0], m[&(0, 0)][1]), (0.5, 0.5));
         assert_eq!(m[&(0, 1)], unit(3));
     }
 

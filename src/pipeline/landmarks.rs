@@ -200,17 +200,26 @@ impl LandmarkWork {
         let mut present = BTreeSet::new();
         for obs in seen.faces {
             present.insert(obs.id);
-            if !self.faces.contains_key(&obs.id) {
-                let count = self.appearances.entry(obs.id).or_default();
-                let appearance = (obs.id, *count);
-                *count += 1;
+            let new = !self.faces.contains_key(&obs.id);
+            let appearance = match self.faces.get(&obs.id) {
+                Some(k) => (obs.id, k.appearance),
+                None => {
+                    let count = self.appearances.entry(obs.id).or_default();
+                    *count += 1;
+                    (obs.id, *count - 1)
+                }
+            };
+            let points = match &obs.landmarks {
+                FrameLandmarks::Good(p) => Some(p.as_slice()),
+                _ => None,
+            };
+            if let (Some(c), Some(p)) = (&mut self.chooser, points) {
+                c.sample(appearance, &f.image, p);
+            }
+            if new {
                 let target = match &mut self.chooser {
                     None => self.free_targets.pop_first(),
                     Some(c) => {
-                        let points = match &obs.landmarks {
-                            FrameLandmarks::Good(p) => Some(p.as_slice()),
-                            _ => None,
-                        };
                         let t = c.choose(appearance, &f.image, points, &self.free_targets);
                         if let Some(t) = t {
                             self.free_targets.remove(&t);
@@ -234,9 +243,6 @@ impl LandmarkWork {
                 continue;
             };
             k.absent = 0;
-            if let (Some(c), FrameLandmarks::Good(p)) = (&mut self.chooser, &obs.landmarks) {
-                c.sample((obs.id, k.appearance), &f.image, p);
-            }
             let d = k.gate.decide(obs.landmarks, obs.region);
             f.push_face(obs.id, k.target, d);
         }

@@ -427,23 +427,21 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     };
     // A landmark file's faces: their identities from a short read of their first frames.
     let look_ahead = config.chooser.is_some() && first_pass::rereadable(&config.input);
-    if let (
+    let file = match &source {
         Source::File {
             track,
             min_confidence,
-        },
-        Some(Ok(mut r)),
-        true,
-    ) = (
-        &source,
-        recognizer.as_ref().map(|r| r.try_clone()),
-        look_ahead,
-    ) {
+        } if look_ahead => Some((track, *min_confidence)),
+        _ => None,
+    };
+    if let (Some((track, min_confidence)), Some(Ok(mut r))) =
+        (file, file.and(recognizer.as_ref()).map(|r| r.try_clone()))
+    {
         identities = first_pass::file_identities(
             &config.input,
             config.input_format.as_deref(),
             track,
-            *min_confidence,
+            min_confidence,
             &mut r,
             info.color,
         )?;

@@ -22,6 +22,16 @@ fn random_pose(rng: &mut ChaCha8Rng) -> Similarity {
     }
 }
 
+/// Opens the mouth by `open` px: the lower lip and, by 0.6 of it, the chin drop.
+fn open_mouth(s: &mut [Point], open: f64) {
+    for i in [63, 64, 65, 55, 56, 57, 58, 59] {
+        s[i][1] += open;
+    }
+    for p in s[5..=11].iter_mut() {
+        p[1] += open * 0.6;
+    }
+}
+
 /// A talking face: the mouth open in 70% of the frames (lower lip and chin dropped), the brows raised
 /// in 35%, a blink in 10%, each frame at a random pose with ±0.3 px of noise.
 fn talking(rng: &mut ChaCha8Rng, frames: usize) -> Vec<Vec<Point>> {
@@ -30,13 +40,7 @@ fn talking(rng: &mut ChaCha8Rng, frames: usize) -> Vec<Vec<Point>> {
         .map(|_| {
             let mut s = rest.clone();
             if rng.gen_bool(0.7) {
-                let open = rng.gen_range(6.0..28.0);
-                for i in [63, 64, 65, 55, 56, 57, 58, 59] {
-                    s[i][1] += open;
-                }
-                for p in s[5..=11].iter_mut() {
-                    p[1] += open * 0.6;
-                }
+                open_mouth(&mut s, rng.gen_range(6.0..28.0));
             }
             if rng.gen_bool(0.35) {
                 let up = rng.gen_range(3.0..9.0);
@@ -181,13 +185,7 @@ fn a_turn_of_the_head_in_the_closed_mouth_frames_does_not_move_the_neutral_jaw()
         .map(|_| {
             let mut s = rest.clone();
             if rng.gen_bool(0.85) {
-                let open = rng.gen_range(6.0..28.0);
-                for i in [63, 64, 65, 55, 56, 57, 58, 59] {
-                    s[i][1] += open;
-                }
-                for p in s[5..=11].iter_mut() {
-                    p[1] += open * 0.6;
-                }
+                open_mouth(&mut s, rng.gen_range(6.0..28.0));
             }
             let turn = rng.gen_range(-15.0..15.0);
             for p in s[0..=16].iter_mut() {
