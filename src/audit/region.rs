@@ -9,7 +9,7 @@
 //! from its 5x5 neighbourhood's mean:
 //! - **left**: of the original's detailed pixels (detail ≥ [`DETAIL_GREY`]), the share that the
 //!   output has within [`SAME_GREY`] grey levels, over the whole region and over each quarter of the
-//!   face below the forehead (the forehead is not a replacement's: `fat` draws inside the landmarks);
+//!   face below the forehead (a replacement need not change the forehead: `fat --forehead 0` does not);
 //!   the largest. Smooth skin is left out: a replaced face colour-matched to the source's skin is within
 //!   a few grey levels there without showing anyone. A face leaks at [`LEAK_FRACTION`].
 //! - **flat**: the share of the output's pixels equal to their right and lower neighbours; obscured
@@ -28,6 +28,15 @@
 //! | `fat`'s replaced face | ≤ 0.42 / ≤ 0.50 | 0.08–0.18 | ≥ 0.57 | ≤ 0.86 |
 //! | box blur, radius 20 | ≤ 0.15 / ≤ 0.18 | 0.40–0.43 | 0.09–0.40 | 0.85–0.93 |
 //! | `fat`'s mosaic / strong blur / fill | ≤ 0.13 | 0.94–0.97 / 0.82–0.88 / 1.0 | ≤ 0.28 | ≤ 0.80 |
+//!
+//! Since `fat` draws the target's forehead too (a smooth strip of skin where the region held the
+//! original's forehead), a replaced face has less detail of its own: on s05 and s06 with their
+//! built-in targets, detail ratio 0.42–0.59 at coarse 0.76–0.87 (flat 0.11–0.16), where box blurs of
+//! s05 give 0.11–0.15 (radius 20, coarse 0.83–0.89) and 0.13–0.19 (radius 8, coarse 0.96–0.98). So a
+//! blurred copy is one under [`BLUR_DETAIL`] = 0.35 (it was 0.5, which called 6–13 of the default's
+//! frames on those clips blurred). Radius 3 still counts (25 of 25 frames of s05 blurred, and the
+//! recognizer knows the person in all of them); a blur light enough to keep more detail is judged as
+//! a face, by the recognizer.
 
 use crate::Point;
 
@@ -50,7 +59,7 @@ pub const OBSCURED_FLAT: f64 = 0.75;
 /// A region is a blurred copy of the original when its coarse correlation is at least this…
 pub const BLUR_COARSE: f64 = 0.8;
 /// …and its detail ratio below this.
-pub const BLUR_DETAIL: f64 = 0.5;
+pub const BLUR_DETAIL: f64 = 0.35;
 /// The grid of the coarse correlation (cells a side).
 const CELLS: usize = 16;
 
@@ -88,7 +97,7 @@ pub struct Region {
     /// The pixel count of the whole region, inside the frame or not.
     pub total: usize,
     /// The top of the brows: the pixels above it are the forehead, which a replacement need not
-    /// change (`fat` draws the face inside its landmarks).
+    /// change (`fat --forehead 0` draws the face inside its landmarks only).
     pub brow_top: f64,
 }
 

@@ -48,6 +48,11 @@ pub struct FaceArgs {
     /// Width of the feathered edge as a fraction of the face size.
     #[arg(long, default_value_t = 0.06)]
     pub feather: f64,
+    /// How far above the brows the target's forehead is drawn, in eye distances (the distance
+    /// between the eyes' centres) at the middle of the face; 0 stops at the brows, which leaves the
+    /// person's forehead and hairline, by which a face recognizer still knows them.
+    #[arg(long, default_value_t = fat::composite::FOREHEAD)]
+    pub forehead: f64,
     /// Landmark rows with a lower confidence count as missing.
     #[arg(long, default_value_t = 0.5)]
     pub min_confidence: f64,
@@ -101,6 +106,12 @@ impl FaceArgs {
                 super::num(self.feather)
             );
         }
+        if !(0.0..=2.0).contains(&self.forehead) {
+            bail!(
+                "invalid --forehead {} (expected 0 ..= 2 eye distances)",
+                super::num(self.forehead)
+            );
+        }
         super::check_min_confidence(self.min_confidence)
     }
 
@@ -118,6 +129,7 @@ impl FaceArgs {
             feather: self.feather,
             color_match: !self.no_color_match,
             mouth_from_source: !self.no_source_mouth,
+            forehead: self.forehead,
             ..CompositeOptions::default()
         }
     }

@@ -31,6 +31,7 @@ fn in_range(flag: &str, v: f64) -> Option<bool> {
         "--detect-every" => within(1.0, 300.0),
         "--verify-min-face" => within(16.0, 4096.0),
         "--feather" => within(0.0, 0.5),
+        "--forehead" => within(0.0, 2.0),
         "--min-confidence" => within(0.0, 1.0),
         "--channel-capacity" => within(1.0, 256.0),
         "--threads" => within(0.0, 1024.0),
@@ -63,13 +64,14 @@ const BASES: &[&[&str]] = &[
         "--crf", "20", "--threads", "2", "--hold-frames", "3", "--min-face", "48",
         "--detect-every", "5", "--verify-every", "1", "--verify-min-face", "320", "--feather",
         "0.06", "--min-confidence", "0.5", "--channel-capacity", "4", "--neutral-frame", "1",
-        "--max-frames", "100",
+        "--max-frames", "100", "--forehead", "0.9",
     ],
     &[
         "live", "-i", "lavfi:testsrc2", "--no-window", "--ring", "4", "--in-flight", "2",
         "--duration", "5", "--landmark-wait-ms", "20", "--crf", "23", "--max-frames", "10",
         "--hold-frames", "3", "--min-face", "48", "--detect-every", "5", "--verify-every", "3",
         "--verify-min-face", "320", "--feather", "0.06", "--min-confidence", "0.5",
+        "--forehead", "0.9",
     ],
     &[
         "landmarks", "in.mp4", "-o", "o.csv", "--redetect-every", "10", "--detect-size", "640",

@@ -93,8 +93,10 @@ impl Renderer {
             predictor,
         )?;
         let texture = FaceTexture::new(&target.photo, &target.neutral, spec);
+        // The face is drawn on its own photo: its forehead is already there.
         let options = CompositeOptions {
             color_match: false,
+            forehead: 0.0,
             ..CompositeOptions::default()
         };
         let compositor = Compositor::new(target.mesh.clone(), template.clone(), texture, options)?;

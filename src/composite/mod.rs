@@ -18,6 +18,7 @@
 
 mod blur;
 mod colour;
+mod forehead;
 mod mask;
 mod mouth;
 mod obscure;
@@ -34,6 +35,7 @@ use crate::appearance::{GrayF32, Template};
 use crate::frame::{ColorSpec, Yuv420};
 use crate::geometry::{BBox, Mesh};
 use crate::Point;
+use forehead::{Forehead, PHOTO_HEIGHT};
 use mask::Mask;
 use warp::{warp_face, Source, View};
 
@@ -65,7 +67,13 @@ pub struct CompositeOptions {
     /// Weight of the previous frames in the exponential moving average of the source's colour
     /// statistics (0 = no smoothing, 0.9 = slow); keeps the colour from flickering.
     pub color_smoothing: f64,
+    /// How far above the brows the target's forehead is drawn, in inter-ocular distances at the
+    /// middle of the face (0 = stop at the brows; see `forehead.rs`).
+    pub forehead: f64,
 }
+
+/// The default [`CompositeOptions::forehead`].
+pub const FOREHEAD: f64 = 0.9;
 
 impl Default for CompositeOptions {
     fn default() -> Self {
@@ -74,6 +82,7 @@ impl Default for CompositeOptions {
             color_match: true,
             mouth_from_source: true,
             color_smoothing: 0.85,
+            forehead: FOREHEAD,
         }
     }
 }
@@ -107,6 +116,14 @@ impl FaceTexture {
 #[derive(Debug)]
 pub struct Compositor {
     mesh: Mesh,
+    /// The strip above the brows (None when the mesh has no top boundary over the brows), and
+    /// `mesh` with the strip's triangles of the current frame.
+    forehead: Option<Forehead>,
+    full: Mesh,
+    /// ΔY's weights on the template when the strip is drawn ([`Forehead::taper`]), and the
+    /// tapered ΔY of the current frame.
+    taper: Option<Vec<f32>>,
+    tapered: GrayF32,
     template: Template,
     texture: FaceTexture,
     options: CompositeOptions,
@@ -118,6 +135,10 @@ pub struct Compositor {
     // Scratch, reused between frames.
     mask: Mask,
     hull: Vec<Point>,
+    /// The output and photo shapes with the forehead's points.
+    out_ext: Vec<Point>,
+    photo_ext: Vec<Point>,
+    strip: Vec<[usize; 3]>,
     /// ΔY of the current frame in 12.4 fixed point (for the fast path of the luma warp).
     dq: Vec<i16>,
     mouth_copy: Yuv420,
@@ -168,8 +189,16 @@ impl Compositor {
                     "the photo's face region is empty or outside the photo".into(),
                 )
             })?;
+        let forehead = Forehead::of(&mesh, min_points);
+        let taper = forehead
+            .as_ref()
+            .and_then(|f| f.taper(&template.shape, template.width, template.height));
         Ok(Compositor {
+            full: mesh.clone(),
+            taper,
+            tapered: GrayF32::new(0, 0),
             mesh,
+            forehead,
             template,
             texture,
             options,
@@ -178,6 +207,9 @@ impl Compositor {
             min_points,
             mask: Mask::default(),
             hull: Vec::new(),
+            out_ext: Vec::new(),
+            photo_ext: Vec::new(),
+            strip: Vec::new(),
             dq: Vec::new(),
             mouth_copy: Yuv420 {
                 width: 0,
@@ -244,13 +276,40 @@ impl Compositor {
         if frame.u.len() < cw * ch || frame.v.len() < cw * ch {
             return None;
         }
-        let bb = BBox::of(out_shape)?;
-        let size = bb.width().max(bb.height());
-        if bb.width() < 1.0
-            || bb.height() < 1.0
-            || size > 64.0 * (fw.max(fh) as f64)
-            || !meets(&bb, fw, fh)
-        {
+        let face = BBox::of(out_shape)?;
+        let size = face.width().max(face.height());
+        if face.width() < 1.0 || face.height() < 1.0 || size > 64.0 * (fw.max(fh) as f64) {
+            return None;
+        }
+        // The forehead's points on the output and on the photo, when it is drawn.
+        let h = self.options.forehead;
+        let with_forehead = match &self.forehead {
+            Some(f) => {
+                h > 0.0
+                    && f.extend(out_shape, h, &mut self.out_ext, Some(&mut self.strip))
+                    && f.extend(
+                        &self.texture.neutral,
+                        h * PHOTO_HEIGHT,
+                        &mut self.photo_ext,
+                        None,
+                    )
+            }
+            None => false,
+        };
+        if with_forehead {
+            let n = self.mesh.len();
+            self.full.triangles.truncate(n);
+            self.full.triangles.extend_from_slice(&self.strip);
+            self.full.mouth.truncate(n);
+            self.full.mouth.resize(self.full.triangles.len(), false);
+        } else {
+            self.out_ext.clear();
+            self.out_ext.extend_from_slice(out_shape);
+            self.photo_ext.clear();
+            self.photo_ext.extend_from_slice(&self.texture.neutral);
+        }
+        let bb = BBox::of(&self.out_ext)?;
+        if !meets(&bb, fw, fh) {
             return None;
         }
         let bx = even_box(&bb, 1.0, 2.0, fw, fh)?;
@@ -273,19 +332,37 @@ impl Compositor {
 
         // Feathered mask over the box, at reduced resolution.
         let feather = self.options.feather.max(0.0) * size;
-        self.mask.build(out_shape, feather, bx, &mut self.hull);
+        self.mask.build(&self.out_ext, feather, bx, &mut self.hull);
 
         let photo = Source {
             view: View::of(&self.texture.image, 0, 0),
-            points: &self.texture.neutral,
+            points: &self.photo_ext,
             gain: gain.map(|g| g as f32),
             bias: bias.map(|b| b as f32),
+        };
+        // With the strip drawn, ΔY tapers to zero at the brows, where the strip's (none) begins.
+        let delta_y = match (delta_y, &self.taper) {
+            (Some(d), Some(w)) if with_forehead && d.data.len() == w.len() => {
+                self.tapered.width = d.width;
+                self.tapered.height = d.height;
+                self.tapered.data.clear();
+                self.tapered
+                    .data
+                    .extend(d.data.iter().zip(w).map(|(v, w)| v * w));
+                Some(&self.tapered)
+            }
+            (d, _) => d,
+        };
+        let mesh = if with_forehead {
+            &self.full
+        } else {
+            &self.mesh
         };
         warp_face(
             frame,
             bx,
-            &self.mesh,
-            out_shape,
+            mesh,
+            &self.out_ext,
             &photo,
             mouth.as_ref(),
             delta_y.map(|d| (d, &self.template.shape[..])),

@@ -46,6 +46,7 @@ pub(super) fn raw() -> CompositeOptions {
         color_match: false,
         mouth_from_source: false,
         color_smoothing: 0.0,
+        forehead: 0.0,
     }
 }
 
@@ -414,4 +415,228 @@ fn render_timing_500px_face_1080p() {
             times[0], times[5], bb
         );
     }
+}
+
+/// The reference face 120 px across in a 240×240 photo whose rows are bright skin up to `skin_top`
+/// and dark hair above it, with its compositor, its shape and the forehead's extended shapes.
+fn forehead_scene(height: f64) -> (Compositor, Vec<Point>, Vec<Point>, Vec<Point>) {
+    let shape: Vec<Point> = crate::geometry::reference::neutral_66()
+        .iter()
+        .map(|p| [120.0 + 120.0 * p[0], 130.0 + 120.0 * p[1]])
+        .collect();
+    let mesh = Mesh::from_shape(&shape).unwrap();
+    let strip = forehead::Forehead::of(&mesh, 66).unwrap();
+    let (mut out, mut on_photo) = (Vec::new(), Vec::new());
+    assert!(strip.extend(&shape, height, &mut out, Some(&mut Vec::new())));
+    assert!(strip.extend(&shape, height * PHOTO_HEIGHT, &mut on_photo, None));
+    // Skin up to two pixels above the photo's strip, hair above that.
+    let skin_top = on_photo[66..].iter().map(|p| p[1]).fold(f64::MAX, f64::min) - 2.0;
+    assert!(
+        skin_top > out[66..].iter().map(|p| p[1]).fold(f64::MAX, f64::min) + 10.0,
+        "the output's strip must reach well into the photo's hair for the test to mean anything"
+    );
+    let photo = image::RgbImage::from_fn(240, 240, |_, y| {
+        let v = if (y as f64) < skin_top { 30 } else { 200 };
+        image::Rgb([v, v, v])
+    });
+    let template = Template::new(&shape, &mesh, 48).unwrap();
+    let texture = FaceTexture::new(&photo, &shape, SPEC);
+    let comp = Compositor::new(
+        mesh,
+        template,
+        texture,
+        CompositeOptions {
+            forehead: height,
+            ..raw()
+        },
+    )
+    .unwrap();
+    (comp, shape, out, on_photo)
+}
+
+#[test]
+fn the_forehead_is_drawn_above_the_brows_from_the_photos_skin_not_its_hair() {
+    let (mut comp, shape, out, _) = forehead_scene(0.9);
+    let grey = |f: &Yuv420, p: Point| f.y[p[1].round() as usize * f.width + p[0].round() as usize];
+    let blank = {
+        let mut f = Yuv420::new(240, 240);
+        f.y.fill(128);
+        f.u.fill(128);
+        f.v.fill(128);
+        f
+    };
+    let skin = Yuv420::from_rgb(
+        &image::RgbImage::from_pixel(2, 2, image::Rgb([200; 3])),
+        SPEC,
+    )
+    .y[0];
+    let mut f = blank.clone();
+    let bb = comp
+        .render(&mut f, None, &shape, None, MouthSource::None)
+        .unwrap();
+    // The strip between each boundary point and its point above: the photo's skin, never its hair.
+    let n = out.len() - 66;
+    let lows = &out[..66];
+    let mut checked = 0;
+    for (k, hi) in out[66..].iter().enumerate() {
+        if k == 0 || k == n - 1 {
+            continue; // the jaw ends' strip is thin
+        }
+        // The boundary point below is the one whose strip point this is: straight below (level eyes).
+        let lo = lows
+            .iter()
+            .filter(|p| (p[0] - hi[0]).abs() < 1e-6)
+            .fold([0.0, f64::MIN], |a, p| if p[1] > a[1] { *p } else { a });
+        for t in [0.25, 0.5, 0.75] {
+            let p = [hi[0], lo[1] + t * (hi[1] - lo[1])];
+            let v = grey(&f, p);
+            assert!(
+                (v as i32 - skin as i32).abs() <= 2,
+                "{p:?}: {v} (skin {skin})"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 24, "{checked}");
+    // The touched box reaches the strip's top; above it, nothing is touched.
+    let top = out[66..].iter().map(|p| p[1]).fold(f64::MAX, f64::min);
+    assert!(bb.y0 <= top && bb.y0 > top - 4.0, "{} vs {top}", bb.y0);
+    for y in 0..(top - 2.0) as usize {
+        assert!(
+            f.y[y * 240..(y + 1) * 240].iter().all(|&v| v == 128),
+            "row {y}"
+        );
+    }
+
+    // Without the forehead nothing above the brows is drawn.
+    comp.set_options(raw());
+    let mut g = blank.clone();
+    comp.render(&mut g, None, &shape, None, MouthSource::None)
+        .unwrap();
+    let brow_top = shape[17..27].iter().map(|p| p[1]).fold(f64::MAX, f64::min);
+    for y in 0..(brow_top - 1.0) as usize {
+        assert!(
+            g.y[y * 240..(y + 1) * 240].iter().all(|&v| v == 128),
+            "row {y}"
+        );
+    }
+}
+
+#[test]
+fn the_predicted_change_fades_out_up_the_forehead_without_a_seam() {
+    // ΔY is defined on the template's face only: the strip must not index past it (a panic) and
+    // gets none of it, and ΔY must not be cut off at the brows (a seam), while the face below the
+    // brows gets all of it.
+    let (mut comp, shape, out, _) = forehead_scene(0.9);
+    let t = comp.template().clone();
+    let mut delta = GrayF32::new(t.width, t.height);
+    t.to_image(&vec![20.0; t.d()], &mut delta);
+    let mut f = Yuv420::new(240, 240);
+    f.y.fill(128);
+    f.u.fill(128);
+    f.v.fill(128);
+    comp.render(&mut f, None, &shape, Some(&delta), MouthSource::None)
+        .unwrap();
+    let skin = Yuv420::from_rgb(
+        &image::RgbImage::from_pixel(2, 2, image::Rgb([200; 3])),
+        SPEC,
+    )
+    .y[0];
+    let at =
+        |x: f64, y: f64| f.y[y.round() as usize * 240 + x.round() as usize] as i32 - skin as i32;
+    // Between the eyes (the nose's top point): the skin plus the change.
+    let bridge = shape[27];
+    assert!(
+        (at(bridge[0], bridge[1]) - 20).abs() <= 2,
+        "{}",
+        at(bridge[0], bridge[1])
+    );
+    // Up the middle of the face from the bridge to the strip's top: the change falls from all of it
+    // to none, a little at a time (a seam would be all of it at once).
+    let mid = out[66 + (out.len() - 66) / 2];
+    assert!(
+        at(mid[0], mid[1] + 2.0).abs() <= 1,
+        "{}",
+        at(mid[0], mid[1] + 2.0)
+    );
+    let column: Vec<i32> = ((mid[1] + 2.0) as usize..bridge[1] as usize)
+        .map(|y| at(mid[0], y as f64))
+        .collect();
+    for w in column.windows(2) {
+        assert!(
+            w[1] >= w[0] - 1 && w[1] - w[0] <= 4,
+            "a step {w:?} in {column:?}"
+        );
+    }
+    // A face moved up so that its forehead leaves the frame is still drawn, clipped.
+    let up: Vec<Point> = shape.iter().map(|p| [p[0], p[1] - 60.0]).collect();
+    let mut g = f.clone();
+    assert!(comp
+        .render(&mut g, None, &up, Some(&delta), MouthSource::None)
+        .is_some());
+}
+
+#[test]
+fn every_pixel_of_the_feathered_edge_is_blended_by_its_own_alpha() {
+    // A white photo drawn on a black frame with a wide feather: each pixel must be black + α·white
+    // with α the smoothstep of its distance inside the hull over the feather width, computed here
+    // directly. (A span that began right of a row's fully-opaque interval once drew its first pixel
+    // at full alpha: thin bright lines along the triangles' edges in the feathered band.)
+    let neutral = synthetic_face([80.0, 80.0], 1.2);
+    let mesh = delaunay(&neutral);
+    let template = Template::new(&neutral, &mesh, 48).unwrap();
+    let white = image::RgbImage::from_pixel(160, 160, image::Rgb([255; 3]));
+    let texture = FaceTexture::new(&white, &neutral, SPEC);
+    let options = CompositeOptions {
+        feather: 0.2,
+        ..raw()
+    };
+    let mut comp = Compositor::new(mesh, template, texture, options).unwrap();
+    // The face a little turned and off-centre, so that spans start all along the band.
+    let (c, th) = ([80.0, 80.0], 0.3f64);
+    let out: Vec<Point> = neutral
+        .iter()
+        .map(|p| {
+            let (x, y) = (p[0] - c[0], p[1] - c[1]);
+            [
+                83.3 + x * th.cos() - y * th.sin(),
+                78.6 + x * th.sin() + y * th.cos(),
+            ]
+        })
+        .collect();
+    let mut frame = Yuv420::new(160, 160);
+    frame.y.fill(16);
+    frame.u.fill(128);
+    frame.v.fill(128);
+    comp.render(&mut frame, None, &out, None, MouthSource::None)
+        .unwrap();
+    let ring: Vec<Point> = out[..24].to_vec(); // the outline is the hull (see mask.rs's test)
+    let bb = BBox::of(&out).unwrap();
+    let feather = 0.2 * bb.width().max(bb.height());
+    let (mut band, mut worst) = (0, 0.0f64);
+    for y in 0..160 {
+        for x in 0..160 {
+            let p = [x as f64, y as f64];
+            if !inside(&ring, p, 0.0) {
+                continue;
+            }
+            let d = (0..ring.len())
+                .map(|i| {
+                    let (a, b) = (ring[i], ring[(i + 1) % ring.len()]);
+                    let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
+                    ((p[0] - a[0]) * ey - (p[1] - a[1]) * ex).abs() / ex.hypot(ey)
+                })
+                .fold(f64::MAX, f64::min);
+            let t = (d / feather).clamp(0.0, 1.0);
+            let alpha = t * t * (3.0 - 2.0 * t);
+            let want = 16.0 + alpha * 219.0;
+            let got = frame.y[y * 160 + x] as f64;
+            if alpha < 0.95 {
+                band += 1;
+            }
+            worst = worst.max((got - want).abs());
+        }
+    }
+    assert!(band > 500, "the band holds {band} pixels");
+    assert!(worst <= 12.0, "a pixel is {worst} levels off its blend");
 }

@@ -75,9 +75,12 @@ pub(super) fn warp_face(
         let Some(m) = Affine::between(dest, src.map(|p| [p[0] - off[0], p[1] - off[1]])) else {
             continue;
         };
-        let tmpl = delta.and_then(|(d, ts)| {
-            Affine::between(dest, [ts[t[0]], ts[t[1]], ts[t[2]]]).map(|a| (d, a))
-        });
+        // Triangles beyond the template's points (the forehead's) get no ΔY.
+        let tmpl = delta
+            .filter(|(_, ts)| t.iter().all(|&i| i < ts.len()))
+            .and_then(|(d, ts)| {
+                Affine::between(dest, [ts[t[0]], ts[t[1]], ts[t[2]]]).map(|a| (d, a))
+            });
         draw(
             &mut frame.y,
             fw,
@@ -264,11 +267,13 @@ fn draw(
         // The sub-span where alpha is exactly 1, as offsets from xs.
         let (lo, hi) = mask.full_span_of_row(to_luma.0 > 1.5, y);
         let n = xe - xs;
-        let to_k = |x: f64| ((x - to_luma.1) / to_luma.0 - xs as f64).clamp(0.0, n as f64);
+        // Clamped only after rounding: an interval that ends left of this span must leave the
+        // span's first pixel to the blend (clamping first made it `0..1`, drawn at full alpha).
+        let to_k = |x: f64| (x - to_luma.1) / to_luma.0 - xs as f64;
         let (a, b) = if lo <= hi {
             (
-                to_k(lo).ceil() as usize,
-                (to_k(hi).floor() as usize + 1).min(n),
+                to_k(lo).ceil().clamp(0.0, n as f64) as usize,
+                (to_k(hi).floor() + 1.0).clamp(0.0, n as f64) as usize,
             )
         } else {
             (0, 0)
