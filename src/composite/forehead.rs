@@ -11,7 +11,9 @@
 //! ends (an elliptic profile, as a hairline runs). The strip's quads, split in two, are the extra
 //! triangles. On the photo the same points are placed lower ([`PHOTO_HEIGHT`] of the height): the
 //! skin just above the brows is skin in every photo, where higher up a photo may hold a fringe, a
-//! hairline or the ghosted hair of an average; stretched upwards it is a plain forehead.
+//! hairline or the ghosted hair of an average; stretched upwards it is a plain forehead. The strip
+//! is drawn from a copy of the photo blurred along its rows ([`strip_photo`]), so that strands of
+//! a fringe that reach down to the brows are not stretched into streaks.
 //!
 //! The template has no forehead: the predicted luminance change ΔY ends at the brows, and the
 //! strip gets none. Cut off there, ΔY would leave a straight seam along the brows wherever it is
@@ -19,6 +21,7 @@
 //! tapered to zero towards the top of the face's outline ([`Forehead::taper`]). Sampling ΔY for
 //! the strip from the template's edge instead smears each column of it up the forehead in streaks.
 
+use crate::frame::Yuv420;
 use crate::geometry::{centroid, Mesh};
 use crate::Point;
 
@@ -165,6 +168,52 @@ fn segment_distance(p: Point, a: Point, b: Point) -> f64 {
         0.0
     };
     (p[0] - a[0] - t * ex).hypot(p[1] - a[1] - t * ey)
+}
+
+/// The photo that the strip is drawn from: the target's photo blurred along its rows (three box
+/// blurs of a tenth of its eye distance, half that on chroma), so that a fringe's strands or an
+/// average's ghosted hair just above the brows, stretched up the strip, do not become streaks. Only
+/// along the rows: a blur upwards would carry the brows' dark into the strip's foot, a line along
+/// the brows where the sharp face meets it.
+pub(super) fn strip_photo(photo: &Yuv420, neutral: &[Point]) -> Yuv420 {
+    let mut out = photo.clone();
+    let r = (0.1 * eye_distance(neutral)).round();
+    if !(r.is_finite() && r >= 1.0) {
+        return out;
+    }
+    let r = (r as usize).min(64);
+    let (w, cw) = (out.width, out.chroma_width());
+    for (plane, width, radius) in [
+        (&mut out.y, w, r),
+        (&mut out.u, cw, (r / 2).max(1)),
+        (&mut out.v, cw, (r / 2).max(1)),
+    ] {
+        if width == 0 {
+            continue;
+        }
+        let mut tmp = vec![0u8; width];
+        for row in plane.chunks_exact_mut(width) {
+            for _ in 0..3 {
+                box_row(row, &mut tmp, radius);
+                row.copy_from_slice(&tmp);
+            }
+        }
+    }
+    out
+}
+
+/// One box blur of radius `r` along `src` into `dst`, the ends clamped.
+fn box_row(src: &[u8], dst: &mut [u8], r: usize) {
+    let n = src.len();
+    let at = |i: isize| src[i.clamp(0, n as isize - 1) as usize] as u32;
+    let r = r as isize;
+    let mut sum: u32 = (-r..=r).map(at).sum();
+    let div = (2 * r + 1) as u32;
+    for (i, d) in dst.iter_mut().enumerate() {
+        *d = ((sum + div / 2) / div) as u8;
+        let i = i as isize;
+        sum = sum + at(i + r + 1) - at(i - r);
+    }
 }
 
 /// The distance between the eyes' centres of a shape (iBUG order, at least 48 points).
@@ -430,5 +479,19 @@ mod tests {
         assert!(col.windows(2).all(|v| v[1] >= v[0]), "{col:?}");
         assert_eq!(*col.last().unwrap(), 1.0);
         assert!(f.taper(&shape[..30], w, h).is_none());
+    }
+
+    #[test]
+    fn the_row_blur_is_a_box_mean_with_clamped_ends() {
+        let src: Vec<u8> = (0..20).map(|i| (i * 13 % 256) as u8).collect();
+        let mut dst = vec![0u8; 20];
+        box_row(&src, &mut dst, 2);
+        for (i, d) in dst.iter().enumerate() {
+            let want: f64 = (-2i64..=2)
+                .map(|k| src[(i as i64 + k).clamp(0, 19) as usize] as f64)
+                .sum::<f64>()
+                / 5.0;
+            assert!((*d as f64 - want).abs() <= 0.5, "{i}: {d} vs {want}");
+        }
     }
 }

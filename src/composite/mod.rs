@@ -35,7 +35,7 @@ use crate::appearance::{GrayF32, Template};
 use crate::frame::{ColorSpec, Yuv420};
 use crate::geometry::{BBox, Mesh};
 use crate::Point;
-use forehead::{Forehead, PHOTO_HEIGHT};
+use forehead::{strip_photo, Forehead, PHOTO_HEIGHT};
 use mask::Mask;
 use warp::{warp_face, Source, View};
 
@@ -124,6 +124,8 @@ pub struct Compositor {
     /// tapered ΔY of the current frame.
     taper: Option<Vec<f32>>,
     tapered: GrayF32,
+    /// The photo blurred across, which the strip is drawn from (see [`strip_photo`]).
+    strip_photo: Option<Yuv420>,
     template: Template,
     texture: FaceTexture,
     options: CompositeOptions,
@@ -193,10 +195,14 @@ impl Compositor {
         let taper = forehead
             .as_ref()
             .and_then(|f| f.taper(&template.shape, template.width, template.height));
+        let strip_photo = forehead
+            .as_ref()
+            .map(|_| strip_photo(&texture.image, &texture.neutral));
         Ok(Compositor {
             full: mesh.clone(),
             taper,
             tapered: GrayF32::new(0, 0),
+            strip_photo,
             mesh,
             forehead,
             template,
@@ -358,6 +364,12 @@ impl Compositor {
         } else {
             &self.mesh
         };
+        let strip = self.strip_photo.as_ref().map(|img| Source {
+            view: View::of(img, 0, 0),
+            points: &self.photo_ext,
+            gain: photo.gain,
+            bias: photo.bias,
+        });
         warp_face(
             frame,
             bx,
@@ -365,6 +377,10 @@ impl Compositor {
             &self.out_ext,
             &photo,
             mouth.as_ref(),
+            strip
+                .as_ref()
+                .filter(|_| with_forehead)
+                .map(|s| (s, self.mesh.len())),
             delta_y.map(|d| (d, &self.template.shape[..])),
             &mut self.dq,
             &self.mask,

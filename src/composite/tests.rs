@@ -419,7 +419,7 @@ fn render_timing_500px_face_1080p() {
 
 /// The reference face 120 px across in a 240×240 photo whose rows are bright skin up to `skin_top`
 /// and dark hair above it, with its compositor, its shape and the forehead's extended shapes.
-fn forehead_scene(height: f64) -> (Compositor, Vec<Point>, Vec<Point>, Vec<Point>) {
+fn forehead_scene(height: f64, streaks: bool) -> (Compositor, Vec<Point>, Vec<Point>, Vec<Point>) {
     let shape: Vec<Point> = crate::geometry::reference::neutral_66()
         .iter()
         .map(|p| [120.0 + 120.0 * p[0], 130.0 + 120.0 * p[1]])
@@ -429,14 +429,23 @@ fn forehead_scene(height: f64) -> (Compositor, Vec<Point>, Vec<Point>, Vec<Point
     let (mut out, mut on_photo) = (Vec::new(), Vec::new());
     assert!(strip.extend(&shape, height, &mut out, Some(&mut Vec::new())));
     assert!(strip.extend(&shape, height * PHOTO_HEIGHT, &mut on_photo, None));
-    // Skin up to two pixels above the photo's strip, hair above that.
-    let skin_top = on_photo[66..].iter().map(|p| p[1]).fold(f64::MAX, f64::min) - 2.0;
+    // Skin up to 0.35 eye distances above the photo's strip (beyond the reach of the strip's blur,
+    // three box blurs of a tenth of it), hair above that.
+    let iod = forehead::eye_distance(&shape);
+    let skin_top = on_photo[66..].iter().map(|p| p[1]).fold(f64::MAX, f64::min) - 0.35 * iod;
     assert!(
-        skin_top > out[66..].iter().map(|p| p[1]).fold(f64::MAX, f64::min) + 10.0,
-        "the output's strip must reach well into the photo's hair for the test to mean anything"
+        skin_top > out[66..].iter().map(|p| p[1]).fold(f64::MAX, f64::min) + 5.0,
+        "the output's strip must reach into the photo's hair for the test to mean anything"
     );
-    let photo = image::RgbImage::from_fn(240, 240, |_, y| {
-        let v = if (y as f64) < skin_top { 30 } else { 200 };
+    // With `streaks`, a fringe's strands over the skin above the brows: a dark column every 8 px.
+    let brow_top = shape[17..27].iter().map(|p| p[1]).fold(f64::MAX, f64::min);
+    let photo = image::RgbImage::from_fn(240, 240, |x, y| {
+        let strand = streaks && x % 8 == 0 && (y as f64) < brow_top - 1.0;
+        let v = if (y as f64) < skin_top || strand {
+            30
+        } else {
+            200
+        };
         image::Rgb([v, v, v])
     });
     let template = Template::new(&shape, &mesh, 48).unwrap();
@@ -456,7 +465,7 @@ fn forehead_scene(height: f64) -> (Compositor, Vec<Point>, Vec<Point>, Vec<Point
 
 #[test]
 fn the_forehead_is_drawn_above_the_brows_from_the_photos_skin_not_its_hair() {
-    let (mut comp, shape, out, _) = forehead_scene(0.9);
+    let (mut comp, shape, out, _) = forehead_scene(0.9, false);
     let grey = |f: &Yuv420, p: Point| f.y[p[1].round() as usize * f.width + p[0].round() as usize];
     let blank = {
         let mut f = Yuv420::new(240, 240);
@@ -527,7 +536,7 @@ fn the_predicted_change_fades_out_up_the_forehead_without_a_seam() {
     // ΔY is defined on the template's face only: the strip must not index past it (a panic) and
     // gets none of it, and ΔY must not be cut off at the brows (a seam), while the face below the
     // brows gets all of it.
-    let (mut comp, shape, out, _) = forehead_scene(0.9);
+    let (mut comp, shape, out, _) = forehead_scene(0.9, false);
     let t = comp.template().clone();
     let mut delta = GrayF32::new(t.width, t.height);
     t.to_image(&vec![20.0; t.d()], &mut delta);
@@ -639,4 +648,26 @@ fn every_pixel_of_the_feathered_edge_is_blended_by_its_own_alpha() {
     }
     assert!(band > 500, "the band holds {band} pixels");
     assert!(worst <= 12.0, "a pixel is {worst} levels off its blend");
+}
+
+#[test]
+fn a_fringe_over_the_photos_forehead_does_not_become_streaks() {
+    // Dark strands every 8 px over the photo's skin above the brows: stretched up the strip as they
+    // are, they would be dark streaks; the strip's photo is blurred, so a row across the strip's
+    // middle varies by a fraction of the strands' contrast (170 levels).
+    let (mut comp, shape, out, _) = forehead_scene(0.9, true);
+    let mut f = Yuv420::new(240, 240);
+    f.y.fill(128);
+    f.u.fill(128);
+    f.v.fill(128);
+    comp.render(&mut f, None, &shape, None, MouthSource::None)
+        .unwrap();
+    let mid = out[66 + (out.len() - 66) / 2];
+    let brow_top = shape[17..27].iter().map(|p| p[1]).fold(f64::MAX, f64::min);
+    let y = ((mid[1] + brow_top) / 2.0).round() as usize;
+    let xs = (mid[0] - 25.0) as usize..(mid[0] + 25.0) as usize;
+    let row: Vec<u8> = xs.map(|x| f.y[y * 240 + x]).collect();
+    let (lo, hi) = (*row.iter().min().unwrap(), *row.iter().max().unwrap());
+    assert!(hi - lo <= 25, "row {y}: {row:?}");
+    assert!(lo > 128, "drawn: {row:?}");
 }

@@ -24,8 +24,9 @@ pub(super) struct Source<'a> {
 
 /// Draws every triangle of `mesh` at `out_shape` into `frame`, within the even box `bx`
 /// (`[x0, y0, x1, y1]`, luma px), blended with `mask`: the mouth triangles from `mouth` when there
-/// is one (as they are, without ΔY), the others from `photo` plus ΔY when `delta` gives it (a template
-/// image and the template shape it is drawn on). `dq` is scratch for ΔY in fixed point.
+/// is one (as they are, without ΔY), the triangles from index `strip.1` on from `strip.0` when
+/// given (the forehead's, without ΔY), the others from `photo` plus ΔY when `delta` gives it (a
+/// template image and the template shape it is drawn on). `dq` is scratch for ΔY in fixed point.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn warp_face(
     frame: &mut Yuv420,
@@ -34,6 +35,7 @@ pub(super) fn warp_face(
     out_shape: &[Point],
     photo: &Source,
     mouth: Option<&Source>,
+    strip: Option<(&Source, usize)>,
     delta: Option<(&GrayF32, &[Point])>,
     dq: &mut Vec<i16>,
     mask: &Mask,
@@ -65,8 +67,9 @@ pub(super) fn warp_face(
     }
     for (j, t) in mesh.triangles.iter().enumerate() {
         let dest = [out_shape[t[0]], out_shape[t[1]], out_shape[t[2]]];
-        let (source, delta) = match mouth {
-            Some(m) if mesh.mouth[j] => (m, None),
+        let (source, delta) = match (mouth, strip) {
+            (Some(m), _) if mesh.mouth[j] => (m, None),
+            (_, Some((s, first))) if j >= first => (s, None),
             _ => (photo, delta),
         };
         let (view, src_pts) = (&source.view, source.points);
