@@ -34,9 +34,9 @@
 //! built-in targets, detail ratio 0.42–0.59 at coarse 0.76–0.87 (flat 0.11–0.16), where box blurs of
 //! s05 give 0.11–0.15 (radius 20, coarse 0.83–0.89) and 0.13–0.19 (radius 8, coarse 0.96–0.98). So a
 //! blurred copy is one under [`BLUR_DETAIL`] = 0.35 (it was 0.5, which called 6–13 of the default's
-//! frames on those clips blurred). Radius 3 still counts (25 of 25 frames of s05 blurred, and the
-//! recognizer knows the person in all of them); a blur light enough to keep more detail is judged as
-//! a face, by the recognizer.
+//! frames on those clips blurred). Radius 3 still counts (detail 0.23–0.30 at coarse 0.99: 25 of 25
+//! frames of s05 blurred, and the recognizer knows the person in all of them); a blur light enough to
+//! keep more detail is judged as a face, by the recognizer.
 
 use crate::Point;
 

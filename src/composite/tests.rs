@@ -63,6 +63,13 @@ pub(super) fn inside(ring: &[Point], p: Point, margin: f64) -> bool {
     })
 }
 
+/// A `w`×`h` frame of luma `y` and neutral chroma.
+fn grey_frame(w: usize, h: usize, y: u8) -> Yuv420 {
+    let mut f = Yuv420::new(w, h);
+    f.y.fill(y);
+    f
+}
+
 /// Seeded uniform noise in all three planes.
 pub(super) fn noise_frame(w: usize, h: usize, seed: u64) -> Yuv420 {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -467,13 +474,7 @@ fn forehead_scene(height: f64, streaks: bool) -> (Compositor, Vec<Point>, Vec<Po
 fn the_forehead_is_drawn_above_the_brows_from_the_photos_skin_not_its_hair() {
     let (mut comp, shape, out, _) = forehead_scene(0.9, false);
     let grey = |f: &Yuv420, p: Point| f.y[p[1].round() as usize * f.width + p[0].round() as usize];
-    let blank = {
-        let mut f = Yuv420::new(240, 240);
-        f.y.fill(128);
-        f.u.fill(128);
-        f.v.fill(128);
-        f
-    };
+    let blank = grey_frame(240, 240, 128);
     let skin = Yuv420::from_rgb(
         &image::RgbImage::from_pixel(2, 2, image::Rgb([200; 3])),
         SPEC,
@@ -540,10 +541,7 @@ fn the_predicted_change_fades_out_up_the_forehead_without_a_seam() {
     let t = comp.template().clone();
     let mut delta = GrayF32::new(t.width, t.height);
     t.to_image(&vec![20.0; t.d()], &mut delta);
-    let mut f = Yuv420::new(240, 240);
-    f.y.fill(128);
-    f.u.fill(128);
-    f.v.fill(128);
+    let mut f = grey_frame(240, 240, 128);
     comp.render(&mut f, None, &shape, Some(&delta), MouthSource::None)
         .unwrap();
     let skin = Yuv420::from_rgb(
@@ -613,10 +611,7 @@ fn every_pixel_of_the_feathered_edge_is_blended_by_its_own_alpha() {
             ]
         })
         .collect();
-    let mut frame = Yuv420::new(160, 160);
-    frame.y.fill(16);
-    frame.u.fill(128);
-    frame.v.fill(128);
+    let mut frame = grey_frame(160, 160, 16);
     comp.render(&mut frame, None, &out, None, MouthSource::None)
         .unwrap();
     let ring: Vec<Point> = out[..24].to_vec(); // the outline is the hull (see mask.rs's test)
@@ -656,10 +651,7 @@ fn a_fringe_over_the_photos_forehead_does_not_become_streaks() {
     // are, they would be dark streaks; the strip's photo is blurred, so a row across the strip's
     // middle varies by a fraction of the strands' contrast (170 levels).
     let (mut comp, shape, out, _) = forehead_scene(0.9, true);
-    let mut f = Yuv420::new(240, 240);
-    f.y.fill(128);
-    f.u.fill(128);
-    f.v.fill(128);
+    let mut f = grey_frame(240, 240, 128);
     comp.render(&mut f, None, &shape, None, MouthSource::None)
         .unwrap();
     let mid = out[66 + (out.len() - 66) / 2];
