@@ -448,7 +448,16 @@ fn short_landmark_file_obscures_the_rest() {
     assert_eq!(json["replaced"].as_u64(), Some(50), "{json}");
     assert_eq!(json["held"].as_u64(), Some(0), "{json}");
     assert_eq!(json["obscured"].as_u64(), Some(40), "{json}");
-    assert_eq!(json["rejected"]["missing"].as_u64(), Some(40), "{json}");
+    // After the file's last row, the search beside it finds the face that the file no longer
+    // describes (face 1, followed by its box: "missing" landmarks too), and it is filled there; not
+    // in the frames before, where the file's face was drawn at its place. Face 0 is missing for
+    // 30 frames, then forgotten; the last 10 frames, of which the file knows nothing, are filled
+    // whole.
+    assert_eq!(json["faces"]["0"]["replaced"].as_u64(), Some(50), "{json}");
+    assert_eq!(json["faces"]["0"]["obscured"].as_u64(), Some(30), "{json}");
+    assert_eq!(json["faces"]["1"]["obscured"].as_u64(), Some(40), "{json}");
+    assert_eq!(json["rejected"]["missing"].as_u64(), Some(70), "{json}");
+    assert_eq!(json["whole_frame"].as_u64(), Some(10), "{json}");
 }
 
 #[test]

@@ -248,6 +248,36 @@ fn two_faces_one_target_the_second_is_obscured() {
     });
 }
 
+/// A landmark file that describes one of two people: the search beside the file finds the other
+/// (face 1: the id after the file's) and obscures it, with the verifier off, so that the search alone
+/// covers it. (`--trust-landmarks` leaves it: `tests/verifier.rs`.)
+#[test]
+fn a_landmark_file_for_one_of_two_people_the_other_is_found_and_obscured() {
+    let test = "a_landmark_file_for_one_of_two_people_the_other_is_found_and_obscured";
+    each_case(test, |case| {
+        let both = Clip::side_by_side(&case.dir, &case.a, &case.b, 40, case.half_scale);
+        let mut one = both.truth.clone();
+        for faces in &mut one.frames {
+            faces.retain(|(id, _)| *id == 0);
+        }
+        let csv = case.dir.join("face0.csv");
+        one.write_csv(&csv);
+        let clip = Clip { csv, ..both };
+        let report = run_and_check(test, case, &clip, 1, &["--verify-every", "0"]);
+        assert!(face_count(&report, 0, "replaced") > 30, "{report}");
+        assert_eq!(
+            face_count(&report, 1, "obscured"),
+            40,
+            "face 1 (not in the file) obscured in every frame: {report}"
+        );
+        assert_eq!(
+            report["faces"].as_object().map(|f| f.len()),
+            Some(2),
+            "{report}"
+        );
+    });
+}
+
 /// The face without a target pixelated (a coarse mosaic, which docs/ARCHITECTURE.md counts as
 /// nearly as safe as a fill, unlike blur).
 #[test]

@@ -1,6 +1,9 @@
 //! The verifier is an independent second look (see docs/ARCHITECTURE.md, 'Privacy fails closed'): a
 //! face that the landmark file does not know is found in the composited frame and obscured before
-//! encoding, and counted. Without the verifier the same face is left: the test can fail.
+//! encoding, and counted. The search beside the landmark file is turned off here
+//! (`--trust-landmarks`), so that only the verifier can find that face: without the verifier it is
+//! left, so the test can fail. (With the search, `tests/every_face.rs` covers it without the
+//! verifier.)
 
 mod common;
 
@@ -37,13 +40,15 @@ fn a_face_the_landmark_file_does_not_know_is_caught_by_the_verifier() {
     let csv = d.join("one.csv");
     only_face_0(&d.join("s/clip.csv"), &csv);
     let input = d.join("s/clip.mp4");
-    // The right half holds face 1; its face is about 150 px wide: a verifier that catches 120 px.
-    let run = |name: &str, every: &str| {
+    // The right half holds face 1; its face is about 150 px wide: a verifier that catches 120 px
+    // in every frame.
+    let run = |name: &str, args: &[&str]| {
         let out = d.join(format!("{name}.mp4"));
         let report = d.join(format!("{name}.json"));
         run_ok(
             deidentify(&input, &csv, &t, &out)
-                .args(["--verify-min-face", "120", "--verify-every", every])
+                .arg("--trust-landmarks")
+                .args(args)
                 .arg("--report")
                 .arg(&report),
         );
@@ -52,7 +57,8 @@ fn a_face_the_landmark_file_does_not_know_is_caught_by_the_verifier() {
         (out, json)
     };
     let src = decode_all(&input);
-    let (out, json) = run("checked", "1");
+    let checked = ["--verify-min-face", "120", "--verify-small-every", "0"];
+    let (out, json) = run("checked", &checked);
     let caught = json["verifier_caught"].as_u64().unwrap();
     assert_eq!(
         caught, 12,
@@ -65,8 +71,28 @@ fn a_face_the_landmark_file_does_not_know_is_caught_by_the_verifier() {
         let m = mean_abs_diff_in(&a.1, &b.1, 640, 120, 760, 240);
         assert!(m > 12.0, "frame {i}: face 1 left (mean difference {m:.1})");
     }
+    // The default verifier: its every-frame check looks for faces of 320 px and up, which face 1
+    // is not; the small-face check (every 5 frames, faces from 48 px) finds it in frames 5, 10 and
+    // 12 (the last), and covers the frames of each window: every frame.
+    let (out, json) = run("small", &[]);
+    assert_eq!(json["verifier_small_checks"].as_u64(), Some(3), "{json}");
+    assert_eq!(json["verifier_caught_frames"].as_u64(), Some(12), "{json}");
+    let o = decode_all(&out);
+    for (i, (a, b)) in src.frames.iter().zip(&o.frames).enumerate() {
+        let m = mean_abs_diff_in(&a.1, &b.1, 640, 120, 760, 240);
+        assert!(
+            m > 12.0,
+            "frame {i}: face 1 left by the small-face check (difference {m:.1})"
+        );
+    }
+    // Without the small-face check, the default verifier does not see it.
+    let (out, json) = run("every-frame-only", &["--verify-small-every", "0"]);
+    assert_eq!(json["verifier_caught"].as_u64(), Some(0), "{json}");
+    let o = decode_all(&out);
+    let m = mean_abs_diff_in(&src.frames[6].1, &o.frames[6].1, 640, 120, 760, 240);
+    assert!(m < 4.0, "face 1 is left (difference {m:.1})");
     // Without the verifier, the face the file does not know is left as it is.
-    let (out, json) = run("unchecked", "0");
+    let (out, json) = run("unchecked", &["--verify-every", "0"]);
     assert_eq!(json["verifier_caught"].as_u64(), Some(0), "{json}");
     let o = decode_all(&out);
     let m = mean_abs_diff_in(&src.frames[6].1, &o.frames[6].1, 640, 120, 760, 240);

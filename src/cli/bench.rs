@@ -9,7 +9,7 @@ use anyhow::{bail, Context};
 use serde_json::json;
 
 use fat::landmarks::LandmarkTrack;
-use fat::pipeline::{self, DeidentifyConfig, LandmarkSource, Summary, STAGES};
+use fat::pipeline::{self, DeidentifyConfig, Summary, STAGES};
 use fat::target::Target;
 use fat::video::EncoderSettings;
 
@@ -192,13 +192,13 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
         input_format: None,
         output: out.to_string_lossy().into_owned(),
         encoder: settings.clone(),
-        landmarks: match landmarks {
-            Some(l) if !a.track => LandmarkSource::Track(LandmarkTrack::load(&l)?),
-            _ => {
-                let (t, d) = a.find.tracker(0.5)?;
-                LandmarkSource::Tracker(t, d)
-            }
-        },
+        landmarks: a.find.source(
+            match landmarks {
+                Some(l) if !a.track => Some(LandmarkTrack::load(&l)?),
+                _ => None,
+            },
+            0.5,
+        )?,
         min_confidence: 0.5,
         targets: vec![target; a.faces as usize],
         chooser: None,

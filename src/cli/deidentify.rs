@@ -8,7 +8,7 @@ use clap::ValueEnum;
 
 use fat::composite::CompositeOptions;
 use fat::landmarks::LandmarkTrack;
-use fat::pipeline::{self, DeidentifyConfig, LandmarkSource};
+use fat::pipeline::{self, DeidentifyConfig};
 use fat::privacy::GateConfig;
 use fat::target::ModelKind;
 use fat::video::EncoderSettings;
@@ -305,22 +305,22 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
             .collect();
         warn_lookalike_targets(&input, st.input_format.as_deref(), &files);
     }
-    let landmarks = match &a.landmarks {
+    let file = match &a.landmarks {
         Some(path) => {
             let track = LandmarkTrack::load(path)?;
             if track.rows.is_empty() {
                 bail!("{}: no landmark rows", path.display());
             }
-            LandmarkSource::Track(track)
+            Some(track)
         }
         None => {
             if !quiet {
                 eprintln!("fat: no --landmarks: finding and tracking every face");
             }
-            let (t, d) = st.find.tracker(st.face.min_confidence)?;
-            LandmarkSource::Tracker(t, d)
+            None
         }
     };
+    let landmarks = st.find.source(file, st.face.min_confidence)?;
     let config = DeidentifyConfig {
         input: input.clone(),
         input_format: st.input_format,

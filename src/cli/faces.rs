@@ -55,12 +55,26 @@ pub struct FindArgs {
     #[arg(long, default_value_t = 5)]
     pub detect_every: u32,
     /// Check every N-th composited frame with an independent face detector and obscure any face fat
-    /// did not draw (0 = off; default 1 offline, 3 live).
+    /// did not draw (0 = off, the small-face check too; default 1 offline, 3 live).
     #[arg(long)]
     pub verify_every: Option<u32>,
-    /// The smallest face (width in pixels) that the verifier must catch; smaller is slower.
+    /// The smallest face (width in pixels) that the verifier must catch in every frame checked;
+    /// smaller is slower (dlib's HOG detector). Smaller faces are the small-face check's.
     #[arg(long, default_value_t = 320.0)]
     pub verify_min_face: f64,
+    /// Offline: also check every N-th composited frame for faces down to --min-face, with the
+    /// whole-frame search's detector (CenterFace), and obscure any that fat did not draw, in that
+    /// frame and in the frames since the last such check, which wait for it (0 = off). Risk of a
+    /// larger N or 0: a small face that fat missed is caught only if it stays in view for N frames,
+    /// or not at all. Live runs do not have this check.
+    #[arg(long, default_value_t = 5)]
+    pub verify_small_every: u32,
+    /// With --landmarks: do not search the frames for faces that the file does not describe
+    /// (faster: no whole-frame search). Risk: a face missing from the file (a second person, frames
+    /// in which the file's tracker lost the face) is written untouched unless the verifier catches
+    /// it.
+    #[arg(long)]
+    pub trust_landmarks: bool,
     /// The tracked landmarks as found, without temporal smoothing.
     #[arg(long, alias = "no-smoothing")]
     pub no_landmark_smoothing: bool,
@@ -89,6 +103,12 @@ impl FindArgs {
                 super::num(self.min_face)
             );
         }
+        if self.verify_small_every > 300 {
+            bail!(
+                "invalid --verify-small-every {} (expected 0 ..= 300 frames)",
+                self.verify_small_every
+            );
+        }
         if !(16.0..=4096.0).contains(&self.verify_min_face) {
             bail!(
                 "invalid --verify-min-face {} (expected 16 ..= 4096 pixels)",
@@ -107,6 +127,28 @@ impl FindArgs {
             min_face: self.min_face,
             ..DetectorConfig::new(kind)
         }
+    }
+
+    /// The landmark source of a run with `file` (`--landmarks`) or without: the file, and beside
+    /// it the search for the faces it does not describe unless `--trust-landmarks`; else the
+    /// multi-face tracker.
+    pub fn source(
+        &self,
+        file: Option<fat::landmarks::LandmarkTrack>,
+        min_confidence: f64,
+    ) -> anyhow::Result<fat::pipeline::LandmarkSource> {
+        use fat::pipeline::LandmarkSource;
+        Ok(match file {
+            Some(track) if self.trust_landmarks => LandmarkSource::Track(track),
+            Some(track) => {
+                let (t, d) = self.tracker(min_confidence)?;
+                LandmarkSource::TrackAndSearch(track, t, d)
+            }
+            None => {
+                let (t, d) = self.tracker(min_confidence)?;
+                LandmarkSource::Tracker(t, d)
+            }
+        })
     }
 
     /// The multi-face tracker's and its detector's settings, checked.
@@ -141,6 +183,10 @@ impl FindArgs {
             ..VerifyConfig::default()
         };
         config.detector.min_face = self.verify_min_face;
+        if !live && every > 0 {
+            config.small_every = self.verify_small_every;
+            config.small_detector = self.detector();
+        }
         self.validate()?;
         Ok(config)
     }

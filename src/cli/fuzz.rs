@@ -30,6 +30,7 @@ fn in_range(flag: &str, v: f64) -> Option<bool> {
         "--min-face" => within(12.0, 4096.0),
         "--detect-every" => within(1.0, 300.0),
         "--verify-min-face" => within(16.0, 4096.0),
+        "--verify-small-every" => within(0.0, 300.0),
         "--feather" => within(0.0, 0.5),
         "--forehead" => within(0.0, 2.0),
         "--min-confidence" => within(0.0, 1.0),
@@ -62,9 +63,9 @@ const BASES: &[&[&str]] = &[
     &[
         "deidentify", "in.mp4", "-o", "out.mp4", "--landmarks", "l.csv", "--target", "t.fatt",
         "--crf", "20", "--threads", "2", "--hold-frames", "3", "--min-face", "48",
-        "--detect-every", "5", "--verify-every", "1", "--verify-min-face", "320", "--feather",
-        "0.06", "--min-confidence", "0.5", "--channel-capacity", "4", "--neutral-frame", "1",
-        "--max-frames", "100", "--forehead", "0.9",
+        "--detect-every", "5", "--verify-every", "1", "--verify-min-face", "320",
+        "--verify-small-every", "5", "--feather", "0.06", "--min-confidence", "0.5",
+        "--channel-capacity", "4", "--neutral-frame", "1", "--max-frames", "100", "--forehead", "0.9",
     ],
     &[
         "live", "-i", "lavfi:testsrc2", "--no-window", "--ring", "4", "--in-flight", "2",

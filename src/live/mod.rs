@@ -348,6 +348,8 @@ pub fn run(
             Source::Offline(crate::pipeline::Source::File {
                 track,
                 min_confidence: config.min_confidence,
+                // Live, a landmark file is trusted to hold every face (the verifier still looks).
+                undescribed: None,
             })
         }
         LiveLandmarks::Feed(f) => Source::Feed(f),

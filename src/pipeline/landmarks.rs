@@ -38,6 +38,9 @@ pub(crate) enum Source {
     File {
         track: LandmarkTrack,
         min_confidence: f64,
+        /// The search for faces the file does not describe (`None`: the file is trusted to hold
+        /// every face).
+        undescribed: Option<Box<Undescribed>>,
     },
     Tracker(Box<MultiTracker>),
     /// The tracker's observations of a first pass, replayed (`super::first_pass`).
@@ -51,10 +54,16 @@ impl Source {
             Source::File {
                 track,
                 min_confidence,
+                undescribed,
             } => {
-                let faces = track.faces_at(f.index, *min_confidence);
+                let mut faces = track.faces_at(f.index, *min_confidence);
+                // Whether the file looked at this frame (a face found beside it does not say).
+                let complete = !faces.is_empty();
+                if let Some(u) = undescribed {
+                    u.add(f, &mut faces);
+                }
                 Observed {
-                    complete: !faces.is_empty(),
+                    complete,
                     faces,
                     sightings: Vec::new(),
                 }
@@ -84,6 +93,118 @@ impl Source {
             Source::Recorded(r) => r.take(f.index),
         }
     }
+
+    /// The first face id that takes no target: the faces found beside a landmark file.
+    pub(crate) fn untargeted_from(&self) -> i64 {
+        match self {
+            Source::File {
+                undescribed: Some(u),
+                ..
+            } => u.base,
+            _ => i64::MAX,
+        }
+    }
+}
+
+/// The whole-frame search beside a landmark file: the faces that the file does not describe (a
+/// second person, a face the file's tracker missed) are found as on the tracked path (the
+/// multi-face tracker's search, in the background, every `detect_every` frames), followed by their
+/// box, and obscured. They take the ids after the file's, in order, and no target.
+pub(crate) struct Undescribed {
+    tracker: Box<MultiTracker>,
+    base: i64,
+    /// The ids given: by the tracker's id of the face, while the tracker follows it.
+    ids: BTreeMap<i64, i64>,
+    next: i64,
+    /// The tracker's ids that were undescribed in the last frame, with their region.
+    last: BTreeMap<i64, BBox>,
+    /// Undescribed faces that the search stopped finding while they were inside the frame.
+    pub(crate) dropped: u64,
+}
+
+impl Undescribed {
+    /// `tracker` searches beside the landmark file `track` (its drops are warned about here, for
+    /// the undescribed faces only: `warn_dropped` should be off).
+    pub(crate) fn new(tracker: MultiTracker, track: &LandmarkTrack) -> Undescribed {
+        let top = track.faces.iter().map(|f| f.id).max().unwrap_or(-1);
+        Undescribed {
+            tracker: Box::new(tracker),
+            base: top.saturating_add(1),
+            ids: BTreeMap::new(),
+            next: top.saturating_add(1),
+            last: BTreeMap::new(),
+            dropped: 0,
+        }
+    }
+
+    pub(crate) fn stats(&self) -> crate::track::multi::MultiStats {
+        let mut s = self.tracker.stats();
+        s.dropped = self.dropped;
+        s
+    }
+
+    /// Adds to the file's `faces` of frame `f` those the search follows that none of them
+    /// describes (the same place as the file's face, within a margin: [`described`]).
+    fn add(&mut self, f: &Frame, faces: &mut Vec<FaceLandmarks>) {
+        if f.cut {
+            self.tracker.cut();
+        }
+        let found = self.tracker.track(&f.image, f.time, &|_| false, 0);
+        let file: Vec<BBox> = faces.iter().filter_map(|d| d.region).collect();
+        let followed: BTreeSet<i64> = found.iter().map(|o| o.id).collect();
+        let mut now = BTreeMap::new();
+        for o in found {
+            let Some(r) = o.region.filter(BBox::is_finite) else {
+                continue;
+            };
+            if file.iter().any(|d| described(d, &r)) {
+                continue;
+            }
+            now.insert(o.id, r);
+            let next = &mut self.next;
+            let id = *self.ids.entry(o.id).or_insert_with(|| {
+                *next = next.saturating_add(1);
+                *next - 1
+            });
+            faces.push(FaceLandmarks {
+                id,
+                landmarks: FrameLandmarks::Missing,
+                region: Some(r),
+            });
+        }
+        let (w, h) = (f.image.width, f.image.height);
+        for (id, r) in &self.last {
+            if !followed.contains(id) && r.clipped(w, h).is_some() {
+                self.dropped += 1;
+                tracing::warn!(
+                    "frame {}: a face that the landmark file does not describe was dropped: no face \
+                     search found it for a while; if it is still there, it is written as it is until a \
+                     search finds it again (lower --min-face or --detect-every, or check the output \
+                     with `fat audit`)",
+                    f.index + 1
+                );
+            }
+        }
+        self.last = now;
+        self.ids.retain(|id, _| followed.contains(id));
+    }
+}
+
+/// Whether a face of `f` is drawn (replaced or held) at the place of `region`.
+fn drawn_at(f: &Frame, region: &BBox) -> bool {
+    f.faces.iter().any(|s| {
+        s.decision
+            .shape()
+            .and_then(BBox::of)
+            .is_some_and(|b| described(&b, region))
+    })
+}
+
+/// Whether a landmark file's face whose points' box is `file` describes the face followed at
+/// `found` (a detector's box, grown while it is followed by its box alone): each centred in the
+/// other grown by 1.3, sizes within a factor of 2.
+pub(crate) fn described(file: &BBox, found: &BBox) -> bool {
+    file.grown(1.3).same_place(found) || found.grown(1.3).same_place(file)
 }
 
 /// A face that the stage knows.
@@ -115,6 +236,9 @@ pub(crate) struct LandmarkWork {
     chooser: Option<super::choose::Chooser>,
     /// How many times each face id has been new (see [`super::choose::Appearance`]).
     appearances: BTreeMap<i64, u32>,
+    /// Faces with this id and above take no target, and are forgotten as soon as the source says
+    /// nothing of them (faces found beside a landmark file: [`Source::untargeted_from`]).
+    untargeted_from: i64,
 }
 
 impl LandmarkWork {
@@ -137,7 +261,19 @@ impl LandmarkWork {
             sightings: Vec::new(),
             chooser: None,
             appearances: BTreeMap::new(),
+            untargeted_from: i64::MAX,
         }
+    }
+
+    /// Whether face `id` is one found beside a landmark file (no target).
+    pub(crate) fn is_untargeted(&self, id: i64) -> bool {
+        id >= self.untargeted_from
+    }
+
+    /// Gives faces with ids from `id` up no target (see [`Source::untargeted_from`]).
+    pub(crate) fn untargeted_from(mut self, id: i64) -> LandmarkWork {
+        self.untargeted_from = id;
+        self
     }
 
     /// The identities the chooser gathered (a first pass's, see [`super::choose`]).
@@ -218,6 +354,7 @@ impl LandmarkWork {
             }
             if new {
                 let target = match &mut self.chooser {
+                    _ if obs.id >= self.untargeted_from => None,
                     None => self.free_targets.pop_first(),
                     Some(c) => {
                         let t = c.choose(appearance, &f.image, points, &self.free_targets);
@@ -254,7 +391,7 @@ impl LandmarkWork {
             .filter(|(id, _)| !present.contains(id))
         {
             k.absent += 1;
-            if k.absent > self.forget_after {
+            if k.absent > self.forget_after || id >= self.untargeted_from {
                 forgotten.push(id);
                 continue;
             }
@@ -266,7 +403,8 @@ impl LandmarkWork {
                 self.free_targets.insert(t);
             }
         }
-        if !seen.complete && self.faces.is_empty() {
+        let untargeted = self.untargeted_from;
+        if !seen.complete && self.faces.keys().all(|&id| id >= untargeted) {
             // The source knows nothing of this frame and no face has been seen: fail closed. (A
             // face whose own place is unknown, `Cover::Frame`, is filled whole by the composite.)
             f.whole_frame = Some(Rejection::Missing);
@@ -346,8 +484,14 @@ impl LookBehind {
             let Some(region) = region.filter(BBox::is_finite) else {
                 continue;
             };
+            let untargeted = work.is_untargeted(id);
             for (shot, earlier) in self.frames.iter_mut() {
                 if *shot != self.shot || earlier.faces.iter().any(|s| s.id == id) {
+                    continue;
+                }
+                // A face found beside a landmark file is new when the file stops describing it
+                // (its rows end): where the file's face was drawn at its place, it was covered.
+                if untargeted && drawn_at(earlier, &region) {
                     continue;
                 }
                 let cover = Cover::Boxes(vec![region.grown(2.2)]);

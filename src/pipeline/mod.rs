@@ -79,6 +79,14 @@ pub enum LandmarkSource {
     /// A per-frame file (one or several faces, by `face_id`), matched to decoded frames by frame
     /// number.
     Track(LandmarkTrack),
+    /// A per-frame file, and beside it the tracker's whole-frame search (every `detect_every`
+    /// frames, in the background) for the faces that the file does not describe: each is followed
+    /// by its box and obscured (see `landmarks::Undescribed`).
+    TrackAndSearch(
+        LandmarkTrack,
+        crate::track::MultiTrackerConfig,
+        crate::detect::DetectorConfig,
+    ),
     /// Every face found and followed by the built-in tracker (whole-frame detection every few
     /// frames, dlib's landmarks for the faces with a target), on the landmark stage's thread. The
     /// sources' neutrals are then estimated from the frames as they come.
@@ -346,6 +354,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         .as_ref()
         .and_then(|_| setup::choice_recognizer());
     let choices = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let untargeted_from = source.untargeted_from();
     let new_work = |record: Arc<std::sync::Mutex<Vec<choose::Choice>>>,
                     sampling: bool,
                     known: choose::Identities| {
@@ -365,12 +374,15 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             forget_after,
         )
         .with_chooser(chooser)
+        .untargeted_from(untargeted_from)
     };
     let (mut source, mut neutrals, mut max_frames, mut quit) =
         (source, neutrals, config.max_frames, config.quit.clone());
     // The run's time includes the first pass.
     let started = Instant::now();
     let mut tracker_stats = None;
+    // The search beside a landmark file.
+    let mut search_stats = None;
     let mut first_pass_report = None;
     let mut identities = choose::Identities::new();
     if config.first_pass
@@ -431,6 +443,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         Source::File {
             track,
             min_confidence,
+            ..
         } if look_ahead => Some((track, *min_confidence)),
         _ => None,
     };
@@ -480,7 +493,8 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     let (tx_ver, rx_enc) = bounded::<Box<Frame>>(cap);
     let (tx_tail, rx_tail) = bounded::<Vec<Passthrough>>(1);
     // Frames in flight are bounded by the channels and the look-behind, so this never blocks.
-    let (tx_recycle, rx_recycle) = bounded::<Box<Frame>>(7 * cap + look_behind + 8);
+    let (tx_recycle, rx_recycle) =
+        bounded::<Box<Frame>>(7 * cap + look_behind + verify.window() + 8);
 
     let stop = |r: Result<(), PipelineError>| {
         if r.is_err() {
@@ -509,10 +523,16 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         let h_lm = {
             let failed = failed.clone();
             let tracker_stats = &mut tracker_stats;
+            let search_stats = &mut search_stats;
             s.spawn(move || {
                 let (r, source) = landmark_stage(rx_lm, tx_lm, &failed, source, work, look_behind);
-                if let Source::Tracker(t) = &source {
-                    *tracker_stats = Some((t.tracker_stats(), t.stats()));
+                match &source {
+                    Source::Tracker(t) => *tracker_stats = Some((t.tracker_stats(), t.stats())),
+                    Source::File {
+                        undescribed: Some(u),
+                        ..
+                    } => *search_stats = Some(u.stats()),
+                    _ => {}
                 }
                 stop(r)
             })
@@ -522,7 +542,10 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         let h_shape = s.spawn(move || stage(2, rx_shape, tx_shape, &mut |f| shape.apply(f)));
         let h_app = s.spawn(move || stage(3, rx_app, tx_app, &mut |f| appearance.apply(f)));
         let h_comp = s.spawn(move || stage(4, rx_comp, tx_comp, &mut |f| composite.apply(f)));
-        let h_ver = s.spawn(move || stage(5, rx_ver, tx_ver, &mut |f| verify.apply(f)));
+        let h_ver = {
+            let failed = failed.clone();
+            s.spawn(move || stop(verify::verify_stage(rx_ver, tx_ver, &failed, verify)))
+        };
         let h_enc = {
             let failed = failed.clone();
             let progress = progress.clone();
@@ -595,7 +618,8 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     Ok(RunReport {
         targets: out.tally.targets(&names, &choices),
         tracker: tracker_stats.map(|(t, _)| t),
-        face_search: tracker_stats.map(|(_, s)| s),
+        face_search: tracker_stats.map(|(_, s)| s).or(search_stats),
+        verifier_small_checks: verify.small_checks(),
         first_pass: first_pass_report,
         interrupted,
         ..RunReport::new(

@@ -41,6 +41,9 @@ pub struct RunReport {
     /// obscured), and the frames they were in.
     pub verifier_caught: u64,
     pub verifier_caught_frames: u64,
+    /// Frames the verifier's small-face check looked at (offline, every `--verify-small-every`
+    /// frames; each covers the frames since the last).
+    pub verifier_small_checks: u64,
     /// Frames per face id.
     pub faces: BTreeMap<String, FaceCounts>,
     /// The target of each face id that had one (the last it had, when a face changed targets).
@@ -125,6 +128,7 @@ impl RunReport {
             whole_frame: tally.whole_frame,
             verifier_caught: tally.caught,
             verifier_caught_frames: tally.caught_frames,
+            verifier_small_checks: 0,
             faces: tally.faces_by_id(),
             targets: BTreeMap::new(),
             rejected: tally.rejected.clone(),

@@ -330,43 +330,89 @@ pub(crate) fn open_source(
     neutral_frame: Option<u64>,
     look_behind: usize,
 ) -> Result<(Source, Option<Neutrals>), PipelineError> {
+    // The search runs beside the per-frame work, at most `max_lag` frames behind. A face that
+    // appears at frame t is in the next search, submitted by t + detect_every + max_lag (a due
+    // search waits for the one running), whose result comes by another max_lag frames: a
+    // look-behind of detect_every + 2 max_lag frames covers it from frame t.
+    let searching = |mut tc: crate::track::MultiTrackerConfig,
+                     dc: &crate::detect::DetectorConfig| {
+        tc.background = true;
+        let lag = look_behind.saturating_sub(tc.detect_every as usize) / 2;
+        tc.max_lag = Some(lag.max(1) as u32);
+        let finder = crate::detect::open(dc)
+            .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
+        crate::track::MultiTracker::new(tc, finder)
+            .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))
+    };
     Ok(match landmarks {
         LandmarkSource::Track(track) => {
-            check_track(&track, input, input_format, info.width, info.height)?;
-            if let (Some(last), Some(n)) = (track.last_frame(), info.frames) {
-                if last + 1 < n {
-                    tracing::warn!(
-                        "{} has landmarks up to frame {} but the video has {n} frames: the frames after it \
-                         have no landmarks and their faces will be obscured",
-                        track.path.display(),
-                        last + 1
-                    );
-                }
-            }
-            let neutrals = file_neutrals(&track, min_confidence, neutral_frame)?;
+            let neutrals = check_file(
+                &track,
+                input,
+                input_format,
+                info,
+                min_confidence,
+                neutral_frame,
+            )?;
+            (file_source(track, min_confidence, None), Some(neutrals))
+        }
+        LandmarkSource::TrackAndSearch(track, mut tc, dc) => {
+            // Its drops are warned about by the source, for the faces the file does not describe.
+            // Opened before the check, whose fit then shares its shape model (loaded once).
+            tc.warn_dropped = false;
+            let search = searching(tc, &dc)?;
+            let neutrals = check_file(
+                &track,
+                input,
+                input_format,
+                info,
+                min_confidence,
+                neutral_frame,
+            )?;
             (
-                Source::File {
-                    track,
-                    min_confidence,
-                },
+                file_source(track, min_confidence, Some(search)),
                 Some(neutrals),
             )
         }
-        LandmarkSource::Tracker(mut tc, dc) => {
-            // The search runs beside the per-frame tracking, at most `max_lag` frames behind. A face
-            // that appears at frame t is in the next search, submitted by t + detect_every + max_lag
-            // (a due search waits for the one running), whose result comes by another max_lag
-            // frames: a look-behind of detect_every + 2 max_lag frames covers it from frame t.
-            tc.background = true;
-            let lag = look_behind.saturating_sub(tc.detect_every as usize) / 2;
-            tc.max_lag = Some(lag.max(1) as u32);
-            let finder = crate::detect::open(&dc)
-                .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
-            let t = crate::track::MultiTracker::new(tc, finder)
-                .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
-            (Source::Tracker(Box::new(t)), None)
-        }
+        LandmarkSource::Tracker(tc, dc) => (Source::Tracker(Box::new(searching(tc, &dc)?)), None),
     })
+}
+
+/// Checks a landmark file against the video; the source neutrals of its faces.
+fn check_file(
+    track: &crate::landmarks::LandmarkTrack,
+    input: &str,
+    input_format: Option<&str>,
+    info: &crate::video::VideoInfo,
+    min_confidence: f64,
+    neutral_frame: Option<u64>,
+) -> Result<Neutrals, PipelineError> {
+    check_track(track, input, input_format, info.width, info.height)?;
+    if let (Some(last), Some(n)) = (track.last_frame(), info.frames) {
+        if last + 1 < n {
+            tracing::warn!(
+                "{} has landmarks up to frame {} but the video has {n} frames: the frames after it \
+                 have no landmarks and their faces will be obscured",
+                track.path.display(),
+                last + 1
+            );
+        }
+    }
+    file_neutrals(track, min_confidence, neutral_frame)
+}
+
+/// A landmark file's source; `search` looks for the faces it does not describe.
+fn file_source(
+    track: crate::landmarks::LandmarkTrack,
+    min_confidence: f64,
+    search: Option<crate::track::MultiTracker>,
+) -> Source {
+    let undescribed = search.map(|t| Box::new(super::landmarks::Undescribed::new(t, &track)));
+    Source::File {
+        track,
+        min_confidence,
+        undescribed,
+    }
 }
 
 /// The kits of the targets, for one method.

@@ -6,10 +6,25 @@
 //! does not frame a drawn face loosely: [`handles`]) is a face that would reach the output: it is filled flat and counted (`verifier_caught`). The detector is
 //! independent of the landmark source (a file, or the tracker whose faces it checks), and runs on a
 //! downscaled luma plane: the smallest face it catches is its `min_face`.
+//!
+//! Offline, a second check looks for small faces ([`VerifyConfig::small_every`]): the whole-frame
+//! search's own detector and smallest face (CenterFace, 48 px at 720p), on the composited frame of
+//! every N-th frame. Frames wait in the stage until the check that closes their window (every N
+//! frames, and before a cut and at the end), so no frame is written before a check has looked at it
+//! or at a frame at most N-1 later: a face that check finds where fat did not draw is obscured in
+//! that frame and in the frames of its window where it is not drawn either, as is a face the
+//! previous check found (and, where both found it, the path between). A face must therefore be in
+//! view for N frames to be sure to be seen. Live runs have no window (a frame cannot wait).
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use crossbeam_channel::{Receiver, Sender};
 
 use crate::composite::{obscure_styled, ObscureStyle};
-use crate::detect::{DetectorConfig, FaceFinder};
+use crate::detect::{DetectorConfig, DetectorKind, FaceFinder};
 use crate::geometry::BBox;
+use crate::track::background::Background;
 
 use super::{Frame, PipelineError};
 
@@ -19,6 +34,10 @@ pub struct VerifyConfig {
     /// Check every this many frames (1 = every frame, 0 = off).
     pub every: u32,
     pub detector: DetectorConfig,
+    /// Offline: check every this many frames for faces down to `small_detector.min_face`, with the
+    /// frames between waiting for it (0 = off; see the module docs).
+    pub small_every: u32,
+    pub small_detector: DetectorConfig,
 }
 
 impl Default for VerifyConfig {
@@ -34,6 +53,8 @@ impl Default for VerifyConfig {
                 min_face: 320.0,
                 threshold: 0.0,
             },
+            small_every: 0,
+            small_detector: DetectorConfig::new(DetectorKind::CenterFace),
         }
     }
 }
@@ -48,6 +69,23 @@ pub(crate) struct VerifyStage {
     finder: Option<Box<dyn FaceFinder>>,
     every: u64,
     seen: u64,
+    small: Option<SmallCheck>,
+}
+
+/// The check for small faces and the frames waiting for it. The search runs on a thread of its own
+/// (as the tracker's does): a window's frames wait for the search of its last frame while the next
+/// window fills.
+struct SmallCheck {
+    search: Background,
+    every: usize,
+    /// The window filling.
+    waiting: VecDeque<Box<Frame>>,
+    /// The window closed, whose last frame is being searched.
+    pending: VecDeque<Box<Frame>>,
+    /// The faces the last check caught (for the window after it, until a cut).
+    last: Vec<BBox>,
+    /// Checks run.
+    checks: u64,
 }
 
 impl VerifyStage {
@@ -60,11 +98,68 @@ impl VerifyStage {
                     .map_err(|e| PipelineError::Config(format!("verifier: {e}")))?,
             )
         };
+        let small = if config.small_every == 0 {
+            None
+        } else {
+            let finder = crate::detect::open(&config.small_detector)
+                .map_err(|e| PipelineError::Config(format!("verifier: {e}")))?;
+            let n = config.small_every as usize;
+            Some(SmallCheck {
+                search: Background::new(finder),
+                every: n,
+                waiting: VecDeque::with_capacity(n + 1),
+                pending: VecDeque::with_capacity(n + 1),
+                last: Vec::new(),
+                checks: 0,
+            })
+        };
         Ok(VerifyStage {
             finder,
             every: config.every.max(1) as u64,
             seen: 0,
+            small,
         })
+    }
+
+    /// How many frames the stage may hold (two small-face windows).
+    pub(crate) fn window(&self) -> usize {
+        self.small.as_ref().map_or(0, |s| 2 * s.every)
+    }
+
+    /// Small-face checks run.
+    pub(crate) fn small_checks(&self) -> u64 {
+        self.small.as_ref().map_or(0, |s| s.checks)
+    }
+
+    /// Takes a frame that [`VerifyStage::apply`] has checked; gives the frames whose window's check
+    /// is done (in order). Without the small-face check, the frame itself.
+    pub(crate) fn hold(&mut self, f: Box<Frame>, out: &mut VecDeque<Box<Frame>>) {
+        let Some(small) = &mut self.small else {
+            out.push_back(f);
+            return;
+        };
+        if f.cut {
+            // The window before a cut is closed on its own last frame, and says nothing of the
+            // frames after it.
+            small.close(out);
+            small.settle(out);
+            small.last.clear();
+        }
+        small.waiting.push_back(f);
+        if small.waiting.len() >= small.every {
+            small.close(out);
+        }
+        if let Some(done) = small.search.poll() {
+            small.resolve(Some(done.1), out);
+        }
+    }
+
+    /// The frames still waiting (end of stream), their windows checked.
+    pub(crate) fn finish(&mut self, out: &mut VecDeque<Box<Frame>>) {
+        if let Some(small) = &mut self.small {
+            small.close(out);
+            small.settle(out);
+        }
     }
 
     pub(crate) fn apply(&mut self, f: &mut Frame) -> Result<(), String> {
@@ -86,26 +181,171 @@ impl VerifyStage {
             }
         };
         for d in found {
-            let mut changed = f
-                .faces
-                .iter()
-                .flat_map(|s| s.touched.iter())
-                .chain(f.caught.iter());
-            if changed.any(|t| handles(t, &d.rect)) {
-                continue;
-            }
-            let region = d.rect.grown(CAUGHT_GROW);
-            if let Some(t) = obscure_styled(&mut f.image, Some(region), ObscureStyle::Fill) {
-                tracing::debug!(
-                    "frame {}: verifier caught a face at {:?}",
-                    f.index + 1,
-                    d.rect
-                );
-                f.caught.push(t);
+            if !handled(f, &d.rect) {
+                catch(f, d.rect, "every frame");
             }
         }
         Ok(())
     }
+}
+
+impl SmallCheck {
+    /// Closes the window filling: the window before it is settled first, then the search of its
+    /// last frame starts (a frame already filled whole needs none).
+    fn close(&mut self, out: &mut VecDeque<Box<Frame>>) {
+        self.settle(out);
+        if self.waiting.is_empty() {
+            return;
+        }
+        std::mem::swap(&mut self.waiting, &mut self.pending);
+        if back_filled(&self.pending) {
+            self.resolve(Some(Ok(Vec::new())), out);
+        } else if self
+            .search
+            .submit(self.checks, &self.pending.back().unwrap().image)
+        {
+            self.checks += 1;
+        } else {
+            self.resolve(None, out);
+        }
+    }
+
+    /// Waits for the search of the closed window, if one runs, and releases its frames.
+    fn settle(&mut self, out: &mut VecDeque<Box<Frame>>) {
+        if self.pending.is_empty() {
+            return;
+        }
+        let done = self.search.wait().map(|(_, r)| r);
+        self.resolve(done, out);
+    }
+
+    /// Covers, in the closed window, what its search found (`None`: the search could not run) and
+    /// what the last check found, and releases its frames into `out`.
+    fn resolve(
+        &mut self,
+        done: Option<Result<Vec<crate::detect::FaceBox>, crate::detect::DetectError>>,
+        out: &mut VecDeque<Box<Frame>>,
+    ) {
+        let Some(back) = self.pending.back_mut() else {
+            return;
+        };
+        let mut found = Vec::new();
+        match done {
+            Some(Ok(faces)) => {
+                for d in faces {
+                    if back.whole_frame.is_none() && !handled(back, &d.rect) {
+                        found.push(d.rect);
+                        catch(back, d.rect, "small-face check");
+                    }
+                }
+            }
+            Some(Err(e)) => fail(&mut self.pending, &e.to_string()),
+            None => fail(&mut self.pending, "its search did not run"),
+        }
+        // Where the faces may have been in the frames between: each place found, and the path
+        // between a face's two places when both checks found it.
+        let mut places: Vec<BBox> = self.last.iter().chain(&found).copied().collect();
+        for a in &self.last {
+            for b in &found {
+                if a.grown(2.0).same_place(b) || b.grown(2.0).same_place(a) {
+                    places.push(a.union(b));
+                }
+            }
+        }
+        let n = self.pending.len();
+        for f in self.pending.iter_mut().take(n.saturating_sub(1)) {
+            if f.whole_frame.is_some() {
+                continue;
+            }
+            for p in &places {
+                if !handled(f, p) {
+                    catch(f, *p, "small-face check, between checks");
+                }
+            }
+        }
+        self.last = found;
+        out.extend(self.pending.drain(..));
+    }
+}
+
+/// Whether the last frame of a window is filled whole already.
+fn back_filled(frames: &VecDeque<Box<Frame>>) -> bool {
+    frames.back().is_some_and(|f| f.whole_frame.is_some())
+}
+
+/// The second look failed: the frames it was to cover are not trusted, and filled.
+fn fail(frames: &mut VecDeque<Box<Frame>>, why: &str) {
+    if let Some(f) = frames.back() {
+        tracing::warn!(
+            "frame {}: verifier: small-face check: {why}; the frames since the last check are filled",
+            f.index + 1
+        );
+    }
+    for f in frames.iter_mut() {
+        f.whole_frame = Some(crate::privacy::Rejection::Invalid);
+        obscure_styled(&mut f.image, None, ObscureStyle::Fill);
+    }
+}
+
+/// Whether fat drew or obscured the face detected at `rect` in `f`.
+fn handled(f: &Frame, rect: &BBox) -> bool {
+    f.faces
+        .iter()
+        .flat_map(|s| s.touched.iter())
+        .chain(f.caught.iter())
+        .any(|t| handles(t, rect))
+}
+
+/// Fills a face that fat did not draw and counts it.
+fn catch(f: &mut Frame, rect: BBox, by: &str) {
+    if let Some(t) = obscure_styled(
+        &mut f.image,
+        Some(rect.grown(CAUGHT_GROW)),
+        ObscureStyle::Fill,
+    ) {
+        tracing::debug!(
+            "frame {}: verifier ({by}) caught a face at {rect:?}",
+            f.index + 1
+        );
+        f.caught.push(t);
+    }
+}
+
+/// The offline verify stage: each frame checked ([`VerifyStage::apply`]), then held until its
+/// small-face window closes ([`VerifyStage::hold`]).
+pub(crate) fn verify_stage(
+    rx: Receiver<Box<Frame>>,
+    tx: Sender<Box<Frame>>,
+    failed: &AtomicBool,
+    verify: &mut VerifyStage,
+) -> Result<(), PipelineError> {
+    let mut out = VecDeque::with_capacity(verify.window() + 1);
+    let stage = super::STAGES[5];
+    for mut f in rx {
+        if failed.load(Ordering::SeqCst) {
+            return Ok(());
+        }
+        let span = super::stage_span(5, f.index);
+        f.timings.start(5);
+        verify
+            .apply(&mut f)
+            .map_err(|message| PipelineError::Stage { stage, message })?;
+        f.timings.end(5);
+        verify.hold(f, &mut out);
+        drop(span);
+        for f in out.drain(..) {
+            if tx.send(f).is_err() {
+                return Ok(());
+            }
+        }
+    }
+    verify.finish(&mut out);
+    for f in out.drain(..) {
+        if tx.send(f).is_err() {
+            break;
+        }
+    }
+    Ok(())
 }
 
 /// Whether what fat changed (`touched`) accounts for a detection: at least [`HANDLED`] of the
@@ -133,6 +373,158 @@ pub(crate) fn union_of(boxes: &[BBox]) -> Option<BBox> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::detect::{DetectError, FaceBox};
+    use crate::frame::Yuv420;
+    use crate::privacy::Decision;
+
+    /// A finder that gives, at its k-th search, the faces of `script[k]` (none past its end), or
+    /// fails where `script[k]` is `None`.
+    struct Scripted {
+        script: Vec<Option<Vec<BBox>>>,
+        calls: usize,
+    }
+
+    impl FaceFinder for Scripted {
+        fn find(&mut self, _: &Yuv420) -> Result<Vec<FaceBox>, DetectError> {
+            self.calls += 1;
+            match self
+                .script
+                .get(self.calls - 1)
+                .cloned()
+                .unwrap_or(Some(vec![]))
+            {
+                Some(boxes) => Ok(boxes
+                    .into_iter()
+                    .map(|rect| FaceBox { rect, score: 0.9 })
+                    .collect()),
+                None => Err(DetectError::Backend {
+                    backend: "scripted",
+                    message: "no".into(),
+                }),
+            }
+        }
+        fn min_face(&self, _: usize, _: usize) -> f64 {
+            16.0
+        }
+        fn name(&self) -> &'static str {
+            "scripted"
+        }
+    }
+
+    fn stage(every: usize, script: Vec<Option<Vec<BBox>>>) -> VerifyStage {
+        VerifyStage {
+            finder: None,
+            every: 1,
+            seen: 0,
+            small: Some(SmallCheck {
+                search: Background::new(Box::new(Scripted { script, calls: 0 })),
+                every,
+                waiting: VecDeque::new(),
+                pending: VecDeque::new(),
+                last: Vec::new(),
+                checks: 0,
+            }),
+        }
+    }
+
+    fn frame(index: u64, cut: bool) -> Box<Frame> {
+        let decoded = crate::video::DecodedFrame {
+            index,
+            pts: None,
+            duration: None,
+            image: Yuv420::new(320, 240),
+            passthrough: Vec::new(),
+        };
+        let mut f = Frame::reuse(None, decoded, None);
+        for (i, p) in f.image.y.iter_mut().enumerate() {
+            *p = ((i % 320 + i / 320) % 200) as u8;
+        }
+        f.cut = cut;
+        f
+    }
+
+    /// Runs `frames` through the window; the frames in the order released.
+    fn run(v: &mut VerifyStage, frames: impl Iterator<Item = Box<Frame>>) -> VecDeque<Box<Frame>> {
+        let mut out = VecDeque::new();
+        for f in frames {
+            v.hold(f, &mut out);
+        }
+        v.finish(&mut out);
+        out
+    }
+
+    /// Whether frame `f` has a face caught over `rect`.
+    fn caught_over(f: &Frame, rect: &BBox) -> bool {
+        let area = rect.width() * rect.height();
+        f.caught
+            .iter()
+            .any(|c| c.intersection_area(rect) >= 0.99 * area)
+    }
+
+    #[test]
+    fn a_face_the_small_check_finds_is_covered_in_every_frame_of_its_window_and_the_next() {
+        // Every=4, 10 frames: checks on frames 3, 7 and 9 (the end). The face is found by the
+        // first and last checks only: the window between is covered from the first check, except
+        // the frame the second check looked at and found no face in.
+        let face = b(100.0, 80.0, 140.0, 130.0);
+        let mut v = stage(4, vec![Some(vec![face]), Some(vec![]), Some(vec![face])]);
+        let out = run(&mut v, (0..10).map(|i| frame(i, false)));
+        let order: Vec<u64> = out.iter().map(|f| f.index).collect();
+        assert_eq!(order, (0..10).collect::<Vec<_>>(), "released in order");
+        assert_eq!(v.small_checks(), 3);
+        for f in out.iter().filter(|f| f.index != 7) {
+            assert!(caught_over(f, &face), "frame {}: {:?}", f.index, f.caught);
+            // What is caught is filled flat (the luma was a gradient).
+            let y = &f.image.y;
+            assert_eq!(y[85 * 320 + 105], y[125 * 320 + 135], "frame {}", f.index);
+        }
+        assert!(out[7].caught.is_empty());
+    }
+
+    #[test]
+    fn a_cut_closes_the_window_and_the_face_before_it_is_not_carried_over() {
+        let face = b(100.0, 80.0, 140.0, 130.0);
+        // Frames 0-2 are one shot (checked on frame 2), 3-6 the next (checked on 6).
+        let mut v = stage(5, vec![Some(vec![face]), Some(vec![])]);
+        let out = run(&mut v, (0..7).map(|i| frame(i, i == 3)));
+        assert_eq!(v.small_checks(), 2);
+        for f in &out {
+            assert_eq!(
+                caught_over(f, &face),
+                f.index < 3,
+                "frame {}: {:?}",
+                f.index,
+                f.caught
+            );
+        }
+    }
+
+    #[test]
+    fn a_face_fat_drew_is_not_caught_and_a_failed_check_fills_its_window() {
+        let face = b(100.0, 80.0, 140.0, 130.0);
+        let mut v = stage(3, vec![Some(vec![face]), None]);
+        let frames = (0..6).map(|i| {
+            let mut f = frame(i, false);
+            f.push_face(0, Some(0), Decision::Replace(vec![]));
+            f.faces[0].touched.push(face.grown(1.2));
+            f
+        });
+        let out = run(&mut v, frames);
+        for f in out.iter().take(3) {
+            assert!(
+                f.caught.is_empty() && f.whole_frame.is_none(),
+                "frame {}",
+                f.index
+            );
+        }
+        for f in out.iter().skip(3) {
+            assert!(
+                f.whole_frame.is_some(),
+                "frame {}: the failed check's window",
+                f.index
+            );
+        }
+    }
 
     fn b(x0: f64, y0: f64, x1: f64, y1: f64) -> BBox {
         BBox { x0, y0, x1, y1 }

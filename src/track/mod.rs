@@ -55,7 +55,7 @@
 //! Debian's `libdlib-data`, or `$FAT_DLIB_MODEL`, or [`TrackerConfig::model`]. It is loaded once per
 //! path and shared ([`ShapeModel::shared`]) by all trackers of the process.
 
-mod background;
+pub(crate) mod background;
 pub mod dlib;
 mod euro;
 pub mod multi;

@@ -38,6 +38,9 @@ pub struct MultiTrackerConfig {
     /// With `background`, a search may lag behind the frames by at most this many frames: then the
     /// frame waits for it (offline runs, whose look-behind covers that many frames; `None` live).
     pub max_lag: Option<u32>,
+    /// Warn about each face dropped while still inside the frame (off where the caller judges
+    /// which drops matter: the search beside a landmark file).
+    pub warn_dropped: bool,
 }
 
 impl Default for MultiTrackerConfig {
@@ -48,6 +51,7 @@ impl Default for MultiTrackerConfig {
             forget_after: 30,
             background: false,
             max_lag: None,
+            warn_dropped: true,
         }
     }
 }
@@ -338,6 +342,7 @@ impl MultiTracker {
         let per_face = &mut self.per_face;
         let dropped = &mut self.stats.dropped;
         let (w, h) = (img.width, img.height);
+        let warn = self.config.warn_dropped;
         self.faces.retain(|f| {
             let keep = frame - f.found_at < forget || f.confident;
             if !keep {
@@ -348,6 +353,8 @@ impl MultiTracker {
                 // there, and is written as it is until a search finds it again.
                 if f.region.clipped(w, h).is_some() {
                     *dropped += 1;
+                }
+                if f.region.clipped(w, h).is_some() && warn {
                     tracing::warn!(
                         "frame {frame}: face {} dropped: no face search found it for {forget} frames \
                          and its landmarks were not confident; if it is still there, it is written \
