@@ -165,6 +165,9 @@ pub struct Gate {
     since_good: u32,
     /// A shot change happened since the last good frame.
     cut: bool,
+    /// The last place the source gave for a frame whose landmarks were not used (of the shot): a
+    /// face followed by its box alone has no good face to fall back on when its box stops coming.
+    last_region: Option<BBox>,
 }
 
 /// Where a steady motion from `a` to `b` puts the next frame's points.
@@ -203,6 +206,7 @@ impl Gate {
             prev2_raw: None,
             since_good: 0,
             cut: false,
+            last_region: None,
         }
     }
 
@@ -210,6 +214,7 @@ impl Gate {
     /// landmarks are taken without the jump test.
     pub fn cut(&mut self) {
         self.cut = true;
+        self.last_region = None;
         self.velocity = [0.0, 0.0];
         self.last_center = None;
         self.prev_raw = None;
@@ -291,7 +296,12 @@ impl Gate {
             self.prev2_raw = None;
         }
         self.since_good = self.since_good.saturating_add(1);
-        self.cover(rejection, here.filter(BBox::is_finite))
+        let here = here.filter(BBox::is_finite);
+        let d = self.cover(rejection, here);
+        if here.is_some() {
+            self.last_region = here;
+        }
+        d
     }
 
     /// The decision for a frame whose own landmarks are not used: hold where the face still is,
@@ -334,6 +344,11 @@ impl Gate {
                     x1: g.x1 + dx,
                     y1: g.y1 + dy,
                 });
+            }
+            // A face never seen well whose box stopped coming (a face without a target that the
+            // tracker dropped): where its box last was, grown as for a gap.
+            _ if boxes.is_empty() && self.last_region.is_some() => {
+                boxes.extend(self.last_region.map(|r| r.grown(grow)));
             }
             // After a cut the old place says nothing; with no place known at all, the whole frame.
             _ if boxes.is_empty() => return Decision::Obscure(Cover::Frame, rejection),
@@ -422,6 +437,37 @@ mod tests {
     #[test]
     fn without_any_good_frame_the_whole_frame_is_obscured() {
         let mut g = Gate::new(GateConfig::default(), None);
+        assert_eq!(
+            g.decide(FrameLandmarks::Missing, None),
+            Decision::Obscure(Cover::Frame, Rejection::Missing)
+        );
+    }
+
+    #[test]
+    fn a_face_followed_by_its_box_alone_is_covered_where_its_box_last_was_when_it_stops_coming() {
+        // A face without a target: the tracker gives its box, never landmarks.
+        let mut g = Gate::new(GateConfig::default(), None);
+        let b = BBox {
+            x0: 200.0,
+            y0: 100.0,
+            x1: 300.0,
+            y1: 220.0,
+        };
+        assert_eq!(
+            g.decide(FrameLandmarks::Missing, Some(b)),
+            Decision::Obscure(Cover::Boxes(vec![b.grown(1.8)]), Rejection::Missing)
+        );
+        // The box stops coming (the tracker dropped the face): covered where it last was, not the
+        // whole frame.
+        let Decision::Obscure(Cover::Boxes(boxes), Rejection::Missing) =
+            g.decide(FrameLandmarks::Missing, None)
+        else {
+            panic!("a box expected")
+        };
+        assert_eq!(boxes.len(), 1);
+        assert!(boxes[0].intersection_area(&b) >= b.width() * b.height() - 1e-9);
+        // After a cut the old box says nothing: the whole frame.
+        g.cut();
         assert_eq!(
             g.decide(FrameLandmarks::Missing, None),
             Decision::Obscure(Cover::Frame, Rejection::Missing)

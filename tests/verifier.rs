@@ -3,7 +3,8 @@
 //! encoding, and counted. The search beside the landmark file is turned off here
 //! (`--trust-landmarks`), so that only the verifier can find that face: without the verifier it is
 //! left, so the test can fail. (With the search, `tests/every_face.rs` covers it without the
-//! verifier.)
+//! verifier.) A small face rolled a quarter turn, which the whole-frame search misses, is caught by
+//! the small-face check, which also searches the frame turned.
 
 mod common;
 
@@ -72,10 +73,10 @@ fn a_face_the_landmark_file_does_not_know_is_caught_by_the_verifier() {
         assert!(m > 12.0, "frame {i}: face 1 left (mean difference {m:.1})");
     }
     // The default verifier: its every-frame check looks for faces of 320 px and up, which face 1
-    // is not; the small-face check (every 5 frames, faces from 48 px) finds it in frames 5, 10 and
+    // is not; the small-face check (every 10 frames, faces from 48 px) finds it in frames 10 and
     // 12 (the last), and covers the frames of each window: every frame.
     let (out, json) = run("small", &[]);
-    assert_eq!(json["verifier_small_checks"].as_u64(), Some(3), "{json}");
+    assert_eq!(json["verifier_small_checks"].as_u64(), Some(2), "{json}");
     assert_eq!(json["verifier_caught_frames"].as_u64(), Some(12), "{json}");
     let o = decode_all(&out);
     for (i, (a, b)) in src.frames.iter().zip(&o.frames).enumerate() {
@@ -99,5 +100,78 @@ fn a_face_the_landmark_file_does_not_know_is_caught_by_the_verifier() {
     assert!(
         m < 4.0,
         "without the verifier nothing covers face 1 (difference {m:.1})"
+    );
+}
+
+/// A real face of about 100 px rolled a quarter turn (`obama/s01` shrunk to a quarter and rotated
+/// by ffmpeg): the whole-frame search, upright, does not find it, so the first look leaves it in
+/// every frame; the small-face check, which also searches the frame turned, fills it in every frame.
+#[test]
+fn a_small_face_rolled_a_quarter_turn_that_the_search_misses_is_caught_by_the_small_face_check() {
+    let test = "a_small_face_rolled_a_quarter_turn";
+    if !ffmpeg_cli(test) {
+        return;
+    }
+    let Some(data) = shared_data(test) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("small90.mp4");
+    let src = data.join("obama/s01.mp4");
+    ffmpeg(&[
+        "-i".as_ref(),
+        src.as_os_str(),
+        "-frames:v".as_ref(),
+        "30".as_ref(),
+        "-vf".as_ref(),
+        "scale=320:-2,pad=1280:720:(ow-iw)/2:(oh-ih)/2,rotate=PI/2".as_ref(),
+        "-c:v".as_ref(),
+        "libx264".as_ref(),
+        "-crf".as_ref(),
+        "18".as_ref(),
+        input.as_os_str(),
+    ]);
+    let run = |name: &str, small: &str| {
+        let out = dir.path().join(format!("{name}.mp4"));
+        let report = dir.path().join(format!("{name}.json"));
+        run_ok(
+            fat()
+                .arg("deidentify")
+                .arg(&input)
+                .args(["--verify-small-every", small, "--report"])
+                .arg(&report)
+                .arg("-o")
+                .arg(&out),
+        );
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        (decode_all(&out), json)
+    };
+    let orig = decode_all(&input);
+    // The face's middle (the eyes, nose and mouth) in the rotated frame.
+    let face = (610, 290, 670, 350);
+    let (out, json) = run("default", "10");
+    assert_eq!(json["verifier_caught_frames"].as_u64(), Some(30), "{json}");
+    for (i, (a, b)) in orig.frames.iter().zip(&out.frames).enumerate() {
+        let m = mean_abs_diff_in(&a.1, &b.1, face.0, face.1, face.2, face.3);
+        assert!(
+            m > 12.0,
+            "frame {i}: the rolled face left (difference {m:.1})"
+        );
+    }
+    // Without the small-face check nothing finds it: the test can fail.
+    let (out, json) = run("unchecked", "0");
+    assert_eq!(json["verifier_caught"].as_u64(), Some(0), "{json}");
+    let m = mean_abs_diff_in(
+        &orig.frames[15].1,
+        &out.frames[15].1,
+        face.0,
+        face.1,
+        face.2,
+        face.3,
+    );
+    assert!(
+        m < 4.0,
+        "without the small-face check the face is left (difference {m:.1})"
     );
 }

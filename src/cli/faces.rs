@@ -63,11 +63,12 @@ pub struct FindArgs {
     #[arg(long, default_value_t = 320.0)]
     pub verify_min_face: f64,
     /// Offline: also check every N-th composited frame for faces down to --min-face, with the
-    /// whole-frame search's detector (CenterFace), and obscure any that fat did not draw, in that
-    /// frame and in the frames since the last such check, which wait for it (0 = off). Risk of a
-    /// larger N or 0: a small face that fat missed is caught only if it stays in view for N frames,
-    /// or not at all. Live runs do not have this check.
-    #[arg(long, default_value_t = 5)]
+    /// whole-frame search's detector (CenterFace; the frame upright and turned a quarter turn), and
+    /// obscure any that fat did not draw, in that frame and in the frames since the last such
+    /// check, which wait for it (0 = off). Risk of a larger N or 0: a small face that fat missed is
+    /// caught only if it stays in view for N frames, or not at all. Live runs do not have this
+    /// check.
+    #[arg(long, default_value_t = 10)]
     pub verify_small_every: u32,
     /// With --landmarks: do not search the frames for faces that the file does not describe
     /// (faster: no whole-frame search). Risk: a face missing from the file (a second person, frames

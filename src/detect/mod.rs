@@ -26,11 +26,13 @@ mod hog;
 mod scenes;
 #[cfg(test)]
 mod tests;
+mod turned;
 
 use std::path::PathBuf;
 
 pub use centerface::{CenterFace, CENTERFACE_INPUT_FACE};
 pub use hog::{Hog, HOG_INPUT_FACE};
+pub use turned::BothWays;
 
 use crate::frame::Yuv420;
 use crate::geometry::BBox;

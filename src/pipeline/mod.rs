@@ -5,8 +5,9 @@
 //!
 //! A frame carries every face the landmark stage knows in it ([`FaceSlot`]), each with a stable id,
 //! its target (faces take the targets in order of first appearance; the others are obscured) and
-//! its privacy decision. The verify stage looks at the composited frame with a face detector and
-//! obscures any face that fat did not draw (see docs/ARCHITECTURE.md, 'Privacy fails closed').
+//! its privacy decision. The verify stage looks at the composited frame with face detectors and
+//! obscures any face that fat did not draw; offline, frames wait there for its small-face check, a
+//! window of a few frames (see docs/ARCHITECTURE.md, 'Privacy fails closed').
 //!
 //! End of stream is the sender being dropped. Every stage returns `Result` and is joined; the first
 //! error stops the others (through the shared `quit` flag and the closing channels) and is returned

@@ -9,7 +9,8 @@
 //!
 //! Offline, a second check looks for small faces ([`VerifyConfig::small_every`]): the whole-frame
 //! search's own detector and smallest face (CenterFace, 48 px at 720p), on the composited frame of
-//! every N-th frame. Frames wait in the stage until the check that closes their window (every N
+//! every N-th frame, upright and turned a quarter turn ([`crate::detect::BothWays`]: small faces
+//! rolled 60–120° are missed upright). Frames wait in the stage until the check that closes their window (every N
 //! frames, and before a cut and at the end), so no frame is written before a check has looked at it
 //! or at a frame at most N-1 later: a face that check finds where fat did not draw is obscured in
 //! that frame and in the frames of its window where it is not drawn either, as is a face the
@@ -103,6 +104,8 @@ impl VerifyStage {
         } else {
             let finder = crate::detect::open(&config.small_detector)
                 .map_err(|e| PipelineError::Config(format!("verifier: {e}")))?;
+            // Upright and turned a quarter turn: small faces at every roll.
+            let finder = Box::new(crate::detect::BothWays::new(finder));
             let n = config.small_every as usize;
             Some(SmallCheck {
                 search: Background::new(finder),
