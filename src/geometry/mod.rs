@@ -129,6 +129,12 @@ impl BBox {
             && self.y1 <= height as f64 - margin
     }
 
+    /// Whether two boxes of one face from different sources (a landmark box, a detection, a box
+    /// grown while followed) agree: each centred in the other grown by 1.3, sizes within 2×.
+    pub fn same_face(&self, o: &BBox) -> bool {
+        self.grown(1.3).same_place(o) || o.grown(1.3).same_place(self)
+    }
+
     /// Whether `o` is "the same place" as this box: `o`'s centre lies inside this box and their sizes
     /// differ by less than a factor of 2.
     pub fn same_place(&self, o: &BBox) -> bool {

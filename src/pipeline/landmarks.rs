@@ -116,8 +116,10 @@ pub(crate) struct Undescribed {
     /// The ids given: by the tracker's id of the face, while the tracker follows it.
     ids: BTreeMap<i64, i64>,
     next: i64,
-    /// The tracker's ids that were undescribed in the last frame, with their region.
+    /// The tracker's ids that were undescribed in the last frame, with their region (and the
+    /// map of the frame before, kept for its allocation).
     last: BTreeMap<i64, BBox>,
+    now: BTreeMap<i64, BBox>,
     /// Undescribed faces that the search stopped finding while they were inside the frame.
     pub(crate) dropped: u64,
 }
@@ -133,6 +135,7 @@ impl Undescribed {
             ids: BTreeMap::new(),
             next: top.saturating_add(1),
             last: BTreeMap::new(),
+            now: BTreeMap::new(),
             dropped: 0,
         }
     }
@@ -144,20 +147,26 @@ impl Undescribed {
     }
 
     /// Adds to the file's `faces` of frame `f` those the search follows that none of them
-    /// describes (the same place as the file's face, within a margin: [`described`]).
+    /// describes (the same place as the file's face, within a margin: [`BBox::same_face`]).
     fn add(&mut self, f: &Frame, faces: &mut Vec<FaceLandmarks>) {
         if f.cut {
             self.tracker.cut();
         }
         let found = self.tracker.track(&f.image, f.time, &|_| false, 0);
-        let file: Vec<BBox> = faces.iter().filter_map(|d| d.region).collect();
-        let followed: BTreeSet<i64> = found.iter().map(|o| o.id).collect();
-        let mut now = BTreeMap::new();
-        for o in found {
+        let followed = |id: &i64| found.iter().any(|o| o.id == *id);
+        // The file's faces are the first `n`.
+        let n = faces.len();
+        let mut now = std::mem::take(&mut self.now);
+        now.clear();
+        for o in &found {
             let Some(r) = o.region.filter(BBox::is_finite) else {
                 continue;
             };
-            if file.iter().any(|d| described(d, &r)) {
+            if faces[..n]
+                .iter()
+                .filter_map(|d| d.region)
+                .any(|d| d.same_face(&r))
+            {
                 continue;
             }
             now.insert(o.id, r);
@@ -174,7 +183,7 @@ impl Undescribed {
         }
         let (w, h) = (f.image.width, f.image.height);
         for (id, r) in &self.last {
-            if !followed.contains(id) && r.clipped(w, h).is_some() {
+            if !followed(id) && r.clipped(w, h).is_some() {
                 self.dropped += 1;
                 tracing::warn!(
                     "frame {}: a face that the landmark file does not describe was dropped: no face \
@@ -185,8 +194,8 @@ impl Undescribed {
                 );
             }
         }
-        self.last = now;
-        self.ids.retain(|id, _| followed.contains(id));
+        self.ids.retain(|id, _| followed(id));
+        self.now = std::mem::replace(&mut self.last, now);
     }
 }
 
@@ -196,15 +205,8 @@ fn drawn_at(f: &Frame, region: &BBox) -> bool {
         s.decision
             .shape()
             .and_then(BBox::of)
-            .is_some_and(|b| described(&b, region))
+            .is_some_and(|b| b.same_face(region))
     })
-}
-
-/// Whether a landmark file's face whose points' box is `file` describes the face followed at
-/// `found` (a detector's box, grown while it is followed by its box alone): each centred in the
-/// other grown by 1.3, sizes within a factor of 2.
-pub(crate) fn described(file: &BBox, found: &BBox) -> bool {
-    file.grown(1.3).same_place(found) || found.grown(1.3).same_place(file)
 }
 
 /// A face that the stage knows.

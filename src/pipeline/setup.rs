@@ -344,16 +344,19 @@ pub(crate) fn open_source(
         crate::track::MultiTracker::new(tc, finder)
             .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))
     };
+    let check = |track: &crate::landmarks::LandmarkTrack| {
+        check_file(
+            track,
+            input,
+            input_format,
+            info,
+            min_confidence,
+            neutral_frame,
+        )
+    };
     Ok(match landmarks {
         LandmarkSource::Track(track) => {
-            let neutrals = check_file(
-                &track,
-                input,
-                input_format,
-                info,
-                min_confidence,
-                neutral_frame,
-            )?;
+            let neutrals = check(&track)?;
             (file_source(track, min_confidence, None), Some(neutrals))
         }
         LandmarkSource::TrackAndSearch(track, mut tc, dc) => {
@@ -361,14 +364,7 @@ pub(crate) fn open_source(
             // Opened before the check, whose fit then shares its shape model (loaded once).
             tc.warn_dropped = false;
             let search = searching(tc, &dc)?;
-            let neutrals = check_file(
-                &track,
-                input,
-                input_format,
-                info,
-                min_confidence,
-                neutral_frame,
-            )?;
+            let neutrals = check(&track)?;
             (
                 file_source(track, min_confidence, Some(search)),
                 Some(neutrals),

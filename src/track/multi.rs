@@ -312,11 +312,7 @@ impl MultiTracker {
         for d in &found {
             let best = (0..self.faces.len())
                 .filter(|&i| !taken[i])
-                .filter(|&i| {
-                    let f = &self.faces[i];
-                    f.region.grown(1.3).same_place(&d.rect)
-                        || d.rect.grown(1.3).same_place(&f.region)
-                })
+                .filter(|&i| self.faces[i].region.same_face(&d.rect))
                 .max_by(|&a, &b| {
                     let o = |i: usize| self.faces[i].region.intersection_area(&d.rect);
                     o(a).total_cmp(&o(b))
