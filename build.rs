@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 
 fn main() {
     println!("cargo:rerun-if-changed=src/track/shim.cpp");
+    println!("cargo:rerun-if-changed=src/track/shape_read.h");
     println!("cargo:rerun-if-changed=src/detect/centerface.cpp");
     println!("cargo:rerun-if-changed=src/audit/facerec.cpp");
     println!("cargo:rerun-if-changed=build.rs");
@@ -31,6 +32,7 @@ fn main() {
         ),
     };
 
+    serialized_detector(&dlib);
     dlib_unit("src/track/shim.cpp", "fat_dlib_shim", &dlib.include_paths);
     // The face recognizer's network is a deep template type: its own unit, compiled once.
     dlib_unit(
@@ -79,6 +81,61 @@ fn opencv() -> PathBuf {
         "fat needs OpenCV's DNN module (4.x) for its face detector: no opencv4 in pkg-config and no \
          /usr/include/opencv4/opencv2/dnn.hpp\nOn Debian/Ubuntu: apt-get install libopencv-dnn-dev"
     );
+}
+
+/// dlib's HOG face detector, serialized without compression into `OUT_DIR/frontal_face_detector.dat`
+/// by a small program built and run here (`src/track/serialize_detector.cpp`). dlib compiles its
+/// detector in compressed (`get_frontal_face_detector`: 0.8 s of decompression in every process
+/// that detects); `src/track/dlib.rs` embeds this copy instead, and the shim reads it in a millisecond. When the
+/// program cannot be built or run, the file is empty and the shim decompresses dlib's copy as before.
+fn serialized_detector(dlib: &pkg_config::Library) {
+    println!("cargo:rerun-if-changed=src/track/serialize_detector.cpp");
+    let out = PathBuf::from(std::env::var_os("OUT_DIR").expect("OUT_DIR"));
+    let dat = out.join("frontal_face_detector.dat");
+    let exe = out.join("serialize_detector");
+    let made = (|| -> Result<(), String> {
+        let mut cmd = cc::Build::new()
+            .cpp(true)
+            .flag_if_supported("-std=c++14")
+            .opt_level(1)
+            .debug(false)
+            .get_compiler()
+            .to_command();
+        cmd.arg("src/track/serialize_detector.cpp")
+            .arg("-o")
+            .arg(&exe);
+        for dir in &dlib.include_paths {
+            cmd.arg("-I").arg(dir);
+        }
+        for dir in &dlib.link_paths {
+            cmd.arg("-L").arg(dir);
+        }
+        for file in &dlib.link_files {
+            cmd.arg(file);
+        }
+        for lib in &dlib.libs {
+            cmd.arg(format!("-l{lib}"));
+        }
+        let built = cmd.output().map_err(|e| format!("{cmd:?}: {e}"))?;
+        if !built.status.success() {
+            return Err(String::from_utf8_lossy(&built.stderr).into_owned());
+        }
+        let ran = std::process::Command::new(&exe)
+            .arg(&dat)
+            .output()
+            .map_err(|e| format!("{}: {e}", exe.display()))?;
+        if !ran.status.success() {
+            return Err(String::from_utf8_lossy(&ran.stderr).into_owned());
+        }
+        Ok(())
+    })();
+    if let Err(e) = made {
+        let first = e.lines().next().unwrap_or_default().to_string();
+        println!(
+            "cargo:warning=dlib's face detector is not embedded (each run decompresses it): {first}"
+        );
+        std::fs::write(&dat, b"").expect("OUT_DIR is writable");
+    }
 }
 
 /// Compiles one C++ unit against dlib into the static library `name`.

@@ -251,7 +251,7 @@ impl Preview {
                 expected: "a non-empty frame".into(),
             });
         }
-        check_display()?;
+        check_display(std::env::var_os("DISPLAY"))?;
         let layout = Layout::new(
             width,
             height,
@@ -447,9 +447,10 @@ impl InputCallback for KeyTapCallback {
     }
 }
 
+/// Whether `display` (the value of `DISPLAY`) names an X display to connect to.
 #[cfg(all(unix, not(target_os = "macos")))]
-fn check_display() -> Result<(), PreviewError> {
-    match std::env::var_os("DISPLAY") {
+fn check_display(display: Option<std::ffi::OsString>) -> Result<(), PreviewError> {
+    match display {
         Some(d) if !d.is_empty() => Ok(()),
         _ => Err(PreviewError::NoDisplay {
             reason: "DISPLAY is not set".into(),
@@ -458,7 +459,7 @@ fn check_display() -> Result<(), PreviewError> {
 }
 
 #[cfg(not(all(unix, not(target_os = "macos"))))]
-fn check_display() -> Result<(), PreviewError> {
+fn check_display(_display: Option<std::ffi::OsString>) -> Result<(), PreviewError> {
     Ok(())
 }
 
@@ -1031,17 +1032,17 @@ mod tests {
     }
 
     #[test]
+    #[cfg(all(unix, not(target_os = "macos")))]
     fn open_without_display_is_a_clear_error() {
-        // Only meaningful where DISPLAY is unset; this test must not change the environment, which
-        // other tests' threads share.
-        if std::env::var_os("DISPLAY").is_some() {
-            eprintln!("skipping: DISPLAY is set");
-            return;
+        // The check `Preview::open` makes, on the values DISPLAY may have (the environment, which
+        // other tests' threads share, is left alone).
+        for unset in [None, Some("".into())] {
+            let e = check_display(unset).unwrap_err();
+            assert!(matches!(e, PreviewError::NoDisplay { .. }), "{e:?}");
+            let msg = e.to_string();
+            assert!(msg.contains("--no-window") && msg.contains("Xvfb"), "{msg}");
         }
-        let e = Preview::open(PreviewConfig::default(), 320, 240).unwrap_err();
-        assert!(matches!(e, PreviewError::NoDisplay { .. }), "{e:?}");
-        let msg = e.to_string();
-        assert!(msg.contains("--no-window") && msg.contains("Xvfb"), "{msg}");
+        assert!(check_display(Some(":99".into())).is_ok());
     }
 
     /// The per-frame cost of drawing a 720p pair into the window buffer (no window needed):

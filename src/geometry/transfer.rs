@@ -699,25 +699,4 @@ mod tests {
         let st2 = ShapeTransfer::new(&other, &shape).unwrap();
         assert!(st2.transfer_prepared(&src, &shape, &mut out).is_err());
     }
-
-    /// Not a timed test: prints the per-frame cost for a manual check (`--nocapture`).
-    #[test]
-    fn per_frame_cost() {
-        let (mesh, mut rng) = setup(7);
-        let source = face(180.0, 320.0, 240.0);
-        let st = ShapeTransfer::new(&mesh, &other_face(&mut rng)).unwrap();
-        let src = st.prepare_source(&source).unwrap();
-        let expr = expression(&source, &mut rng);
-        let mut out = Vec::with_capacity(N_POINTS);
-        let frames = 2000;
-        let start = std::time::Instant::now();
-        for _ in 0..frames {
-            st.transfer_prepared(&src, std::hint::black_box(&expr), &mut out)
-                .unwrap();
-        }
-        eprintln!(
-            "transfer_prepared: {:.2} µs per frame",
-            start.elapsed().as_secs_f64() * 1e6 / frames as f64
-        );
-    }
 }

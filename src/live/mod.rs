@@ -11,16 +11,26 @@
 //! writes the recording (low-latency x264) and the virtual camera, and keeps the latency figures,
 //! overall and over the last seconds for the overlay and the once-a-second status line.
 
+mod capture;
 pub mod feed;
+mod select;
+mod sink;
+
+pub use sink::latency_lines;
+#[cfg(test)]
+use sink::Recent;
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{bounded, Receiver, Sender};
-use ringbuf::traits::{Consumer, Observer, Producer, Split};
-use ringbuf::{HeapCons, HeapProd, HeapRb};
+use crossbeam_channel::bounded;
+use ringbuf::traits::Split;
+use ringbuf::HeapRb;
+
+use capture::{capture, Capture};
+use select::select_stage;
 
 use crate::appearance::Predictor;
 use crate::composite::CompositeOptions;
@@ -29,9 +39,8 @@ use crate::landmarks::LandmarkTrack;
 use crate::landmarks::{FaceLandmarks, FrameLandmarks};
 use crate::outfile::OutFile;
 use crate::pipeline::{
-    map_stage, AppearanceStage, CompositeStage, FaceStatus, Frame, LandmarkWork, LatencyStats,
-    Method, Observed, PipelineError, RunReport, ShapeStage, Tally, TargetKit, VerifyConfig,
-    VerifyStage, ENCODE,
+    Frame, LandmarkWork, Method, Observed, PipelineError, RunReport, StageSetup, Stages, TargetKit,
+    VerifyConfig,
 };
 use crate::privacy::GateConfig;
 use crate::target::{ModelKind, Target};
@@ -188,124 +197,6 @@ pub fn method_name(m: Method) -> String {
     }
 }
 
-/// Figures over a sliding window of the last seconds, for the overlay and the status line.
-struct Recent {
-    current: LatencyStats,
-    previous: LatencyStats,
-    /// Frames in the current and previous spans.
-    frames: [u64; 2],
-    /// When the current span and the previous one saw their first frame.
-    starts: [Option<Instant>; 2],
-    last: Option<Instant>,
-    span: Duration,
-}
-
-impl Recent {
-    fn new(span: Duration) -> Recent {
-        Recent {
-            current: LatencyStats::default(),
-            previous: LatencyStats::default(),
-            frames: [0; 2],
-            starts: [None; 2],
-            last: None,
-            span,
-        }
-    }
-
-    fn record(&mut self, f: &Frame) {
-        let now = Instant::now();
-        if self.starts[0].is_some_and(|s| now - s >= self.span) {
-            std::mem::swap(&mut self.current, &mut self.previous);
-            self.current = LatencyStats::default();
-            self.frames = [0, self.frames[0]];
-            self.starts = [None, self.starts[0]];
-        }
-        self.starts[0].get_or_insert(now);
-        self.last = Some(now);
-        self.current.record(&f.timings);
-        self.frames[0] += 1;
-    }
-
-    /// (fps, merged stats) over the current and previous spans: frames after the first one, over
-    /// the time from the first to the last.
-    fn window(&self) -> (f64, LatencyStats) {
-        let mut s = LatencyStats::default();
-        s.add(&self.current);
-        s.add(&self.previous);
-        let first = self.starts[1].or(self.starts[0]);
-        let n = self.frames[0] + self.frames[1];
-        let fps = match (first, self.last) {
-            (Some(a), Some(b)) if n > 1 && b > a => (n - 1) as f64 / (b - a).as_secs_f64(),
-            _ => 0.0,
-        };
-        (fps, s)
-    }
-}
-
-/// The figures of the last seconds: the latency lines, recomputed at most every `EVERY` (merging
-/// and reading the histograms is too much work to repeat for every frame).
-struct Figures {
-    fps: f64,
-    lines: Vec<String>,
-    at: Option<Instant>,
-}
-
-impl Figures {
-    const EVERY: Duration = Duration::from_millis(250);
-
-    fn new() -> Figures {
-        Figures {
-            fps: 0.0,
-            lines: Vec::new(),
-            at: None,
-        }
-    }
-
-    /// The latency lines, fresh when the last ones are older than `EVERY` (or `force`).
-    fn refresh(&mut self, recent: &Recent, force: bool) {
-        if !force && self.at.is_some_and(|t| t.elapsed() < Self::EVERY) {
-            return;
-        }
-        let (fps, stats) = recent.window();
-        self.fps = fps;
-        self.lines = latency_lines(&stats);
-        self.at = Some(Instant::now());
-    }
-
-    /// The overlay: a status line, then the latency lines.
-    fn overlay(&self, dropped: u64, method: &str, obscured: bool) -> Vec<String> {
-        let mut lines = vec![format!(
-            "{:5.1} fps  dropped {dropped}  method {method}{}",
-            self.fps,
-            if obscured { "  [obscured]" } else { "" }
-        )];
-        lines.extend(self.lines.iter().cloned());
-        lines
-    }
-}
-
-/// End-to-end and per-stage p50/p99 as text lines.
-pub fn latency_lines(stats: &LatencyStats) -> Vec<String> {
-    let e2e = stats.end_to_end();
-    let stages = stats.stages();
-    let mut lines = vec![format!(
-        "end to end p50 {:.1} p99 {:.1} ms",
-        e2e.p50_ms, e2e.p99_ms
-    )];
-    let mut row = String::new();
-    for (i, name) in crate::pipeline::STAGES.iter().enumerate() {
-        let s = &stages[*name];
-        // The last stage of a live run shows and records: "output", in the report "encode".
-        let label = if *name == "encode" { "output" } else { name };
-        row.push_str(&format!("{label} {:.1}/{:.1}  ", s.p50_ms, s.p99_ms));
-        if i % 3 == 2 {
-            lines.push(row.trim_end().to_string());
-            row.clear();
-        }
-    }
-    lines
-}
-
 /// Runs a live session until the input ends, `quit` is set, or the limits are reached.
 pub fn run(
     config: LiveConfig,
@@ -410,10 +301,15 @@ pub fn run(
         forget_after,
     )
     .with_chooser(chooser);
-    let mut shape = ShapeStage::new(&kits, neutrals);
-    let mut appearance = AppearanceStage::new(&kits, current.clone(), Default::default());
-    let mut composite = CompositeStage::new(&kits, config.composite, config.others);
-    let mut verify = VerifyStage::new(&config.verify)?;
+    let mut stages = Stages::new(StageSetup {
+        kits: &kits,
+        neutrals,
+        current: current.clone(),
+        copy: Default::default(),
+        composite: config.composite,
+        others: config.others,
+        verify: &config.verify,
+    })?;
 
     // The device first: a recording is not started for a run that cannot begin.
     let mut device = match &config.output_device {
@@ -439,10 +335,6 @@ pub fn run(
     let (prod, cons) = ring.split();
     let (tx_recycle, rx_recycle) = bounded::<Box<Frame>>(config.ring + 16);
     let (tx_lm, rx_shape) = bounded::<Box<Frame>>(1);
-    let (tx_shape, rx_app) = bounded::<Box<Frame>>(1);
-    let (tx_app, rx_comp) = bounded::<Box<Frame>>(1);
-    let (tx_comp, rx_ver) = bounded::<Box<Frame>>(1);
-    let (tx_ver, rx_sink) = bounded::<Box<Frame>>(1);
 
     let quit = config.quit.clone();
     let failed = Arc::new(AtomicBool::new(false));
@@ -545,137 +437,45 @@ pub fn run(
                 Ok::<(), PipelineError>(())
             })
         };
-        let (shape, appearance, composite, verify) =
-            (&mut shape, &mut appearance, &mut composite, &mut verify);
-        let h_shape = {
-            let failed = failed.clone();
-            s.spawn(move || map_stage(2, rx_shape, tx_shape, &failed, |f| shape.apply(f)))
-        };
-        let h_app = {
-            let failed = failed.clone();
-            s.spawn(move || map_stage(3, rx_app, tx_app, &failed, |f| appearance.apply(f)))
-        };
-        let h_comp = {
-            let failed = failed.clone();
-            s.spawn(move || map_stage(4, rx_comp, tx_comp, &failed, |f| composite.apply(f)))
-        };
-        let h_ver = {
-            let failed = failed.clone();
-            s.spawn(move || map_stage(5, rx_ver, tx_ver, &failed, |f| verify.apply(f)))
-        };
+        let (rx_sink, middle) = stages.spawn(s, rx_shape, 1, &failed);
 
         // The sink, on this thread.
-        let mut sink = SinkState {
-            stats: LatencyStats::default(),
-            recent: Recent::new(Duration::from_secs(1)),
-            tally: Tally::default(),
-            last_print: Instant::now(),
-            timeline: Vec::new(),
-        };
-        let mut display = display;
-        let mut figures = Figures::new();
-        let mut sink_err: Option<PipelineError> = None;
-        let mut ended_by = "input ended".to_string();
-        for mut f in rx_sink.iter() {
-            f.timings.start(ENCODE);
-            let source = f.original.take();
-            if let Some((enc, _)) = &mut record {
-                let image = f.take_image();
-                match enc.write(image, f.pts, Vec::new()) {
-                    Ok(img) => f.image = img,
-                    Err(e) => {
-                        sink_err = Some(e.into());
-                        break;
-                    }
-                }
-            }
-            if let Some(dev) = &mut device {
-                let image = f.take_image();
-                match dev.write(image, f.pts, Vec::new()) {
-                    Ok(img) => f.image = img,
-                    Err(e) => {
-                        sink_err = Some(e.into());
-                        break;
-                    }
-                }
-            }
-            let method = method_names
-                .get(current.load(Ordering::Relaxed) % method_names.len().max(1))
-                .map_or("", String::as_str);
-            let dropped = counters.dropped();
-            if let Some(d) = display.as_deref_mut() {
-                figures.refresh(&sink.recent, false);
-                let mut lines =
-                    figures.overlay(dropped, method, f.status() == Some(FaceStatus::Obscured));
-                lines.push("stage p50/p99 ms (last 2 s)".into());
-                let controls = match d.show(source.as_ref(), &f.image, info.color, &lines) {
-                    Ok(c) => c,
-                    Err(e) => {
-                        sink_err = Some(PipelineError::Stage {
-                            stage: "preview",
-                            message: e,
-                        });
-                        break;
-                    }
-                };
-                for c in controls {
-                    match c {
-                        Control::Quit => {
-                            ended_by = "quit".into();
-                            quit.store(true, Ordering::SeqCst);
-                        }
-                        Control::CycleMethod => {
-                            let n = method_names.len().max(1);
-                            current.store(
-                                (current.load(Ordering::Relaxed) + 1) % n,
-                                Ordering::Relaxed,
-                            );
-                        }
-                    }
-                }
-                want_source.store(d.wants_source(), Ordering::Relaxed);
-            }
-            f.timings.end(ENCODE);
-            counters.in_flight.fetch_sub(1, Ordering::SeqCst);
-            sink.take(&f, config.record_timeline);
-            if config.print_status && sink.last_print.elapsed() >= Duration::from_secs(1) {
-                sink.last_print = Instant::now();
-                figures.refresh(&sink.recent, true);
-                eprintln!(
-                    "fat live {:6.1} s | {}",
-                    started.elapsed().as_secs_f64(),
-                    figures.overlay(dropped, method, false).join(" | ")
-                );
-            }
-            f.original = source;
-            let _ = tx_recycle.try_send(f);
-            if config.max_frames.is_some_and(|m| sink.tally.frames >= m) {
-                ended_by = "frame limit".into();
-                quit.store(true, Ordering::SeqCst);
-            }
-            if deadline.is_some_and(|d| Instant::now() >= d) {
-                ended_by = "duration".into();
-                quit.store(true, Ordering::SeqCst);
-            }
-        }
+        let (sink, ended, sink_err) = sink::run(
+            &rx_sink,
+            sink::Outputs {
+                record: &mut record,
+                device: &mut device,
+                display,
+            },
+            &sink::Context {
+                quit: &quit,
+                want_source: &want_source,
+                counters: &counters,
+                current: &current,
+                method_names: &method_names,
+                color: info.color,
+                print_status: config.print_status,
+                record_timeline: config.record_timeline,
+                max_frames: config.max_frames,
+                deadline,
+                started,
+                recycle: &tx_recycle,
+            },
+        );
+        let mut ended_by = ended;
         if sink_err.is_some() {
             failed.store(true, Ordering::SeqCst);
         }
         // Drain what is still in flight so every stage can end.
         for f in rx_sink.iter() {
+            counters.in_flight.fetch_sub(1, Ordering::SeqCst);
             drop(f);
         }
         let first_err = crate::pipeline::first_error(
             sink_err,
-            [
-                (h_cap.join(), "capture"),
-                (h_lm.join(), "landmarks"),
-                (h_shape.join(), "shape"),
-                (h_app.join(), "appearance"),
-                (h_comp.join(), "composite"),
-                (h_ver.join(), "verify"),
-            ],
+            [(h_cap.join(), "capture"), (h_lm.join(), "landmarks")],
         );
+        let first_err = middle.join(first_err);
         if quit.load(Ordering::SeqCst) && ended_by == "input ended" {
             ended_by = "interrupted".into();
         }
@@ -783,218 +583,6 @@ impl Counters {
     }
 }
 
-struct SinkState {
-    stats: LatencyStats,
-    recent: Recent,
-    tally: Tally,
-    last_print: Instant,
-    timeline: Vec<(u64, crate::pipeline::Timings)>,
-}
-
-impl SinkState {
-    fn take(&mut self, f: &Frame, timeline: bool) {
-        self.stats.record(&f.timings);
-        if timeline {
-            self.timeline.push((f.index, f.timings));
-        }
-        self.recent.record(f);
-        // Counting cannot fail without a frames log.
-        let _ = self.tally.take(f);
-    }
-}
-
-struct Capture {
-    decoder: Decoder,
-    input: String,
-    format: Option<String>,
-    options: Vec<(String, String)>,
-    paced: bool,
-    looped: bool,
-    is_device: bool,
-}
-
-/// The capture stage: decodes, paces (when asked), and puts each frame in the ring. A frame that
-/// finds the ring full is dropped: the landmark stage is behind and takes the newest anyway.
-#[allow(clippy::too_many_arguments)]
-fn capture(
-    mut c: Capture,
-    mut ring: HeapProd<Box<Frame>>,
-    recycle: Receiver<Box<Frame>>,
-    quit: &AtomicBool,
-    failed: &AtomicBool,
-    want_source: &AtomicBool,
-    counters: &Counters,
-    selector: &std::sync::OnceLock<std::thread::Thread>,
-) -> Result<(), PipelineError> {
-    let info = c.decoder.info().clone();
-    let tb = info.time_base.as_f64();
-    let interval = 1.0 / info.frame_rate.map_or(30.0, |r| r.as_f64()).max(1.0);
-    // Timestamps stay integers in the stream's time base; each loop continues one frame after the
-    // last one ended. `t` (seconds since the first frame) paces and joins.
-    let step = ((interval / tb).round() as i64).max(1);
-    let mut first_pts: Option<i64> = None;
-    let mut loop_offset: i64 = 0;
-    let mut last_pts: i64 = -step;
-    let mut clock: Option<Instant> = None;
-    let mut next_index = 0u64;
-    let mut late_run = 0u32;
-    let mut carry: Option<Box<Frame>> = None;
-    let mut count = 0u64;
-    loop {
-        if quit.load(Ordering::SeqCst) || failed.load(Ordering::SeqCst) {
-            return Ok(());
-        }
-        // A frame dropped here keeps its buffers for the next one.
-        let mut shell = carry.take().or_else(|| recycle.try_recv().ok());
-        let recycled = shell.as_mut().map(|f| f.take_image());
-        // Paced: wait until the next frame is due (at the average rate), then decode it, so that
-        // decoding counts in its latency as it would for a camera frame.
-        if let (true, Some(start)) = (c.paced, clock) {
-            let due = start + Duration::from_secs_f64((last_pts + step).max(0) as f64 * tb);
-            let now = Instant::now();
-            if due > now {
-                std::thread::sleep(due - now);
-            }
-        }
-        let read_at = Instant::now();
-        let decoded = match c.decoder.next_frame(recycled) {
-            Ok(Some(d)) => d,
-            Ok(None) if c.looped && count > 0 => {
-                tracing::info!("{}: looping", c.input);
-                c.decoder = Decoder::open_with_options(&c.input, c.format.as_deref(), &c.options)?;
-                loop_offset = last_pts + step;
-                first_pts = None;
-                next_index = 0;
-                continue;
-            }
-            Ok(None) => return Ok(()),
-            Err(e) if count > 0 => {
-                // A camera unplugged or a stream cut: end cleanly, with the summary.
-                tracing::warn!("{}: the input stopped: {e}", c.input);
-                return Ok(());
-            }
-            Err(e) => return Err(e.into()),
-        };
-        count += 1;
-        counters.captured.fetch_add(1, Ordering::Relaxed);
-        let pts = decoded.pts;
-        let first = *first_pts.get_or_insert(pts.unwrap_or(0));
-        let out_pts = loop_offset
-            + match pts {
-                Some(p) => p - first,
-                None => next_index as i64 * step,
-            };
-        // A timestamp that does not increase (a broken stream) takes the next frame's slot.
-        let out_pts = out_pts.max(last_pts + 1);
-        last_pts = out_pts;
-        let t = out_pts as f64 * tb;
-        let index = next_index;
-        next_index += 1;
-        // When the frame is due: camera frames are due when they arrive.
-        let due = if c.paced {
-            let start = *clock.get_or_insert_with(|| Instant::now() - Duration::from_secs_f64(t));
-            let due = start + Duration::from_secs_f64(t.max(0.0));
-            let now = Instant::now();
-            if due > now {
-                // A frame later than the average rate said (variable frame rate).
-                std::thread::sleep(due - now);
-            } else if now - due > Duration::from_secs_f64(1.5 * interval) && late_run < 10 {
-                // Behind the clock (decoding is too slow): drop, as a camera would.
-                late_run += 1;
-                counters.late.fetch_add(1, Ordering::Relaxed);
-                carry = Some(Frame::reuse(shell, decoded, None));
-                continue;
-            }
-            late_run = 0;
-            due
-        } else if c.is_device {
-            // The device delivered the frame when the read returned (its decode is a copy).
-            Instant::now()
-        } else {
-            read_at
-        };
-        // The source image for the window, copied into the recycled frame's buffer when it has one.
-        let spare = shell.as_mut().and_then(|f| f.original.take());
-        let original = want_source.load(Ordering::Relaxed).then(|| {
-            let mut o = spare.unwrap_or_else(|| crate::frame::Yuv420::new(0, 0));
-            o.width = decoded.image.width;
-            o.height = decoded.image.height;
-            o.y.clone_from(&decoded.image.y);
-            o.u.clone_from(&decoded.image.u);
-            o.v.clone_from(&decoded.image.v);
-            o
-        });
-        let mut frame = Frame::reuse(shell, decoded, original);
-        frame.index = index;
-        frame.time = t;
-        frame.pts = Some(out_pts);
-        frame.passthrough.clear();
-        frame.timings.0[0] = Some(crate::pipeline::stats::StageTiming {
-            took: due.min(read_at),
-            released: Instant::now(),
-        });
-        if let Err(f) = ring.try_push(frame) {
-            counters.replaced.fetch_add(1, Ordering::Relaxed);
-            carry = Some(f);
-        }
-        if let Some(t) = selector.get() {
-            t.unpark();
-        }
-    }
-}
-
-/// The landmark stage of a live run: whenever the next stage can take a frame, takes the newest
-/// frame in the ring (dropping older ones), finds its landmarks and passes it on.
-#[allow(clippy::too_many_arguments)]
-fn select_stage(
-    mut ring: HeapCons<Box<Frame>>,
-    tx: Sender<Box<Frame>>,
-    recycle: Sender<Box<Frame>>,
-    quit: &AtomicBool,
-    failed: &AtomicBool,
-    captured_all: &AtomicBool,
-    counters: &Counters,
-    max_in_flight: usize,
-    mut work: impl FnMut(&mut Frame),
-) {
-    let mut pending: Option<Box<Frame>> = None;
-    loop {
-        if failed.load(Ordering::SeqCst) {
-            return;
-        }
-        while let Some(f) = ring.try_pop() {
-            if let Some(old) = pending.replace(f) {
-                counters.replaced.fetch_add(1, Ordering::Relaxed);
-                let _ = recycle.try_send(old);
-            }
-        }
-        if pending.is_some() && counters.in_flight.load(Ordering::SeqCst) < max_in_flight {
-            let Some(mut f) = pending.take() else {
-                continue;
-            };
-            f.timings.start(1);
-            work(&mut f);
-            f.timings.end(1);
-            counters.in_flight.fetch_add(1, Ordering::SeqCst);
-            if tx.send(f).is_err() {
-                return;
-            }
-            continue;
-        }
-        if pending.is_none()
-            && ring.is_empty()
-            && (captured_all.load(Ordering::SeqCst) || quit.load(Ordering::SeqCst))
-        {
-            // One last look: the capture may have pushed just before it ended.
-            if ring.is_empty() {
-                return;
-            }
-            continue;
-        }
-        std::thread::park_timeout(Duration::from_millis(1));
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1018,6 +606,7 @@ mod tests {
             took: now,
             released: now + Duration::from_millis(3),
         });
+        let before = Instant::now();
         for _ in 0..5 {
             r.record(&f);
         }
@@ -1025,10 +614,15 @@ mod tests {
         for _ in 0..2 {
             r.record(&f);
         }
+        let elapsed = before.elapsed().as_secs_f64();
         let (fps, s) = r.window();
         assert_eq!(s.end_to_end().count, 7, "both spans are merged");
-        // 7 frames, the last 6 over about 25 ms (the sleep): far above 100 fps, below 7 / 25 ms.
-        assert!(fps > 100.0 && fps < 7.0 / 0.025, "{fps}");
+        // 7 frames, the last 6 over the time from the first to the last: at least the sleep, at
+        // most all of it (however loaded the machine).
+        assert!(
+            fps >= 6.0 / elapsed && fps <= 6.0 / 0.025,
+            "{fps}, {elapsed} s"
+        );
         assert!((s.end_to_end().p50_ms - 3.0).abs() < 0.1);
     }
 

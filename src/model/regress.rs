@@ -228,13 +228,20 @@ impl LowRank {
         })
     }
 
-    /// ‖B Aᵀ‖_F, from the k×k Gram matrices (no d×v product): tr((BᵀB)(AᵀA)).
+    /// ‖B Aᵀ‖_F: from the d×v product when that is the cheaper and small (d·v·k multiply-adds),
+    /// else from the k×k Gram matrices, tr((BᵀB)(AᵀA)) ((d+v)·k²). Both through nalgebra's blocked
+    /// matrix product (`tr_mul` takes a dot product an entry, some ten times slower: three seconds
+    /// for the shipped model's T_B, T_A at every load).
     pub fn norm(&self) -> f64 {
         if self.check().is_err() || self.rank() == 0 {
             return 0.0;
         }
-        let gb = self.b.tr_mul(&self.b);
-        let ga = self.a.tr_mul(&self.a);
+        let (d, v, k) = (self.b.nrows(), self.a.nrows(), self.rank());
+        if d.saturating_mul(v) <= 1 << 22 && d * v * k <= (d + v) * k * k {
+            return (&self.b * self.a.transpose()).norm();
+        }
+        let gb = self.b.transpose() * &self.b;
+        let ga = self.a.transpose() * &self.a;
         gb.dot(&ga).max(0.0).sqrt()
     }
 
@@ -348,6 +355,28 @@ pub(crate) mod tests {
         let t = random(rng, d, 3) * random(rng, 3, v);
         let y = &t * &x + random(rng, d, n) * 0.1;
         (x, y)
+    }
+
+    #[test]
+    fn the_norm_is_the_frobenius_norm_of_the_product_both_ways() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        // Many columns (the product route: dvk < (d+v)k²) and few (the Gram route).
+        for (d, v, k) in [(40, 6, 30), (30, 20, 3), (1, 1, 1)] {
+            let lr = LowRank {
+                b: random(&mut rng, d, k),
+                a: random(&mut rng, v, k),
+            };
+            let want = (&lr.b * lr.a.transpose()).norm();
+            assert!((lr.norm() - want).abs() <= 1e-12 * want, "{d}x{v}x{k}");
+        }
+        // A map that cancels to zero with non-zero factors: B = [u u], A = [w -w].
+        let (u, w) = (random(&mut rng, 9, 1), random(&mut rng, 4, 1));
+        let minus_w = -&w;
+        let lr = LowRank {
+            b: DMatrix::from_columns(&[u.column(0), u.column(0)]),
+            a: DMatrix::from_columns(&[w.column(0), minus_w.column(0)]),
+        };
+        assert!(lr.norm() < 1e-12);
     }
 
     #[test]

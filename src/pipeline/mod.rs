@@ -22,6 +22,7 @@ mod decode;
 mod encode;
 mod first_pass;
 mod frame;
+mod graph;
 pub(crate) mod landmarks;
 mod report;
 pub(crate) mod setup;
@@ -46,6 +47,7 @@ use crate::video::{Decoder, Encoder, EncoderSettings, Passthrough, VideoError};
 pub(crate) use appearance::AppearanceStage;
 pub(crate) use composite::CompositeStage;
 pub use frame::{FaceSlot, FaceStatus, Frame};
+pub(crate) use graph::{first_error, stage_span, StageSetup, Stages};
 pub(crate) use landmarks::{LandmarkWork, LookBehind, Observed, Source};
 pub use report::{write_side_by_side, FaceCounts, FirstPassReport, FramesLog, RunReport, Tally};
 pub(crate) use setup::TargetKit;
@@ -171,10 +173,6 @@ pub(crate) fn stdin_hint(e: VideoError) -> PipelineError {
 
 pub use crate::outfile::partial_path;
 
-fn stage_err(stage: &'static str) -> impl Fn(String) -> PipelineError {
-    move |message| PipelineError::Stage { stage, message }
-}
-
 fn side_by_side_indices(total: Option<u64>) -> Vec<u64> {
     match total {
         Some(n) if n >= 4 => (0..4).map(|i| (n - 1) * (2 * i + 1) / 8).collect(),
@@ -196,64 +194,6 @@ pub fn progress_bar(total: Option<u64>) -> indicatif::ProgressBar {
     pb.set_style(style);
     pb.set_draw_target(indicatif::ProgressDrawTarget::stderr());
     pb
-}
-
-/// A span for one frame's time in one stage, for `fat bench --trace` (a Chrome trace written through
-/// `tracing`; target `fat::frames`, level TRACE, so it costs nothing when no one listens).
-pub(crate) fn stage_span(stage: usize, frame: u64) -> tracing::span::EnteredSpan {
-    match stage {
-        0 => tracing::trace_span!(target: "fat::frames", "decode", frame).entered(),
-        1 => tracing::trace_span!(target: "fat::frames", "landmarks", frame).entered(),
-        2 => tracing::trace_span!(target: "fat::frames", "shape", frame).entered(),
-        3 => tracing::trace_span!(target: "fat::frames", "appearance", frame).entered(),
-        4 => tracing::trace_span!(target: "fat::frames", "composite", frame).entered(),
-        5 => tracing::trace_span!(target: "fat::frames", "verify", frame).entered(),
-        _ => tracing::trace_span!(target: "fat::frames", "encode", frame).entered(),
-    }
-}
-
-/// The first error of joined stages (after `first`, an error already met), a panic counting as one.
-pub(crate) fn first_error<const N: usize>(
-    first: Option<PipelineError>,
-    joined: [(std::thread::Result<Result<(), PipelineError>>, &'static str); N],
-) -> Option<PipelineError> {
-    let mut first = first;
-    for (r, stage) in joined {
-        let e = match r {
-            Ok(Ok(())) => continue,
-            Ok(Err(e)) => e,
-            Err(_) => PipelineError::Stage {
-                stage,
-                message: "the stage panicked".into(),
-            },
-        };
-        first.get_or_insert(e);
-    }
-    first
-}
-
-/// A stage that maps each frame and passes it on.
-pub(crate) fn map_stage(
-    stage: usize,
-    rx: Receiver<Box<Frame>>,
-    tx: Sender<Box<Frame>>,
-    failed: &AtomicBool,
-    mut work: impl FnMut(&mut Frame) -> Result<(), String>,
-) -> Result<(), PipelineError> {
-    for mut f in rx {
-        if failed.load(Ordering::SeqCst) {
-            break;
-        }
-        let span = stage_span(stage, f.index);
-        f.timings.start(stage);
-        work(&mut f).map_err(stage_err(STAGES[stage]))?;
-        f.timings.end(stage);
-        drop(span);
-        if tx.send(f).is_err() {
-            break;
-        }
-    }
-    Ok(())
 }
 
 /// The offline landmark stage: observes and decides each frame, keeps the look-behind buffer.
@@ -462,7 +402,15 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     }
     let work = new_work(choices.clone(), false, identities);
     drop(recognizer);
-    let mut verify = VerifyStage::new(&config.verify)?;
+    let mut stages = Stages::new(StageSetup {
+        kits: &kits,
+        neutrals,
+        current: Arc::new(AtomicUsize::new(0)),
+        copy,
+        composite: config.composite,
+        others: config.others,
+        verify: &config.verify,
+    })?;
     let mut tally = Tally::default();
     if let Some(p) = &config.frames_log {
         let names = config.targets.iter().map(|t| t.name.clone()).collect();
@@ -481,21 +429,12 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     };
     let progress = config.progress.then(|| progress_bar(info.frames));
     let look_behind = config.look_behind;
-    let current = Arc::new(AtomicUsize::new(0));
-    let mut shape = ShapeStage::new(&kits, neutrals);
-    let mut appearance = AppearanceStage::new(&kits, current, copy);
-    let mut composite = CompositeStage::new(&kits, config.composite, config.others);
 
     let (tx_dec, rx_lm) = bounded::<Box<Frame>>(cap);
     let (tx_lm, rx_shape) = bounded::<Box<Frame>>(cap);
-    let (tx_shape, rx_app) = bounded::<Box<Frame>>(cap);
-    let (tx_app, rx_comp) = bounded::<Box<Frame>>(cap);
-    let (tx_comp, rx_ver) = bounded::<Box<Frame>>(cap);
-    let (tx_ver, rx_enc) = bounded::<Box<Frame>>(cap);
     let (tx_tail, rx_tail) = bounded::<Vec<Passthrough>>(1);
     // Frames in flight are bounded by the channels and the look-behind, so this never blocks.
-    let (tx_recycle, rx_recycle) =
-        bounded::<Box<Frame>>(7 * cap + look_behind + verify.window() + 8);
+    let (tx_recycle, rx_recycle) = bounded::<Box<Frame>>(7 * cap + look_behind + stages.held() + 8);
 
     let stop = |r: Result<(), PipelineError>| {
         if r.is_err() {
@@ -503,14 +442,8 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         }
         r
     };
-    let stage = |i: usize,
-                 rx: Receiver<Box<Frame>>,
-                 tx: Sender<Box<Frame>>,
-                 work: &mut dyn FnMut(&mut Frame) -> Result<(), String>| {
-        stop(map_stage(i, rx, tx, &failed, work))
-    };
     let result = std::thread::scope(|s| {
-        let (stop, stage) = (&stop, &stage);
+        let stop = &stop;
         let h_dec = {
             let (quit, failed) = (quit.clone(), failed.clone());
             let max = max_frames;
@@ -538,15 +471,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
                 stop(r)
             })
         };
-        let (shape, appearance, composite, verify) =
-            (&mut shape, &mut appearance, &mut composite, &mut verify);
-        let h_shape = s.spawn(move || stage(2, rx_shape, tx_shape, &mut |f| shape.apply(f)));
-        let h_app = s.spawn(move || stage(3, rx_app, tx_app, &mut |f| appearance.apply(f)));
-        let h_comp = s.spawn(move || stage(4, rx_comp, tx_comp, &mut |f| composite.apply(f)));
-        let h_ver = {
-            let failed = failed.clone();
-            s.spawn(move || stop(verify::verify_stage(rx_ver, tx_ver, &failed, verify)))
-        };
+        let (rx_enc, middle) = stages.spawn(s, rx_shape, cap, &failed);
         let h_enc = {
             let failed = failed.clone();
             let progress = progress.clone();
@@ -560,17 +485,8 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
                 r
             })
         };
-        let mut first_err = first_error(
-            None,
-            [
-                (h_dec.join(), "decode"),
-                (h_lm.join(), "landmarks"),
-                (h_shape.join(), "shape"),
-                (h_app.join(), "appearance"),
-                (h_comp.join(), "composite"),
-                (h_ver.join(), "verify"),
-            ],
-        );
+        let first_err = first_error(None, [(h_dec.join(), "decode"), (h_lm.join(), "landmarks")]);
+        let mut first_err = middle.join(first_err);
         let enc_out = match h_enc.join() {
             Ok(Ok(out)) => Some(out),
             Ok(Err(e)) => {
@@ -620,7 +536,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         targets: out.tally.targets(&names, &choices),
         tracker: tracker_stats.map(|(t, _)| t),
         face_search: tracker_stats.map(|(_, s)| s).or(search_stats),
-        verifier_small_checks: verify.small_checks(),
+        verifier_small_checks: stages.small_checks(),
         first_pass: first_pass_report,
         interrupted,
         ..RunReport::new(

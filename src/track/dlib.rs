@@ -37,11 +37,13 @@ struct RawRect {
 extern "C" {
     fn fat_shape_model_load(
         path: *const c_char,
+        dlib_reader: c_int,
         out: *mut *mut RawShapeModel,
         err: *mut c_char,
         err_len: usize,
     ) -> c_int;
     fn fat_shape_model_free(model: *mut RawShapeModel);
+    fn fat_shape_model_same(a: *const RawShapeModel, b: *const RawShapeModel) -> c_int;
     fn fat_shape_model_parts(model: *const RawShapeModel) -> usize;
     fn fat_shape_model_mean(model: *const RawShapeModel, out: *mut f64, cap: usize) -> usize;
     #[allow(clippy::too_many_arguments)]
@@ -61,11 +63,14 @@ extern "C" {
         err_len: usize,
     ) -> c_int;
     fn fat_face_detector_new(
+        serialized: *const u8,
+        len: usize,
         out: *mut *mut RawFaceDetector,
         err: *mut c_char,
         err_len: usize,
     ) -> c_int;
     fn fat_face_detector_free(det: *mut RawFaceDetector);
+    fn fat_face_detector_is_dlibs(serialized: *const u8, len: usize) -> c_int;
     #[allow(clippy::too_many_arguments)]
     fn fat_face_detector_detect(
         det: *mut RawFaceDetector,
@@ -155,8 +160,22 @@ impl std::fmt::Debug for ShapeModel {
 }
 
 impl ShapeModel {
-    /// Loads a dlib shape predictor file (`.dat`). Takes about a second for the 100 MB 68-point model.
+    /// Loads a dlib shape predictor file (`.dat`): the 100 MB 68-point model in about a tenth of a
+    /// second, with fat's reader of dlib's format (`src/track/shape_read.h`; dlib's own reader, used
+    /// for the format's variants fat's does not know, takes about a second).
     pub fn load(path: &Path) -> Result<ShapeModel, TrackError> {
+        ShapeModel::load_with(path, false)
+    }
+
+    /// Whether two models hold the same values, bit for bit.
+    pub fn same_as(&self, other: &ShapeModel) -> bool {
+        // SAFETY: both are live models.
+        unsafe { fat_shape_model_same(self.raw.as_ptr(), other.raw.as_ptr()) != 0 }
+    }
+
+    /// `load`, with dlib's own reader when `dlib_reader` is set (the reference that fat's reader is
+    /// tested against).
+    pub fn load_with(path: &Path, dlib_reader: bool) -> Result<ShapeModel, TrackError> {
         if !path.is_file() {
             return Err(TrackError::ModelMissing {
                 path: path.to_path_buf(),
@@ -172,7 +191,13 @@ impl ShapeModel {
         // SAFETY: `c_path` is a NUL-terminated string alive for the call; `raw` and `err` are valid
         // for writes of a pointer and of `ERR_LEN` bytes.
         let status = unsafe {
-            fat_shape_model_load(c_path.as_ptr(), &mut raw, err.as_mut_ptr().cast(), ERR_LEN)
+            fat_shape_model_load(
+                c_path.as_ptr(),
+                c_int::from(dlib_reader),
+                &mut raw,
+                err.as_mut_ptr().cast(),
+                ERR_LEN,
+            )
         };
         let model_err = |what: &str| TrackError::Model {
             path: path.to_path_buf(),
@@ -306,13 +331,22 @@ impl std::fmt::Debug for FaceDetector {
 }
 
 impl FaceDetector {
-    /// The detector. The first one of the process takes about half a second (dlib deserializes its
-    /// built-in filters); the next ones copy it.
+    /// The detector. The first one of the process reads the embedded copy (`DETECTOR`, a
+    /// millisecond); the next ones copy it.
     pub fn new() -> Result<FaceDetector, TrackError> {
         let mut raw: *mut RawFaceDetector = std::ptr::null_mut();
         let mut err = [0u8; ERR_LEN];
-        // SAFETY: `raw` and `err` are valid for writes of a pointer and of `ERR_LEN` bytes.
-        let status = unsafe { fat_face_detector_new(&mut raw, err.as_mut_ptr().cast(), ERR_LEN) };
+        // SAFETY: `DETECTOR` is valid for reads of its length; `raw` and `err` are valid for writes
+        // of a pointer and of `ERR_LEN` bytes.
+        let status = unsafe {
+            fat_face_detector_new(
+                DETECTOR.as_ptr(),
+                DETECTOR.len(),
+                &mut raw,
+                err.as_mut_ptr().cast(),
+                ERR_LEN,
+            )
+        };
         match (status, NonNull::new(raw)) {
             (FAT_OK, Some(raw)) => Ok(FaceDetector {
                 raw,
@@ -378,3 +412,26 @@ impl Drop for FaceDetector {
         unsafe { fat_face_detector_free(self.raw.as_ptr()) }
     }
 }
+
+/// dlib's HOG face detector, serialized without compression at build time (build.rs,
+/// `serialized_detector`); empty when that could not be done, and the shim then decompresses dlib's
+/// own copy (most of a second in every process).
+const DETECTOR: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/frontal_face_detector.dat"));
+
+/// Whether the embedded detector is dlib's own, serialized alike (`None`: none is embedded, or it
+/// cannot be read).
+pub fn embedded_detector_is_dlibs() -> Option<bool> {
+    if DETECTOR.is_empty() {
+        return None;
+    }
+    // SAFETY: `DETECTOR` is valid for reads of its length.
+    match unsafe { fat_face_detector_is_dlibs(DETECTOR.as_ptr(), DETECTOR.len()) } {
+        1 => Some(true),
+        0 => Some(false),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+#[path = "dlib_tests.rs"]
+mod tests;

@@ -53,7 +53,10 @@
 //! # Model
 //! The predictor file (100 MB) is `/usr/share/dlib/shape_predictor_68_face_landmarks.dat` from
 //! Debian's `libdlib-data`, or `$FAT_DLIB_MODEL`, or [`TrackerConfig::model`]. It is loaded once per
-//! path and shared ([`ShapeModel::shared`]) by all trackers of the process.
+//! path and shared ([`ShapeModel::shared`]) by all trackers of the process, with fat's own reader of
+//! dlib's format (`shape_read.h`: 0.3 s where dlib's reader takes 1.1 s; tested bit for bit against
+//! it). dlib's HOG detector is embedded serialized at build time (`build.rs`), which spares each
+//! process the 0.8 s of decompressing dlib's compiled-in copy.
 
 pub(crate) mod background;
 pub mod dlib;
@@ -65,7 +68,7 @@ mod shots;
 mod upright;
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, Weak};
+use std::sync::{Arc, Mutex};
 
 pub use dlib::{Detection, FaceDetector, Gray, ShapeModel};
 pub use euro::{OneEuro, OneEuroParams, ShapeFilter};
@@ -237,22 +240,18 @@ impl TrackerConfig {
 }
 
 impl ShapeModel {
-    /// The model at `path`, loaded once per process and shared: while any tracker holds it, other
-    /// callers get the same `Arc` instead of another 100 MB copy.
+    /// The model at `path`, loaded once per process and shared by every tracker and check of the
+    /// process (a run's landmark-file check, its look-alike check and its trackers each want it;
+    /// kept for the process's life, its 100 MB are loaded once).
     pub fn shared(path: &Path) -> Result<Arc<ShapeModel>, TrackError> {
-        static LOADED: Mutex<Vec<(PathBuf, Weak<ShapeModel>)>> = Mutex::new(Vec::new());
+        static LOADED: Mutex<Vec<(PathBuf, Arc<ShapeModel>)>> = Mutex::new(Vec::new());
         // A poisoned lock only means another thread panicked while holding it; the list stays valid.
         let mut loaded = LOADED.lock().unwrap_or_else(|e| e.into_inner());
-        loaded.retain(|(_, w)| w.strong_count() > 0);
-        if let Some(model) = loaded
-            .iter()
-            .find(|(p, _)| p == path)
-            .and_then(|(_, w)| w.upgrade())
-        {
-            return Ok(model);
+        if let Some((_, model)) = loaded.iter().find(|(p, _)| p == path) {
+            return Ok(model.clone());
         }
         let model = Arc::new(ShapeModel::load(path)?);
-        loaded.push((path.to_path_buf(), Arc::downgrade(&model)));
+        loaded.push((path.to_path_buf(), model.clone()));
         Ok(model)
     }
 }

@@ -9,6 +9,7 @@
 #include <exception>
 #include <fstream>
 #include <memory>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -18,6 +19,7 @@
 #include <dlib/image_processing/frontal_face_detector.h>
 
 #include "../dlib_view.h"
+#include "shape_read.h"
 
 struct fat_shape_model {
     dlib::shape_predictor predictor;
@@ -45,12 +47,32 @@ struct fat_rect {
 
 namespace {
 
-// dlib builds its detector from a serialized copy compiled into the library, which takes about half a
-// second; copies of a built one are cheap. (A function-local static is initialized once, thread-safely;
-// if its initialization throws, the next call tries again.)
-const dlib::frontal_face_detector& prototype_detector() {
-    static const dlib::frontal_face_detector det = dlib::get_frontal_face_detector();
+// The detector, built once per process (a function-local static is initialized once, thread-safely;
+// copies of a built one are cheap): from `serialized` (dlib's detector serialized uncompressed at build
+// time, see build.rs), or, when that is empty or unreadable, from the compressed copy compiled into
+// dlib, whose decompression takes most of a second.
+dlib::frontal_face_detector read_detector(const unsigned char* serialized, size_t len) {
+    if (len > 0) {
+        try {
+            std::istringstream in(std::string(reinterpret_cast<const char*>(serialized), len));
+            dlib::frontal_face_detector det;
+            dlib::deserialize(det, in);
+            return det;
+        } catch (...) {
+        }
+    }
+    return dlib::get_frontal_face_detector();
+}
+
+const dlib::frontal_face_detector& prototype_detector(const unsigned char* serialized, size_t len) {
+    static const dlib::frontal_face_detector det = read_detector(serialized, len);
     return det;
+}
+
+std::string serialization(const dlib::frontal_face_detector& det) {
+    std::ostringstream out;
+    dlib::serialize(det, out);
+    return out.str();
 }
 
 bool valid_image(const unsigned char* data, long width, long height, long stride) {
@@ -61,33 +83,59 @@ bool valid_image(const unsigned char* data, long width, long height, long stride
 
 extern "C" {
 
-int fat_shape_model_load(const char* path, fat_shape_model** out, char* err, size_t err_len) {
+// Loads a shape predictor: with fat's reader over the file's bytes (src/track/shape_read.h), or, when
+// `dlib_reader` is set or fat's reader does not know the file's variant, with dlib's own.
+int fat_shape_model_load(const char* path, int dlib_reader, fat_shape_model** out, char* err,
+                         size_t err_len) {
     const char* not_one = "not a dlib shape predictor: ";
     return fat_guarded_with<dlib::serialization_error>(not_one, FAT_ERR_FORMAT, err, err_len, [&]() -> int {
         *out = nullptr;
-        std::ifstream probe(path, std::ios::binary);
-        if (!probe) {
+        std::ifstream file(path, std::ios::binary | std::ios::ate);
+        if (!file) {
             put_message(err, err_len, "cannot open the file");
             return FAT_ERR_IO;
         }
-        // The serialized predictor starts with its version and its initial (mean) shape.
-        int version = 0;
-        dlib::matrix<float, 0, 1> initial;
-        dlib::deserialize(version, probe);
-        if (version != 1) {
-            put_message(err, err_len, "not a dlib shape predictor (version " +
-                                          std::to_string(version) + ", expected 1)");
+        auto model = std::make_unique<fat_shape_model>();
+        std::string problem;
+        bool read = false;
+        if (!dlib_reader) {
+            std::vector<unsigned char> bytes(static_cast<size_t>(file.tellg()));
+            file.seekg(0);
+            if (!file.read(reinterpret_cast<char*>(bytes.data()), bytes.size())) {
+                put_message(err, err_len, "cannot read the file");
+                return FAT_ERR_IO;
+            }
+            read = fat_shape_read::read(bytes.data(), bytes.data() + bytes.size(),
+                                        model->predictor, problem) == fat_shape_read::outcome::ok;
+            if (!read) model = std::make_unique<fat_shape_model>();
+        }
+        if (!read) {
+            // dlib's reader, which knows every variant of the format and words its own errors.
+            file.seekg(0);
+            int version = 0;
+            dlib::deserialize(version, file);
+            if (version != 1) {
+                put_message(err, err_len, "not a dlib shape predictor (version " +
+                                              std::to_string(version) + ", expected 1)");
+                return FAT_ERR_FORMAT;
+            }
+            file.seekg(0);
+            dlib::deserialize(model->predictor, file);
+        }
+        if (!fat_shape_read::consistent(model->predictor, problem)) {
+            put_message(err, err_len, "not a usable shape predictor: " + problem);
             return FAT_ERR_FORMAT;
         }
-        dlib::deserialize(initial, probe);
-        probe.close();
-        auto model = std::make_unique<fat_shape_model>();
-        std::ifstream in(path, std::ios::binary);
-        dlib::deserialize(model->predictor, in);
+        const auto& initial = fat_shape_read::initial_shape(model->predictor);
         model->mean_shape.assign(initial.begin(), initial.end());
         *out = model.release();
         return FAT_OK;
     });
+}
+
+// Whether two loaded predictors hold the same values, bit for bit.
+int fat_shape_model_same(const fat_shape_model* a, const fat_shape_model* b) {
+    return fat_shape_read::same(a->predictor, b->predictor) && a->mean_shape == b->mean_shape;
 }
 
 void fat_shape_model_free(fat_shape_model* model) { delete model; }
@@ -129,14 +177,28 @@ int fat_shape_model_fit(const fat_shape_model* model, const unsigned char* data,
     });
 }
 
-int fat_face_detector_new(fat_face_detector** out, char* err, size_t err_len) {
+int fat_face_detector_new(const unsigned char* serialized, size_t len, fat_face_detector** out,
+                          char* err, size_t err_len) {
     return fat_guarded(err, err_len, [&]() -> int {
         *out = nullptr;
         auto det = new fat_face_detector();
-        det->detector = prototype_detector();
+        det->detector = prototype_detector(serialized, len);
         *out = det;
         return FAT_OK;
     });
+}
+
+// 1 when the detector read from `serialized` is dlib's own (the same serialization), 0 when not, -1
+// when it cannot be read.
+int fat_face_detector_is_dlibs(const unsigned char* serialized, size_t len) {
+    try {
+        std::istringstream in(std::string(reinterpret_cast<const char*>(serialized), len));
+        dlib::frontal_face_detector det;
+        dlib::deserialize(det, in);
+        return serialization(det) == serialization(dlib::get_frontal_face_detector()) ? 1 : 0;
+    } catch (...) {
+        return -1;
+    }
 }
 
 void fat_face_detector_free(fat_face_detector* det) { delete det; }
