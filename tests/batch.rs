@@ -34,24 +34,39 @@ fn setup() -> (tempfile::TempDir, PathBuf, PathBuf) {
 
 const RELS: [&str; 3] = ["a.mp4", "x/b.mp4", "x/y/c.mkv"];
 
-/// `fat deidentify INPUTS --target T -o OUT/ --landmarks-suffix .csv`.
+/// What these tests check is the batch's bookkeeping, not each video's second look, which the
+/// tests of every face (`every_face.rs`, `verifier.rs`, `second_look.rs`) check: the look-alike
+/// check, the search beside the landmark file and the small-face check are left out, which halves
+/// each video's time (2.6 s instead of 5.9 s for the sample clip).
+const LEAN: [&str; 4] = [
+    "--no-lookalike-check",
+    "--trust-landmarks",
+    "--verify-small-every",
+    "0",
+];
+
+/// `fat deidentify INPUTS --target T -o OUT/ --landmarks-suffix .csv` (and `LEAN`).
 fn batch(inputs: &[&Path], out: &Path, target: &Path) -> Command {
     let mut c = fat();
     c.arg("deidentify").args(inputs).arg("--target").arg(target);
     c.arg("-o")
         .arg(format!("{}/", out.display()))
-        .args(["--landmarks-suffix", ".csv"]);
+        .args(["--landmarks-suffix", ".csv"])
+        .args(LEAN);
     c
 }
 
-/// `fat batch SUB INPUT --target T -o OUT --landmarks-suffix .csv`.
+/// `fat batch SUB INPUT --target T -o OUT --landmarks-suffix .csv` (and `LEAN`).
 fn fat_batch(sub: &str, input: &Path, target: &Path, out: &Path) -> Command {
     let mut c = fat();
     c.args(["batch", sub])
         .arg(input)
         .arg("--target")
         .arg(target);
-    c.arg("-o").arg(out).args(["--landmarks-suffix", ".csv"]);
+    c.arg("-o")
+        .arg(out)
+        .args(["--landmarks-suffix", ".csv"])
+        .args(LEAN);
     c
 }
 
@@ -140,7 +155,8 @@ fn a_folder_is_deidentified_with_its_paths_and_a_rerun_does_nothing() {
     );
     assert_eq!(count(&json(&report)["run"], "processed"), 3);
     let record = json(&out.join(".fat-batch/done/x/y/c.mkv.json"));
-    assert_eq!(record["settings"]["args"][0], "--crf=30", "{record}");
+    let args = record["settings"]["args"].as_array().unwrap();
+    assert!(args.iter().any(|a| a == "--crf=30"), "{record}");
     let s = status(&out);
     assert_eq!((count(&s, "done"), count(&s, "pending")), (3, 0), "{s}");
 }
@@ -222,7 +238,10 @@ fn the_target_map_gives_each_participant_their_own_face() {
         .arg(&input)
         .arg("--target-map")
         .arg(&map);
-    c.arg("-o").arg(&out).args(["--landmarks-suffix", ".csv"]);
+    c.arg("-o")
+        .arg(&out)
+        .args(["--landmarks-suffix", ".csv"])
+        .args(LEAN);
     run_ok(c);
     let target_of = |rel: &str| {
         let r = json(&out.join(format!(".fat-batch/done/{rel}.json")));

@@ -52,9 +52,8 @@ fn run(dir: &Path, clip: &Clip, target: &Path, file: bool, label: &str) -> serde
     report(&rep)
 }
 
-#[test]
-fn a_rolled_head_is_replaced_or_obscured_never_shown() {
-    let test = "a_rolled_head_is_replaced_or_obscured_never_shown";
+/// Both paths at each roll; the two are separate tests so that they run side by side.
+fn rolls(test: &str, file: bool) {
     if !ffmpeg_cli(test) {
         return;
     }
@@ -73,16 +72,30 @@ fn a_rolled_head_is_replaced_or_obscured_never_shown() {
     let mut lines = Vec::new();
     for degrees in [30.0, 60.0, 90.0, 180.0] {
         let clip = Clip::rotated(d, &src, FRAMES, degrees);
-        for file in [true, false] {
-            let label = format!("roll{degrees}-{}", if file { "file" } else { "tracked" });
-            let r = run(d, &clip, &target, file, &label);
-            let replaced = r["replaced"].as_u64().unwrap();
-            lines.push(format!("{label}: {replaced} of {FRAMES} replaced"));
-            // The file's exact points draw the face at any roll; the tracker turns a rolled face
-            // upright before dlib's predictor (measured: 40 of 40 at every roll here).
-            let least = if file { FRAMES - 2 } else { FRAMES * 3 / 4 };
-            assert!(replaced as usize >= least, "{label}: {r}");
-        }
+        let label = format!("roll{degrees}-{}", if file { "file" } else { "tracked" });
+        let r = run(d, &clip, &target, file, &label);
+        let replaced = r["replaced"].as_u64().unwrap();
+        lines.push(format!("{label}: {replaced} of {FRAMES} replaced"));
+        // The file's exact points draw the face at any roll; the tracker turns a rolled face
+        // upright before dlib's predictor (measured: 40 of 40 at every roll here).
+        let least = if file { FRAMES - 2 } else { FRAMES * 3 / 4 };
+        assert!(replaced as usize >= least, "{label}: {r}");
     }
     eprintln!("{}", lines.join("\n"));
+}
+
+#[test]
+fn a_rolled_head_with_a_landmark_file_is_replaced_or_obscured_never_shown() {
+    rolls(
+        "a_rolled_head_with_a_landmark_file_is_replaced_or_obscured_never_shown",
+        true,
+    );
+}
+
+#[test]
+fn a_rolled_head_tracked_is_replaced_or_obscured_never_shown() {
+    rolls(
+        "a_rolled_head_tracked_is_replaced_or_obscured_never_shown",
+        false,
+    );
 }
