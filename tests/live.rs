@@ -135,18 +135,30 @@ fn without_overload_nothing_is_dropped_and_the_recording_is_finalized() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec.mkv");
     let track = LandmarkTrack::load(&samples().join("clip.csv")).unwrap();
-    let mut c = config(LiveLandmarks::File(track));
-    c.max_frames = Some(40);
-    c.record = Some((rec.to_string_lossy().into_owned(), Default::default()));
-    let t0 = Instant::now();
-    let r = live::run(c, None).unwrap();
+    let mut attempt = 0;
+    let (r, elapsed) = loop {
+        let mut c = config(LiveLandmarks::File(track.clone()));
+        c.max_frames = Some(40);
+        c.record = Some((rec.to_string_lossy().into_owned(), Default::default()));
+        let t0 = Instant::now();
+        let r = live::run(c, None).unwrap();
+        let elapsed = t0.elapsed();
+        // A drop on a machine too loaded to keep up with 25 fps (a stage that once took longer
+        // than the 40 ms between frames) says nothing of the policy: run again, once, saying why.
+        let slowest = r.run.stages.values().map(|s| s.max_ms).fold(0.0, f64::max);
+        if r.run.dropped > 0 && slowest > 40.0 && attempt == 0 {
+            eprintln!(
+                "{} dropped with a stage at {slowest:.0} ms (a loaded machine): again",
+                r.run.dropped
+            );
+            attempt += 1;
+            continue;
+        }
+        break (r, elapsed);
+    };
     // Paced at 25 fps: 40 frames take about 1.6 s, not the fraction of it that decoding needs.
-    assert!(
-        t0.elapsed() > Duration::from_millis(1400),
-        "{:?}",
-        t0.elapsed()
-    );
-    assert_eq!(r.run.dropped, 0);
+    assert!(elapsed > Duration::from_millis(1400), "{elapsed:?}");
+    assert_eq!(r.run.dropped, 0, "{:?}", r.run.stages);
     assert_eq!(r.run.frames, 40);
     assert_eq!(r.run.replaced, 40);
     assert_eq!(r.ended_by, "frame limit");
