@@ -8,8 +8,9 @@
 //! the luma point (2c + 0.5, 2r + 0.5) (pixel centres at integer points, as in
 //! [`crate::appearance::template`]). Each destination triangle is scanline-rasterized once per
 //! plane with the shared fill rule, so no pixel is missed or blended twice on shared edges; the
-//! photo is sampled bilinearly through one affine map per triangle. Nothing is allocated per frame
-//! once the scratch buffers have grown.
+//! photo is sampled bilinearly through one affine map per triangle. The rasterizer's and warp's
+//! scratch buffers are kept and reused from frame to frame; the per-face bookkeeping around them
+//! (`pipeline/composite.rs`, the privacy gate) still allocates small vectors per face per frame.
 //!
 //! This file holds the [`Compositor`] and the order of one render; each step has its own file: the
 //! colour statistics and match (`colour.rs`), the feathered hull mask (`mask.rs`), the source's mouth
