@@ -57,25 +57,14 @@ pub(super) fn run(
     for mut f in rx.iter() {
         f.timings.start(ENCODE);
         let source = f.original.take();
-        if let Some((enc, _)) = out.record {
+        // The recording, then the virtual camera; each hands the buffer back.
+        let encoders = [out.record.as_mut().map(|(enc, _)| enc), out.device.as_mut()];
+        if let Err(e) = encoders.into_iter().flatten().try_for_each(|enc| {
             let image = f.take_image();
-            match enc.write(image, f.pts, Vec::new()) {
-                Ok(img) => f.image = img,
-                Err(e) => {
-                    sink_err = Some(e.into());
-                    break;
-                }
-            }
-        }
-        if let Some(dev) = out.device {
-            let image = f.take_image();
-            match dev.write(image, f.pts, Vec::new()) {
-                Ok(img) => f.image = img,
-                Err(e) => {
-                    sink_err = Some(e.into());
-                    break;
-                }
-            }
+            enc.write(image, f.pts, Vec::new()).map(|img| f.image = img)
+        }) {
+            sink_err = Some(e.into());
+            break;
         }
         let method = cx
             .method_names
