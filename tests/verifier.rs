@@ -3,8 +3,9 @@
 //! encoding, and counted. The search beside the landmark file is turned off here
 //! (`--trust-landmarks`), so that only the verifier can find that face: without the verifier it is
 //! left, so the test can fail. (With the search, `tests/every_face.rs` covers it without the
-//! verifier.) A small face rolled a quarter turn, which the whole-frame search misses, is caught by
-//! the small-face check, which also searches the frame turned.
+//! verifier.) A small face rolled a quarter turn, or further (120°, 150°, 210°), which the
+//! whole-frame search misses, is caught by the small-face check, which also searches the frame
+//! turned a quarter turn each way and upside down.
 
 mod common;
 
@@ -174,4 +175,95 @@ fn a_small_face_rolled_a_quarter_turn_that_the_search_misses_is_caught_by_the_sm
         m < 4.0,
         "without the small-face check the face is left (difference {m:.1})"
     );
+}
+
+/// A real face of about 75 px (ear to ear; `obama/s01` shrunk to a quarter) rolled 120°, 150° and
+/// 210° clockwise, ten frames each (two cuts). Upright and turned one quarter turn, CenterFace does
+/// not find it at these rolls (the small-face check before session 12 left it in every frame);
+/// searched also turned the other way and upside down, the check fills it in every frame. The face's
+/// middle is located from the clip's landmark file, moved as ffmpeg moved the frame.
+#[test]
+fn a_small_face_at_any_roll_is_caught_by_the_small_face_check() {
+    let test = "a_small_face_at_any_roll";
+    if !ffmpeg_cli(test) {
+        return;
+    }
+    let Some(data) = shared_data(test) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("rolled.mp4");
+    let src = data.join("obama/s01.mp4");
+    let rolls = [120.0f64, 150.0, 210.0];
+    let segment = |i: usize, deg: f64| {
+        format!(
+            "[s{i}]trim=start_frame={}:end_frame={},setpts=PTS-STARTPTS,scale=320:180,\
+             pad=1280:720:480:270,rotate={:.6}[r{i}]",
+            10 * i,
+            10 * i + 10,
+            deg.to_radians()
+        )
+    };
+    let graph = format!(
+        "[0:v]split=3[s0][s1][s2];{};{};{};[r0][r1][r2]concat=n=3:v=1:a=0[v]",
+        segment(0, rolls[0]),
+        segment(1, rolls[1]),
+        segment(2, rolls[2])
+    );
+    ffmpeg(&[
+        "-i".as_ref(),
+        src.as_os_str(),
+        "-filter_complex".as_ref(),
+        graph.as_ref(),
+        "-map".as_ref(),
+        "[v]".as_ref(),
+        "-c:v".as_ref(),
+        "libx264".as_ref(),
+        "-crf".as_ref(),
+        "18".as_ref(),
+        input.as_os_str(),
+    ]);
+    let rows = fat::landmarks::read_openface_csv(&data.join("obama/s01.openface.csv")).unwrap();
+    // The middle of the face (eyebrows to mouth) in frame i of the rolled clip.
+    let middle = |i: usize| {
+        let a = rolls[i / 10].to_radians();
+        let (c, s) = (a.cos(), a.sin());
+        let pts: Vec<(f64, f64)> = rows[i].points[17..]
+            .iter()
+            .map(|p| {
+                let (x, y) = (480.0 + p[0] / 4.0 - 640.0, 270.0 + p[1] / 4.0 - 360.0);
+                (640.0 + x * c - y * s, 360.0 + x * s + y * c)
+            })
+            .collect();
+        let (cx, cy) = (
+            pts.iter().map(|p| p.0).sum::<f64>() / pts.len() as f64,
+            pts.iter().map(|p| p.1).sum::<f64>() / pts.len() as f64,
+        );
+        let (x, y) = (cx as usize, cy as usize);
+        (x - 15, y - 15, x + 15, y + 15)
+    };
+    let out = dir.path().join("out.mp4");
+    let report = dir.path().join("out.json");
+    run_ok(
+        fat()
+            .arg("deidentify")
+            .arg(&input)
+            .arg("--report")
+            .arg(&report)
+            .arg("-o")
+            .arg(&out),
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let (orig, out) = (decode_all(&input), decode_all(&out));
+    assert_eq!(out.frames.len(), 30);
+    for (i, (a, b)) in orig.frames.iter().zip(&out.frames).enumerate() {
+        let (x0, y0, x1, y1) = middle(i);
+        let m = mean_abs_diff_in(&a.1, &b.1, x0, y0, x1, y1);
+        assert!(
+            m > 12.0,
+            "frame {i} (rolled {}°): the face left (difference {m:.1}); {json}",
+            rolls[i / 10]
+        );
+    }
 }

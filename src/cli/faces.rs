@@ -63,7 +63,8 @@ pub struct FindArgs {
     #[arg(long, default_value_t = 320.0)]
     pub verify_min_face: f64,
     /// Offline: also check every N-th composited frame for faces down to --min-face, with the
-    /// whole-frame search's detector (CenterFace; the frame upright and turned a quarter turn), and
+    /// whole-frame search's detector (CenterFace; the frame upright, turned a quarter turn each way
+    /// and upside down: every roll), and
     /// obscure any that fat did not draw, in that frame and in the frames since the last such
     /// check, which wait for it (0 = off). Risk of a larger N or 0: a small face that fat missed is
     /// caught only if it stays in view for N frames, or not at all. Live runs do not have this

@@ -32,7 +32,7 @@ use std::path::PathBuf;
 
 pub use centerface::{CenterFace, CENTERFACE_INPUT_FACE};
 pub use hog::{Hog, HOG_INPUT_FACE};
-pub use turned::BothWays;
+pub use turned::QuarterTurns;
 
 use crate::frame::Yuv420;
 use crate::geometry::BBox;

@@ -1,78 +1,117 @@
-//! Faces rolled by about a quarter turn: detectors trained on upright faces miss small faces rolled
-//! 60–120° (CenterFace found none of a 75-px face at 60°, 90° and 120° on a frame of `obama/s01`,
-//! while it found it upright, at 45° and upside down). [`BothWays`] searches the frame as it is and
-//! turned a quarter turn clockwise, and maps the second search's boxes back: a roll r in the frame
-//! is r − 90° in the turned copy, so the two searches together cover every roll. It costs two
-//! searches.
+//! Faces at any roll: detectors trained on upright faces miss small faces rolled far from upright.
+//! Measured with CenterFace on a frame of `obama/s01` shrunk so that the face is 60, 75 or 100 px wide
+//! and rolled in steps of 15°: upright, it finds the 75-px face rolled up to about 60° each way (and
+//! upside down); upright and turned one quarter turn, it still misses it rolled 150–285°
+//! counter-clockwise (heatmap peaks 0.07–0.45 against a threshold of 0.5). Searched upright, turned
+//! a quarter turn each way and upside down, the weakest of the four peaks over all rolls was 0.65 at
+//! 60 px, 0.75 at 75 px and 0.82 at 100 px: every roll is covered from about 60 px (at 48 px, rolls
+//! near the diagonals peaked at 0.21–0.35: missed). [`QuarterTurns`] runs those four searches, each
+//! with a finder of its own (OpenCV builds a new network whenever a CenterFace's input size
+//! changes, 16 ms, and the turns alternate between two sizes), and maps the turned searches' boxes
+//! back. Turning is a transpose of the luma, not a resampling: the four cost four searches of the
+//! frame's size.
 
 use super::{DetectError, FaceBox, FaceFinder};
 use crate::frame::Yuv420;
 use crate::geometry::BBox;
 
-/// A finder that searches each frame upright and turned a quarter turn (see the module docs).
-pub struct BothWays {
-    inner: Box<dyn FaceFinder>,
+/// The turns searched, clockwise, in quarter turns.
+const TURNS: [usize; 4] = [0, 1, 2, 3];
+
+/// A finder that searches each frame upright, turned a quarter turn each way and upside down (see
+/// the module docs).
+pub struct QuarterTurns {
+    finders: Vec<Box<dyn FaceFinder>>,
     turned: Yuv420,
 }
 
-impl BothWays {
-    pub fn new(inner: Box<dyn FaceFinder>) -> BothWays {
-        BothWays {
-            inner,
+impl QuarterTurns {
+    /// Four finders made by `make`, one for each turn.
+    pub fn new(
+        mut make: impl FnMut() -> Result<Box<dyn FaceFinder>, DetectError>,
+    ) -> Result<QuarterTurns, DetectError> {
+        Ok(QuarterTurns {
+            finders: TURNS.iter().map(|_| make()).collect::<Result<_, _>>()?,
             turned: Yuv420::new(0, 0),
-        }
+        })
     }
 }
 
-impl FaceFinder for BothWays {
+impl FaceFinder for QuarterTurns {
     fn find(&mut self, img: &Yuv420) -> Result<Vec<FaceBox>, DetectError> {
-        let mut found = self.inner.find(img)?;
-        turn(img, &mut self.turned);
-        for f in self.inner.find(&self.turned)? {
-            found.push(FaceBox {
-                rect: unturn(&f.rect, img.height),
+        let mut found = Vec::new();
+        for (&quarters, finder) in TURNS.iter().zip(&mut self.finders) {
+            let faces = if quarters == 0 {
+                finder.find(img)?
+            } else {
+                turn(img, quarters, &mut self.turned);
+                finder.find(&self.turned)?
+            };
+            found.extend(faces.into_iter().map(|f| FaceBox {
+                rect: unturn(&f.rect, quarters, img.width, img.height),
                 ..f
-            });
+            }));
         }
         Ok(found)
     }
 
     fn min_face(&self, width: usize, height: usize) -> f64 {
-        self.inner
-            .min_face(width, height)
-            .max(self.inner.min_face(height, width))
+        let f = &self.finders[0];
+        f.min_face(width, height).max(f.min_face(height, width))
     }
 
     fn name(&self) -> &'static str {
-        self.inner.name()
+        self.finders[0].name()
     }
 }
 
-/// `img`'s luma turned a quarter turn clockwise into `out` (`height × width`; neutral chroma, which
-/// the finders do not read): the pixel at column x, row y goes to column `height - 1 - y`, row x.
-fn turn(img: &Yuv420, out: &mut Yuv420) {
+/// `img`'s luma turned `quarters` quarter turns clockwise into `out` (neutral chroma, which the
+/// finders do not read). One quarter: the pixel at column x, row y goes to column `height - 1 - y`,
+/// row x; two: to `(width - 1 - x, height - 1 - y)`; three: to column y, row `width - 1 - x`.
+fn turn(img: &Yuv420, quarters: usize, out: &mut Yuv420) {
     let (w, h) = (img.width, img.height);
-    if out.width != h || out.height != w {
-        *out = Yuv420::new(h, w);
+    let (ow, oh) = if quarters % 2 == 1 { (h, w) } else { (w, h) };
+    if out.width != ow || out.height != oh {
+        *out = Yuv420::new(ow, oh);
     }
     for y in 0..h {
         let row = &img.y[y * w..(y + 1) * w];
-        let col = h - 1 - y;
         for (x, &p) in row.iter().enumerate() {
-            out.y[x * h + col] = p;
+            let at = match quarters % 4 {
+                1 => x * ow + (h - 1 - y),
+                2 => (h - 1 - y) * ow + (w - 1 - x),
+                3 => (w - 1 - x) * ow + y,
+                _ => y * ow + x,
+            };
+            out.y[at] = p;
         }
     }
 }
 
-/// A box of the turned copy of a frame `height` rows high, in the frame's coordinates (continuous:
-/// pixel k covers [k, k + 1)).
-fn unturn(r: &BBox, height: usize) -> BBox {
-    let h = height as f64;
-    BBox {
-        x0: r.y0,
-        x1: r.y1,
-        y0: h - r.x1,
-        y1: h - r.x0,
+/// A box of a copy of a `width × height` frame turned `quarters` quarter turns clockwise, in the
+/// frame's coordinates (continuous: pixel k covers [k, k + 1)).
+fn unturn(r: &BBox, quarters: usize, width: usize, height: usize) -> BBox {
+    let (w, h) = (width as f64, height as f64);
+    match quarters % 4 {
+        1 => BBox {
+            x0: r.y0,
+            x1: r.y1,
+            y0: h - r.x1,
+            y1: h - r.x0,
+        },
+        2 => BBox {
+            x0: w - r.x1,
+            x1: w - r.x0,
+            y0: h - r.y1,
+            y1: h - r.y0,
+        },
+        3 => BBox {
+            x0: w - r.y1,
+            x1: w - r.y0,
+            y0: r.x0,
+            y1: r.x1,
+        },
+        _ => *r,
     }
 }
 
@@ -105,39 +144,59 @@ mod tests {
         }
     }
 
+    fn brightest() -> Result<Box<dyn FaceFinder>, DetectError> {
+        Ok(Box::new(Brightest))
+    }
+
     #[test]
-    fn the_turned_search_finds_the_same_pixel_as_the_upright_one() {
+    fn each_turned_search_finds_the_same_pixel_as_the_upright_one() {
         // Corners and an inner point of a frame that is wider than high, so that a swapped axis
         // or an off-by-one shows.
         let (w, h) = (40, 24);
         for (x, y) in [(0, 0), (39, 0), (0, 23), (39, 23), (7, 15)] {
             let mut img = Yuv420::new(w, h);
             img.y[y * w + x] = 250;
-            let mut f = BothWays::new(Box::new(Brightest));
+            let mut f = QuarterTurns::new(brightest).unwrap();
             let found = f.find(&img).unwrap();
-            assert_eq!(found.len(), 2);
+            assert_eq!(found.len(), 4);
             let pixel = BBox {
                 x0: x as f64,
                 y0: y as f64,
                 x1: x as f64 + 1.0,
                 y1: y as f64 + 1.0,
             };
-            assert_eq!(found[0].rect, pixel, "upright, ({x}, {y})");
-            assert_eq!(found[1].rect, pixel, "turned and mapped back, ({x}, {y})");
-            // The turned copy is the frame turned clockwise: its top row is the frame's left column
-            // read from the bottom up.
-            let mut img2 = Yuv420::new(w, h);
-            for (k, p) in img2.y.iter_mut().enumerate() {
-                *p = (k % 251) as u8;
-            }
-            let mut t = Yuv420::new(0, 0);
-            turn(&img2, &mut t);
-            assert_eq!((t.width, t.height), (h, w));
-            for r in 0..h {
-                assert_eq!(t.y[h - 1 - r], img2.y[r * w], "row {r} of the left column");
+            for (q, f) in found.iter().enumerate() {
+                assert_eq!(f.rect, pixel, "{q} quarter turns and back, ({x}, {y})");
             }
         }
-        let f = BothWays::new(Box::new(Brightest));
+        let f = QuarterTurns::new(brightest).unwrap();
         assert_eq!(f.min_face(40, 24), 4.0);
+    }
+
+    #[test]
+    fn the_turned_copies_are_the_frame_turned_clockwise() {
+        let (w, h) = (5, 3);
+        let mut img = Yuv420::new(w, h);
+        for (k, p) in img.y.iter_mut().enumerate() {
+            *p = k as u8;
+        }
+        let mut t = Yuv420::new(0, 0);
+        // A quarter turn: the top row is the left column read from the bottom up.
+        turn(&img, 1, &mut t);
+        assert_eq!((t.width, t.height), (3, 5));
+        assert_eq!(&t.y[..3], &[10, 5, 0]);
+        // Upside down: the rows reversed and read backwards.
+        turn(&img, 2, &mut t);
+        assert_eq!((t.width, t.height), (5, 3));
+        assert_eq!(&t.y[..5], &[14, 13, 12, 11, 10]);
+        // Three quarters: the top row is the right column read from the top down.
+        turn(&img, 3, &mut t);
+        assert_eq!((t.width, t.height), (3, 5));
+        assert_eq!(&t.y[..3], &[4, 9, 14]);
+        // Three quarter turns after one are the frame again.
+        let mut back = Yuv420::new(0, 0);
+        turn(&img, 1, &mut t);
+        turn(&t, 3, &mut back);
+        assert_eq!(back.y, img.y);
     }
 }

@@ -9,8 +9,8 @@
 //!
 //! Offline, a second check looks for small faces ([`VerifyConfig::small_every`]): the whole-frame
 //! search's own detector and smallest face (CenterFace, 48 px at 720p), on the composited frame of
-//! every N-th frame, upright and turned a quarter turn ([`crate::detect::BothWays`]: small faces
-//! rolled 60–120° are missed upright). Frames wait in the stage until the check that closes their window (every N
+//! every N-th frame, upright, turned a quarter turn each way and upside down
+//! ([`crate::detect::QuarterTurns`]: small faces rolled past about 60° are missed upright). Frames wait in the stage until the check that closes their window (every N
 //! frames, and before a cut and at the end), so no frame is written before a check has looked at it
 //! or at a frame at most N-1 later: a face that check finds where fat did not draw is obscured in
 //! that frame and in the frames of its window where it is not drawn either, as is a face the
@@ -102,10 +102,11 @@ impl VerifyStage {
         let small = if config.small_every == 0 {
             None
         } else {
-            let finder = crate::detect::open(&config.small_detector)
-                .map_err(|e| PipelineError::Config(format!("verifier: {e}")))?;
-            // Upright and turned a quarter turn: small faces at every roll.
-            let finder = Box::new(crate::detect::BothWays::new(finder));
+            // Upright, turned a quarter turn each way and upside down: small faces at every roll.
+            let finder =
+                crate::detect::QuarterTurns::new(|| crate::detect::open(&config.small_detector))
+                    .map_err(|e| PipelineError::Config(format!("verifier: {e}")))?;
+            let finder = Box::new(finder);
             let n = config.small_every as usize;
             Some(SmallCheck {
                 search: Background::new(finder),
