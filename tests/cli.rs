@@ -280,6 +280,96 @@ fn bad_input_gives_clear_errors_and_leaves_no_output() {
     assert!(partial.is_empty(), "{partial:?}");
 }
 
+/// The output's container, encoder and preset are checked before any work: each error names the
+/// flag to change, not FFmpeg's hidden temporary file, and comes before the landmark file (missing
+/// here) is even read.
+#[test]
+fn bad_output_settings_are_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let clip = samples().join("clip.mp4");
+    let missing = d.join("nope.csv");
+    let refuse = |out: &str, extra: &[&str], wants: &[&str]| {
+        let e = run_err(
+            fat()
+                .arg("deidentify")
+                .arg(&clip)
+                .arg("--landmarks")
+                .arg(&missing)
+                .arg("-o")
+                .arg(d.join(out))
+                .args(extra),
+        );
+        for w in wants {
+            assert!(e.contains(w), "{out} {extra:?}: wanted {w:?} in: {e}");
+        }
+        assert!(!e.contains("partial") && !e.contains("nope.csv"), "{e}");
+    };
+    refuse("out", &[], &["-o ", "container", ".mp4"]);
+    refuse("out.xyz", &[], &["-o ", "out.xyz", "--format"]);
+    refuse(
+        "out.mp4",
+        &["--format", "nosuch"],
+        &["--format nosuch", "ffmpeg -muxers"],
+    );
+    refuse(
+        "out.mp4",
+        &["--codec", "nosuchcodec"],
+        &["--codec nosuchcodec", "ffmpeg -encoders"],
+    );
+    refuse(
+        "out.mp4",
+        &["--codec", "aac"],
+        &["--codec aac", "not a video encoder"],
+    );
+    refuse(
+        "out.mp4",
+        &["--preset", "bogus"],
+        &["--preset bogus", "veryfast, faster"],
+    );
+    // Batch mode: before any video is planned or run.
+    let videos = d.join("videos");
+    std::fs::create_dir(&videos).unwrap();
+    std::fs::copy(&clip, videos.join("a.mp4")).unwrap();
+    let outdir = d.join("outdir");
+    let e = run_err(
+        fat()
+            .arg("deidentify")
+            .arg(&videos)
+            .arg("-o")
+            .arg(format!("{}/", outdir.display()))
+            .args(["--preset", "bogus"]),
+    );
+    assert!(e.contains("--preset bogus"), "{e}");
+    let left: Vec<_> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n != "videos")
+        .collect();
+    assert!(left.is_empty(), "left after refused runs: {left:?}");
+    // A live recording: before the capture starts.
+    let e = run_err(
+        fat()
+            .args(["live", "--no-window", "--max-frames", "5", "-i"])
+            .arg(&clip)
+            .arg("--record")
+            .arg(d.join("rec.xyz")),
+    );
+    assert!(e.contains("--record") && e.contains("container"), "{e}");
+    assert!(!e.contains("--format"), "fat live has no --format: {e}");
+    // The same settings, good, do run (the check refuses what FFmpeg refuses, not more).
+    let t = sample_target(d);
+    run_ok(
+        deidentify(&clip, &samples().join("clip.csv"), &t, &d.join("ok.mkv")).args([
+            "--preset",
+            "ultrafast",
+            "--max-frames",
+            "3",
+            "--no-lookalike-check",
+        ]),
+    );
+}
+
 #[test]
 fn target_rejects_wrong_landmarks() {
     let dir = tempfile::tempdir().unwrap();

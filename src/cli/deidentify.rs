@@ -241,6 +241,19 @@ pub struct Settings {
 }
 
 impl Settings {
+    /// The encoder's settings.
+    pub fn encoder(&self) -> EncoderSettings {
+        EncoderSettings {
+            codec: self.codec.clone(),
+            preset: self.preset.clone(),
+            crf: self.crf,
+            threads: self.threads,
+            format: self.format.clone(),
+            copy_audio: !self.no_audio,
+            low_latency: false,
+        }
+    }
+
     /// Checks the values (no I/O).
     pub fn validate(&self) -> anyhow::Result<()> {
         self.face.validate()?;
@@ -274,6 +287,28 @@ impl Args {
     }
 }
 
+/// Checks before any work that FFmpeg can write `output` (given with `flag`) with `encoder`
+/// (container, encoder, preset), naming the flag to change.
+pub(super) fn check_encoder(
+    flag: &str,
+    output: &str,
+    encoder: &EncoderSettings,
+) -> anyhow::Result<()> {
+    use fat::video::SettingsError;
+    fat::video::check_settings(output, encoder).map_err(|e| match (e, &encoder.format) {
+        (SettingsError::Container(m), Some(f)) => anyhow::anyhow!("--format {f}: {m}"),
+        // `fat deidentify` can also name the container; `fat live --record` cannot.
+        (SettingsError::Container(m), None) if flag == "-o" => {
+            anyhow::anyhow!("-o {output}: {m}, or name the container with --format (e.g. -f mp4)")
+        }
+        (SettingsError::Container(m), None) => anyhow::anyhow!("{flag} {output}: {m}"),
+        (SettingsError::Codec(m), _) => anyhow::anyhow!("--codec {}: {m}", encoder.codec),
+        (SettingsError::Preset(m), _) => {
+            anyhow::anyhow!("--preset {} (--crf {}): {m}", encoder.preset, encoder.crf)
+        }
+    })
+}
+
 pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
     if a.is_batch() {
         return super::batch::run_local(a, quiet, strict);
@@ -295,6 +330,8 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
         &inputs,
     )?;
     let st = a.settings;
+    let encoder = st.encoder();
+    check_encoder("-o", &a.output, &encoder)?;
     if st.audit {
         super::audit::check_before_deidentify(&input, &a.output)?;
     }
@@ -325,15 +362,7 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
         input: input.clone(),
         input_format: st.input_format,
         output: a.output.clone(),
-        encoder: EncoderSettings {
-            codec: st.codec,
-            preset: st.preset,
-            crf: st.crf,
-            threads: st.threads,
-            format: st.format,
-            copy_audio: !st.no_audio,
-            low_latency: false,
-        },
+        encoder,
         landmarks,
         min_confidence: st.face.min_confidence,
         targets,

@@ -158,6 +158,17 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         ],
         &inputs,
     )?;
+    let record = a.record.clone().map(|path| {
+        let settings = EncoderSettings {
+            preset: a.preset.clone(),
+            crf: a.crf,
+            ..EncoderSettings::default()
+        };
+        (path, settings)
+    });
+    if let Some((path, settings)) = &record {
+        super::deidentify::check_encoder("--record", path, settings)?;
+    }
     let (targets, chooser) = super::faces::resolve_targets(&a.target, &a.face, quiet)?;
     let landmarks = match (&a.landmarks, &a.landmarks_from) {
         (Some(path), None) => {
@@ -198,16 +209,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         composite: a.face.composite(),
         gate: a.face.gate(),
         verify: a.find.verify(true)?,
-        record: a.record.clone().map(|path| {
-            (
-                path,
-                EncoderSettings {
-                    preset: a.preset.clone(),
-                    crf: a.crf,
-                    ..EncoderSettings::default()
-                },
-            )
-        }),
+        record,
         output_device: a.output_device.clone(),
         ring: a.ring,
         in_flight: a.in_flight,

@@ -122,6 +122,117 @@ pub struct Encoder {
     finished: bool,
 }
 
+/// What is wrong with an output's settings (see [`check_settings`]), each naming what to change.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SettingsError {
+    /// No container for the output's name, or none of the name given.
+    #[error("{0}")]
+    Container(String),
+    /// No such encoder, or not one for video in 4:2:0.
+    #[error("{0}")]
+    Codec(String),
+    /// The encoder refuses the preset (or crf).
+    #[error("{0}")]
+    Preset(String),
+}
+
+/// The presets of x264 and x265, for messages.
+const X264_PRESETS: &str =
+    "ultrafast, superfast, veryfast, faster, fast, medium, slow, slower, veryslow, placebo";
+
+/// Checks, before any work, that FFmpeg can write `path` (`-`: stdout) with `settings`: a container
+/// for its name (or `settings.format`), the encoder, and that the encoder opens with the preset and
+/// crf (on a 64x64 frame; a few milliseconds). [`Encoder::create`] checks the same again.
+pub fn check_settings(path: &str, settings: &EncoderSettings) -> Result<(), SettingsError> {
+    if path == "-" && settings.format.is_none() {
+        return Err(SettingsError::Container(
+            "stdout needs an explicit container format (e.g. matroska, mp4, mpegts)".into(),
+        ));
+    }
+    let muxer = ffi::has_muxer(&ffmpeg_url(path, "pipe:1"), settings.format.as_deref())
+        .map_err(SettingsError::Container)?;
+    if !muxer {
+        return Err(SettingsError::Container(match &settings.format {
+            Some(f) => {
+                format!("FFmpeg has no container format {f:?} (`ffmpeg -muxers` lists them)")
+            }
+            None => "FFmpeg knows no container for this file name: end it in .mp4, .mkv, .mov, \
+                     .webm, .avi …"
+                .into(),
+        }));
+    }
+    let codec = video_encoder(&settings.codec).map_err(SettingsError::Codec)?;
+    let preset = |e: String| {
+        SettingsError::Preset(if is_x264_like(&settings.codec) {
+            format!(
+                "{} does not open with preset {:?} and crf {} ({e}); its presets are {X264_PRESETS}",
+                settings.codec, settings.preset, settings.crf
+            )
+        } else {
+            format!("{} does not open: {e}", settings.codec)
+        })
+    };
+    // x264 prints an unknown preset's name itself, before FFmpeg's log can be quieted.
+    if is_x264_like(&settings.codec)
+        && !X264_PRESETS
+            .split(", ")
+            .any(|p| p.eq_ignore_ascii_case(&settings.preset))
+    {
+        return Err(SettingsError::Preset(format!(
+            "{} has no preset {:?}; its presets are {X264_PRESETS}",
+            settings.codec, settings.preset
+        )));
+    }
+    let mut enc = codec::Context::new_with_codec(codec)
+        .encoder()
+        .video()
+        .map_err(|e| preset(e.to_string()))?;
+    enc.set_width(64);
+    enc.set_height(64);
+    enc.set_format(Pixel::YUV420P);
+    enc.set_time_base(ffmpeg::Rational::new(1, 25));
+    enc.set_frame_rate(Some(ffmpeg::Rational::new(25, 1)));
+    super::log::quietly(|| enc.open_as_with(codec, encoder_options(settings)))
+        .map(drop)
+        .map_err(|e| preset(e.to_string()))
+}
+
+/// The encoder named `name`, if it is a video encoder that takes 4:2:0 YUV frames.
+fn video_encoder(name: &str) -> Result<ffmpeg::Codec, String> {
+    let c_name = ffi::c_string("encoder", name)?;
+    let codec = encoder::find_by_name(c_name.to_str().unwrap_or_default()).ok_or_else(|| {
+        format!("FFmpeg has no encoder {name:?} (`ffmpeg -encoders` lists them; the default is libx264)")
+    })?;
+    if codec.medium() != media::Type::Video {
+        return Err(format!("{name:?} is not a video encoder"));
+    }
+    if let Some(mut formats) = codec.video().ok().and_then(|v| v.formats()) {
+        if !formats.any(|f| f == Pixel::YUV420P || f == Pixel::YUVJ420P) {
+            return Err(format!(
+                "the encoder {name:?} does not take 4:2:0 YUV frames, which fat writes: choose one \
+                 that does (libx264, libx265, libvpx-vp9, libaom-av1, mpeg4, mjpeg, ffv1 …; \
+                 `ffmpeg -h encoder=NAME` lists an encoder's pixel formats)"
+            ));
+        }
+    }
+    Ok(codec)
+}
+
+fn is_x264_like(codec: &str) -> bool {
+    matches!(codec, "libx264" | "libx265" | "libx264rgb")
+}
+
+/// The options every encoder is opened with.
+fn encoder_options(settings: &EncoderSettings) -> Dictionary<'static> {
+    let mut opts = Dictionary::new();
+    opts.set("preset", &settings.preset);
+    opts.set("crf", &settings.crf.to_string());
+    if settings.low_latency {
+        opts.set("tune", "zerolatency");
+    }
+    opts
+}
+
 impl Encoder {
     /// Creates the output `path` (`-` is stdout) for frames shaped like `input`'s, with its audio
     /// streams' parameters copied from `input` when `settings.copy_audio`.
@@ -174,25 +285,7 @@ impl Encoder {
         }
         let (width, height) = (info.width, info.height);
 
-        let name = ffi::c_string("encoder", &settings.codec).map_err(enc_err)?;
-        let codec = encoder::find_by_name(name.to_str().unwrap_or_default())
-            .ok_or_else(|| enc_err(format!("unknown encoder {:?}", settings.codec)))?;
-        if codec.medium() != media::Type::Video {
-            return Err(enc_err(format!(
-                "{:?} is not a video encoder",
-                settings.codec
-            )));
-        }
-        if let Some(mut formats) = codec.video().ok().and_then(|v| v.formats()) {
-            if !formats.any(|f| f == Pixel::YUV420P || f == Pixel::YUVJ420P) {
-                return Err(enc_err(format!(
-                    "the encoder {:?} does not take 4:2:0 YUV frames, which fat writes: choose one \
-                     that does (libx264, libx265, libvpx-vp9, libaom-av1, mpeg4, mjpeg, ffv1 …; \
-                     `ffmpeg -h encoder=NAME` lists an encoder's pixel formats)",
-                    settings.codec
-                )));
-            }
-        }
+        let codec = video_encoder(&settings.codec).map_err(enc_err)?;
         let mut enc = codec::Context::new_with_codec(codec)
             .encoder()
             .video()
@@ -225,23 +318,16 @@ impl Encoder {
         {
             enc.set_flags(codec::Flags::GLOBAL_HEADER);
         }
-        let mut opts = Dictionary::new();
-        opts.set("preset", &settings.preset);
-        opts.set("crf", &settings.crf.to_string());
+        let opts = encoder_options(settings);
         if settings.low_latency {
             enc.set_max_b_frames(0);
-            opts.set("tune", "zerolatency");
         }
         if codec.id() == codec::Id::MJPEG && tags.range != color::Range::JPEG {
             // MJPEG is full range by the standard; the input's limited range is kept and tagged.
             enc.compliance(codec::Compliance::Unofficial);
         }
-        let x264_like = matches!(
-            settings.codec.as_str(),
-            "libx264" | "libx265" | "libx264rgb"
-        );
         let encoder = enc.open_as_with(codec, opts).map_err(|e| {
-            enc_err(if x264_like {
+            enc_err(if is_x264_like(&settings.codec) {
                 format!(
                     "cannot open {} (preset {:?}, crf {}): {e}",
                     settings.codec, settings.preset, settings.crf

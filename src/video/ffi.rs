@@ -155,6 +155,22 @@ pub(super) fn open_output(url: &str, format: Option<&str>) -> Result<Output, Str
     Ok(unsafe { Output::wrap(ctx) })
 }
 
+/// Whether FFmpeg has a muxer named `format`, or, without one, a muxer for `url`'s name (its
+/// extension), as [`open_output`] would choose it. Nothing is opened or allocated.
+pub(super) fn has_muxer(url: &str, format: Option<&str>) -> Result<bool, String> {
+    init();
+    let c_url = c_string("path", url)?;
+    let c_fmt = format.map(|f| c_string("format", f)).transpose()?;
+    let (name, file) = match &c_fmt {
+        Some(f) => (f.as_ptr(), ptr::null()),
+        None => (ptr::null(), c_url.as_ptr()),
+    };
+    // SAFETY: the strings outlive the call, which only reads them and returns a pointer to one of
+    // FFmpeg's static muxer descriptions, or null.
+    let muxer = unsafe { sys::av_guess_format(name, file, ptr::null()) };
+    Ok(!muxer.is_null())
+}
+
 /// Whether the output can seek (a file) or is a pipe, where mp4 has to be fragmented.
 pub(super) fn output_is_seekable(output: &Output) -> bool {
     // SAFETY: `output` owns a valid context; `pb` is null (NOFILE muxer) or a valid AVIOContext.

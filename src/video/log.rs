@@ -11,6 +11,19 @@ use std::sync::Mutex;
 use ffmpeg::ffi as sys;
 use ffmpeg_next as ffmpeg;
 
+thread_local! {
+    /// Set while this thread runs [`quietly`]: its FFmpeg errors are not printed.
+    static QUIET: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` with this thread's FFmpeg errors not printed (a check whose failure fat words itself).
+pub(super) fn quietly<T>(f: impl FnOnce() -> T) -> T {
+    QUIET.with(|q| q.set(true));
+    let out = f();
+    QUIET.with(|q| q.set(false));
+    out
+}
+
 /// Demuxer contexts (their addresses) that reported a premature end.
 static ENDED_EARLY: Mutex<Option<HashSet<usize>>> = Mutex::new(None);
 
@@ -53,7 +66,7 @@ unsafe extern "C" fn callback(
             set.get_or_insert_with(HashSet::new).insert(ptr as usize);
         }
     }
-    if level <= sys::AV_LOG_ERROR as libc::c_int {
+    if level <= sys::AV_LOG_ERROR as libc::c_int && !QUIET.with(|q| q.get()) {
         use std::io::Write;
         // Never a panic across the FFI boundary: a failed write to stderr is ignored.
         let _ = std::io::stderr().write_all(line.as_bytes());

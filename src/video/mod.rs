@@ -13,7 +13,10 @@ mod log;
 pub mod probe;
 
 pub use decode::{DecodedFrame, Decoder, Passthrough};
-pub use encode::{transcode_reference, EncodeStats, Encoder, EncoderSettings, TranscodeStats};
+pub use encode::{
+    check_settings, transcode_reference, EncodeStats, Encoder, EncoderSettings, SettingsError,
+    TranscodeStats,
+};
 pub use probe::{probe, ProbeInfo, StreamKind, StreamProbe};
 
 use crate::frame::ColorSpec;
