@@ -46,6 +46,11 @@ pub enum TargetError {
     },
     #[error("target {path}: not a fat target file (bad magic number)")]
     BadMagic { path: PathBuf },
+    #[error(
+        "target {path}: this is a photo, not a fat target file: make a target of it with \
+         `fat target --image {path} -o NAME.fatt` and give --target NAME.fatt"
+    )]
+    Photo { path: PathBuf },
     #[error("target {path}: format version {found}, this build reads version {expected}")]
     Version {
         path: PathBuf,
@@ -331,6 +336,7 @@ impl Target {
         use crate::container::FramingError as F;
         let p = || path.to_path_buf();
         let payload = crate::container::unwrap(bytes, MAGIC, VERSION).map_err(|e| match e {
+            F::BadMagic if image::guess_format(bytes).is_ok() => TargetError::Photo { path: p() },
             F::BadMagic => TargetError::BadMagic { path: p() },
             F::Version { found, expected } => TargetError::Version {
                 path: p(),
@@ -535,6 +541,15 @@ mod tests {
             Target::from_bytes(&b, path),
             Err(TargetError::BadMagic { .. })
         ));
+        // A photo given where a target is wanted says how to make a target of it.
+        let png = concat!(env!("CARGO_MANIFEST_DIR"), "/samples/target.png");
+        let e = Target::from_bytes(&std::fs::read(png).unwrap(), Path::new("me.png")).unwrap_err();
+        assert!(matches!(e, TargetError::Photo { .. }), "{e}");
+        assert!(
+            e.to_string()
+                .contains("fat target --image me.png -o NAME.fatt"),
+            "{e}"
+        );
         let mut b = bytes.clone();
         b[8] = 9;
         let err = Target::from_bytes(&b, path).unwrap_err();

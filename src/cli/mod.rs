@@ -202,16 +202,50 @@ pub fn check_outputs(
     Ok(())
 }
 
-/// Prints an error with its whole chain of causes, as `main` does.
+/// Prints an error with its whole chain of causes, as `main` does; a cause that the lines above
+/// already say (an error that words its source into its own message) is not printed again.
 pub fn print_error(err: &anyhow::Error) {
-    eprintln!("fat: error: {err}");
-    for cause in err.chain().skip(1) {
-        eprintln!("  caused by: {cause}");
+    for line in error_lines(err) {
+        eprintln!("{line}");
     }
+}
+
+/// The lines [`print_error`] prints.
+fn error_lines(err: &anyhow::Error) -> Vec<String> {
+    let mut lines = vec![format!("fat: error: {err}")];
+    for cause in err.chain().skip(1) {
+        let text = cause.to_string();
+        if !lines.iter().any(|l| l.contains(&text)) {
+            lines.push(format!("  caused by: {text}"));
+        }
+    }
+    lines
 }
 
 /// Whether stderr is a terminal (progress bars only there).
 pub fn stderr_is_terminal() -> bool {
     use std::io::IsTerminal;
     std::io::stderr().is_terminal()
+}
+
+#[cfg(test)]
+mod error_tests {
+    #[derive(Debug, thiserror::Error)]
+    #[error("target t.fatt: {0}")]
+    struct WithSource(#[source] std::io::Error);
+
+    #[test]
+    fn a_cause_already_in_the_message_is_not_repeated() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file or directory");
+        let lines = super::error_lines(&anyhow::Error::new(WithSource(io)).context("loading"));
+        // "loading", then the target's error; its source, already in it, is not printed again.
+        assert_eq!(lines.len(), 2, "{lines:?}");
+        assert!(
+            lines[1].contains("target t.fatt: No such file"),
+            "{lines:?}"
+        );
+        // A cause not said above is printed.
+        let plain = anyhow::anyhow!("the inner cause").context("the outer");
+        assert_eq!(super::error_lines(&plain).len(), 2);
+    }
 }
