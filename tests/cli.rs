@@ -306,7 +306,7 @@ fn bad_output_settings_are_refused_before_any_work() {
         assert!(!e.contains("partial") && !e.contains("nope.csv"), "{e}");
     };
     refuse("out", &[], &["-o ", "container", ".mp4"]);
-    refuse("out.xyz", &[], &["-o ", "out.xyz", "--format"]);
+    refuse("out.xyz", &[], &["-o ", "out.xyz", "-f, --format"]);
     refuse(
         "out.mp4",
         &["--format", "nosuch"],
@@ -357,8 +357,23 @@ fn bad_output_settings_are_refused_before_any_work() {
     );
     assert!(e.contains("--record") && e.contains("container"), "{e}");
     assert!(!e.contains("--format"), "fat live has no --format: {e}");
-    // The same settings, good, do run (the check refuses what FFmpeg refuses, not more).
-    let t = sample_target(d);
+    // The check refuses what FFmpeg refuses, not more: the encoders fat opens, it opens too (MJPEG
+    // only as fat's encoder opens it), and good settings run.
+    let t0 = sample_target(d);
+    for codec in ["mjpeg", "mpeg4", "ffv1"] {
+        let out = d.join(format!("{codec}.mkv"));
+        run_ok(
+            deidentify(&clip, &samples().join("clip.csv"), &t0, &out).args([
+                "--codec",
+                codec,
+                "--max-frames",
+                "2",
+                "--no-lookalike-check",
+            ]),
+        );
+        std::fs::remove_file(&out).unwrap();
+    }
+    let t = t0;
     run_ok(
         deidentify(&clip, &samples().join("clip.csv"), &t, &d.join("ok.mkv")).args([
             "--preset",

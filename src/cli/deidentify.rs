@@ -299,7 +299,9 @@ pub(super) fn check_encoder(
         (SettingsError::Container(m), Some(f)) => anyhow::anyhow!("--format {f}: {m}"),
         // `fat deidentify` can also name the container; `fat live --record` cannot.
         (SettingsError::Container(m), None) if flag == "-o" => {
-            anyhow::anyhow!("-o {output}: {m}, or name the container with --format (e.g. -f mp4)")
+            anyhow::anyhow!(
+                "-o {output}: {m}, or name the container with -f, --format (mp4, matroska, mpegts …)"
+            )
         }
         (SettingsError::Container(m), None) => anyhow::anyhow!("{flag} {output}: {m}"),
         (SettingsError::Codec(m), _) => anyhow::anyhow!("--codec {}: {m}", encoder.codec),

@@ -192,6 +192,11 @@ pub fn check_settings(path: &str, settings: &EncoderSettings) -> Result<(), Sett
     enc.set_format(Pixel::YUV420P);
     enc.set_time_base(ffmpeg::Rational::new(1, 25));
     enc.set_frame_rate(Some(ffmpeg::Rational::new(25, 1)));
+    // As `Encoder::create` opens it for a limited-range input (MJPEG is full range by its standard).
+    enc.set_color_range(color::Range::MPEG);
+    if codec.id() == codec::Id::MJPEG {
+        enc.compliance(codec::Compliance::Unofficial);
+    }
     super::log::quietly(|| enc.open_as_with(codec, encoder_options(settings)))
         .map(drop)
         .map_err(|e| preset(e.to_string()))
