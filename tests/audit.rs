@@ -310,8 +310,7 @@ fn real_case(dir: &Path, data: &Path) -> RealCase {
             .arg("--report")
             .arg(&report),
     );
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let r = read_json(&report);
     assert_eq!(r["audit"]["verdict"], "pass", "{r}");
     assert!(r["frames"].as_u64().unwrap() > 0);
     RealCase { orig, deid, target }

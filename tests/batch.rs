@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant, SystemTime};
 
-use common::{decode_all, fat, run_err, run_ok, sample_target, samples, skip};
+use common::{decode_all, fat, read_json, run_err, run_ok, sample_target, samples, skip};
 use serde_json::Value;
 
 /// Copies the sample clip to `dir/rel` and its landmarks beside it (`.csv`).
@@ -71,7 +71,7 @@ fn fat_batch(sub: &str, input: &Path, target: &Path, out: &Path) -> Command {
 }
 
 fn json(path: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    read_json(path)
 }
 
 fn mtime(p: &Path) -> SystemTime {

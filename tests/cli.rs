@@ -655,8 +655,7 @@ fn bench_writes_figures_and_a_chrome_trace_of_every_frame() {
             .arg("--trace")
             .arg(&trace),
     );
-    let b: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let b = read_json(&json);
     assert!(b["fps"].as_f64().unwrap() > 0.0 && b["reference_fps"].as_f64().unwrap() > 0.0);
     let ratio = b["fps"].as_f64().unwrap() / b["reference_fps"].as_f64().unwrap();
     assert!((b["ratio"].as_f64().unwrap() - ratio).abs() < 1e-9);
@@ -672,8 +671,7 @@ fn bench_writes_figures_and_a_chrome_trace_of_every_frame() {
     }
     assert!(b["end_to_end"]["p50_ms"].as_f64().unwrap() > 0.0);
     // The trace: for each of the 12 frames, one span per stage, in stage order.
-    let t: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&trace).unwrap()).unwrap();
+    let t = read_json(&trace);
     let events = t
         .as_array()
         .or_else(|| t["traceEvents"].as_array())

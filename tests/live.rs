@@ -301,8 +301,7 @@ fn cli_live_reads_json_landmarks_from_stdin_and_writes_the_report() {
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let v = read_json(&report);
     assert_eq!(v["frames"], 20, "{v}");
     for key in ["dropped", "end_to_end", "stages"] {
         assert!(v.get(key).is_some(), "report lacks {key}: {v}");
@@ -484,8 +483,7 @@ fn live_tracker_handles_every_face() {
             .arg("--report")
             .arg(&report),
     );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let v = read_json(&report);
     let shown = v["frames"].as_u64().unwrap();
     assert!(shown >= 25, "{v}");
     assert_eq!(

@@ -65,7 +65,7 @@ fn wait(mut child: Child, limit: Duration) -> Output {
 fn report_of(out: &Output, report: &Path) -> serde_json::Value {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "fat live failed: {stderr}");
-    serde_json::from_str(&std::fs::read_to_string(report).unwrap()).unwrap()
+    read_json(report)
 }
 
 fn count(v: &serde_json::Value, key: &str) -> u64 {

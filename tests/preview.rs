@@ -541,8 +541,7 @@ fn fat_live_opens_its_window_under_xvfb_and_quits_on_q() {
     let mut err = String::new();
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
     assert!(status.success(), "{err}");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let v = common::read_json(&report);
     assert!(v["frames"].as_u64().unwrap() > 5, "{v}");
     assert!(v["replaced"].as_u64().unwrap() > 5, "{v}");
 }

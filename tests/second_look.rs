@@ -360,8 +360,7 @@ fn a_video_whose_faces_are_not_found_warns_and_strict_fails() {
         c
     };
     run_ok(run(false));
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let r = read_json(&report);
     let frames = r["frames"].as_u64().unwrap();
     assert!(r["no_face"].as_u64().unwrap() * 2 > frames, "{r}");
     let warned = r["warnings"]
@@ -406,8 +405,7 @@ fn a_small_tracked_face_is_kept_while_its_landmarks_are_confident() {
             .arg(&report)
             .arg("--no-lookalike-check"),
     );
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let r = read_json(&report);
     assert_eq!(r["no_face"], 0, "every frame has the face: {r}");
     assert_eq!(r["face_search"]["dropped"], 0, "{r}");
     assert_eq!(r["faces"]["0"]["replaced"], 90, "{r}");

@@ -422,8 +422,7 @@ fn deidentify_and_live_track_the_face_when_no_landmarks_are_given() {
             .arg("--report")
             .arg(&report),
     );
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let r = read_json(&report);
     assert_eq!(r["frames"], 90, "{r}");
     assert_eq!(
         r["replaced"], 90,
@@ -495,8 +494,7 @@ fn deidentify_and_live_track_the_face_when_no_landmarks_are_given() {
             .arg("--report")
             .arg(&live_report),
     );
-    let l: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&live_report).unwrap()).unwrap();
+    let l = read_json(&live_report);
     assert_eq!(l["frames"], 30, "{l}");
     assert!(l["replaced"].as_u64().unwrap() >= 28, "{l}");
     assert_eq!(l["tracker"]["no_face"], 0, "{l}");

@@ -54,8 +54,7 @@ fn a_face_the_landmark_file_does_not_know_is_caught_by_the_verifier() {
                 .arg("--report")
                 .arg(&report),
         );
-        let json: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        let json = read_json(&report);
         (out, json)
     };
     let src = decode_all(&input);
@@ -144,8 +143,7 @@ fn a_small_face_rolled_a_quarter_turn_that_the_search_misses_is_caught_by_the_sm
                 .arg("-o")
                 .arg(&out),
         );
-        let json: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        let json = read_json(&report);
         (decode_all(&out), json)
     };
     let orig = decode_all(&input);
@@ -253,8 +251,7 @@ fn a_small_face_at_any_roll_is_caught_by_the_small_face_check() {
             .arg("-o")
             .arg(&out),
     );
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let json = read_json(&report);
     let (orig, out) = (decode_all(&input), decode_all(&out));
     assert_eq!(out.frames.len(), 30);
     for (i, (a, b)) in orig.frames.iter().zip(&out.frames).enumerate() {

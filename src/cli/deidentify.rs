@@ -287,23 +287,23 @@ impl Args {
     }
 }
 
-/// Checks before any work that FFmpeg can write `output` (given with `flag`) with `encoder`
-/// (container, encoder, preset), naming the flag to change.
+/// Checks before any work that FFmpeg can write `output` (given with `flag`; `None`: each output
+/// is checked when it is written) with `encoder` (container, encoder, preset), naming the flag to
+/// change.
 pub(super) fn check_encoder(
     flag: &str,
-    output: &str,
+    output: Option<&str>,
     encoder: &EncoderSettings,
 ) -> anyhow::Result<()> {
     use fat::video::SettingsError;
+    let name = output.unwrap_or_default();
     fat::video::check_settings(output, encoder).map_err(|e| match (e, &encoder.format) {
         (SettingsError::Container(m), Some(f)) => anyhow::anyhow!("--format {f}: {m}"),
         // `fat deidentify` can also name the container; `fat live --record` cannot.
-        (SettingsError::Container(m), None) if flag == "-o" => {
-            anyhow::anyhow!(
-                "-o {output}: {m}, or name the container with -f, --format (mp4, matroska, mpegts …)"
-            )
-        }
-        (SettingsError::Container(m), None) => anyhow::anyhow!("{flag} {output}: {m}"),
+        (SettingsError::Container(m), None) if flag == "-o" => anyhow::anyhow!(
+            "-o {name}: {m}, or name the container with -f, --format (mp4, matroska, mpegts …)"
+        ),
+        (SettingsError::Container(m), None) => anyhow::anyhow!("{flag} {name}: {m}"),
         (SettingsError::Codec(m), _) => anyhow::anyhow!("--codec {}: {m}", encoder.codec),
         (SettingsError::Preset(m), _) => {
             anyhow::anyhow!("--preset {} (--crf {}): {m}", encoder.preset, encoder.crf)
@@ -333,7 +333,7 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
     )?;
     let st = a.settings;
     let encoder = st.encoder();
-    check_encoder("-o", &a.output, &encoder)?;
+    check_encoder("-o", Some(&a.output), &encoder)?;
     if st.audit {
         super::audit::check_before_deidentify(&input, &a.output)?;
     }

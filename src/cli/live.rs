@@ -167,7 +167,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         (path, settings)
     });
     if let Some((path, settings)) = &record {
-        super::deidentify::check_encoder("--record", path, settings)?;
+        super::deidentify::check_encoder("--record", Some(path), settings)?;
     }
     let (targets, chooser) = super::faces::resolve_targets(&a.target, &a.face, quiet)?;
     let landmarks = match (&a.landmarks, &a.landmarks_from) {

@@ -1,5 +1,5 @@
 //! Faces at any roll: detectors trained on upright faces miss small faces rolled far from upright.
-//! Measured with CenterFace on a frame of `obama/s01` shrunk so that the face is 60, 75 or 100 px wide
+//! Measured with CenterFace (run by ONNX Runtime for the study) on a frame of `obama/s01` shrunk so that the face is 60, 75 or 100 px wide
 //! and rolled in steps of 15°: upright, it finds the 75-px face rolled up to about 60° each way (and
 //! upside down); upright and turned one quarter turn, it still misses it rolled 150–285°
 //! counter-clockwise (heatmap peaks 0.07–0.45 against a threshold of 0.5). Searched upright, turned

@@ -141,18 +141,24 @@ const X264_PRESETS: &str =
     "ultrafast, superfast, veryfast, faster, fast, medium, slow, slower, veryslow, placebo";
 
 /// Checks, before any work, that FFmpeg can write `path` (`-`: stdout) with `settings`: a container
-/// for its name (or `settings.format`), the encoder, and that the encoder opens with the preset and
-/// crf (on a 64x64 frame; a few milliseconds). [`Encoder::create`] checks the same again.
-pub fn check_settings(path: &str, settings: &EncoderSettings) -> Result<(), SettingsError> {
-    if path == "-" && settings.format.is_none() {
-        return Err(SettingsError::Container(
-            "stdout needs an explicit container format (e.g. matroska, mp4, mpegts)".into(),
-        ));
+/// for its name (or `settings.format`; without `path`, only `settings.format` if given), the
+/// encoder, and that the encoder opens with the preset and crf, as [`Encoder::create`] opens it (on
+/// a 64x64 frame; a few milliseconds).
+pub fn check_settings(path: Option<&str>, settings: &EncoderSettings) -> Result<(), SettingsError> {
+    let format = settings.format.as_deref();
+    let muxer = match (path, format) {
+        (Some("-"), None) => {
+            return Err(SettingsError::Container(
+                "stdout needs an explicit container format (e.g. matroska, mp4, mpegts)".into(),
+            ))
+        }
+        (Some(p), _) => ffi::has_muxer(&ffmpeg_url(p, "pipe:1"), format),
+        (None, Some(_)) => ffi::has_muxer("", format),
+        (None, None) => Ok(true),
     }
-    let muxer = ffi::has_muxer(&ffmpeg_url(path, "pipe:1"), settings.format.as_deref())
-        .map_err(SettingsError::Container)?;
+    .map_err(SettingsError::Container)?;
     if !muxer {
-        return Err(SettingsError::Container(match &settings.format {
+        return Err(SettingsError::Container(match format {
             Some(f) => {
                 format!("FFmpeg has no container format {f:?} (`ffmpeg -muxers` lists them)")
             }
@@ -162,18 +168,9 @@ pub fn check_settings(path: &str, settings: &EncoderSettings) -> Result<(), Sett
         }));
     }
     let codec = video_encoder(&settings.codec).map_err(SettingsError::Codec)?;
-    let preset = |e: String| {
-        SettingsError::Preset(if is_x264_like(&settings.codec) {
-            format!(
-                "{} does not open with preset {:?} and crf {} ({e}); its presets are {X264_PRESETS}",
-                settings.codec, settings.preset, settings.crf
-            )
-        } else {
-            format!("{} does not open: {e}", settings.codec)
-        })
-    };
+    let x264_like = is_x264_like(&settings.codec);
     // x264 prints an unknown preset's name itself, before FFmpeg's log can be quieted.
-    if is_x264_like(&settings.codec)
+    if x264_like
         && !X264_PRESETS
             .split(", ")
             .any(|p| p.eq_ignore_ascii_case(&settings.preset))
@@ -183,23 +180,27 @@ pub fn check_settings(path: &str, settings: &EncoderSettings) -> Result<(), Sett
             settings.codec, settings.preset
         )));
     }
-    let mut enc = codec::Context::new_with_codec(codec)
-        .encoder()
-        .video()
-        .map_err(|e| preset(e.to_string()))?;
-    enc.set_width(64);
-    enc.set_height(64);
-    enc.set_format(Pixel::YUV420P);
-    enc.set_time_base(ffmpeg::Rational::new(1, 25));
-    enc.set_frame_rate(Some(ffmpeg::Rational::new(25, 1)));
-    // As `Encoder::create` opens it for a limited-range input (MJPEG is full range by its standard).
-    enc.set_color_range(color::Range::MPEG);
-    if codec.id() == codec::Id::MJPEG {
-        enc.compliance(codec::Compliance::Unofficial);
-    }
-    super::log::quietly(|| enc.open_as_with(codec, encoder_options(settings)))
+    let shape = Shape {
+        width: 64,
+        height: 64,
+        time_base: ffmpeg::Rational::new(1, 25),
+        frame_rate: Some(ffmpeg::Rational::new(25, 1)),
+        tags: color_tags_of(ColorSpec::default()),
+        global_header: false,
+    };
+    super::log::quietly(|| open_video(codec, &shape, settings))
         .map(drop)
-        .map_err(|e| preset(e.to_string()))
+        .map_err(|e| {
+            SettingsError::Preset(if x264_like {
+                format!(
+                    "{} does not open with preset {:?} and crf {} ({e}); its presets are \
+                     {X264_PRESETS}",
+                    settings.codec, settings.preset, settings.crf
+                )
+            } else {
+                format!("{} does not open: {e}", settings.codec)
+            })
+        })
 }
 
 /// The encoder named `name`, if it is a video encoder that takes 4:2:0 YUV frames.
@@ -227,15 +228,59 @@ fn is_x264_like(codec: &str) -> bool {
     matches!(codec, "libx264" | "libx265" | "libx264rgb")
 }
 
-/// The options every encoder is opened with.
-fn encoder_options(settings: &EncoderSettings) -> Dictionary<'static> {
+/// The frames an encoder is opened for.
+struct Shape {
+    width: usize,
+    height: usize,
+    time_base: ffmpeg::Rational,
+    frame_rate: Option<ffmpeg::Rational>,
+    tags: ColorTags,
+    /// The container wants the codec's headers out of band.
+    global_header: bool,
+}
+
+/// `codec` opened for frames of `shape` with `settings`, as every encoder of fat is opened.
+fn open_video(
+    codec: ffmpeg::Codec,
+    shape: &Shape,
+    settings: &EncoderSettings,
+) -> Result<encoder::Video, ffmpeg::Error> {
+    let mut enc = codec::Context::new_with_codec(codec).encoder().video()?;
+    enc.set_width(shape.width as u32);
+    enc.set_height(shape.height as u32);
+    enc.set_format(Pixel::YUV420P);
+    enc.set_time_base(shape.time_base);
+    enc.set_frame_rate(shape.frame_rate);
+    enc.set_color_range(shape.tags.range);
+    enc.set_colorspace(shape.tags.space);
+    enc.set_color_primaries(shape.tags.primaries);
+    enc.set_color_transfer_characteristic(shape.tags.transfer);
+    // Frame threads add a frame of latency per thread; live use wants slices instead.
+    let kind = if settings.low_latency {
+        codec::threading::Type::Slice
+    } else {
+        codec::threading::Type::Frame
+    };
+    enc.set_threading(codec::threading::Config {
+        kind,
+        count: settings.threads,
+        ..Default::default()
+    });
+    if shape.global_header {
+        enc.set_flags(codec::Flags::GLOBAL_HEADER);
+    }
     let mut opts = Dictionary::new();
     opts.set("preset", &settings.preset);
     opts.set("crf", &settings.crf.to_string());
     if settings.low_latency {
+        enc.set_max_b_frames(0);
         opts.set("tune", "zerolatency");
     }
-    opts
+    if codec.id() == codec::Id::MJPEG && shape.tags.range != color::Range::JPEG {
+        // MJPEG is full range by the standard; the input's limited range is kept and tagged.
+        enc.compliance(codec::Compliance::Unofficial);
+    }
+    enc.open_as_with(codec, opts)
 }
 
 impl Encoder {
@@ -291,47 +336,20 @@ impl Encoder {
         let (width, height) = (info.width, info.height);
 
         let codec = video_encoder(&settings.codec).map_err(enc_err)?;
-        let mut enc = codec::Context::new_with_codec(codec)
-            .encoder()
-            .video()
-            .map_err(|e| enc_err(format!("{}: {e}", settings.codec)))?;
         let time_base: ffmpeg::Rational = info.time_base.into();
-        enc.set_width(width as u32);
-        enc.set_height(height as u32);
-        enc.set_format(Pixel::YUV420P);
-        enc.set_time_base(time_base);
-        enc.set_frame_rate(info.frame_rate.map(ffmpeg::Rational::from));
-        enc.set_color_range(tags.range);
-        enc.set_colorspace(tags.space);
-        enc.set_color_primaries(tags.primaries);
-        enc.set_color_transfer_characteristic(tags.transfer);
-        // Frame threads add a frame of latency per thread; live use wants slices instead.
-        let kind = if settings.low_latency {
-            codec::threading::Type::Slice
-        } else {
-            codec::threading::Type::Frame
-        };
-        enc.set_threading(codec::threading::Config {
-            kind,
-            count: settings.threads,
-            ..Default::default()
-        });
-        if output
+        let global_header = output
             .format()
             .flags()
-            .contains(ffmpeg::format::Flags::GLOBAL_HEADER)
-        {
-            enc.set_flags(codec::Flags::GLOBAL_HEADER);
-        }
-        let opts = encoder_options(settings);
-        if settings.low_latency {
-            enc.set_max_b_frames(0);
-        }
-        if codec.id() == codec::Id::MJPEG && tags.range != color::Range::JPEG {
-            // MJPEG is full range by the standard; the input's limited range is kept and tagged.
-            enc.compliance(codec::Compliance::Unofficial);
-        }
-        let encoder = enc.open_as_with(codec, opts).map_err(|e| {
+            .contains(ffmpeg::format::Flags::GLOBAL_HEADER);
+        let shape = Shape {
+            width,
+            height,
+            time_base,
+            frame_rate: info.frame_rate.map(ffmpeg::Rational::from),
+            tags,
+            global_header,
+        };
+        let encoder = open_video(codec, &shape, settings).map_err(|e| {
             enc_err(if is_x264_like(&settings.codec) {
                 format!(
                     "cannot open {} (preset {:?}, crf {}): {e}",

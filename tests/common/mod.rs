@@ -285,3 +285,10 @@ pub fn mean_abs_diff_in(a: &Yuv420, b: &Yuv420, x0: usize, y0: usize, x1: usize,
     }
     sum / n.max(1) as f64
 }
+
+/// A JSON file that fat wrote (a report, a trace), parsed.
+pub fn read_json(path: &Path) -> serde_json::Value {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}

@@ -50,13 +50,7 @@ pub fn run_local(
     a.settings.validate()?;
     // The encoder and preset (and --format) before any work; each video's own name is checked
     // when it is run.
-    let encoder = a.settings.encoder();
-    let probe = if encoder.format.is_some() {
-        "-"
-    } else {
-        "x.mkv"
-    };
-    super::super::deidentify::check_encoder("-o", probe, &encoder)?;
+    super::super::deidentify::check_encoder("-o", None, &a.settings.encoder())?;
     let inputs: Vec<PathBuf> = a.inputs.iter().map(PathBuf::from).collect();
     if let Some(r) = &a.report {
         let ins: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
