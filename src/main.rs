@@ -74,6 +74,12 @@ struct Logging<'a> {
 
 /// Logs to stderr (filtered by -v/-q or FAT_LOG); with `trace`, also every frame's stage spans
 /// (target `fat::frames`) into a Chrome trace file, written out when the returned guard drops.
+/// Whether log lines on stderr are coloured: only when it is a terminal and `NO_COLOR` is not set
+/// (<https://no-color.org>).
+fn colour_on_stderr() -> bool {
+    cli::stderr_is_terminal() && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty())
+}
+
 fn init_tracing(
     logging: &Logging,
     inputs: &[&std::path::Path],
@@ -98,6 +104,8 @@ fn init_tracing(
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(format!("fat={default}")));
     let fmt = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
+        // Colour only for a person at a terminal: a log file or pipe gets plain text.
+        .with_ansi(colour_on_stderr())
         .with_target(false)
         .without_time()
         .with_filter(filter);

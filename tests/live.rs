@@ -366,6 +366,24 @@ fn cli_live_explains_bad_input() {
             .arg(&target),
     );
     assert!(e.contains("tcp://HOST:PORT"), "{e}");
+    // A file without --realtime is read as fast as it decodes: the frames dropped are explained,
+    // and --strict makes that an error.
+    let rec = dir.path().join("rec.mp4");
+    let e = run_err(
+        fat()
+            .args(["live", "--no-window", "--strict", "-i"])
+            .arg(samples().join("clip.mp4"))
+            .arg("--landmarks")
+            .arg(samples().join("clip.csv"))
+            .arg("--target")
+            .arg(&target)
+            .arg("--record")
+            .arg(&rec),
+    );
+    assert!(
+        e.contains("frames were dropped") && e.contains("--realtime") && e.contains("--strict"),
+        "{e}"
+    );
 }
 
 /// A v4l2loopback device, if one is loaded (`modprobe v4l2loopback`): its /dev path.

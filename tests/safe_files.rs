@@ -224,6 +224,63 @@ fn a_second_ctrl_c_removes_the_unfinished_output() {
     assert!(hidden(dir.path()).is_empty(), "{:?}", hidden(dir.path()));
 }
 
+/// Ctrl-C while the tracker's first pass reads a long clip: tracking stops, and the second pass
+/// writes only the first frames (each de-identified) instead of everything tracked.
+#[test]
+fn a_ctrl_c_while_tracking_stops_at_once_and_writes_the_first_frames() {
+    if !ffmpeg_cli("a_ctrl_c_while_tracking_stops_at_once_and_writes_the_first_frames") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // 40 times the sample: 3,600 frames, far more than the first pass tracks before the signal.
+    let long = dir.path().join("long.mp4");
+    ffmpeg(&[
+        "-stream_loop".as_ref(),
+        "39".as_ref(),
+        "-i".as_ref(),
+        clip().as_os_str(),
+        "-c".as_ref(),
+        "copy".as_ref(),
+        long.as_os_str(),
+    ]);
+    let (out, report) = (dir.path().join("out.mp4"), dir.path().join("r.json"));
+    let child = fat()
+        .arg("deidentify")
+        .arg(&long)
+        .arg("-o")
+        .arg(&out)
+        .arg("--report")
+        .arg(&report)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(4));
+    // Still in the first pass: the output is opened only for the second.
+    assert!(
+        hidden(dir.path()).is_empty(),
+        "the first pass ended within 4 s: {:?}",
+        hidden(dir.path())
+    );
+    signal(child.id(), "-INT");
+    let result = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert_eq!(result.status.code(), Some(130), "{stderr}");
+    let json = read_json(&report);
+    assert_eq!(json["interrupted"], true, "{json}");
+    let tracked = json["first_pass"]["frames"].as_u64().unwrap();
+    let written = json["frames"].as_u64().unwrap();
+    // The first ten frames are written (then the run ends), not all that was tracked.
+    assert!(
+        written == 10 && tracked > 10 && tracked < 3600,
+        "{written} frames written of {tracked} tracked: {json}"
+    );
+    assert_eq!(decode_all(&out).frames.len() as u64, written);
+    assert!(
+        stderr.contains(&format!("holds the first {written} frames")),
+        "{stderr}"
+    );
+}
+
 /// Waits (up to a minute: the machine may be busy) until the hidden partial output in `dir` holds
 /// `bytes`, then for `then` more.
 fn wait_for_partial(dir: &Path, bytes: u64, then: Duration) {
@@ -337,6 +394,8 @@ fn a_truncated_stream_and_surplus_landmark_rows_warn_and_strict_fails() {
     let stderr = String::from_utf8_lossy(&lenient.stderr);
     assert!(lenient.status.success(), "{stderr}");
     assert!(stderr.contains("ended early"), "{stderr}");
+    // Not a terminal: no colour codes in the log lines.
+    assert!(!stderr.contains('\u{1b}'), "{stderr:?}");
     let strict = run_stdin(true);
     let stderr = String::from_utf8_lossy(&strict.stderr);
     assert_eq!(strict.status.code(), Some(1), "{stderr}");
@@ -344,6 +403,28 @@ fn a_truncated_stream_and_surplus_landmark_rows_warn_and_strict_fails() {
         stderr.contains("--strict") && stderr.contains("ended early"),
         "{stderr}"
     );
+    // The same cut as a file, tracked (read twice: the first pass, then the second): one warning.
+    let cut = dir.path().join("cut.mkv");
+    std::fs::write(&cut, &bytes[..bytes.len() * 3 / 5]).unwrap();
+    let report = dir.path().join("cut.json");
+    run_ok(
+        fat()
+            .arg("deidentify")
+            .arg(&cut)
+            .args(["--verify-small-every", "0", "--report"])
+            .arg(&report)
+            .arg("-o")
+            .arg(dir.path().join("cut.mp4")),
+    );
+    let json = read_json(&report);
+    let cut_warnings = json["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|w| w.as_str().unwrap().contains("ended early"))
+        .count();
+    assert_eq!(cut_warnings, 1, "{json}");
+    assert!(json["first_pass"]["frames"].as_u64().is_some(), "{json}");
 
     // The first 45 frames of the clip, with the whole clip's 90 landmark rows.
     let short = dir.path().join("short.mp4");

@@ -385,6 +385,38 @@ fn target_without_landmarks_finds_them_in_the_photo() {
     let given = to_ibug68(&read_pts(&samples().join("target.pts")).unwrap());
     let e = error_iod(&found, &given);
     assert!(e < 0.1, "{e:.3} IOD from the sample's own landmarks");
+    // Two people in the photo: the larger is taken, and the warning says so and where.
+    let photo = image::open(samples().join("target.png")).unwrap().to_rgb8();
+    let (w, h) = photo.dimensions();
+    let small = image::imageops::resize(
+        &photo,
+        w * 3 / 4,
+        h * 3 / 4,
+        image::imageops::FilterType::Triangle,
+    );
+    let mut two = image::RgbImage::from_pixel(w + w * 3 / 4, h, image::Rgb([120, 120, 120]));
+    image::imageops::replace(&mut two, &photo, 0, 0);
+    image::imageops::replace(&mut two, &small, w as i64, (h / 8) as i64);
+    let two_png = dir.path().join("two.png");
+    two.save(&two_png).unwrap();
+    let out = run_ok(
+        fat_verbose()
+            .arg("target")
+            .arg("--image")
+            .arg(&two_png)
+            .arg("--save-landmarks")
+            .arg(&pts)
+            .arg("-o")
+            .arg(dir.path().join("two.fatt")),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("shows 2 faces") && stderr.contains("the largest"),
+        "{stderr}"
+    );
+    let found = to_ibug68(&read_pts(&pts).unwrap());
+    let e = error_iod(&found, &given);
+    assert!(e < 0.1, "{e:.3} IOD: not the larger face");
     // A photo without a face: a clear error.
     let blank = dir.path().join("blank.png");
     image::RgbImage::from_pixel(300, 300, image::Rgb([120, 120, 120]))

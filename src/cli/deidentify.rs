@@ -411,9 +411,16 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("writing the report {}", path.display()))?;
     }
     if report.interrupted {
+        let tracked = report.first_pass.as_ref().map_or(0, |p| p.frames);
         eprintln!(
-            "fat: interrupted: {} holds the frames up to the interruption",
-            a.output
+            "fat: interrupted: {} holds the first {} frames, de-identified{}",
+            a.output,
+            report.frames,
+            if tracked > report.frames {
+                format!(" (of the {tracked} tracked before the Ctrl-C)")
+            } else {
+                String::new()
+            }
         );
         return Ok(ExitCode::from(130));
     }

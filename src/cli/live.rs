@@ -28,6 +28,8 @@ pub struct Args {
     #[arg(long)]
     pub framerate: Option<String>,
     /// Play a file at its own frame rate, as a camera would deliver it (lavfi sources always are).
+    /// Without it a file is read as fast as it decodes, and the frames that the pipeline cannot
+    /// de-identify in time are dropped (the summary says how many); `fat deidentify` keeps every frame.
     #[arg(long)]
     pub realtime: bool,
     /// Start the input again when it ends (files).
@@ -230,6 +232,16 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<ExitCode> {
         report.run.end_to_end.p50_ms,
         report.run.end_to_end.p99_ms
     );
+    if report.run.dropped > 0 && !a.realtime && std::path::Path::new(&a.input).is_file() {
+        tracing::warn!(
+            "{} of {} frames were dropped: {} is a file, read as fast as it decodes, and fat live \
+             keeps only the frames it de-identifies in time. Give --realtime to play it at its frame \
+             rate, or use `fat deidentify` to de-identify every frame",
+            report.run.dropped,
+            report.captured,
+            a.input
+        );
+    }
     if let Some(path) = &a.report {
         let json = serde_json::to_string_pretty(&report)?;
         fat::outfile::write_bytes(path, json.as_bytes(), &inputs)

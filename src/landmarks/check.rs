@@ -38,6 +38,16 @@ fn err(track: &LandmarkTrack, message: String) -> LandmarkError {
     }
 }
 
+/// A coordinate as a person reads it: whole pixels, or in scientific notation when it is no pixel
+/// of any video (`1e308` would otherwise print 309 digits).
+fn coordinate(v: f64) -> String {
+    if v.abs() < 1e6 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
 /// The smallest common resolution of the video's aspect ratio that holds `extent` (the largest x
 /// and y of the points), when the video's own does not.
 fn looks_like(extent: [f64; 2], width: usize, height: usize) -> Option<(u32, u32)> {
@@ -62,6 +72,7 @@ pub fn check_geometry(
     let mut rows = 0usize;
     let mut outside = 0usize;
     let mut extent = [0.0f64, 0.0f64];
+    let mut lowest = [0.0f64, 0.0f64];
     let mut first_far: Option<(u64, i64, [f64; 2])> = None;
     for face in &track.faces {
         for row in &face.rows {
@@ -73,6 +84,7 @@ pub fn check_geometry(
                 continue;
             };
             extent = [extent[0].max(b.x1), extent[1].max(b.y1)];
+            lowest = [lowest[0].min(b.x0), lowest[1].min(b.y0)];
             if b.clipped(width, height).is_none() {
                 outside += 1;
             }
@@ -94,7 +106,11 @@ pub fn check_geometry(
             }
         }
     }
+    // Coordinates of a larger video are all positive; points far to the negative side are no
+    // resolution's, so they get no guess.
+    let negative = lowest[0] < -FAR_OUTSIDE * w || lowest[1] < -FAR_OUTSIDE * h;
     let hint = looks_like(extent, width, height)
+        .filter(|_| !negative)
         .map(|(a, b)| {
             format!(
                 " These landmarks look like {a}x{b} coordinates; the video is {width}x{height}."
@@ -105,12 +121,12 @@ pub fn check_geometry(
         return Err(err(
             track,
             format!(
-                "frame {} face_id {id}: a point at ({:.0}, {:.0}), far outside the {width}x{height} frame.{hint} \
+                "frame {} face_id {id}: a point at ({}, {}), far outside the {width}x{height} frame.{hint} \
                  Landmarks must be in the video's pixels: make them from this video (`fat landmarks`), \
                  or leave --landmarks out to track the faces built in",
                 frame + 1,
-                p[0],
-                p[1]
+                coordinate(p[0]),
+                coordinate(p[1])
             ),
         ));
     }
@@ -128,9 +144,10 @@ pub fn check_geometry(
         return Err(err(
             track,
             format!(
-                "points reach ({:.0}, {:.0}), beyond the frame on both axes.{hint} Scale them to the video \
+                "points reach ({}, {}), beyond the frame on both axes.{hint} Scale them to the video \
                  or make them from it (`fat landmarks`)",
-                extent[0], extent[1]
+                coordinate(extent[0]),
+                coordinate(extent[1])
             ),
         ));
     }
@@ -469,6 +486,32 @@ mod tests {
         let t = track(|f| face(1500.0 + f as f64, 850.0, 120.0), 10);
         let e = check_geometry(&t, 1280, 720).unwrap_err().to_string();
         assert!(e.contains("look like 1920x1080"), "{e}");
+    }
+
+    #[test]
+    fn a_wild_point_is_named_readably_without_a_resolution_guess() {
+        for (wild, shown) in [
+            (-1e9, "-1.00e9"),
+            (1e308, "1.00e308"),
+            (-1e308, "-1.00e308"),
+        ] {
+            // One point of one row of a face well inside a 1280x720 frame.
+            let t = track(
+                |f| {
+                    let mut p = face(600.0, 350.0, 120.0);
+                    if f == 3 {
+                        p[10][0] = wild;
+                    }
+                    p
+                },
+                10,
+            );
+            let e = check_geometry(&t, 1280, 720).unwrap_err().to_string();
+            assert!(e.contains("frame 4 face_id 0"), "{e}");
+            assert!(e.contains(&format!("({shown}, ")), "{e}");
+            assert!(!e.contains("look like"), "{e}");
+            assert!(e.len() < 400, "{e}");
+        }
     }
 
     #[test]

@@ -12,8 +12,10 @@
 //! End of stream is the sender being dropped. Every stage returns `Result` and is joined; the first
 //! error stops the others (through the shared `quit` flag and the closing channels) and is returned
 //! with its cause. Ctrl-C (the caller sets `quit`) stops the decoder; the frames in flight drain and
-//! the encoder finalizes a playable file. Frames' buffers go back from the encoder to the decoder on a
-//! recycle channel, so the steady state allocates no frame.
+//! the encoder finalizes a playable file. During the tracker's first pass it stops the tracking, and
+//! the second pass writes only the first [`FRAMES_AFTER_INTERRUPT`] frames. Frames'
+//! buffers go back from the encoder to the decoder on a recycle channel, so the steady state
+//! allocates no frame.
 
 mod appearance;
 pub mod choose;
@@ -351,8 +353,10 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
             tracker_stats = Some((t.tracker_stats(), t.stats()));
         }
         if quit.load(Ordering::SeqCst) {
-            // Interrupted while tracking: the frames tracked are still written.
-            max_frames = Some(recorded.len() as u64);
+            // Interrupted while tracking: the user asked to stop, so the second pass writes only the
+            // first frames (each de-identified and checked as usual) and finalizes. Writing all that
+            // was tracked would take three times as long as tracking it.
+            max_frames = Some((recorded.len() as u64).min(FRAMES_AFTER_INTERRUPT));
             quit = Arc::new(AtomicBool::new(false));
         }
         first_pass_report = Some(recorded.report());
@@ -548,6 +552,11 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         )
     })
 }
+
+/// How many frames the second pass writes after an interruption during the first pass: the first
+/// frames, up to the verifier's first small-face check (`--verify-small-every`'s default), so that
+/// the run ends about a second after the Ctrl-C.
+const FRAMES_AFTER_INTERRUPT: u64 = 10;
 
 #[cfg(test)]
 mod tests {

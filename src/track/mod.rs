@@ -856,6 +856,18 @@ pub fn landmarks68_of_image(
             width: w,
             height: h,
         })?;
+    if boxes.len() > 1 {
+        let b = &boxes[i];
+        tracing::warn!(
+            "the photo shows {} faces; the target is the largest, at x {:.0}..{:.0}, y {:.0}..{:.0}. \
+             A target is one person who agreed to lend their face: crop the photo to that person",
+            boxes.len(),
+            b.x0,
+            b.x1,
+            b.y0,
+            b.y1
+        );
+    }
     model.fit(img, &boxes[i])
 }
 

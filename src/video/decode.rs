@@ -326,7 +326,9 @@ impl Decoder {
             Err(ffmpeg::Error::Eof) => {
                 self.state = State::Draining;
                 // SAFETY: the pointer is only compared, never dereferenced.
-                if super::log::take_ended_early(unsafe { self.input.as_ptr() }) {
+                if super::log::take_ended_early(unsafe { self.input.as_ptr() })
+                    && first_time_cut(&self.path)
+                {
                     tracing::warn!(
                         "video {}: the input ended early (cut short or truncated): the output \
                          ends where the input was cut",
@@ -475,4 +477,18 @@ fn color_spec(space: color::Space, range: color::Range, format: Pixel, height: u
         _ => ColorRange::Limited,
     };
     ColorSpec { matrix, range }
+}
+
+/// Whether `path` is reported cut short for the first time in this process: a run that reads its
+/// input twice (the tracker's first pass, then the second) warns once.
+fn first_time_cut(path: &str) -> bool {
+    static WARNED: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+    let Ok(mut warned) = WARNED.lock() else {
+        return true;
+    };
+    if warned.iter().any(|p| p == path) {
+        return false;
+    }
+    warned.push(path.to_string());
+    true
 }
