@@ -175,11 +175,15 @@ fn a_small_face_rolled_a_quarter_turn_that_the_search_misses_is_caught_by_the_sm
     );
 }
 
-/// A real face of about 75 px (ear to ear; `obama/s01` shrunk to a quarter) rolled 120°, 150° and
-/// 210° clockwise, ten frames each (two cuts). Upright and turned one quarter turn, CenterFace does
-/// not find it at these rolls (the small-face check before session 12 left it in every frame);
-/// searched also turned the other way and upside down, the check fills it in every frame. The face's
-/// middle is located from the clip's landmark file, moved as ffmpeg moved the frame.
+/// A real face (`obama/s01`) of about 75 px ear to ear (shrunk to a quarter) rolled 120°, 150° and
+/// 210° clockwise, then of about 48 px (the search's smallest at 720p) rolled half-way between the
+/// quarter turns, 45°, 135°, 225° and 315°: ten frames each (six cuts). Upright and turned one
+/// quarter turn, CenterFace does not find the first at these rolls (the small-face check before
+/// session 12 left it in every frame); searched also turned the other way and upside down, the check
+/// fills it in every frame. The second is found by no turn at the 48-px scale (0 of 40 frames
+/// before session 13), and in every frame when the check searches at the scale of smaller faces
+/// (`ROLL_MARGIN`). The face's middle is located from the clip's landmark file, moved as ffmpeg
+/// moved the frame.
 #[test]
 fn a_small_face_at_any_roll_is_caught_by_the_small_face_check() {
     let test = "a_small_face_at_any_roll";
@@ -192,21 +196,37 @@ fn a_small_face_at_any_roll_is_caught_by_the_small_face_check() {
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("rolled.mp4");
     let src = data.join("obama/s01.mp4");
-    let rolls = [120.0f64, 150.0, 210.0];
-    let segment = |i: usize, deg: f64| {
-        format!(
-            "[s{i}]trim=start_frame={}:end_frame={},setpts=PTS-STARTPTS,scale=320:180,\
-             pad=1280:720:480:270,rotate={:.6}[r{i}]",
-            10 * i,
-            10 * i + 10,
-            deg.to_radians()
-        )
-    };
+    // (roll in degrees, the shrunk frame's width and height), centred in 1280x720.
+    let segments: [(f64, usize, usize); 7] = [
+        (120.0, 320, 180),
+        (150.0, 320, 180),
+        (210.0, 320, 180),
+        (45.0, 206, 116),
+        (135.0, 206, 116),
+        (225.0, 206, 116),
+        (315.0, 206, 116),
+    ];
+    let n = segments.len();
+    let chains: Vec<String> = segments
+        .iter()
+        .enumerate()
+        .map(|(i, &(deg, w, h))| {
+            format!(
+                "[s{i}]trim=start_frame={}:end_frame={},setpts=PTS-STARTPTS,scale={w}:{h},\
+                 pad=1280:720:{}:{},rotate={:.6}[r{i}]",
+                10 * i,
+                10 * i + 10,
+                (1280 - w) / 2,
+                (720 - h) / 2,
+                deg.to_radians()
+            )
+        })
+        .collect();
+    let splits: String = (0..n).map(|i| format!("[s{i}]")).collect();
+    let joined: String = (0..n).map(|i| format!("[r{i}]")).collect();
     let graph = format!(
-        "[0:v]split=3[s0][s1][s2];{};{};{};[r0][r1][r2]concat=n=3:v=1:a=0[v]",
-        segment(0, rolls[0]),
-        segment(1, rolls[1]),
-        segment(2, rolls[2])
+        "[0:v]split={n}{splits};{};{joined}concat=n={n}:v=1:a=0[v]",
+        chains.join(";")
     );
     ffmpeg(&[
         "-i".as_ref(),
@@ -222,24 +242,29 @@ fn a_small_face_at_any_roll_is_caught_by_the_small_face_check() {
         input.as_os_str(),
     ]);
     let rows = fat::landmarks::read_openface_csv(&data.join("obama/s01.openface.csv")).unwrap();
-    // The middle of the face (eyebrows to mouth) in frame i of the rolled clip.
-    let middle = |i: usize| {
-        let a = rolls[i / 10].to_radians();
+    // The middle of the face (eyebrows to mouth) in frame i of the rolled clip, and a square about
+    // the size of the eyes-to-mouth region around it.
+    // A landmark of frame i where ffmpeg moved it.
+    let moved = |i: usize, p: &[f64; 2]| {
+        let (deg, w, h) = segments[i / 10];
+        let (a, k) = (deg.to_radians(), w as f64 / 1280.0);
         let (c, s) = (a.cos(), a.sin());
-        let pts: Vec<(f64, f64)> = rows[i].points[17..]
-            .iter()
-            .map(|p| {
-                let (x, y) = (480.0 + p[0] / 4.0 - 640.0, 270.0 + p[1] / 4.0 - 360.0);
-                (640.0 + x * c - y * s, 360.0 + x * s + y * c)
-            })
-            .collect();
+        let x = ((1280 - w) / 2) as f64 + p[0] * k - 640.0;
+        let y = ((720 - h) / 2) as f64 + p[1] * k - 360.0;
+        (640.0 + x * c - y * s, 360.0 + x * s + y * c)
+    };
+    let middle = |i: usize| {
+        let k = segments[i / 10].1 as f64 / 1280.0;
+        let pts: Vec<(f64, f64)> = rows[i].points[17..].iter().map(|p| moved(i, p)).collect();
         let (cx, cy) = (
             pts.iter().map(|p| p.0).sum::<f64>() / pts.len() as f64,
             pts.iter().map(|p| p.1).sum::<f64>() / pts.len() as f64,
         );
-        let (x, y) = (cx as usize, cy as usize);
-        (x - 15, y - 15, x + 15, y + 15)
+        let (x, y, r) = (cx as usize, cy as usize, (60.0 * k) as usize);
+        (x - r, y - r, x + r, y + r)
     };
+    // The face's extremes and features: chin, brow ends, nose tip, eye and mouth corners.
+    let features = [8usize, 17, 26, 30, 36, 45, 48, 54];
     let out = dir.path().join("out.mp4");
     let report = dir.path().join("out.json");
     run_ok(
@@ -253,14 +278,37 @@ fn a_small_face_at_any_roll_is_caught_by_the_small_face_check() {
     );
     let json = read_json(&report);
     let (orig, out) = (decode_all(&input), decode_all(&out));
-    assert_eq!(out.frames.len(), 30);
+    assert_eq!(out.frames.len(), 10 * n);
     for (i, (a, b)) in orig.frames.iter().zip(&out.frames).enumerate() {
         let (x0, y0, x1, y1) = middle(i);
         let m = mean_abs_diff_in(&a.1, &b.1, x0, y0, x1, y1);
         assert!(
             m > 12.0,
-            "frame {i} (rolled {}°): the face left (difference {m:.1}); {json}",
-            rolls[i / 10]
+            "frame {i} (rolled {}°, {} px wide): the face left (difference {m:.1}); {json}",
+            segments[i / 10].0,
+            segments[i / 10].1
+        );
+        // Nothing of the face shows beside the fill: at each feature the output is flat (a fill)
+        // or differs from the input. (A flat fill of the face's mean colour can be within a few
+        // grey levels of the input at some points, hence "flat or different".)
+        let left: Vec<usize> = features
+            .iter()
+            .copied()
+            .filter(|&j| {
+                let (x, y) = moved(i, &rows[i].points[j]);
+                let (x, y) = (x as usize, y as usize);
+                let same = mean_abs_diff_in(&a.1, &b.1, x - 2, y - 2, x + 3, y + 3) <= 12.0;
+                let patch = (y - 2..y + 3).flat_map(|r| (x - 2..x + 3).map(move |c| (c, r)));
+                let luma: Vec<u8> = patch.map(|(c, r)| b.1.y[r * b.1.width + c]).collect();
+                let flat = luma.iter().max().unwrap() - luma.iter().min().unwrap() <= 6;
+                same && !flat
+            })
+            .collect();
+        assert!(
+            left.is_empty(),
+            "frame {i} (rolled {}°, {} px wide): landmarks {left:?} left visible; {json}",
+            segments[i / 10].0,
+            segments[i / 10].1
         );
     }
 }

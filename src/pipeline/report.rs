@@ -352,7 +352,7 @@ impl Tally {
         }
         self.whole_frame += f.whole_frame.is_some() as u64;
         self.cuts += f.cut as u64;
-        self.caught += f.caught.len() as u64;
+        self.caught += distinct_places(&f.caught) as u64;
         self.caught_frames += (!f.caught.is_empty()) as u64;
         for s in &f.faces {
             let c = self.faces.entry(s.id).or_default();
@@ -451,4 +451,35 @@ pub fn write_side_by_side(
         }
     }
     Ok(crate::outfile::save_image(path, &sheet, &[])?)
+}
+
+/// The number of places among a frame's fills: a fill that overlaps an earlier one is the same face
+/// filled again (the verifier fills a face at each place it may be, which overlap).
+fn distinct_places(fills: &[crate::geometry::BBox]) -> usize {
+    fills
+        .iter()
+        .enumerate()
+        .filter(|&(i, b)| fills[..i].iter().all(|a| a.intersection_area(b) <= 0.0))
+        .count()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overlapping_fills_are_one_place() {
+        let b = |x0: f64, x1: f64| crate::geometry::BBox {
+            x0,
+            y0: 0.0,
+            x1,
+            y1: 10.0,
+        };
+        assert_eq!(distinct_places(&[]), 0);
+        // Two overlapping fills of one face, a third overlapping the second, one apart.
+        let fills = [b(0.0, 10.0), b(5.0, 15.0), b(14.0, 20.0), b(30.0, 40.0)];
+        assert_eq!(distinct_places(&fills), 2);
+        // Touching is not overlapping.
+        assert_eq!(distinct_places(&[b(0.0, 10.0), b(10.0, 20.0)]), 2);
+    }
 }

@@ -8,9 +8,10 @@
 //! downscaled luma plane: the smallest face it catches is its `min_face`.
 //!
 //! Offline, a second check looks for small faces ([`VerifyConfig::small_every`]): the whole-frame
-//! search's own detector and smallest face (CenterFace, 48 px at 720p), on the composited frame of
-//! every N-th frame, upright, turned a quarter turn each way and upside down
-//! ([`crate::detect::QuarterTurns`]: small faces rolled past about 60° are missed upright). Frames wait in the stage until the check that closes their window (every N
+//! search's own detector (CenterFace), on the composited frame of every N-th frame, upright, turned
+//! a quarter turn each way and upside down ([`crate::detect::QuarterTurns`]: small faces rolled past
+//! about 60° are missed upright), at the scale of faces of [`ROLL_MARGIN`] times the search's
+//! smallest (48 px at 720p), so that faces of that size are found at every roll. Frames wait in the stage until the check that closes their window (every N
 //! frames, and before a cut and at the end), so no frame is written before a check has looked at it
 //! or at a frame at most N-1 later: a face that check finds where fat did not draw is obscured in
 //! that frame and in the frames of its window where it is not drawn either, as is a face the
@@ -60,10 +61,22 @@ impl Default for VerifyConfig {
     }
 }
 
+/// The small-face check searches for faces down to this fraction of its `min_face`: a face rolled
+/// half-way between two quarter turns (45°, 135°, …) is found by neither turn near the smallest size
+/// (at 48 px, 720p, CenterFace's peak is 0.21–0.35 against its threshold of 0.5), and is when it is a
+/// little larger in the network's input. Measured on s01 shrunk to a 48-px face and rolled 45°, 135°,
+/// 225° and 315°, 10 frames each, checked every frame: 1.0 found it in 0 of 40 frames, 0.8 in 35,
+/// 0.75 in 37, 0.7 in 40. It costs twice the pixels (see README, "Measured").
+pub const ROLL_MARGIN: f64 = 0.7;
+
 /// A detection counts as a face fat handled when this much of its area lies in what fat changed.
 const HANDLED: f64 = 0.5;
 /// A caught face is filled over its detection grown by this much (detections are tight on the face).
 const CAUGHT_GROW: f64 = 1.6;
+/// ... and by this much when the small-face check caught it: the box of a small face rolled between
+/// two quarter turns sits off the face (on s01 shrunk to 48 px and rolled 225°, the chin showed
+/// below a fill grown 1.6 times).
+const SMALL_CAUGHT_GROW: f64 = 2.0;
 
 /// The verify stage of a run.
 pub(crate) struct VerifyStage {
@@ -102,10 +115,15 @@ impl VerifyStage {
         let small = if config.small_every == 0 {
             None
         } else {
-            // Upright, turned a quarter turn each way and upside down: small faces at every roll.
-            let finder =
-                crate::detect::QuarterTurns::new(|| crate::detect::open(&config.small_detector))
-                    .map_err(|e| PipelineError::Config(format!("verifier: {e}")))?;
+            // Upright, turned a quarter turn each way and upside down, at the scale of faces a little
+            // smaller than the smallest asked for: small faces at every roll.
+            let detector = DetectorConfig {
+                min_face: (config.small_detector.min_face * ROLL_MARGIN)
+                    .max(crate::detect::MIN_FACE_RANGE.0),
+                ..config.small_detector.clone()
+            };
+            let finder = crate::detect::QuarterTurns::new(|| crate::detect::open(&detector))
+                .map_err(|e| PipelineError::Config(format!("verifier: {e}")))?;
             let finder = Box::new(finder);
             let n = config.small_every as usize;
             Some(SmallCheck {
@@ -185,8 +203,8 @@ impl VerifyStage {
             }
         };
         for d in found {
-            if !handled(f, &d.rect) {
-                catch(f, d.rect, "every frame");
+            if !handled(f, &d.rect, CAUGHT_GROW) {
+                catch(f, d.rect, CAUGHT_GROW, "every frame");
             }
         }
         Ok(())
@@ -237,9 +255,9 @@ impl SmallCheck {
         match done {
             Some(Ok(faces)) => {
                 for d in faces {
-                    if back.whole_frame.is_none() && !handled(back, &d.rect) {
+                    if back.whole_frame.is_none() && !handled(back, &d.rect, SMALL_CAUGHT_GROW) {
                         found.push(d.rect);
-                        catch(back, d.rect, "small-face check");
+                        catch(back, d.rect, SMALL_CAUGHT_GROW, "small-face check");
                     }
                 }
             }
@@ -262,8 +280,8 @@ impl SmallCheck {
                 continue;
             }
             for p in &places {
-                if !handled(f, p) {
-                    catch(f, *p, "small-face check, between checks");
+                if !handled(f, p, SMALL_CAUGHT_GROW) {
+                    catch(f, *p, SMALL_CAUGHT_GROW, "small-face check, between checks");
                 }
             }
         }
@@ -291,22 +309,31 @@ fn fail(frames: &mut VecDeque<Box<Frame>>, why: &str) {
     }
 }
 
-/// Whether fat drew or obscured the face detected at `rect` in `f`.
-fn handled(f: &Frame, rect: &BBox) -> bool {
-    f.faces
+/// Whether fat drew the face detected at `rect` in `f` ([`handles`]), or one fill of the verifier's
+/// already covers all that a catch of it (grown by `grow`) would fill. Half of it in an earlier fill
+/// is not enough: two places of one face (a check's and the one before's) overlap, and the part of
+/// the second outside the first would be left.
+fn handled(f: &Frame, rect: &BBox, grow: f64) -> bool {
+    let drawn = f
+        .faces
         .iter()
         .flat_map(|s| s.touched.iter())
-        .chain(f.caught.iter())
-        .any(|t| handles(t, rect))
+        .any(|t| handles(t, rect));
+    drawn || {
+        let region = rect
+            .grown(grow)
+            .clipped(f.image.width, f.image.height)
+            .unwrap_or(*rect);
+        let area = region.width() * region.height();
+        f.caught
+            .iter()
+            .any(|t| t.intersection_area(&region) >= 0.98 * area)
+    }
 }
 
-/// Fills a face that fat did not draw and counts it.
-fn catch(f: &mut Frame, rect: BBox, by: &str) {
-    if let Some(t) = obscure_styled(
-        &mut f.image,
-        Some(rect.grown(CAUGHT_GROW)),
-        ObscureStyle::Fill,
-    ) {
+/// Fills a face that fat did not draw, over its detection grown by `grow`, and counts it.
+fn catch(f: &mut Frame, rect: BBox, grow: f64, by: &str) {
+    if let Some(t) = obscure_styled(&mut f.image, Some(rect.grown(grow)), ObscureStyle::Fill) {
         tracing::debug!(
             "frame {}: verifier ({by}) caught a face at {rect:?}",
             f.index + 1
