@@ -162,7 +162,11 @@ pub struct Args {
     pub target: Vec<PathBuf>,
     /// The output video, or `-` for stdout (then --format is needed). With several inputs, a folder
     /// input, or a value ending in `/`: the output folder (batch mode), where each output keeps its
-    /// input's path below the folder given.
+    /// input's path below the folder given. The input's audio, subtitles, data streams,
+    /// attachments, chapters and metadata are copied as far as the container holds them (mp4: of
+    /// text subtitles only mov_text, no attachments; mkv: no mov_text); other video streams and cover
+    /// art (they may show faces), location metadata and GPS telemetry never are; each stream left
+    /// out is warned of, saying why.
     #[arg(short, long)]
     pub output: String,
     #[command(flatten)]
@@ -208,7 +212,8 @@ pub struct Settings {
     /// Encoder threads (0 = automatic).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Drop the audio instead of copying it.
+    /// Leave the input's audio out instead of copying it (subtitles, data streams, attachments,
+    /// chapters and metadata are still copied).
     #[arg(long)]
     pub no_audio: bool,
     #[command(flatten)]
@@ -250,6 +255,7 @@ impl Settings {
             threads: self.threads,
             format: self.format.clone(),
             copy_audio: !self.no_audio,
+            copy_streams: true,
             low_latency: false,
         }
     }

@@ -54,7 +54,9 @@ pub struct Args {
     pub landmark_wait_ms: u64,
     #[command(flatten)]
     pub face: FaceArgs,
-    /// Record the de-identified output (any container; low-latency x264).
+    /// Record the de-identified output (any container; low-latency x264). Only the video: the
+    /// input's audio and other streams are not recorded (each is warned of), as frames are dropped
+    /// to keep up.
     #[arg(long)]
     pub record: Option<String>,
     /// x264 preset of the recording.

@@ -321,7 +321,9 @@ pub fn run(
         Some((path, settings)) => {
             let settings = EncoderSettings {
                 low_latency: true,
+                // The loop drops frames to keep up: no other stream would stay in step.
                 copy_audio: false,
+                copy_streams: false,
                 ..settings.clone()
             };
             let file = OutFile::begin(Path::new(path), &[Path::new(&config.input)])?;
@@ -494,8 +496,9 @@ pub fn run(
             return Err(e);
         }
     };
+    let mut streams = Vec::new();
     if let Some((enc, file)) = record.take() {
-        enc.finish()?;
+        streams = enc.finish()?.streams;
         file.commit()?;
     }
     if let Some(dev) = device.take() {
@@ -519,6 +522,7 @@ pub fn run(
             face_search: tracker_stats.map(|(_, s)| s),
             interrupted: ended_by == "interrupted" || ended_by == "quit",
             timeline: sink.timeline,
+            streams,
             ..RunReport::new(
                 &sink.tally,
                 &sink.stats,

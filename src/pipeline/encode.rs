@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use crossbeam_channel::{Receiver, Sender};
 
 use crate::frame::Yuv420;
-use crate::video::{Encoder, Passthrough};
+use crate::video::{EncodeStats, Encoder, Passthrough};
 
 use super::report::Tally;
 use super::stats::{LatencyStats, ENCODE};
@@ -16,6 +16,8 @@ pub(crate) struct EncodeOutcome {
     pub tally: Tally,
     pub stats: LatencyStats,
     pub pairs: Vec<(Yuv420, Yuv420)>,
+    /// What the encoder wrote.
+    pub encoded: EncodeStats,
 }
 
 pub(crate) fn encode_stage(
@@ -31,6 +33,7 @@ pub(crate) fn encode_stage(
         tally,
         stats: LatencyStats::default(),
         pairs: Vec::new(),
+        encoded: EncodeStats::default(),
     };
     let upstream = || PipelineError::Stage {
         stage: "encode",
@@ -74,7 +77,7 @@ pub(crate) fn encode_stage(
     if let Ok(tail) = rx_tail.try_recv() {
         encoder.write_passthrough(tail)?;
     }
-    encoder.finish()?;
+    out.encoded = encoder.finish()?;
     if let Some(log) = out.tally.log.take() {
         log.finish()?;
     }

@@ -534,6 +534,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     let choices = choices.lock().map(|c| c.clone()).unwrap_or_default();
     Ok(RunReport {
         targets: out.tally.targets(&names, &choices),
+        streams: out.encoded.streams,
         tracker: tracker_stats.map(|(t, _)| t),
         face_search: tracker_stats.map(|(_, s)| s).or(search_stats),
         verifier_small_checks: stages.small_checks(),

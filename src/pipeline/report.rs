@@ -74,6 +74,11 @@ pub struct RunReport {
     pub waits: BTreeMap<String, Summary>,
     pub end_to_end: Summary,
     pub output: String,
+    /// Each stream of the input and what became of it in the output: the video `encoded`, the
+    /// others `copied` (with the packets copied), `rebuilt` (an mp4 chapter or timecode track,
+    /// which the output writes anew), `left` out as asked (`--no-audio`) or `dropped` with a
+    /// warning saying why. Empty when nothing was written (live runs without a recording).
+    pub streams: Vec<crate::video::StreamOutcome>,
     /// The run's warnings (the first few), as logged: a non-empty list means the result is not
     /// quite what was asked for (`--strict` makes that an error).
     pub warnings: Vec<String>,
@@ -144,6 +149,7 @@ impl RunReport {
             waits: stats.waits(),
             end_to_end: stats.end_to_end(),
             output,
+            streams: Vec::new(),
             warnings: crate::warnings::messages(),
             timeline: Vec::new(),
         }

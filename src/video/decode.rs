@@ -1,5 +1,6 @@
-//! Decoding: demux, decode the best video stream, convert to YUV 4:2:0 when needed, and pass the other
-//! streams' packets through.
+//! Decoding: demux, decode the best video stream, convert to YUV 4:2:0 when needed, and pass the
+//! packets of the audio, subtitle and data streams through (whether they are copied is the encoder's
+//! choice: `streams.rs`).
 //!
 //! The decoder is driven as FFmpeg's send/receive state machine: `EAGAIN` from `receive_frame` means
 //! "feed another packet", the end of the input sends the flush (EOF) and then drains the frames still
@@ -14,20 +15,26 @@ use ffmpeg::{codec, color, frame, media, Packet};
 use ffmpeg_next as ffmpeg;
 
 use super::ffi::{self, Scaler};
-use super::{ffmpeg_url, Rational, VideoError, VideoInfo};
+use super::{ffmpeg_url, Rational, StreamKind, VideoError, VideoInfo};
 use crate::frame::{ColorMatrix, ColorRange, ColorSpec, Yuv420};
 
-/// A packet of a non-video stream (audio), carried to the muxer unchanged.
+/// A packet of a non-video stream (audio, subtitle, data), carried to the muxer unchanged.
 pub struct Passthrough {
     pub(super) packet: Packet,
     pub(super) stream_index: usize,
     pub(super) time_base: Rational,
+    pub(super) kind: StreamKind,
 }
 
 impl Passthrough {
     /// The index of the packet's stream in the input.
     pub fn stream_index(&self) -> usize {
         self.stream_index
+    }
+
+    /// The kind of the packet's stream.
+    pub fn kind(&self) -> StreamKind {
+        self.kind
     }
 
     /// The time base of the packet's timestamps (its input stream's).
@@ -45,6 +52,7 @@ impl std::fmt::Debug for Passthrough {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Passthrough")
             .field("stream_index", &self.stream_index)
+            .field("kind", &self.kind)
             .field("time_base", &self.time_base)
             .field("pts", &self.packet.pts())
             .field("size", &self.packet.size())
@@ -62,7 +70,7 @@ pub struct DecodedFrame {
     /// Duration in the stream's time base when known.
     pub duration: Option<i64>,
     pub image: Yuv420,
-    /// Non-video packets read since the previous frame.
+    /// Passthrough packets (audio, subtitles, data) read since the previous frame.
     pub passthrough: Vec<Passthrough>,
 }
 
@@ -91,8 +99,9 @@ pub struct Decoder {
     input: Input,
     decoder: ffmpeg::decoder::Video,
     stream_index: usize,
-    /// For each input stream, whether its packets ride along as passthrough (audio).
-    passthrough_streams: Vec<Option<Rational>>,
+    /// For each input stream whose packets ride along as passthrough (audio, subtitles, data), its
+    /// time base and kind.
+    passthrough_streams: Vec<Option<(Rational, StreamKind)>>,
     info: VideoInfo,
     tags: ColorTags,
     state: State,
@@ -171,11 +180,22 @@ impl Decoder {
             .filter(|&d| d > 0)
             .map(|d| d as f64 / f64::from(ffmpeg::ffi::AV_TIME_BASE));
 
-        let passthrough_streams: Vec<Option<Rational>> = input
+        let passthrough_streams: Vec<Option<(Rational, StreamKind)>> = input
             .streams()
-            .map(|s| (s.parameters().medium() == media::Type::Audio).then(|| s.time_base().into()))
+            .map(|s| {
+                let kind = StreamKind::of(s.parameters().medium());
+                kind.has_passthrough()
+                    .then(|| (Rational::from(s.time_base()), kind))
+            })
             .collect();
-        let audio_streams = passthrough_streams.iter().filter(|s| s.is_some()).count();
+        let count = |kind| {
+            passthrough_streams
+                .iter()
+                .filter(|s| s.is_some_and(|(_, k)| k == kind))
+                .count()
+        };
+        let (audio_streams, subtitle_streams) =
+            (count(StreamKind::Audio), count(StreamKind::Subtitle));
 
         let tags = ColorTags {
             range: decoder.color_range(),
@@ -193,6 +213,7 @@ impl Decoder {
             duration_s,
             frames,
             audio_streams,
+            subtitle_streams,
             color,
             rotation,
         };
@@ -258,7 +279,7 @@ impl Decoder {
         Ok(Some(frame))
     }
 
-    /// Non-video packets left after the last frame (call after `next_frame` returned `None`).
+    /// Passthrough packets left after the last frame (call after `next_frame` returned `None`).
     pub fn take_passthrough(&mut self) -> Vec<Passthrough> {
         std::mem::take(&mut self.pending)
     }
@@ -271,6 +292,11 @@ impl Decoder {
     /// The best-effort timestamp of the frame last returned by `advance`.
     pub(super) fn decoded_timestamp(&self) -> Option<i64> {
         self.decoded.timestamp()
+    }
+
+    /// The index of the input stream decoded.
+    pub(super) fn video_stream(&self) -> usize {
+        self.stream_index
     }
 
     pub(super) fn input(&self) -> &Input {
@@ -317,8 +343,8 @@ impl Decoder {
         }
     }
 
-    /// Reads one packet: video goes to the decoder, audio to the pending passthrough, the end of the
-    /// input sends the flush.
+    /// Reads one packet: video goes to the decoder, audio, subtitles and data to the pending
+    /// passthrough, the end of the input sends the flush.
     fn feed(&mut self) -> Result<(), VideoError> {
         ffi::packet_unref(&mut self.packet);
         match self.packet.read(&mut self.input) {
@@ -363,12 +389,13 @@ impl Decoder {
                 }
                 Err(e) => Err(self.decode_err(format!("sending a packet: {e}"))),
             }
-        } else if let Some(Some(time_base)) = self.passthrough_streams.get(index) {
+        } else if let Some(&Some((time_base, kind))) = self.passthrough_streams.get(index) {
             let packet = std::mem::replace(&mut self.packet, Packet::empty());
             self.pending.push(Passthrough {
                 packet,
                 stream_index: index,
-                time_base: *time_base,
+                time_base,
+                kind,
             });
             Ok(())
         } else {

@@ -1,4 +1,5 @@
-//! Encoding and muxing: libx264 (by default) into any container, with the passthrough streams copied.
+//! Encoding and muxing: libx264 (by default) into any container, with the input's other streams,
+//! chapters and metadata copied as `streams.rs` decides.
 //!
 //! The encoder's time base is the input stream's, and each frame's pts is passed through unchanged, so
 //! a variable-frame-rate input comes out with the same frames at the same instants. Packets are
@@ -15,7 +16,8 @@ use ffmpeg_next as ffmpeg;
 
 use super::decode::ColorTags;
 use super::ffi;
-use super::{ffmpeg_url, Decoder, Passthrough, VideoError, VideoInfo};
+use super::streams::{self, Route};
+use super::{ffmpeg_url, Decoder, Passthrough, StreamKind, StreamOutcome, VideoError, VideoInfo};
 use crate::frame::{ColorMatrix, ColorRange, ColorSpec, Yuv420};
 
 /// How to encode.
@@ -33,6 +35,10 @@ pub struct EncoderSettings {
     pub format: Option<String>,
     /// Copy the input's audio streams.
     pub copy_audio: bool,
+    /// Copy the input's other streams (subtitles, data, attachments; audio as `copy_audio` says),
+    /// chapters and metadata, as far as the container can hold them, warning of the rest. `false`
+    /// keeps only the video, warning of each other stream (live recordings, which drop frames).
+    pub copy_streams: bool,
     /// Live use: low latency (zerolatency tune, no B-frames), and a container that stays playable
     /// up to its last second or so if the process is killed (fragmented MP4/MOV, a fragment at least
     /// every second; Matroska clusters of at most a second; every packet flushed).
@@ -48,6 +54,7 @@ impl Default for EncoderSettings {
             threads: 0,
             format: None,
             copy_audio: true,
+            copy_streams: true,
             low_latency: false,
         }
     }
@@ -64,6 +71,13 @@ pub struct EncodeStats {
     pub bytes: u64,
     /// Audio (passthrough) packets written.
     pub audio_packets: u64,
+    /// Subtitle packets written.
+    pub subtitle_packets: u64,
+    /// Data stream packets written.
+    pub data_packets: u64,
+    /// Each input stream and what became of it, with the packets written of it (empty for an
+    /// output of frames that come from no input).
+    pub streams: Vec<StreamOutcome>,
     /// Frames whose pts was missing or not increasing and had to be replaced.
     pub fixed_pts: u64,
 }
@@ -109,8 +123,10 @@ pub struct Encoder {
     video_index: usize,
     encoder_time_base: ffmpeg::Rational,
     video_time_base: ffmpeg::Rational,
-    /// For each input stream index, its output stream and that stream's time base.
-    audio_out: Vec<Option<(usize, ffmpeg::Rational)>>,
+    /// For each input stream index, its output stream, that stream's time base and its kind.
+    routes: Vec<Option<Route>>,
+    /// The input stream encoded.
+    video_in: Option<usize>,
     width: usize,
     height: usize,
     frame: frame::Video,
@@ -228,6 +244,15 @@ fn is_x264_like(codec: &str) -> bool {
     matches!(codec, "libx264" | "libx265" | "libx264rgb")
 }
 
+/// The input whose other streams an output copies.
+struct Source<'a> {
+    input: &'a Input,
+    /// The input's name in messages.
+    name: &'a str,
+    /// The input stream that is encoded.
+    video: usize,
+}
+
 /// The frames an encoder is opened for.
 struct Shape {
     width: usize,
@@ -284,15 +309,26 @@ fn open_video(
 }
 
 impl Encoder {
-    /// Creates the output `path` (`-` is stdout) for frames shaped like `input`'s, with its audio
-    /// streams' parameters copied from `input` when `settings.copy_audio`.
+    /// Creates the output `path` (`-` is stdout) for frames shaped like `input`'s, with the input's
+    /// other streams, chapters and metadata copied as far as the container holds them (audio when
+    /// `settings.copy_audio`; none when not `settings.copy_streams`); each stream left out is
+    /// warned of.
     pub fn create(
         path: &str,
         input: &Decoder,
         settings: &EncoderSettings,
     ) -> Result<Encoder, VideoError> {
         let tags = output_color_tags(input.color_tags(), input.info().color.range);
-        Self::create_inner(path, input.info(), tags, Some(input.input()), settings)
+        let source = Source {
+            input: input.input(),
+            name: if input.path() == "-" {
+                "stdin"
+            } else {
+                input.path()
+            },
+            video: input.video_stream(),
+        };
+        Self::create_inner(path, input.info(), tags, Some(source), settings)
     }
 
     /// Creates an output for frames described by `info` that come from no input (synthetic frames):
@@ -309,7 +345,7 @@ impl Encoder {
         path: &str,
         info: &VideoInfo,
         tags: ColorTags,
-        audio_source: Option<&Input>,
+        source: Option<Source>,
         settings: &EncoderSettings,
     ) -> Result<Encoder, VideoError> {
         let open_err = |message: String| VideoError::Open {
@@ -375,39 +411,33 @@ impl Encoder {
             ost.index()
         };
 
-        let mut audio_out = vec![None; audio_source.map_or(0, |i| i.nb_streams() as usize)];
-        if let (true, Some(input)) = (settings.copy_audio, audio_source) {
-            for ist in input.streams() {
-                if ist.parameters().medium() != media::Type::Audio {
-                    continue;
-                }
-                let mut ost = output
-                    .add_stream(encoder::find(codec::Id::None))
-                    .map_err(|e| enc_err(format!("cannot add an audio stream: {e}")))?;
-                ost.set_parameters(ist.parameters());
-                ffi::clear_codec_tag(&mut ost);
-                ost.set_time_base(ist.time_base());
-                audio_out[ist.index()] = Some((ost.index(), ist.time_base()));
-            }
-        }
+        let map = match &source {
+            Some(src) => streams::map_streams(
+                &mut output,
+                src.input,
+                src.name,
+                (src.video, video_index),
+                settings.copy_audio,
+                settings.copy_streams,
+            )
+            .map_err(enc_err)?,
+            None => streams::StreamMap::default(),
+        };
+        let (mut routes, outcomes) = (map.routes, map.outcomes);
 
         let muxer = output.format().name().to_string();
         let header_opts = header_options(&muxer, ffi::output_is_seekable(&output), settings);
         output.write_header_with(header_opts).map_err(|e| {
             enc_err(format!(
                 "cannot write the {muxer} header: {e}{}",
-                if settings.copy_audio && info.audio_streams > 0 {
-                    " (the container may not hold the input's audio codec; try without audio copy)"
-                } else {
-                    ""
-                }
+                streams::refused_hint(&outcomes)
             ))
         })?;
         // The muxer may have chosen other time bases than the ones asked for.
         let stream_tb = |i: usize| output.stream(i).map(|s| s.time_base());
         let video_time_base = stream_tb(video_index).unwrap_or(time_base);
-        for slot in audio_out.iter_mut().flatten() {
-            slot.1 = stream_tb(slot.0).unwrap_or(slot.1);
+        for route in routes.iter_mut().flatten() {
+            route.time_base = stream_tb(route.index).unwrap_or(route.time_base);
         }
 
         let step = info
@@ -425,14 +455,18 @@ impl Encoder {
             video_index,
             encoder_time_base: time_base,
             video_time_base,
-            audio_out,
+            routes,
+            video_in: source.as_ref().map(|s| s.video),
             width,
             height,
             frame: frame::Video::new(Pixel::YUV420P, width as u32, height as u32),
             packet: Packet::empty(),
             last_pts: None,
             step,
-            stats: EncodeStats::default(),
+            stats: EncodeStats {
+                streams: outcomes,
+                ..EncodeStats::default()
+            },
             finished: false,
         })
     }
@@ -494,23 +528,31 @@ impl Encoder {
     /// that are not copied are dropped.
     pub fn write_passthrough(&mut self, passthrough: Vec<Passthrough>) -> Result<(), VideoError> {
         for mut p in passthrough {
-            let Some(Some((index, time_base))) = self.audio_out.get(p.stream_index).copied() else {
+            let Some(Some(route)) = self.routes.get(p.stream_index).copied() else {
                 continue;
             };
             p.packet
-                .rescale_ts(ffmpeg::Rational::from(p.time_base), time_base);
-            p.packet.set_stream(index);
+                .rescale_ts(ffmpeg::Rational::from(p.time_base), route.time_base);
+            p.packet.set_stream(route.index);
             p.packet.set_position(-1);
             if p.packet.size() == 0 {
                 continue;
             }
             p.packet.write_interleaved(&mut self.output).map_err(|e| {
                 self.err(format!(
-                    "writing an audio packet of input stream {}: {e}",
-                    p.stream_index
+                    "writing a packet of input stream {} ({}): {e}",
+                    p.stream_index,
+                    route.kind.name()
                 ))
             })?;
-            self.stats.audio_packets += 1;
+            match route.kind {
+                StreamKind::Audio => self.stats.audio_packets += 1,
+                StreamKind::Subtitle => self.stats.subtitle_packets += 1,
+                _ => self.stats.data_packets += 1,
+            }
+            if let Some(o) = self.stats.streams.get_mut(p.stream_index) {
+                o.packets += 1;
+            }
         }
         Ok(())
     }
@@ -531,6 +573,9 @@ impl Encoder {
         self.output
             .write_trailer()
             .map_err(|e| self.err(format!("writing the trailer: {e}")))?;
+        if let Some(o) = self.video_in.and_then(|i| self.stats.streams.get_mut(i)) {
+            o.packets = self.stats.packets;
+        }
         Ok(self.stats.clone())
     }
 

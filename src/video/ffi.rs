@@ -1,6 +1,6 @@
 //! The little raw FFmpeg FFI that ffmpeg-next does not wrap (or wraps with `unwrap`s and leaks on error
-//! paths): opening inputs and outputs, stream side data (the display matrix), packet/frame buffer
-//! management, and a `Send` swscale context. Every other file of `video/` stays on the safe API.
+//! paths): opening inputs and outputs, what a muxer can hold, stream side data (the display matrix),
+//! codec tags and dispositions, packet/frame buffer management, and a `Send` swscale context. Every other file of `video/` stays on the safe API.
 
 use std::ffi::{CStr, CString};
 use std::ptr;
@@ -229,6 +229,62 @@ pub(super) fn set_stream_display_rotation(
 pub(super) fn clear_codec_tag(stream: &mut StreamMut) {
     // SAFETY: `stream` borrows a valid AVStream whose `codecpar` is always allocated.
     unsafe { (*(*stream.as_mut_ptr()).codecpar).codec_tag = 0 };
+}
+
+/// Whether the muxer of `output` can hold `codec` (FFmpeg's `avformat_query_codec` at normal
+/// compliance): `None` when the muxer does not say (mpegts, ogg …). No muxer holds `Id::None` (a
+/// stream whose codec FFmpeg does not know), although muxers whose data codec is "none" answer yes.
+pub(super) fn output_holds(output: &Output, codec: ffmpeg::codec::Id) -> Option<bool> {
+    // SAFETY: `output` owns a valid context whose `oformat` is a static muxer description.
+    query_codec(unsafe { (*output.as_ptr()).oformat }, codec)
+}
+
+/// [`output_holds`] for the muxer named `muxer` (e.g. `matroska`), `None` also when there is none.
+pub(super) fn muxer_holds(muxer: &str, codec: ffmpeg::codec::Id) -> Option<bool> {
+    init();
+    let c_name = c_string("format", muxer).ok()?;
+    // SAFETY: the string outlives the call, which returns a static muxer description or null.
+    let format = unsafe { sys::av_guess_format(c_name.as_ptr(), ptr::null(), ptr::null()) };
+    if format.is_null() {
+        return None;
+    }
+    query_codec(format, codec)
+}
+
+fn query_codec(format: *const sys::AVOutputFormat, codec: ffmpeg::codec::Id) -> Option<bool> {
+    if codec == ffmpeg::codec::Id::None || format.is_null() {
+        return (codec != ffmpeg::codec::Id::None).then_some(false);
+    }
+    // SAFETY: `format` is a static muxer description; the call only reads it.
+    let r = unsafe { sys::avformat_query_codec(format, codec.into(), sys::FF_COMPLIANCE_NORMAL) };
+    (r >= 0).then_some(r > 0)
+}
+
+/// A stream's codec tag (e.g. `tmcd`, `gpmd`) as text, empty when it has none.
+pub(super) fn codec_tag(stream: &Stream) -> String {
+    // SAFETY: `stream` borrows a valid AVStream whose `codecpar` is always allocated.
+    let tag = unsafe { (*(*stream.as_ptr()).codecpar).codec_tag };
+    if tag == 0 {
+        return String::new();
+    }
+    tag.to_le_bytes()
+        .iter()
+        .map(|&b| {
+            if b.is_ascii_graphic() || b == b' ' {
+                b as char
+            } else {
+                '?'
+            }
+        })
+        .collect::<String>()
+        .trim_end()
+        .to_string()
+}
+
+/// Sets a stream's disposition (default, forced, hearing impaired …), as copied from its input.
+pub(super) fn set_disposition(stream: &mut StreamMut, disposition: i32) {
+    // SAFETY: `stream` borrows a valid AVStream of an output whose header is not written yet.
+    unsafe { (*stream.as_mut_ptr()).disposition = disposition };
 }
 
 /// Releases a packet's buffer before it is filled again (av_read_frame expects a blank packet).

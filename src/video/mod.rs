@@ -1,23 +1,27 @@
 //! Video I/O over FFmpeg (ffmpeg-next): the only module that touches FFmpeg.
 //!
 //! [`Decoder`] reads any input FFmpeg opens (`-` is stdin) and yields [`DecodedFrame`]s in YUV 4:2:0
-//! with the decoder's own timestamps; packets of the other streams (audio) ride along with the frames
-//! as opaque [`Passthrough`] packets so that they reach the muxer in order. [`Encoder`] encodes with
-//! libx264 (or another encoder) into any container (`-` is stdout), stream-copies the passthrough
-//! packets, and must be ended with [`Encoder::finish`], which flushes and writes the trailer.
+//! with the decoder's own timestamps; packets of the other streams (audio, subtitles, data) ride along
+//! with the frames as opaque [`Passthrough`] packets so that they reach the muxer in order.
+//! [`Encoder`] encodes with libx264 (or another encoder) into any container (`-` is stdout),
+//! stream-copies what of the input the container can hold (the passthrough packets, attachments,
+//! chapters, metadata: `streams.rs` decides, and warns of what it leaves out), and must be ended
+//! with [`Encoder::finish`], which flushes and writes the trailer.
 
 pub mod decode;
 pub mod encode;
 mod ffi;
 mod log;
 pub mod probe;
+mod streams;
 
 pub use decode::{DecodedFrame, Decoder, Passthrough};
 pub use encode::{
     check_settings, transcode_reference, EncodeStats, Encoder, EncoderSettings, SettingsError,
     TranscodeStats,
 };
-pub use probe::{probe, ProbeInfo, StreamKind, StreamProbe};
+pub use probe::{probe, ProbeInfo, StreamProbe};
+pub use streams::{filter_metadata, is_location_key, Fate, StreamKind, StreamOutcome};
 
 use crate::frame::ColorSpec;
 
@@ -116,6 +120,8 @@ pub struct VideoInfo {
     pub frames: Option<u64>,
     /// The number of audio streams (copied to the output unless disabled).
     pub audio_streams: usize,
+    /// The number of subtitle streams (copied when the output's container can hold them).
+    pub subtitle_streams: usize,
     pub color: ColorSpec,
     /// Display rotation in degrees (from the display matrix side data), kept on output.
     pub rotation: f64,
@@ -141,6 +147,7 @@ impl VideoInfo {
             duration_s: None,
             frames: None,
             audio_streams: 0,
+            subtitle_streams: 0,
             color,
             rotation: 0.0,
         }

@@ -1,20 +1,12 @@
 //! Probing without decoding: what streams a file has and how many packets each carries, and the video
 //! timestamps in presentation order. Tests compare an input and an output with it (same frames, same
-//! instants, audio kept).
+//! instants, audio, subtitles and chapters kept).
 
 use ffmpeg::{media, Packet};
 use ffmpeg_next as ffmpeg;
 
 use super::ffi;
-use super::{ffmpeg_url, Rational, VideoError};
-
-/// The kind of a stream.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum StreamKind {
-    Video,
-    Audio,
-    Other,
-}
+use super::{ffmpeg_url, Rational, StreamKind, VideoError};
 
 /// One stream of a probed file.
 #[derive(Debug, Clone)]
@@ -51,6 +43,8 @@ pub struct ProbeInfo {
     pub audio_streams: usize,
     /// Packets stored in all audio streams (discarded ones included: they are part of what is kept).
     pub audio_packets: u64,
+    /// Chapters.
+    pub chapters: usize,
     /// Display rotation of the video stream in degrees (counterclockwise), 0 when none.
     pub rotation: f64,
 }
@@ -59,6 +53,14 @@ impl ProbeInfo {
     /// The first video stream's probe.
     pub fn video(&self) -> Option<&StreamProbe> {
         self.streams.get(self.video_stream)
+    }
+
+    /// The streams of `kind` and the packets stored in them (as `audio_streams`, `audio_packets`).
+    pub fn count(&self, kind: StreamKind) -> (usize, u64) {
+        self.streams
+            .iter()
+            .filter(|s| s.kind == kind)
+            .fold((0, 0), |(n, p), s| (n + 1, p + s.packets))
     }
 }
 
@@ -92,11 +94,7 @@ pub fn probe(path: &str) -> Result<ProbeInfo, VideoError> {
         .streams()
         .map(|s| {
             let params = s.parameters();
-            let kind = match params.medium() {
-                media::Type::Video => StreamKind::Video,
-                media::Type::Audio => StreamKind::Audio,
-                _ => StreamKind::Other,
-            };
+            let kind = StreamKind::of(params.medium());
             let tb: Rational = s.time_base().into();
             StreamProbe {
                 index: s.index(),
@@ -144,23 +142,22 @@ pub fn probe(path: &str) -> Result<ProbeInfo, VideoError> {
         }
     }
     video_pts.sort_unstable();
-    let audio: Vec<&StreamProbe> = streams
-        .iter()
-        .filter(|s| s.kind == StreamKind::Audio)
-        .collect();
-    let (audio_streams, audio_packets) = (audio.len(), audio.iter().map(|s| s.packets).sum());
+    let chapters = input.nb_chapters() as usize;
     let v = &streams[video_stream];
-    Ok(ProbeInfo {
+    let mut info = ProbeInfo {
         video_time_base: v.time_base,
         video_frames: v.packets - v.discarded,
         video_stream,
         width,
         height,
         video_pts,
-        audio_streams,
-        audio_packets,
+        audio_streams: 0,
+        audio_packets: 0,
+        chapters,
         duration_s,
         rotation,
         streams: std::mem::take(&mut streams),
-    })
+    };
+    (info.audio_streams, info.audio_packets) = info.count(StreamKind::Audio);
+    Ok(info)
 }

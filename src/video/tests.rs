@@ -15,11 +15,11 @@ const VFR_PTS: [i64; 20] = [
     0, 33, 70, 100, 166, 200, 233, 300, 333, 366, 400, 450, 500, 533, 566, 633, 666, 700, 766, 800,
 ];
 
-fn tmp() -> tempfile::TempDir {
+pub(super) fn tmp() -> tempfile::TempDir {
     tempfile::tempdir().expect("temp dir")
 }
 
-fn fast() -> EncoderSettings {
+pub(super) fn fast() -> EncoderSettings {
     EncoderSettings {
         preset: "ultrafast".into(),
         crf: 20,
@@ -55,6 +55,7 @@ fn info_1000() -> VideoInfo {
         duration_s: None,
         frames: None,
         audio_streams: 0,
+        subtitle_streams: 0,
         color: ColorSpec {
             matrix: ColorMatrix::Bt601,
             range: ColorRange::Limited,
@@ -72,11 +73,11 @@ fn mean_abs_diff(a: &[u8], b: &[u8]) -> f64 {
         / a.len() as f64
 }
 
-fn have_ffmpeg() -> bool {
+pub(super) fn have_ffmpeg() -> bool {
     crate::test_env::ffmpeg_cli("video tests")
 }
 
-fn ffmpeg_cli(args: &[&str]) {
+pub(super) fn ffmpeg_cli(args: &[&str]) {
     let out = Command::new("ffmpeg")
         .args(["-v", "error", "-y"])
         .args(args)
@@ -89,7 +90,7 @@ fn ffmpeg_cli(args: &[&str]) {
     );
 }
 
-fn s(p: &Path) -> &str {
+pub(super) fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 temp path")
 }
 
@@ -248,7 +249,7 @@ fn wrong_frame_size_is_an_error() {
     drop(enc);
 }
 
-fn lavfi_clip(dir: &Path, name: &str, extra: &[&str]) -> PathBuf {
+pub(super) fn lavfi_clip(dir: &Path, name: &str, extra: &[&str]) -> PathBuf {
     let path = dir.join(name);
     let mut args = vec![
         "-f",
@@ -273,7 +274,7 @@ fn lavfi_clip(dir: &Path, name: &str, extra: &[&str]) -> PathBuf {
 }
 
 /// Decoder → Encoder as the pipeline does it, frames and passthrough in order.
-fn pipe_through(input: &Path, output: &Path, settings: &EncoderSettings) -> EncodeStats {
+pub(super) fn pipe_through(input: &Path, output: &Path, settings: &EncoderSettings) -> EncodeStats {
     let mut dec = Decoder::open(s(input), None).expect("open input");
     let mut enc = Encoder::create(s(output), &dec, settings).expect("create output");
     let mut recycled = None;
