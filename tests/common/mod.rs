@@ -121,11 +121,13 @@ pub fn shared_data(test: &str) -> Option<PathBuf> {
     }
 }
 
-/// Every frame of a video: (pts, image), and the number of non-video packets and streams.
+/// Every frame of a video: (pts, image), and the number of audio and subtitle streams and packets.
 pub struct Decoded {
     pub frames: Vec<(Option<i64>, Yuv420)>,
     pub audio_streams: usize,
     pub audio_packets: usize,
+    pub subtitle_streams: usize,
+    pub subtitle_packets: usize,
     pub time_base: fat::video::Rational,
     pub duration_s: Option<f64>,
 }
@@ -134,16 +136,27 @@ pub fn decode_all(path: &Path) -> Decoded {
     let mut d = Decoder::open(&path.to_string_lossy(), None).expect("opening the video");
     let info = d.info().clone();
     let mut frames = Vec::new();
-    let mut audio_packets = 0;
+    let (mut audio_packets, mut subtitle_packets) = (0, 0);
+    let mut count = |passthrough: &[fat::video::Passthrough]| {
+        for p in passthrough {
+            match p.kind() {
+                fat::video::StreamKind::Audio => audio_packets += 1,
+                fat::video::StreamKind::Subtitle => subtitle_packets += 1,
+                _ => {}
+            }
+        }
+    };
     while let Some(f) = d.next_frame(None).expect("decoding") {
-        audio_packets += f.passthrough.len();
+        count(&f.passthrough);
         frames.push((f.pts, f.image));
     }
-    audio_packets += d.take_passthrough().len();
+    count(&d.take_passthrough());
     Decoded {
         frames,
         audio_streams: info.audio_streams,
         audio_packets,
+        subtitle_streams: info.subtitle_streams,
+        subtitle_packets,
         time_base: info.time_base,
         duration_s: info.duration_s,
     }
