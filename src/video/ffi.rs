@@ -252,8 +252,11 @@ pub(super) fn muxer_holds(muxer: &str, codec: ffmpeg::codec::Id) -> Option<bool>
 }
 
 fn query_codec(format: *const sys::AVOutputFormat, codec: ffmpeg::codec::Id) -> Option<bool> {
-    if codec == ffmpeg::codec::Id::None || format.is_null() {
-        return (codec != ffmpeg::codec::Id::None).then_some(false);
+    if codec == ffmpeg::codec::Id::None {
+        return Some(false);
+    }
+    if format.is_null() {
+        return None;
     }
     // SAFETY: `format` is a static muxer description; the call only reads it.
     let r = unsafe { sys::avformat_query_codec(format, codec.into(), sys::FF_COMPLIANCE_NORMAL) };

@@ -35,8 +35,9 @@ pub enum StreamKind {
     Data,
     /// A file carried in the container (a Matroska font), with no packets.
     Attachment,
-    /// A stream FFmpeg knows no kind for.
+    /// A stream FFmpeg knows no kind for (`unknown` in messages and reports).
     #[default]
+    #[serde(rename = "unknown")]
     Other,
 }
 
@@ -435,10 +436,10 @@ pub(super) fn map_streams(
         let (fate, reason) = decide(&s, &rules, holds, elsewhere);
         match (fate, &reason) {
             (Fate::Dropped, Some(why)) => {
-                tracing::warn!("{input_name}: {} is not copied: {why}", s.describe())
+                tracing::warn!("video {input_name}: {} is not copied: {why}", s.describe())
             }
             (Fate::Left | Fate::Rebuilt, Some(why)) => tracing::info!(
-                "{input_name}: {} is not copied as a stream: {why}",
+                "video {input_name}: {} is not copied as a stream: {why}",
                 s.describe()
             ),
             _ => {}
@@ -474,7 +475,8 @@ pub(super) fn map_streams(
     }
     if !located.is_empty() {
         tracing::warn!(
-            "{input_name}: metadata not copied, as a location tells where the person filmed was: {}",
+            "video {input_name}: metadata not copied, as a location tells where the person \
+             filmed was: {}",
             located.join("; ")
         );
     }
