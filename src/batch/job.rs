@@ -147,7 +147,8 @@ fn remove_unfinished(item: &Item, report: &Path) {
     let _ = std::fs::remove_file(report);
 }
 
-/// The record of a child that exited 0: its report, the output's stamp.
+/// The record of a child that exited 0: its report, the output's stamp, the input's (with
+/// `--verify-inputs`, its content hash), the settings and their hash.
 fn finish(
     layout: &Layout,
     manifest: &Manifest,
@@ -161,13 +162,15 @@ fn finish(
         serde_json::from_str(&text).map_err(|e| format!("its report is not JSON: {e}"))?;
     let output = FileStamp::of(&item.output)
         .ok_or_else(|| format!("fat deidentify wrote no {}", item.output.display()))?;
-    let input =
-        FileStamp::of(&item.input).ok_or_else(|| format!("{} is gone", item.input.display()))?;
+    let input = FileStamp::with_hash(&item.input, manifest.verify_inputs)
+        .ok_or_else(|| format!("{} is gone", item.input.display()))?;
+    let settings = Settings::of(manifest, item);
     let record = Record {
-        fat_version: env!("CARGO_PKG_VERSION").into(),
+        fat_version: super::FAT_VERSION.into(),
+        settings_hash: Some(settings.hash()),
         input,
         output,
-        settings: Settings::of(manifest, item),
+        settings,
         host: super::hostname(),
         finished_s: super::now_s(),
         seconds,

@@ -5,7 +5,8 @@
 //! holds `host pid` of its owner. While the item runs its owner refreshes the file's modification time
 //! every [`REFRESH`] seconds; a lock not refreshed for [`STALE`] seconds (its owner was killed with
 //! its node, or `kill -9`), or one of this host whose process is gone, is stale and is taken over.
-//! Dropping the [`Lock`] removes it. The takeover of a stale lock is not atomic (two processes that
+//! Dropping the [`Lock`] removes it. A batch's registration on the output folder
+//! ([`super::runs`]) is refreshed and taken for stale by the same rule ([`owner_gone`]). The takeover of a stale lock is not atomic (two processes that
 //! both find it stale in the same instant could both take it); the completion record is still written
 //! atomically, so the worst case is one video de-identified twice.
 
@@ -33,16 +34,22 @@ fn owner() -> String {
 /// Whether the lock at `path` is stale: not refreshed for [`STALE`] seconds, or held by a process
 /// of this host that no longer runs.
 fn stale(path: &Path, text: &str) -> bool {
+    let mut words = text.split_whitespace();
+    let host = words.next();
+    let pid = words.next().and_then(|p| p.parse::<i32>().ok());
+    owner_gone(path, host, pid)
+}
+
+/// Whether the owner of the file at `path` (a lock, or a batch's registration in
+/// [`super::runs`]), process `pid` of `host`, is gone: the file was not refreshed for [`STALE`]
+/// seconds, or `host` is this host and `pid` no longer runs. Missing `host` or `pid`: by the
+/// file's age alone.
+pub(crate) fn owner_gone(path: &Path, host: Option<&str>, pid: Option<i32>) -> bool {
     let old = std::fs::metadata(path)
         .and_then(|m| m.modified())
         .ok()
         .and_then(|t| SystemTime::now().duration_since(t).ok())
         .is_some_and(|age| age > Duration::from_secs(STALE));
-    let mut words = text.split_whitespace();
-    let (host, pid) = (
-        words.next(),
-        words.next().and_then(|p| p.parse::<i32>().ok()),
-    );
     let gone = match (host, pid) {
         (Some(h), Some(pid)) if h == super::hostname() => {
             // SAFETY: kill with signal 0 only checks whether the process exists.

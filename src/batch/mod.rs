@@ -11,11 +11,16 @@
 //! - [`manifest`] is the plan, written to `OUTDIR/.fat-batch/manifest.json`: the `fat` binary, the
 //!   de-identification settings (as `fat deidentify` flags) and one item per video (input, output,
 //!   targets, landmark file). Every runner reads the items from it by index.
-//! - [`record`] says whether an item is done: its completion record (input size and modification
-//!   time, settings, output size and time, the run's report) is written only after the output is
-//!   committed, so a killed run leaves no record and the next run redoes the item.
+//! - [`record`] says whether an item is done: its completion record (fat's version, input size and
+//!   modification time, the settings and their hash, output size and time, the run's report) is
+//!   written only after the output is committed, so a killed run leaves no record and the next run
+//!   redoes the item; a record of another fat or of other settings is redone too. [`digest`]
+//!   hashes the targets' contents and the settings (and, with `--verify-inputs`, the inputs').
 //! - [`lock`] makes an item safe to run twice at once (two array tasks, a retry beside a straggler):
 //!   a lock file created exclusively, refreshed while the item runs, taken over once stale.
+//! - [`runs`] keeps two batches with different settings off one output folder: each batch at work
+//!   registers in `.fat-batch/runs/` (refreshed and stale as a lock is), and a batch whose settings
+//!   differ from one registered before it refuses before any work.
 //! - [`job`] runs one item: a child `fat deidentify` process (a crash or a panic of one video cannot
 //!   take the others down), its progress read from its stdout, its log and its record kept.
 //! - [`pool`] runs the pending items on this machine with `--jobs N` workers, a progress bar and
@@ -27,6 +32,7 @@
 //! Everything a batch keeps is under `OUTDIR/.fat-batch/` ([`Layout`]); the outputs themselves mirror
 //! the inputs' relative paths in `OUTDIR`.
 
+pub mod digest;
 pub mod discover;
 pub mod job;
 pub mod lock;
@@ -36,6 +42,7 @@ pub mod pool;
 pub mod progress;
 pub mod record;
 pub mod report;
+pub mod runs;
 pub mod slurm;
 pub mod status;
 pub mod target_map;
@@ -44,6 +51,9 @@ use std::path::{Path, PathBuf};
 
 /// The folder under the output folder where a batch keeps its state.
 pub const STATE_DIR: &str = ".fat-batch";
+
+/// This fat's version, kept in every completion record: a record of another version is redone.
+pub const FAT_VERSION: &str = env!("CARGO_PKG_VERSION");
 
 /// Why a batch cannot be planned or run.
 #[derive(Debug, thiserror::Error)]
@@ -60,6 +70,9 @@ pub enum BatchError {
     Out(#[from] crate::outfile::OutError),
     #[error("{path}: {message}")]
     Parse { path: String, message: String },
+    /// Another batch with other settings is at work on the output folder ([`runs`]).
+    #[error("{0}")]
+    Conflict(String),
 }
 
 impl BatchError {
@@ -95,6 +108,11 @@ impl Layout {
 
     pub fn script(&self) -> PathBuf {
         self.state().join("job.sh")
+    }
+
+    /// Where the batches at work on this folder register ([`runs`]).
+    pub fn runs(&self) -> PathBuf {
+        self.state().join("runs")
     }
 
     pub fn logs(&self) -> PathBuf {

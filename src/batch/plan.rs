@@ -1,12 +1,15 @@
 //! Planning a batch: from the inputs, the output folder, the targets and the settings to the
 //! [`Manifest`], with every check that can be made before any work: the videos found, each one's
 //! target (`--target-map`, else `--target`) and landmark file (`--landmarks-suffix`) existing, every
-//! target file readable as a target. Everything missing is named at once.
+//! target file readable as a target. Everything missing is named at once. The manifest is not
+//! written here: a runner first registers the batch (`super::runs`), so that a batch refused
+//! because another one with other settings is at work leaves that one's manifest alone.
 
 use std::path::{Path, PathBuf};
 
 use super::discover::discover;
 use super::manifest::{Item, Manifest, VERSION};
+use super::runs::BatchSettings;
 use super::target_map::TargetMap;
 use super::BatchError;
 
@@ -20,9 +23,13 @@ pub struct Request<'a> {
     pub target_map: Option<&'a Path>,
     /// `--landmarks-suffix`: each video `DIR/NAME.EXT` reads `DIR/NAME` + suffix.
     pub landmarks_suffix: Option<&'a str>,
-    /// The `fat deidentify` flags of every video.
+    /// The `fat deidentify` flags of every video, each with its value.
     pub settings: Vec<String>,
+    /// The files that `settings` name (`--dlib-model`).
+    pub flag_files: Vec<PathBuf>,
     pub strict: bool,
+    /// `--verify-inputs`: compare the inputs by content (SHA-256).
+    pub verify_inputs: bool,
     /// The `fat` binary that runs the items.
     pub fat: PathBuf,
 }
@@ -49,12 +56,13 @@ fn output_folder(outdir: &Path) -> Result<PathBuf, BatchError> {
     Ok(absolute(outdir))
 }
 
-/// Plans the batch (see the module docs); creates the output folder.
+/// Plans the batch (see the module docs); creates the output folder, writes nothing into it.
 pub fn plan(req: &Request) -> Result<Manifest, BatchError> {
     let outdir = output_folder(req.outdir)?;
     let found = discover(req.inputs, &outdir)?;
     let map = req.target_map.map(TargetMap::load).transpose()?;
     let default: Vec<PathBuf> = req.targets.iter().map(|t| absolute(t)).collect();
+    let flag_files: Vec<PathBuf> = req.flag_files.iter().map(|f| absolute(f)).collect();
     let mut items = Vec::with_capacity(found.len());
     let mut missing = Vec::new();
     for f in found {
@@ -86,23 +94,45 @@ pub fn plan(req: &Request) -> Result<Manifest, BatchError> {
             if n > 10 { "; …" } else { "" }
         )));
     }
+    let batch = BatchSettings::new(
+        &req.settings,
+        &default,
+        req.target_map.map(absolute).as_deref(),
+        req.landmarks_suffix,
+        &flag_files,
+    );
     Ok(Manifest {
         version: VERSION,
         fat: req.fat.clone(),
         outdir,
         settings: req.settings.clone(),
+        flag_files,
+        batch,
         strict: req.strict,
+        verify_inputs: req.verify_inputs,
         items,
     })
 }
 
-/// Loads each distinct target once; adds the ones that are missing or not target files.
+/// Loads each distinct target once (a file, or a built-in target named `builtin:NAME`); adds the
+/// ones that are missing or not targets.
 fn check_targets(items: &[Item], missing: &mut Vec<String>) {
     let mut seen: Vec<&PathBuf> = items.iter().flat_map(|i| &i.targets).collect();
     seen.sort();
     seen.dedup();
     for t in seen {
-        if let Err(e) = crate::target::Target::load(t) {
+        let builtin = t
+            .to_str()
+            .and_then(|s| s.strip_prefix(crate::pipeline::choose::BUILTIN_PREFIX));
+        let loaded = match builtin {
+            Some(name) => crate::builtin::load(name)
+                .map(drop)
+                .map_err(|e| e.to_string()),
+            None => crate::target::Target::load(t)
+                .map(drop)
+                .map_err(|e| e.to_string()),
+        };
+        if let Err(e) = loaded {
             missing.push(format!("target {}: {e}", t.display()));
         }
     }

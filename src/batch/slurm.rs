@@ -139,7 +139,7 @@ pub fn submit(
 }
 
 /// Whether job `id` is still in Slurm's queue (pending, running or completing).
-fn queued(id: &str) -> Result<bool, String> {
+pub(crate) fn queued(id: &str) -> Result<bool, String> {
     let out = Command::new("squeue")
         .args(["-h", "-j", id, "-o", "%T"])
         .output()
@@ -187,11 +187,14 @@ mod tests {
     #[test]
     fn the_script_quotes_paths_and_runs_the_task_index() {
         let m = Manifest {
-            version: 1,
+            version: super::super::manifest::VERSION,
             fat: "/opt/fat it's/fat".into(),
             outdir: "/data/out".into(),
             settings: vec![],
+            flag_files: vec![],
+            batch: super::super::runs::BatchSettings::new(&[], &[], None, None, &[]),
             strict: false,
+            verify_inputs: false,
             items: vec![],
         };
         let s = script(&m);

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use serde::Serialize;
 
 use super::manifest::Manifest;
-use super::record::{self, State};
+use super::record::{self, State, NOT_DONE};
 
 /// One item's state, as `fat batch status --json` shows it.
 #[derive(Debug, Clone, Serialize)]
@@ -78,7 +78,7 @@ impl Status {
                 output: item.output.clone(),
                 state: s.name(),
                 reason: match s {
-                    State::Pending(why) => Some(why.to_string()),
+                    State::Pending(why) => Some(why.clone()),
                     _ => None,
                 },
                 error: match s {
@@ -129,6 +129,40 @@ impl Status {
                 Some(format!("  [{}] {}: {e}", i.index, i.input.display()))
             })
             .collect()
+    }
+
+    /// Why the pending items that were done before are to be done again, one line per reason (at
+    /// most 10): `PREFIXN videos: REASON (e.g. [I] INPUT)`. Items never done are left out.
+    pub fn redo_lines(&self, prefix: &str) -> Vec<String> {
+        let mut reasons: Vec<(&str, usize, &ItemStatus)> = Vec::new();
+        for i in &self.items {
+            let Some(r) = i.reason.as_deref().filter(|r| *r != NOT_DONE) else {
+                continue;
+            };
+            match reasons.iter_mut().find(|(seen, _, _)| *seen == r) {
+                Some((_, n, _)) => *n += 1,
+                None => reasons.push((r, 1, i)),
+            }
+        }
+        let more = reasons.len().saturating_sub(10);
+        let mut lines: Vec<String> = reasons
+            .iter()
+            .take(10)
+            .map(|(r, n, i)| {
+                format!(
+                    "{prefix}{n} video{}: {r} (e.g. [{}] {})",
+                    if *n == 1 { "" } else { "s" },
+                    i.index,
+                    i.input.display()
+                )
+            })
+            .collect();
+        if more > 0 {
+            lines.push(format!(
+                "{prefix}… and {more} other reasons (`fat batch status --json`)"
+            ));
+        }
+        lines
     }
 
     /// Whether every item is done.

@@ -162,7 +162,9 @@ pub struct Args {
     pub target: Vec<PathBuf>,
     /// The output video, or `-` for stdout (then --format is needed). With several inputs, a folder
     /// input, or a value ending in `/`: the output folder (batch mode), where each output keeps its
-    /// input's path below the folder given.
+    /// input's path below the folder given; the videos done with these settings are skipped, and a
+    /// batch refuses while another with other settings is at work on the folder (`fat batch
+    /// --help`).
     #[arg(short, long)]
     pub output: String,
     #[command(flatten)]

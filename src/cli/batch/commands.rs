@@ -13,6 +13,7 @@ use fat::batch::plan::{self, Request};
 use fat::batch::pool::{self, PoolOptions};
 use fat::batch::record::State;
 use fat::batch::report::{BatchReport, RunCounts};
+use fat::batch::runs::{self, Registration};
 use fat::batch::slurm::{self, SlurmOptions};
 use fat::batch::status::{self, Status};
 
@@ -56,7 +57,7 @@ pub fn run_local(
         let ins: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
         fat::outfile::check(r, &ins).map_err(|e| anyhow::anyhow!("--report: {e}"))?;
     }
-    let manifest = plan_batch(
+    let (manifest, _registration) = plan_batch(
         &inputs,
         Path::new(&a.output),
         &a.target,
@@ -67,7 +68,7 @@ pub fn run_local(
     let interrupts = interrupts();
     let before = status::states(&manifest);
     let todo = status::to_do(&before);
-    let found = Status::of(&manifest, &before).counts;
+    let found = Status::of(&manifest, &before);
     let jobs = a.batch.jobs.unwrap_or(1) as usize;
     if !quiet {
         eprintln!(
@@ -77,7 +78,11 @@ pub fn run_local(
             todo.len(),
             jobs.min(todo.len().max(1))
         );
+        for l in found.redo_lines("fat: batch: to redo, ") {
+            eprintln!("{l}");
+        }
     }
+    let found = found.counts;
     let opts = PoolOptions {
         jobs,
         progress: !quiet && super::super::stderr_is_terminal(),
@@ -147,6 +152,9 @@ fn conclude(manifest: &Manifest, states: &[State], strict: bool, counts: &RunCou
     ExitCode::SUCCESS
 }
 
+/// Plans the batch, registers it on the output folder (refused, before anything is written, when
+/// a batch with other settings is at work there) and writes its manifest. The registration lasts
+/// as long as the value returned.
 pub(super) fn plan_batch(
     inputs: &[PathBuf],
     outdir: &Path,
@@ -154,23 +162,32 @@ pub(super) fn plan_batch(
     batch: &BatchFlags,
     strict: bool,
     subcommand: &[&str],
-) -> anyhow::Result<Manifest> {
+) -> anyhow::Result<(Manifest, Registration)> {
+    let (settings, flag_files) = settings_args(subcommand)?;
     let manifest = plan::plan(&Request {
         inputs,
         outdir,
         targets,
         target_map: batch.target_map.as_deref(),
         landmarks_suffix: batch.landmarks_suffix.as_deref(),
-        settings: settings_args(subcommand)?,
+        settings,
+        flag_files,
         strict,
+        verify_inputs: batch.verify_inputs,
         fat: current_fat()?,
     })?;
-    manifest.save(&manifest.layout())?;
-    Ok(manifest)
+    let layout = manifest.layout();
+    let registration = runs::register(
+        &layout,
+        &manifest.batch,
+        &format!("fat {}", subcommand.join(" ")),
+    )?;
+    manifest.save(&layout)?;
+    Ok((manifest, registration))
 }
 
 pub(super) fn submit(a: SubmitArgs, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
-    let manifest = a.plan.plan(strict, "submit")?;
+    let (manifest, registration) = a.plan.plan(strict, "submit")?;
     let todo = status::to_do(&status::states(&manifest));
     if todo.is_empty() {
         eprintln!(
@@ -188,6 +205,16 @@ pub(super) fn submit(a: SubmitArgs, quiet: bool, strict: bool) -> anyhow::Result
         sbatch_args: a.sbatch_arg,
     };
     let id = slurm::submit(&manifest, &todo, &opts)?;
+    // Registered for as long as Slurm has it queued (its pending tasks have no process yet).
+    let layout = manifest.layout();
+    if let Err(e) = registration.add_job(&layout, &id) {
+        tracing::warn!(
+            "registering job {id} on {}: {e} (a batch with other settings started there while \
+             the job is queued would not be refused)",
+            layout.outdir.display()
+        );
+    }
+    drop(registration);
     println!("{id}");
     eprintln!(
         "fat: submitted job {id}: {} of {} videos (--array={}), logs in {}; follow it with `fat batch \
@@ -209,6 +236,7 @@ pub(super) fn submit(a: SubmitArgs, quiet: bool, strict: bool) -> anyhow::Result
             last = line;
         }
     })?;
+    runs::remove_job(&layout, &id);
     let states = status::states(&manifest);
     let st = Status::of(&manifest, &states);
     eprintln!("fat: job {id} finished: {}", st.summary_line());
@@ -244,6 +272,12 @@ pub(super) fn run_one(a: RunArgs) -> anyhow::Result<ExitCode> {
     let index = index_of(&a)?;
     let manifest = Manifest::load(&a.outdir)?;
     let item = manifest.item(index)?.clone();
+    // The tasks of one array share the manifest's settings, so they never refuse each other.
+    let _registration = runs::register(
+        &manifest.layout(),
+        &manifest.batch,
+        &format!("fat batch run --index {index}"),
+    )?;
     let interrupts = interrupts();
     let hooks = Hooks {
         frames: &|_| {},
@@ -287,19 +321,28 @@ pub(super) fn run_one(a: RunArgs) -> anyhow::Result<ExitCode> {
 pub(super) fn show_status(a: StatusArgs) -> anyhow::Result<ExitCode> {
     let manifest = Manifest::load(&a.outdir)?;
     let st = Status::of(&manifest, &status::states(&manifest));
+    let batches = runs::live(&manifest.layout());
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&st)?);
+        let mut json = serde_json::to_value(&st)?;
+        json["batches"] = serde_json::to_value(batches.iter().map(|(_, m)| m).collect::<Vec<_>>())?;
+        println!("{}", serde_json::to_string_pretty(&json)?);
     } else {
         println!("{}: {}", manifest.outdir.display(), st.summary_line());
         for l in st.failure_lines() {
             println!("{l}");
+        }
+        for l in st.redo_lines("  pending: ") {
+            println!("{l}");
+        }
+        for (_, m) in &batches {
+            println!("  at work: {}", m.describe());
         }
     }
     Ok(ExitCode::SUCCESS)
 }
 
 pub(super) fn plan_only(a: PlanArgs, strict: bool) -> anyhow::Result<ExitCode> {
-    let manifest = a.plan(strict, "plan")?;
+    let (manifest, _registration) = a.plan(strict, "plan")?;
     let todo = status::to_do(&status::states(&manifest));
     let n = manifest.items.len();
     println!("{n}");

@@ -16,6 +16,7 @@ use clap::{ArgAction, Args as _, CommandFactory, Subcommand};
 
 use fat::batch::manifest::Manifest;
 use fat::batch::pool::Interrupts;
+use fat::batch::runs::Registration;
 
 /// Flags of batch mode shared by `fat deidentify` and `fat batch submit`.
 #[derive(Debug, clap::Args)]
@@ -32,6 +33,14 @@ pub struct BatchFlags {
     /// `.openface.csv`); without it every face is tracked.
     #[arg(long)]
     pub landmarks_suffix: Option<String>,
+    /// Batch mode: hash each input's content (SHA-256, with its landmark file's) into its completion
+    /// record, and take a video for done only if the hash is the same, so that an input changed in
+    /// place with its size and modification time kept is redone. Off by default, since it reads
+    /// every input in full at every run (a re-run of a done archive then takes as long as reading
+    /// it); without it an input is compared by size and modification time. A record made without the
+    /// flag holds no hash: its video is redone the first time the flag is given.
+    #[arg(long)]
+    pub verify_inputs: bool,
 }
 
 impl BatchFlags {
@@ -41,6 +50,7 @@ impl BatchFlags {
             ("--jobs", self.jobs.is_some()),
             ("--target-map", self.target_map.is_some()),
             ("--landmarks-suffix", self.landmarks_suffix.is_some()),
+            ("--verify-inputs", self.verify_inputs),
         ];
         if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
             bail!(
@@ -52,8 +62,22 @@ impl BatchFlags {
     }
 }
 
+/// What "done" means, and one batch at a time on a folder: the end of `fat batch --help`.
+const BATCH_HELP: &str = "\
+Done: a video is done when its completion record (OUTDIR/.fat-batch/done/) agrees with its input \
+(size and modification time; with --verify-inputs, its content's SHA-256), its output, this fat's \
+version and the settings (every de-identification flag with its value, the targets by content, the \
+files the flags name); anything else is redone, and `fat batch status` says why (\"made by fat \
+0.1.0; this is fat 0.2.0\", \"made with other settings (other flags: --crf=30 (was --crf=20))\").
+
+One batch at a time: a batch registers in OUTDIR/.fat-batch/runs/ while it works (a Slurm job array \
+while it is queued); one whose settings differ from those of a batch at work there refuses before \
+any work, naming that batch (host, pid, start) and how the settings differ. Batches with the same \
+settings (the tasks of one array, a local run beside it) share the work, each video done once.";
+
 /// `fat batch`: a batch as a job array (Slurm, or any engine that hands out indices).
 #[derive(Debug, clap::Args)]
+#[command(after_help = BATCH_HELP)]
 pub struct Args {
     #[command(subcommand)]
     pub command: BatchCommand,
@@ -62,13 +86,16 @@ pub struct Args {
 #[derive(Debug, Subcommand)]
 pub enum BatchCommand {
     /// Plan a batch (write OUTDIR/.fat-batch/manifest.json) without running it: for engines that
-    /// run `fat batch run OUTDIR --index I` themselves (Kubernetes, GNU parallel).
+    /// run `fat batch run OUTDIR --index I` themselves (Kubernetes, GNU parallel). Refused while a
+    /// batch with other settings is at work on OUTDIR.
     Plan(PlanArgs),
-    /// Plan a batch and submit its pending videos as a Slurm job array.
+    /// Plan a batch and submit its pending videos as a Slurm job array (registered on OUTDIR while
+    /// queued; refused while a batch with other settings is at work there).
     Submit(SubmitArgs),
     /// De-identify one item of a planned batch (what each array task runs; safe to run twice).
     Run(RunArgs),
-    /// Count a batch's items done, failed, running and pending, with the errors.
+    /// Count a batch's items done, failed, running and pending (with why: not done yet, its input
+    /// changed, made by another fat or with other settings …), the errors, and the batches at work.
     Status(StatusArgs),
 }
 
@@ -91,8 +118,9 @@ pub struct PlanArgs {
 }
 
 impl PlanArgs {
-    /// Checks the settings, plans the batch and writes its manifest.
-    fn plan(&self, strict: bool, subcommand: &str) -> anyhow::Result<Manifest> {
+    /// Checks the settings, plans the batch, registers it (refused when another batch with other
+    /// settings is at work on the folder) and writes its manifest.
+    fn plan(&self, strict: bool, subcommand: &str) -> anyhow::Result<(Manifest, Registration)> {
         if self.batch.jobs.is_some() {
             bail!("--jobs is for `fat deidentify DIR -o OUTDIR/`; a job array runs its tasks as the engine allows (sbatch: --array-limit)");
         }
@@ -193,10 +221,12 @@ fn interrupts() -> &'static Interrupts {
 /// The settings flags whose values are files.
 const PATH_FLAGS: &[&str] = &["dlib-model"];
 
-/// The settings flags (`deidentify::Settings`) given on this command line, in their definition
-/// order, as `--flag` or `--flag=value`: what every video of the batch gets, and what its record
-/// compares. `path` is the subcommand (`["deidentify"]`, `["batch", "submit"]`).
-fn settings_args(path: &[&str]) -> anyhow::Result<Vec<String>> {
+/// The settings flags (`deidentify::Settings`) of this command line, in their definition order, as
+/// `--flag` or `--flag=value`, every one that has a value (given, or its default: what the video
+/// is made with, however it was spelled), and the files they name: what every video of the batch
+/// gets, and what its record compares. `path` is the subcommand (`["deidentify"]`, `["batch",
+/// "submit"]`).
+fn settings_args(path: &[&str]) -> anyhow::Result<(Vec<String>, Vec<PathBuf>)> {
     let root = super::Cli::command().try_get_matches_from(std::env::args_os())?;
     let mut m = &root;
     for p in path {
@@ -205,28 +235,34 @@ fn settings_args(path: &[&str]) -> anyhow::Result<Vec<String>> {
             .with_context(|| format!("no {p} subcommand on the command line"))?;
     }
     let defs = super::deidentify::Settings::augment_args(clap::Command::new("settings"));
-    let mut out = Vec::new();
+    let (mut out, mut files) = (Vec::new(), Vec::new());
     for arg in defs.get_arguments() {
         let id = arg.get_id().as_str();
-        let given = m.value_source(id) == Some(clap::parser::ValueSource::CommandLine);
-        let Some(long) = arg.get_long().filter(|_| given) else {
+        let Some(long) = arg.get_long().filter(|_| m.value_source(id).is_some()) else {
             continue;
         };
         match arg.get_action() {
-            ArgAction::SetTrue => out.push(format!("--{long}")),
+            ArgAction::SetTrue => {
+                if matches!(m.try_get_one::<bool>(id), Ok(Some(true))) {
+                    out.push(format!("--{long}"));
+                }
+            }
             _ => {
                 for v in m.get_raw(id).into_iter().flatten() {
                     let mut v = PathBuf::from(v);
-                    // A file named relative to here: the tasks run elsewhere (Slurm: in OUTDIR).
-                    if PATH_FLAGS.contains(&long) && v.is_relative() {
-                        v = std::path::absolute(&v).unwrap_or(v);
+                    if PATH_FLAGS.contains(&long) {
+                        // A file named relative to here: the tasks run elsewhere (Slurm: in OUTDIR).
+                        if v.is_relative() {
+                            v = std::path::absolute(&v).unwrap_or(v);
+                        }
+                        files.push(v.clone());
                     }
                     out.push(format!("--{long}={}", v.display()));
                 }
             }
         }
     }
-    Ok(out)
+    Ok((out, files))
 }
 
 fn current_fat() -> anyhow::Result<PathBuf> {
