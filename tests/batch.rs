@@ -9,17 +9,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant, SystemTime};
 
-use common::{decode_all, fat, read_json, run_err, run_ok, sample_target, samples, skip};
+use common::{
+    decode_all, fat, put_sample as put, read_json, run_err, run_ok, sample_target, samples, skip,
+    BATCH_LEAN as LEAN,
+};
 use serde_json::Value;
-
-/// Copies the sample clip to `dir/rel` and its landmarks beside it (`.csv`).
-fn put(dir: &Path, rel: &str) -> PathBuf {
-    let p = dir.join(rel);
-    std::fs::create_dir_all(p.parent().unwrap()).unwrap();
-    std::fs::copy(samples().join("clip.mp4"), &p).unwrap();
-    std::fs::copy(samples().join("clip.csv"), p.with_extension("csv")).unwrap();
-    p
-}
 
 /// A folder `in/` with three videos at different depths, and the sample target.
 fn setup() -> (tempfile::TempDir, PathBuf, PathBuf) {
@@ -33,17 +27,6 @@ fn setup() -> (tempfile::TempDir, PathBuf, PathBuf) {
 }
 
 const RELS: [&str; 3] = ["a.mp4", "x/b.mp4", "x/y/c.mkv"];
-
-/// What these tests check is the batch's bookkeeping, not each video's second look, which the
-/// tests of every face (`every_face.rs`, `verifier.rs`, `second_look.rs`) check: the look-alike
-/// check, the search beside the landmark file and the small-face check are left out, which halves
-/// each video's time (2.6 s instead of 5.9 s for the sample clip).
-const LEAN: [&str; 4] = [
-    "--no-lookalike-check",
-    "--trust-landmarks",
-    "--verify-small-every",
-    "0",
-];
 
 /// `fat deidentify INPUTS --target T -o OUT/ --landmarks-suffix .csv` (and `LEAN`).
 fn batch(inputs: &[&Path], out: &Path, target: &Path) -> Command {

@@ -292,3 +292,23 @@ pub fn read_json(path: &Path) -> serde_json::Value {
         std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
+
+/// Copies the sample clip to `dir/rel` and its landmarks beside it (`.csv`): a batch's input.
+pub fn put_sample(dir: &Path, rel: &str) -> PathBuf {
+    let p = dir.join(rel);
+    std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+    std::fs::copy(samples().join("clip.mp4"), &p).unwrap();
+    std::fs::copy(samples().join("clip.csv"), p.with_extension("csv")).unwrap();
+    p
+}
+
+/// What the batch tests check is the batch's bookkeeping, not each video's second look, which the
+/// tests of every face (`every_face.rs`, `verifier.rs`, `second_look.rs`) check: the look-alike
+/// check, the search beside the landmark file and the small-face check are left out, which halves
+/// each video's time (2.6 s instead of 5.9 s for the sample clip).
+pub const BATCH_LEAN: [&str; 4] = [
+    "--no-lookalike-check",
+    "--trust-landmarks",
+    "--verify-small-every",
+    "0",
+];
