@@ -13,10 +13,11 @@
 //! ([`lock::owner_gone`]); a job's is `runs/slurm-JOBID.json`, stale once `squeue` no longer lists
 //! the job (kept when `squeue` cannot be asked: refusing is safe, overwriting is not).
 //!
-//! A batch registers first, then reads the others: when one that is not stale, with another hash,
-//! registered before it (by start time, then by file name, so that of two starting at once exactly
-//! one goes on), it removes its own registration and refuses, naming that batch, how the settings
-//! differ and what to do. Batches with the same settings (the tasks of one array, a local run beside
+//! A batch registers first, then reads the others: when the oldest registration there that is not
+//! stale (by start time, then by file name, so that of two starting at once exactly one goes on)
+//! has another hash, it removes its own and refuses, naming that batch, how the settings differ and
+//! what to do. The oldest, not any earlier one: a batch about to be refused itself (registered, not
+//! yet removed) must not turn away a later one with the oldest's settings. Batches with the same settings (the tasks of one array, a local run beside
 //! it, a resubmission) go on together, as the items' locks let them.
 
 use std::path::{Path, PathBuf};
@@ -232,8 +233,8 @@ pub struct Registration {
 }
 
 /// Registers this process as a batch at work on `layout`'s folder with `settings`, then refuses
-/// ([`BatchError::Conflict`], its registration removed) when a batch with other settings registered
-/// there before it and is not stale. `command` is what the registration shows (`fat deidentify`).
+/// ([`BatchError::Conflict`], its registration removed) when the oldest batch registered there and
+/// not stale has other settings. `command` is what the registration shows (`fat deidentify`).
 pub fn register(
     layout: &Layout,
     settings: &BatchSettings,
@@ -269,14 +270,12 @@ pub fn register(
         stop: Some(stop),
         refresher: Some(refresher),
     };
-    let first = live(layout).into_iter().find(|(other, m)| {
-        m.settings.hash != settings.hash
-            && (m.started_s < reg.marker.started_s
-                || (m.started_s == reg.marker.started_s && *other < name))
-    });
-    match first {
-        Some((_, m)) => Err(BatchError::Conflict(refusal(layout, &m, settings))),
-        None => Ok(reg),
+    // The oldest (ours among them, so there is one unless the folder's runs/ went away).
+    match live(layout).into_iter().next() {
+        Some((_, m)) if m.settings.hash != settings.hash => {
+            Err(BatchError::Conflict(refusal(layout, &m, settings)))
+        }
+        _ => Ok(reg),
     }
 }
 
@@ -448,6 +447,19 @@ mod tests {
             assert!(e.contains(part), "{part:?} in {e}");
         }
         assert_eq!(live(&layout).len(), 1, "the refused one left nothing");
+        // One with other settings registered after the first (about to be refused, not yet
+        // removed) does not turn away a later one with the first's settings.
+        let doomed = Marker {
+            host: "node8".into(),
+            pid: 1,
+            started_s: super::super::now_s() - 1.0,
+            settings: b.clone(),
+            ..first.clone()
+        };
+        let doomed_path = layout.runs().join("node8-1.json");
+        super::super::record::write_json(&doomed_path, &doomed).unwrap();
+        drop(register(&layout, &a, "fat deidentify").expect("the oldest has these settings"));
+        std::fs::remove_file(&doomed_path).unwrap();
 
         // A batch of this host whose process is gone is stale: removed, and no longer refuses.
         first.host = super::super::hostname();
