@@ -162,11 +162,12 @@ pub struct Args {
     pub target: Vec<PathBuf>,
     /// The output video, or `-` for stdout (then --format is needed). With several inputs, a folder
     /// input, or a value ending in `/`: the output folder (batch mode), where each output keeps its
-    /// input's path below the folder given. The input's audio, subtitles, data streams,
-    /// attachments, chapters and metadata are copied as far as the container holds them (mp4: of
-    /// text subtitles only mov_text, no attachments; mkv: no mov_text); other video streams and cover
-    /// art (they may show faces), location metadata and GPS telemetry never are; each stream left
-    /// out is warned of, saying why.
+    /// input's path below the folder given; the videos done with these settings are skipped, and a
+    /// batch refuses while another with other settings is at work on the folder (`fat batch
+    /// --help`). The input's audio, subtitles, data streams, attachments, chapters and metadata are
+    /// copied as far as the container holds them (mp4: of text subtitles only mov_text, no
+    /// attachments; mkv: no mov_text); other video streams and cover art (they may show faces),
+    /// location metadata and GPS telemetry never are; each stream left out is warned of, saying why.
     #[arg(short, long)]
     pub output: String,
     #[command(flatten)]
