@@ -428,16 +428,21 @@ fn a_truncated_stream_and_surplus_landmark_rows_warn_and_strict_fails() {
 
     // The first 45 frames of the clip, with the whole clip's 90 landmark rows.
     let short = dir.path().join("short.mp4");
-    let ok = Command::new("ffmpeg")
-        .args(["-v", "error", "-y", "-i"])
-        .arg(clip())
-        .args(["-frames:v", "45", "-c:v", "libx264", "-preset", "ultrafast"])
-        .arg(&short)
-        .status();
-    match ok {
-        Ok(s) if s.success() => {}
-        _ => return skip("surplus rows: skipped: the ffmpeg CLI is not available"),
+    if !ffmpeg_cli("a_truncated_stream_and_surplus_landmark_rows_warn_and_strict_fails") {
+        return;
     }
+    // A failure of ffmpeg itself fails the test (only a missing ffmpeg skips).
+    ffmpeg(&[
+        "-i".as_ref(),
+        clip().as_os_str(),
+        "-frames:v".as_ref(),
+        "45".as_ref(),
+        "-c:v".as_ref(),
+        "libx264".as_ref(),
+        "-preset".as_ref(),
+        "ultrafast".as_ref(),
+        short.as_os_str(),
+    ]);
     let report = dir.path().join("r.json");
     let out = run_ok(
         loud(&short, &target, &dir.path().join("o.mp4"))
