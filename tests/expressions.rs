@@ -38,6 +38,8 @@ const BLINK: std::ops::Range<usize> = 33..37;
 const OPEN_START: std::ops::Range<usize> = 2..16;
 const OPEN_END: std::ops::Range<usize> = 54..70;
 const CLOSED: std::ops::Range<usize> = 26..32;
+/// From here on (the source's mouth has closed) `--one-pass`'s online neutral has converged.
+const CONVERGED: std::ops::RangeFrom<usize> = CLOSED.start..;
 
 /// Writes the clip (`clip.mp4`) and its true landmarks (`clip.csv`) into `dir`.
 fn write_clip(dir: &Path) {
@@ -246,15 +248,83 @@ fn a_mouth_opened_wide_opens_the_output_as_wide_on_both_paths() {
     check_path(&src, &file, "--landmarks");
     let tracked = run_path(dir, &target, "tracked", true, &[]);
     check_path(&src, &tracked, "tracker");
-    // Without the first pass the tracker's neutral starts from the open mouth of the first
-    // frames: the output's mouth opens less there than with it.
+    // Without the first pass the neutral is estimated from the frames as they come (README:
+    // `--one-pass` "follows the first words less well"): on this clip it starts from the open mouth
+    // of the first frames. How much less the output opens there is printed, not asserted, so that
+    // a better online estimate passes. What must hold of it is what holds of any path once the
+    // estimate has seen the mouth close: the output follows the source's mouth (frame by frame,
+    // and by as much at the end), and it never opens wider than the source's gain allows.
     let online = run_path(dir, &target, "online", true, &["--one-pass"]);
-    let (first, one) = (opening(&tracked, OPEN_START), opening(&online, OPEN_START));
+    check_one_pass(&src, &tracked, &online);
+}
+
+/// Pearson's correlation of the mouth openings of the frames `from` on measured in both, and
+/// their number.
+fn mouth_correlation(a: &[Option<Shown>], b: &[Option<Shown>], from: usize) -> (f64, usize) {
+    let pairs: Vec<(f64, f64)> = a[from..]
+        .iter()
+        .zip(&b[from..])
+        .filter_map(|(x, y)| Some((x.as_ref()?.mouth, y.as_ref()?.mouth)))
+        .collect();
+    let n = pairs.len() as f64;
+    let (mx, my) = pairs
+        .iter()
+        .fold((0.0, 0.0), |(sx, sy), (x, y)| (sx + x / n, sy + y / n));
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (x, y) in &pairs {
+        sxy += (x - mx) * (y - my);
+        sxx += (x - mx) * (x - mx);
+        syy += (y - my) * (y - my);
+    }
+    (sxy / (sxx * syy).sqrt(), pairs.len())
+}
+
+fn check_one_pass(src: &[Option<Shown>], tracked: &[Option<Shown>], online: &[Option<Shown>]) {
+    let (first, one) = (opening(tracked, OPEN_START), opening(online, OPEN_START));
+    let s_start = opening(src, OPEN_START);
     eprintln!(
-        "tracker --one-pass: frames {OPEN_START:?}: mouth opening {one:.3} (first pass {first:.3})"
+        "tracker --one-pass: frames {OPEN_START:?}: mouth opening {one:.3} (first pass {first:.3}, \
+         source {s_start:.3})"
+    );
+    // An upper bound only: the first frames may open less (the estimate has not converged), never
+    // wider than the gain range of `check_path`.
+    assert!(
+        one <= 1.33 * s_start,
+        "--one-pass: frames {OPEN_START:?}: the output's mouth opens by {one:.3}, more than 1.33 \
+         times the source's {s_start:.3}"
+    );
+    // Once the source's mouth has closed between words the estimate has converged: the end opens as
+    // wide as the source's, within the range `check_path` allows both paths.
+    let (s, d) = (opening(src, OPEN_END), opening(online, OPEN_END));
+    let ratio = d / s;
+    eprintln!("tracker --one-pass: frames {OPEN_END:?}: mouth opening {d:.3} (source {s:.3}, ratio {ratio:.2})");
+    assert!(
+        (0.75..=1.33).contains(&ratio),
+        "--one-pass: frames {OPEN_END:?}: the output's mouth opens by {d:.3} where the source's \
+         opens by {s:.3} (ratio {ratio:.2}, expected 0.75 ..= 1.33)"
+    );
+    // Frame by frame: closely once converged, and still positively over the whole clip, its first
+    // frames included (0.52 measured, where the first pass reads 0.998: a better online estimate
+    // only raises it).
+    let (r, n) = mouth_correlation(src, online, CONVERGED.start);
+    let (r_all, n_all) = mouth_correlation(src, online, 0);
+    let (r_first, _) = mouth_correlation(src, tracked, 0);
+    eprintln!(
+        "tracker --one-pass: mouth correlation with the source {r:.3} over frames {CONVERGED:?} \
+         ({n} measured), {r_all:.3} over all {n_all} (first pass {r_first:.3})"
     );
     assert!(
-        one < 0.8 * first,
-        "--one-pass opens {one:.3}, the first pass {first:.3}"
+        n >= (FRAMES - CONVERGED.start) * 3 / 4 && n_all >= FRAMES * 3 / 4,
+        "--one-pass: only {n} frames of {CONVERGED:?} and {n_all} of all measured"
+    );
+    assert!(
+        r > 0.9,
+        "--one-pass: over frames {CONVERGED:?} the output's mouth opening correlates {r:.3} with \
+         the source's (expected above 0.9)"
+    );
+    assert!(
+        r_all > 0.3,
+        "--one-pass: over the whole clip the output's mouth opening correlates {r_all:.3} with \
+         the source's (expected above 0.3)"
     );
 }
