@@ -314,3 +314,154 @@ pub fn evaluate(
         last_regressors,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::train::tests::dataset;
+    use nalgebra::DMatrix;
+    use rand::Rng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn mean_std_and_abs_diff_sum_by_hand() {
+        let m = mean_std(&[1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(m.mean, 2.5);
+        // Sample standard deviation: Σ(x − 2.5)² = 5, over n − 1 = 3.
+        assert!((m.std - (5.0f64 / 3.0).sqrt()).abs() < 1e-15);
+        let one = mean_std(&[7.0]);
+        assert_eq!((one.mean, one.std), (7.0, 0.0));
+        assert_eq!(
+            abs_diff_sum(&[1.0, 2.0, -1.0], [0.5, 4.0, -1.0].into_iter()),
+            2.5
+        );
+    }
+
+    fn config(rank: usize, ridge: f64, repeats: usize) -> EvalConfig {
+        let base = Hyper {
+            rank,
+            ridge,
+            personal_ridge: 1.0,
+            shape_bandwidth: f64::INFINITY,
+            appearance_bandwidth: f64::INFINITY,
+            iterations: 5,
+        };
+        EvalConfig {
+            repeats,
+            seed: 11,
+            search: Search {
+                ranks: vec![rank],
+                ridges: vec![ridge],
+                personal_ridges: vec![1.0],
+                bandwidths: vec![f64::INFINITY],
+                appearance_bandwidths: None,
+                folds: 2,
+                metric: Default::default(),
+            },
+            base,
+            every_repeat: false,
+        }
+    }
+
+    /// Every figure of the last repetition recomputed from the data and the regressors it reports,
+    /// by dense products: ŷ = neutral + B (Aᵀ (x − x_neutral)), RAE = Σ|y − ŷ| / Σ|y − y_neutral|
+    /// pooled over the test images, and per image; Copy from the source it names.
+    #[test]
+    fn rae_equals_an_independent_computation() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let (d, v, p) = (9, 4, 7);
+        let base_t = DMatrix::from_fn(d, v, |_, _| rng.gen_range(-2.0..2.0));
+        let extra = DMatrix::from_fn(d, v, |_, _| rng.gen_range(-1.0..1.0));
+        let (data, _) = dataset(&mut rng, p, (d, v, 6), 0.3, &|i| {
+            &base_t + &extra * (i as f64 / 3.0)
+        });
+        let prep = Prepared::new(&data);
+        let r = evaluate(&data, &prep, &config(2, 0.1, 2), &mut |_| {}).unwrap();
+        assert_eq!(r.repeats, 2);
+        for m in METHODS {
+            assert_eq!(r.pooled[m].len(), 2, "{m}");
+        }
+        assert!(r.pooled["direct_warp"].iter().all(|&x| x == 1.0));
+
+        // The test half: p − p/2 distinct subjects, each with its regressors.
+        let test: Vec<usize> = r.last_regressors.keys().copied().collect();
+        assert_eq!(test.len(), p - p / 2);
+        assert_eq!(r.last.len(), test.len() * 6);
+        let col = |v: &[f32]| DMatrix::from_iterator(v.len(), 1, v.iter().map(|&x| f64::from(x)));
+        let col64 = |v: &[f64]| DMatrix::from_column_slice(v.len(), 1, v);
+        let mut num: BTreeMap<&str, f64> = BTreeMap::new();
+        let mut den = 0.0;
+        for im in &r.last {
+            let s = &data.subjects[im.subject];
+            let sample = &s.samples[im.sample];
+            let (y, y0) = (col(&sample.appearance), col(&s.neutral_appearance));
+            let dx = col64(&sample.shape) - col64(&s.neutral_shape);
+            let d_im = (&y - &y0).abs().sum();
+            assert!((im.denominator - d_im).abs() <= 1e-9 * d_im);
+            den += d_im;
+            let (generic, per_spec, personal) = &r.last_regressors[&im.subject];
+            for (name, reg) in [
+                ("generic", generic),
+                ("per_spec", per_spec),
+                ("personal", personal),
+            ] {
+                let e = (&y - (&y0 + &reg.b * (reg.a.transpose() * &dx)))
+                    .abs()
+                    .sum();
+                *num.entry(name).or_default() += e;
+                let want = e / d_im;
+                assert!((im.rae[name] - want).abs() <= 1e-9 * want, "{name}");
+            }
+            // Copy: another test subject's change for the same label.
+            let (o, k) = im.copy_source.expect("every label is in every subject");
+            assert_ne!(o, im.subject);
+            assert!(test.contains(&o));
+            assert_eq!(data.subjects[o].labels[k], s.labels[im.sample]);
+            let os = &data.subjects[o];
+            let pred = &y0 + col(&os.samples[k].appearance) - col(&os.neutral_appearance);
+            let e = (&y - pred).abs().sum();
+            *num.entry("copy").or_default() += e;
+            assert!((im.rae["copy"] - e / d_im).abs() <= 1e-6 * e / d_im);
+        }
+        for (name, e) in num {
+            let got = *r.pooled[name].last().unwrap();
+            assert!(
+                (got - e / den).abs() <= 1e-9,
+                "{name}: {got} vs {}",
+                e / den
+            );
+        }
+        // Per image: the mean of the ratios of images whose denominator is at least a tenth of the
+        // median (none is that small here: all are kept).
+        for m in METHODS {
+            let want = r.last.iter().map(|im| im.rae[m]).sum::<f64>() / r.last.len() as f64;
+            let got = *r.per_image[m].last().unwrap();
+            assert!((got - want).abs() <= 1e-9 * want, "{m}");
+        }
+        // The order of Table 1 on this data: Per-Spec fits each test subject's own images.
+        let last = |m: &str| *r.pooled[m].last().unwrap();
+        assert!(last("per_spec") < last("generic") && last("generic") < 1.0);
+        let json = r.to_json();
+        assert_eq!(json["repeats"], 2);
+        let mean = (r.pooled["generic"][0] + r.pooled["generic"][1]) / 2.0;
+        assert!((json["methods"]["generic"]["mean"].as_f64().unwrap() - mean).abs() < 1e-12);
+        assert!(json["hyper"]["shape_bandwidth"].is_null());
+    }
+
+    /// Per-Spec at full rank without a ridge on noiseless data is exact: its RAE is 0 (to 1e-6).
+    #[test]
+    fn per_spec_is_exact_on_noiseless_data() {
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        let (d, v) = (6, 3);
+        let ts: Vec<DMatrix<f64>> = (0..4)
+            .map(|_| DMatrix::from_fn(d, v, |_, _| rng.gen_range(-3i32..=3) as f64))
+            .collect();
+        let (data, _) = dataset(&mut rng, 4, (d, v, 5), 0.0, &|i| ts[i].clone());
+        let prep = Prepared::new(&data);
+        let r = evaluate(&data, &prep, &config(v, 0.0, 1), &mut |_| {}).unwrap();
+        assert!(r.pooled["per_spec"][0] < 1e-6, "{:?}", r.pooled);
+        assert!(r.last.iter().all(|im| im.rae["per_spec"] < 1e-6));
+        // Each subject has its own map: a model shared by them does not fit any exactly.
+        assert!(r.pooled["generic"][0] > 1e-3);
+    }
+}

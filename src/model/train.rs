@@ -277,6 +277,26 @@ fn folds(idx: &[usize], k: usize) -> Vec<(Vec<usize>, Vec<usize>)> {
         .collect()
 }
 
+/// The stage of the search a [`Trial`] belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Rank and ridge, scored on Generic.
+    Generic,
+    /// Personal's factor ridge, at the middle bandwidths.
+    PersonalRidge,
+    /// The pair of kernel bandwidths, at the chosen factor ridge.
+    Bandwidths,
+}
+
+/// One setting cross-validation scored: its error summed over the folds' validation subjects
+/// (∞ where a fit or a validation subject's predictor failed).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Trial {
+    pub stage: Stage,
+    pub hyper: Hyper,
+    pub error: f64,
+}
+
 /// Chooses the hyper-parameters by cross-validation over the training subjects `idx`.
 pub fn cross_validate(
     prep: &Prepared,
@@ -286,11 +306,25 @@ pub fn cross_validate(
     seed: u64,
     log: &mut dyn FnMut(String),
 ) -> Hyper {
+    cross_validate_trials(prep, idx, search, base, seed, log).0
+}
+
+/// [`cross_validate`], with every setting it scored, in order (a stage with a single candidate is
+/// not scored, and has no trial).
+pub fn cross_validate_trials(
+    prep: &Prepared,
+    idx: &[usize],
+    search: &Search,
+    base: Hyper,
+    seed: u64,
+    log: &mut dyn FnMut(String),
+) -> (Hyper, Vec<Trial>) {
+    let mut trials = Vec::new();
     let mut shuffled = idx.to_vec();
     shuffled.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
     let splits = folds(&shuffled, search.folds);
     if splits.is_empty() {
-        return base;
+        return (base, trials);
     }
     // Stage 1: rank and ridge on Generic.
     let mut best = (f64::INFINITY, base);
@@ -315,15 +349,18 @@ pub fn cross_validate(
                         .sum::<f64>()
                 })
                 .sum();
+            let h = Hyper {
+                rank,
+                ridge,
+                ..base
+            };
+            trials.push(Trial {
+                stage: Stage::Generic,
+                hyper: h,
+                error: err,
+            });
             if err < best.0 {
-                best = (
-                    err,
-                    Hyper {
-                        rank,
-                        ridge,
-                        ..base
-                    },
-                );
+                best = (err, h);
             }
         }
     }
@@ -381,6 +418,11 @@ pub fn cross_validate(
             log(format!(
                 "cross-validation: factor ridge {pr} (bandwidths {bx0}, {by0}): error {err:.4e}"
             ));
+            trials.push(Trial {
+                stage: Stage::PersonalRidge,
+                hyper: h,
+                error: err,
+            });
             if err < best.0 {
                 best = (err, h);
             }
@@ -404,11 +446,12 @@ pub fn cross_validate(
         })
         .collect();
     if pairs.len() == 1 {
-        return Hyper {
+        let h = Hyper {
             shape_bandwidth: pairs[0].0,
             appearance_bandwidth: pairs[0].1,
             ..ridge_chosen
         };
+        return (h, trials);
     }
     let mut best = (f64::INFINITY, ridge_chosen);
     for &(bx, by) in &pairs {
@@ -421,12 +464,17 @@ pub fn cross_validate(
         log(format!(
             "cross-validation: bandwidths shape {bx} appearance {by}: error {err:.4e}"
         ));
+        trials.push(Trial {
+            stage: Stage::Bandwidths,
+            hyper: h,
+            error: err,
+        });
         if err < best.0 {
             best = (err, h);
         }
     }
     hyper = best.1;
-    hyper
+    (hyper, trials)
 }
 
 /// Trains on a whole dataset: cross-validation, then the final fit on all subjects.
@@ -491,4 +539,333 @@ pub fn train_on(
             iterations: hyper.iterations,
         },
     })
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::model::data::{Sample, Subject};
+    use crate::model::regress::tests::random;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Small integers, so that products of them are exact in the f32 the appearance is kept in.
+    fn integers(rng: &mut ChaCha8Rng, r: usize, c: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |_, _| rng.gen_range(-3i32..=3) as f64)
+    }
+
+    /// A dataset on an empty template (the features fall back to standardized values) whose
+    /// subjects' appearance changes are `t(i) · X_Δ` plus `noise` (none: exact in f32).
+    pub(crate) fn dataset(
+        rng: &mut ChaCha8Rng,
+        p: usize,
+        (d, v, n): (usize, usize, usize),
+        noise: f64,
+        t: &dyn Fn(usize) -> DMatrix<f64>,
+    ) -> (Dataset, Vec<(DMatrix<f64>, DMatrix<f64>)>) {
+        let mut raw = Vec::new();
+        let subjects = (0..p)
+            .map(|i| {
+                let neutral_shape: Vec<f64> = integers(rng, v, 1).iter().copied().collect();
+                let neutral_appearance: Vec<f32> = integers(rng, d, 1)
+                    .iter()
+                    .map(|&x| 100.0 + x as f32)
+                    .collect();
+                let x = integers(rng, v, n);
+                let mut y = t(i) * &x;
+                if noise > 0.0 {
+                    y += random(rng, d, n) * noise;
+                }
+                let samples = (0..n)
+                    .map(|j| Sample {
+                        shape: neutral_shape
+                            .iter()
+                            .zip(x.column(j).iter())
+                            .map(|(a, b)| a + b)
+                            .collect(),
+                        appearance: neutral_appearance
+                            .iter()
+                            .zip(y.column(j).iter())
+                            .map(|(a, b)| a + *b as f32)
+                            .collect(),
+                        image: format!("s{i}/{j}.png").into(),
+                    })
+                    .collect();
+                // What the subject's change is, as the f32 appearance keeps it.
+                let y = DMatrix::from_fn(d, n, |r, c| {
+                    f64::from(neutral_appearance[r] + y[(r, c)] as f32)
+                        - f64::from(neutral_appearance[r])
+                });
+                raw.push((x, y));
+                Subject {
+                    id: format!("S{i:03}"),
+                    neutral_shape,
+                    neutral_appearance,
+                    neutrals: Vec::new(),
+                    samples,
+                    labels: (0..n).map(|j| format!("{:03}", j % 2)).collect(),
+                }
+            })
+            .collect();
+        let template = crate::appearance::Template {
+            width: 0,
+            height: 0,
+            shape: Vec::new(),
+            mesh: crate::geometry::Mesh {
+                triangles: Vec::new(),
+                mouth: Vec::new(),
+            },
+            pixels: Vec::new(),
+            tri: Vec::new(),
+            bary: Vec::new(),
+        };
+        let data = Dataset {
+            template,
+            mean_shape: Vec::new(),
+            template_size: 0,
+            subjects,
+            summary: Default::default(),
+        };
+        (data, raw)
+    }
+
+    fn dense_product(r: &LowRank) -> DMatrix<f64> {
+        &r.b * r.a.transpose()
+    }
+
+    #[test]
+    fn prepared_keeps_each_subjects_changes_and_the_ridge_unit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let t = integers(&mut rng, 6, 4);
+        let (data, raw) = dataset(&mut rng, 5, (6, 4, 7), 0.3, &|_| t.clone());
+        let prep = Prepared::new(&data);
+        assert_eq!(prep.images, 35);
+        let mut trace = 0.0;
+        for (i, (x, y)) in raw.iter().enumerate() {
+            assert_eq!(&prep.deltas[i].0, x);
+            assert!((prep.deltas[i].1.map(f64::from) - y).amax() < 1e-4);
+            let g = x * x.transpose();
+            assert!((&prep.stats[i].g - &g).amax() < 1e-12);
+            assert!((&prep.stats[i].c - y * x.transpose()).amax() < 1e-9);
+            trace += g.trace() / 4.0;
+        }
+        assert!((prep.ridge_unit - trace / 5.0).abs() < 1e-12 * trace);
+    }
+
+    /// Noiseless data of rank 2: Generic at rank 2 without a ridge is T itself.
+    #[test]
+    fn generic_recovers_the_generating_map_from_noiseless_data() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let (d, v) = (7, 4);
+        let t = integers(&mut rng, d, 2) * integers(&mut rng, 2, v);
+        let (data, _) = dataset(&mut rng, 4, (d, v, 6), 0.0, &|_| t.clone());
+        let prep = Prepared::new(&data);
+        let g = fit_generic(&prep, &[0, 1, 2, 3], 2, 0.0);
+        assert_eq!((g.b.shape(), g.a.shape()), ((d, 2), (v, 2)));
+        let err = (dense_product(&g) - &t).amax();
+        assert!(err < 1e-6, "B Aᵀ differs from T by {err:e}");
+        // And on held-out changes, which it was not fitted on.
+        let x = integers(&mut rng, v, 3);
+        let mut out = vec![0.0; d];
+        for j in 0..3 {
+            let dx: Vec<f64> = x.column(j).iter().copied().collect();
+            g.predict(&dx, &mut out).unwrap();
+            let want = &t * x.column(j);
+            assert!(out
+                .iter()
+                .zip(want.iter())
+                .all(|(a, b)| (a - b).abs() < 1e-6));
+        }
+    }
+
+    /// Full rank with a ridge: T = C (G + λ I)⁻¹ over the subjects used, from their raw changes,
+    /// with λ = ridge · ridge_unit · (subjects used).
+    #[test]
+    fn generic_ridge_equals_the_normal_equations() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (d, v) = (8, 5);
+        let t = random(&mut rng, d, v);
+        let (data, raw) = dataset(&mut rng, 6, (d, v, 4), 0.5, &|_| t.clone());
+        let prep = Prepared::new(&data);
+        let idx = [0, 2, 3, 5];
+        for ridge in [0.01, 1.0, 30.0] {
+            let g = fit_generic(&prep, &idx, v, ridge);
+            let x = DMatrix::from_columns(
+                &idx.iter()
+                    .flat_map(|&i| raw[i].0.column_iter())
+                    .collect::<Vec<_>>(),
+            );
+            let y = DMatrix::from_columns(
+                &idx.iter()
+                    .flat_map(|&i| raw[i].1.column_iter())
+                    .collect::<Vec<_>>(),
+            );
+            let unit = (0..6)
+                .map(|i| (&raw[i].0 * raw[i].0.transpose()).trace() / v as f64)
+                .sum::<f64>()
+                / 6.0;
+            let lambda = ridge * unit * idx.len() as f64;
+            let w = &x * x.transpose() + DMatrix::identity(v, v) * lambda;
+            let want = &y * x.transpose() * w.try_inverse().unwrap();
+            let err = (dense_product(&g) - &want).norm();
+            assert!(
+                err <= 1e-9 * want.norm(),
+                "ridge {ridge}: differs by {err:e}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_folds_partition_the_subjects() {
+        let idx: Vec<usize> = vec![9, 3, 14, 0, 7, 22, 5];
+        for k in [2, 3, 7, 50] {
+            let f = folds(&idx, k);
+            assert_eq!(f.len(), k.min(idx.len()), "{k} folds");
+            let mut seen: Vec<usize> = Vec::new();
+            for (train, val) in &f {
+                assert!(!val.is_empty() && !train.is_empty());
+                assert!(
+                    val.iter().all(|s| !train.contains(s)),
+                    "{k}: {train:?} {val:?}"
+                );
+                let mut all: Vec<usize> = train.iter().chain(val).copied().collect();
+                all.sort_unstable();
+                let mut want = idx.clone();
+                want.sort_unstable();
+                assert_eq!(
+                    all, want,
+                    "{k}: a fold's train and validation are all the subjects"
+                );
+                seen.extend(val);
+            }
+            // Each subject is validated in exactly one fold.
+            seen.sort_unstable();
+            let mut want = idx.clone();
+            want.sort_unstable();
+            assert_eq!(seen, want, "{k} folds");
+        }
+        // One subject cannot be split.
+        assert!(folds(&[4], 2).is_empty());
+    }
+
+    /// Σ|y − ŷ| and Σ(y − ŷ)² on a subject small enough to do by hand.
+    #[test]
+    fn validation_errors_equal_hand_computed_values() {
+        // X_Δ columns (3, 1) and (0, 1); Y_Δ columns (1, 1, 4) and (0, 0, 0).
+        let x = DMatrix::from_column_slice(2, 2, &[3.0, 1.0, 0.0, 1.0]);
+        let y = DMatrix::from_column_slice(3, 2, &[1.0, 1.0, 4.0, 0.0, 0.0, 0.0]);
+        let prep = Prepared {
+            stats: vec![SubjectStats::from_deltas(&x, &y)],
+            shape_features: vec![vec![0.0]],
+            appearance_features: vec![vec![0.0]],
+            ridge_unit: 1.0,
+            images: 2,
+            deltas: vec![(x, y.map(|v| v as f32))],
+        };
+        // B = (1, 0, 2), A = (1, −1): Aᵀx = 2 and −1, so ŷ = (2, 0, 4) and (−1, 0, −2).
+        let reg = LowRank {
+            b: DMatrix::from_column_slice(3, 1, &[1.0, 0.0, 2.0]),
+            a: DMatrix::from_column_slice(2, 1, &[1.0, -1.0]),
+        };
+        // |1−2| + |1−0| + |4−4| + |0+1| + 0 + |0+2| = 5; squares 1 + 1 + 0 + 1 + 0 + 4 = 7.
+        assert_eq!(prep.error(0, &reg, CvMetric::Rae), 5.0);
+        assert!((prep.error(0, &reg, CvMetric::Squared) - 7.0).abs() < 1e-12);
+        // The zero regressor: Σ|y| = 6, Σy² = 18.
+        let zero = LowRank::zero(3, 2);
+        assert_eq!(prep.error(0, &zero, CvMetric::Rae), 6.0);
+        assert!((prep.error(0, &zero, CvMetric::Squared) - 18.0).abs() < 1e-12);
+        // The wrong size is NaN, never a small error.
+        assert!(prep.error(0, &LowRank::zero(4, 2), CvMetric::Rae).is_nan());
+    }
+
+    /// The selection loop itself: ridges (Generic's and Personal's) left free over three and two
+    /// values, one of each absurdly large. Each stage must choose the setting of least validation
+    /// error among those it tried, and never the absurd one.
+    #[test]
+    fn cross_validation_chooses_the_least_validation_error() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let (d, v) = (10, 4);
+        let t = random(&mut rng, d, 2) * random(&mut rng, 2, v) * 5.0;
+        let (data, _) = dataset(&mut rng, 8, (d, v, 6), 0.5, &|_| t.clone());
+        let prep = Prepared::new(&data);
+        let idx: Vec<usize> = (0..8).collect();
+        let search = Search {
+            ranks: vec![2],
+            ridges: vec![0.01, 1.0, 1e6],
+            personal_ridges: vec![0.1, 1e9],
+            bandwidths: vec![f64::INFINITY],
+            appearance_bandwidths: None,
+            folds: 2,
+            metric: CvMetric::Rae,
+        };
+        let base = Hyper {
+            iterations: 5,
+            ..Hyper::default()
+        };
+        let mut lines = Vec::new();
+        let (h, trials) =
+            cross_validate_trials(&prep, &idx, &search, base, 7, &mut |l| lines.push(l));
+        assert_eq!(
+            h,
+            cross_validate(&prep, &idx, &search, base, 7, &mut |_| {})
+        );
+        for (stage, values, chosen) in [
+            (Stage::Generic, &search.ridges, h.ridge),
+            (
+                Stage::PersonalRidge,
+                &search.personal_ridges,
+                h.personal_ridge,
+            ),
+        ] {
+            let tried: Vec<&Trial> = trials.iter().filter(|t| t.stage == stage).collect();
+            let value = |t: &Trial| match stage {
+                Stage::Generic => t.hyper.ridge,
+                _ => t.hyper.personal_ridge,
+            };
+            assert_eq!(
+                tried.iter().map(|t| value(t)).collect::<Vec<_>>(),
+                *values,
+                "{stage:?}: every value tried, once"
+            );
+            let best = tried
+                .iter()
+                .min_by(|a, b| a.error.total_cmp(&b.error))
+                .unwrap();
+            assert_eq!(chosen, value(best), "{stage:?}: {tried:?}");
+            assert!(
+                best.error.is_finite() && best.error > 0.0,
+                "{stage:?}: {tried:?}"
+            );
+            let huge = tried
+                .iter()
+                .find(|t| value(t) == *values.last().unwrap())
+                .unwrap();
+            assert_ne!(chosen, value(huge), "{stage:?}: {tried:?}");
+            // Clearly bad: a regressor shrunk to (almost) nothing errs by about Σ|y| (or could not
+            // be personalized at all: ∞).
+            assert!(huge.error > 2.0 * best.error, "{stage:?}: {tried:?}");
+        }
+        // Generic's stage at the chosen ridge: recomputed by hand over the same folds.
+        let mut shuffled = idx.clone();
+        shuffled.shuffle(&mut ChaCha8Rng::seed_from_u64(7));
+        let by_hand: f64 = folds(&shuffled, 2)
+            .iter()
+            .map(|(t, v)| {
+                let g = fit_generic(&prep, t, 2, h.ridge);
+                v.iter().map(|&i| prep.l1_error(i, &g)).sum::<f64>()
+            })
+            .sum();
+        let logged = trials
+            .iter()
+            .find(|t| t.stage == Stage::Generic && t.hyper.ridge == h.ridge)
+            .unwrap();
+        assert!((logged.error - by_hand).abs() <= 1e-12 * by_hand);
+        // The bandwidth stage had one candidate: not scored, taken as given.
+        assert!(trials.iter().all(|t| t.stage != Stage::Bandwidths));
+        assert_eq!(
+            (h.shape_bandwidth, h.appearance_bandwidth),
+            (f64::INFINITY, f64::INFINITY)
+        );
+        assert_eq!(lines.len(), 1 + search.personal_ridges.len(), "{lines:?}");
+    }
 }
