@@ -1,13 +1,14 @@
 //! The learning side end to end on a small synthetic CK+-layout set made by the project's renderer:
 //! the paper's order Per-Spec < Personal < Generic < Direct warp on held-out subjects, the model file,
-//! and a personalized target driving a de-identification.
+//! a personalized target driving a de-identification, and the cross-validation that chooses the
+//! hyper-parameters.
 
 mod common;
 
 use common::*;
 use fat::model::data;
 use fat::model::eval::{evaluate, EvalConfig};
-use fat::model::train::{Hyper, Prepared, Search};
+use fat::model::train::{cross_validate_trials, Hyper, Prepared, Search, Stage, Trial};
 use fat::synth::dataset::{write_ck_dataset_with, CkSpec};
 
 /// A set sized for CI: 40 subjects (20 train / 20 test per split) at 320×245 with short sequences.
@@ -15,8 +16,12 @@ use fat::synth::dataset::{write_ck_dataset_with, CkSpec};
 /// design-time trial 20 only let Personal equal Generic); the renderer's identity effect (wrinkle
 /// depth visible at rest, scaling the folds) is strong, and it is what Personal can learn.
 fn small_set(dir: &std::path::Path) -> data::Dataset {
+    set_of(dir, 40)
+}
+
+fn set_of(dir: &std::path::Path, subjects: usize) -> data::Dataset {
     let spec = CkSpec {
-        subjects: 40,
+        subjects,
         seed: 21,
         width: 320,
         height: 245,
@@ -35,7 +40,8 @@ fn personal_beats_generic_on_held_out_subjects_and_the_model_round_trips() {
     let d = small_set(&set);
     assert_eq!(d.subjects.len(), 40);
     let prep = Prepared::new(&d);
-    // Fixed hyper-parameters (cross-validation is exercised by `fat train` below): CI time.
+    // Fixed hyper-parameters, for CI time (the selection loop is tested by
+    // `cross_validation_chooses_the_least_held_out_error` below and in `model::train`).
     let base = Hyper {
         rank: 10,
         ridge: 0.01,
@@ -209,4 +215,105 @@ fn personal_beats_generic_on_held_out_subjects_and_the_model_round_trips() {
         e.contains("junk.fatm") && e.contains("not a fat model"),
         "{e}"
     );
+}
+
+/// The selection loop on rendered faces: Generic's ridge free over three values and Personal's
+/// over two, one of each absurdly large (a regressor shrunk to nothing). Each stage chooses the
+/// value of least error on its held-out subjects among those it tried, never the absurd one, and
+/// `fat train` writes what it chose into the model.
+#[test]
+fn cross_validation_chooses_the_least_held_out_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let set = dir.path().join("ck");
+    let d = set_of(&set, 12);
+    let prep = Prepared::new(&d);
+    let idx: Vec<usize> = (0..d.subjects.len()).collect();
+    let search = Search {
+        ranks: vec![5],
+        ridges: vec![0.01, 1.0, 1e7],
+        personal_ridges: vec![1000.0, 1e12],
+        bandwidths: vec![f64::INFINITY],
+        appearance_bandwidths: Some(vec![1.0]),
+        folds: 2,
+        metric: Default::default(),
+    };
+    let base = Hyper {
+        iterations: 5,
+        ..Hyper::default()
+    };
+    let (h, trials) = cross_validate_trials(&prep, &idx, &search, base, 5, &mut |_| {});
+    let ridge = |t: &Trial| t.hyper.ridge;
+    let factor_ridge = |t: &Trial| t.hyper.personal_ridge;
+    for (stage, value, values, chosen) in [
+        (
+            Stage::Generic,
+            &ridge as &dyn Fn(&Trial) -> f64,
+            &search.ridges,
+            h.ridge,
+        ),
+        (
+            Stage::PersonalRidge,
+            &factor_ridge,
+            &search.personal_ridges,
+            h.personal_ridge,
+        ),
+    ] {
+        let tried: Vec<&Trial> = trials.iter().filter(|t| t.stage == stage).collect();
+        eprintln!(
+            "{stage:?}: {:?}, chose {chosen}",
+            tried
+                .iter()
+                .map(|t| (value(t), t.error))
+                .collect::<Vec<_>>()
+        );
+        assert_eq!(
+            tried.iter().map(|t| value(t)).collect::<Vec<_>>(),
+            *values,
+            "{stage:?}: each value tried once"
+        );
+        let best = tried
+            .iter()
+            .min_by(|a, b| a.error.total_cmp(&b.error))
+            .unwrap();
+        assert!(best.error.is_finite());
+        assert_eq!(chosen, value(best), "{stage:?}: {tried:?}");
+        // The absurd ridge predicts (almost) no change: about the direct warp's error, which
+        // Generic beats by some 16% on this set (1.19 times the best, measured).
+        let absurd = tried.last().unwrap();
+        assert_ne!(chosen, value(absurd), "{stage:?}: {tried:?}");
+        assert!(absurd.error > 1.1 * best.error, "{stage:?}: {tried:?}");
+    }
+    assert_eq!(h.rank, 5);
+    assert_eq!(
+        (h.shape_bandwidth, h.appearance_bandwidth),
+        (f64::INFINITY, 1.0)
+    );
+
+    // `fat train` with --ridge left out runs the same search over its default ridges (seed 1 by
+    // default): the ridge it writes into the model is the least error's among them.
+    let model = dir.path().join("m.fatm");
+    run_ok(
+        fat()
+            .arg("train")
+            .arg(&set)
+            .arg("-o")
+            .arg(&model)
+            .args(["--rank", "5", "--template-size", "64", "--iterations", "5"])
+            .args(["--personal-ridge", "1000"])
+            .args(["--shape-bandwidth", "inf", "--appearance-bandwidth", "1"]),
+    );
+    let info = fat::model::file::Model::load(&model).unwrap().info;
+    let cli = Search {
+        ridges: Search::default().ridges,
+        personal_ridges: vec![1000.0],
+        ..search
+    };
+    let (_, trials) = cross_validate_trials(&prep, &idx, &cli, base, 1, &mut |_| {});
+    let best = trials
+        .iter()
+        .min_by(|a, b| a.error.total_cmp(&b.error))
+        .unwrap();
+    assert_eq!(trials.len(), cli.ridges.len(), "{trials:?}");
+    assert_eq!(info.ridge, best.hyper.ridge, "{trials:?}");
+    assert_eq!(info.personal_ridge, 1000.0);
 }
