@@ -1044,31 +1044,4 @@ mod tests {
         }
         assert!(check_display(Some(":99".into())).is_ok());
     }
-
-    /// The per-frame cost of drawing a 720p pair into the window buffer (no window needed):
-    /// `cargo test --release --lib preview -- --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn timing_compose_720p_pair() {
-        let spec = ColorSpec::default();
-        let (src, out) = (random_frame(1280, 720, 1), random_frame(1280, 720, 2));
-        let layout = Layout::new(1280, 720, (640, 720));
-        let mut buf = vec![0u32; layout.width * layout.height];
-        let lines: Vec<String> = (0..7).map(|i| format!("{i} {}", "x".repeat(58))).collect();
-        let n = 500;
-        let t = std::time::Instant::now();
-        for _ in 0..n {
-            compose(
-                &mut buf,
-                &layout,
-                View::SideBySide,
-                Some(&src),
-                &out,
-                spec,
-                &lines,
-            );
-        }
-        let ms = t.elapsed().as_secs_f64() * 1e3 / n as f64;
-        println!("compose 720p pair into 1280x360 with 7 overlay lines: {ms:.3} ms");
-    }
 }

@@ -49,7 +49,7 @@ pub fn obscure(frame: &mut Yuv420, region: Option<BBox>) -> Option<BBox> {
 /// 60% of frames (see docs/ARCHITECTURE.md, 'Privacy fails closed').
 ///
 /// Cost on a 300×300 region of a 720p frame (one core of the 2-core development machine, best of
-/// 20 batches of 20, the `obscure_timing_300px_in_720p` test): Fill 0.023 ms, Pixelate 0.028 ms,
+/// 20 batches of 20; now `cargo bench --bench stages -- obscure`): Fill 0.023 ms, Pixelate 0.028 ms,
 /// Blur 0.38 ms; on the whole 720p frame 0.23, 0.21 and 4.9 ms (the blur's sums need 32 bits at
 /// that radius). Nothing is allocated per call; the blur keeps a scratch buffer per thread, grown
 /// to the largest region seen.
@@ -526,36 +526,5 @@ mod tests {
         };
         let (before, after) = (variance(&orig.y), variance(&f.y));
         assert!(after < 0.01 * before, "{before} -> {after}");
-    }
-
-    /// `cargo test --release --lib composite::obscure -- --ignored --nocapture`
-    #[test]
-    #[ignore]
-    fn obscure_timing_300px_in_720p() {
-        let orig = noise_frame(1280, 720, 17);
-        for (what, region) in [
-            ("300x300", bbox(490.0, 210.0, 790.0, 510.0)),
-            ("whole frame", None),
-        ] {
-            for style in STYLES {
-                let mut f = orig.clone();
-                // The machine is shared: the best of 20 batches of 20 (and the median).
-                let mut times: Vec<f64> = (0..20)
-                    .map(|_| {
-                        let t0 = std::time::Instant::now();
-                        // The cost does not depend on the content: no need to restore the frame.
-                        for _ in 0..20 {
-                            obscure_styled(&mut f, region, style);
-                        }
-                        t0.elapsed().as_secs_f64() / 20.0 * 1e3
-                    })
-                    .collect();
-                times.sort_by(f64::total_cmp);
-                eprintln!(
-                    "obscure {style:?}, {what} of 720p: best {:.3} ms, median {:.3} ms",
-                    times[0], times[10]
-                );
-            }
-        }
     }
 }
