@@ -376,19 +376,4 @@ mod tests {
             }
         }
     }
-
-    /// Speed: `cargo test --lib synth::dataset::tests::write_speed -- --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn write_speed() {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let t0 = std::time::Instant::now();
-        let s = write_ck_dataset(dir.path(), 10, 1, false).expect("write");
-        eprintln!(
-            "10 subjects, {} sequences, {} images 640x490: {:.1} s",
-            s.sequences,
-            s.images,
-            t0.elapsed().as_secs_f64()
-        );
-    }
 }
