@@ -554,6 +554,9 @@ pub(crate) mod tests {
         DMatrix::from_fn(r, c, |_, _| rng.gen_range(-3i32..=3) as f64)
     }
 
+    /// Each subject's X_Δ (v×n) and Y_Δ (d×n), as the dataset holds them.
+    pub(crate) type Raw = Vec<(DMatrix<f64>, DMatrix<f64>)>;
+
     /// A dataset on an empty template (the features fall back to standardized values) whose
     /// subjects' appearance changes are `t(i) · X_Δ` plus `noise` (none: exact in f32).
     pub(crate) fn dataset(
@@ -562,7 +565,7 @@ pub(crate) mod tests {
         (d, v, n): (usize, usize, usize),
         noise: f64,
         t: &dyn Fn(usize) -> DMatrix<f64>,
-    ) -> (Dataset, Vec<(DMatrix<f64>, DMatrix<f64>)>) {
+    ) -> (Dataset, Raw) {
         let mut raw = Vec::new();
         let subjects = (0..p)
             .map(|i| {
