@@ -66,8 +66,13 @@ pub(crate) fn each_record<E>(
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
+        // A comment line at its first byte is skipped whole, quotes and all.
+        .comment(comments.then_some(b'#'))
         .from_reader(text.as_bytes());
     let mut record = csv::StringRecord::new();
+    // The csv crate's line numbers leave out the blank lines it skips: lines are counted here, from
+    // the byte where each record starts.
+    let (mut counted_to, mut line) = (0usize, 1usize);
     loop {
         match reader.read_record(&mut record) {
             Ok(false) => return Ok(()),
@@ -77,9 +82,30 @@ pub(crate) fn each_record<E>(
                 return Err(problem(line, Problem::Reader(e.to_string())));
             }
         }
-        let line = record.position().map_or(0, |p| p.line() as usize);
+        let start = record.position().map_or(counted_to, |p| p.byte() as usize);
+        let mut start = start.clamp(counted_to, text.len());
+        // The position is where the reader began, before the empty lines (and comment lines) that
+        // it skipped on the way to the record.
+        let bytes = text.as_bytes();
+        loop {
+            match bytes.get(start) {
+                Some(b'\n' | b'\r') => start += 1,
+                Some(b'#') if comments => {
+                    start = bytes[start..]
+                        .iter()
+                        .position(|&b| b == b'\n')
+                        .map_or(bytes.len(), |n| start + n + 1)
+                }
+                _ => break,
+            }
+        }
+        line += bytes[counted_to..start]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count();
+        counted_to = start;
         let mut owned: Vec<Cow<str>> = Vec::with_capacity(record.len());
-        for f in record.iter() {
+        for (i, f) in record.iter().enumerate() {
             if f.contains(['\n', '\r']) {
                 return Err(problem(line, Problem::Unclosed));
             }
@@ -88,7 +114,11 @@ pub(crate) fn each_record<E>(
                 // Quoted after spaces: RFC 4180 kept the quotes as text.
                 match t.strip_prefix('"').and_then(|t| t.strip_suffix('"')) {
                     Some(inner) => Cow::Owned(inner.replace("\"\"", "\"")),
-                    None => return Err(problem(line, Problem::AfterSpace(t.to_string()))),
+                    // Closed in a later field: the comma between split it.
+                    None if record.iter().skip(i + 1).any(|g| g.trim().ends_with('"')) => {
+                        return Err(problem(line, Problem::AfterSpace(t.to_string())))
+                    }
+                    None => return Err(problem(line, Problem::Unclosed)),
                 }
             } else {
                 Cow::Borrowed(t)
@@ -136,13 +166,22 @@ mod tests {
             (6, vec!["last".into()]),
         ];
         assert_eq!(got, want);
-        // Without comments a '#' line is a record.
+        // A quote in a comment opens nothing; without comments a '#' line is a record.
+        assert_eq!(
+            all("# a,\"b\nc\n", true).unwrap(),
+            vec![(2, vec!["c".to_string()])]
+        );
         assert_eq!(all("# a\n", false).unwrap()[0].1, vec!["# a".to_string()]);
     }
 
     #[test]
     fn quotes_left_open_name_their_line() {
-        for text in ["a,b\n\"c,d\n", "a,b\n\"c,d", "a,b\nc,\"d\ne,f\n"] {
+        for text in [
+            "a,b\n\"c,d\n",
+            "a,b\n\"c,d",
+            "a,b\nc,\"d\ne,f\n",
+            "a,b\nc, \"d, e\n",
+        ] {
             assert_eq!(
                 all(text, false).unwrap_err(),
                 "line 2: a quote is not closed on this line",
