@@ -2,13 +2,18 @@
 //! landmark file, for sets that are not laid out as CK+ (see [`crate::model::data::load`]).
 //!
 //! Columns are found by name (case-insensitive): `subject, expression, image, landmarks` are needed,
-//! `sequence` and `frame` are optional, others are ignored. Fields are separated by commas and may be
-//! double-quoted (`""` inside quotes is a quote). This module only parses; whether the files exist is
-//! the dataset reader's business.
+//! `sequence` and `frame` are optional, others are ignored. Fields are separated by commas, trimmed,
+//! and may be double-quoted (`""` inside quotes is a quote); blank lines are skipped. The `csv` crate
+//! splits them (through [`crate::landmarks::formats::records`], shared with the other CSV inputs), so
+//! RFC 4180 quoting is the rule: a quoted field that holds a comma starts right after the comma
+//! (`a,"b, c"`; one quoted after a space, `a, "b"`, is unquoted too but cannot hold a comma), and a
+//! field cannot span lines. This module only parses; whether the files exist is the dataset reader's
+//! business.
 
 use std::path::{Path, PathBuf};
 
 use super::data::DataError;
+use crate::landmarks::formats::records::{self, Problem};
 
 /// One image of a manifest, as written (paths relative to the manifest's folder).
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -50,109 +55,108 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Vec<ManifestRow>, DataError> {
             format!("not UTF-8 text (invalid byte at offset {at})"),
         )
     })?;
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.trim_end_matches('\r')))
-        .filter(|(_, l)| !l.trim().is_empty());
-    let Some((hline, header)) = lines.next() else {
-        return Err(err(1, "empty manifest (expected a header line)".into()));
-    };
-    let header: Vec<String> = split_csv(header.trim_start_matches('\u{feff}'))
-        .map_err(|m| err(hline, m))?
-        .into_iter()
-        .map(|h| h.to_ascii_lowercase())
-        .collect();
-    let col = |name: &str| header.iter().position(|h| h == name);
-    let need = |name: &str| {
-        col(name).ok_or_else(|| {
-            err(
-                hline,
-                format!(
-                    "no column '{name}' (expected subject, expression, image, landmarks; found {})",
-                    shortened(&header.join(", "))
-                ),
-            )
-        })
-    };
-    let (c_subj, c_expr, c_img, c_lm) = (
-        need("subject")?,
-        need("expression")?,
-        need("image")?,
-        need("landmarks")?,
-    );
-    let (c_seq, c_frame) = (col("sequence"), col("frame"));
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    // The header's column names (lower case) and where the needed ones are, once read.
+    let mut header: Option<(Vec<String>, Columns)> = None;
     let mut out = Vec::new();
-    for (line, text) in lines {
-        let f = split_csv(text).map_err(|m| err(line, m))?;
-        if f.len() != header.len() {
-            return Err(err(
-                line,
-                format!(
-                    "{} fields, expected {} as in the header",
-                    f.len(),
-                    header.len()
-                ),
-            ));
-        }
-        for (c, name) in [
-            (c_subj, "subject"),
-            (c_expr, "expression"),
-            (c_img, "image"),
-            (c_lm, "landmarks"),
-        ] {
-            if f[c].is_empty() {
-                return Err(err(line, format!("empty '{name}'")));
-            }
-        }
-        let frame = match c_frame {
-            Some(c) if !f[c].is_empty() => Some(f[c].parse::<i64>().map_err(|_| {
-                err(
+    records::each_record(
+        text,
+        false,
+        |line, problem| match problem {
+            Problem::Unclosed => err(line, "unterminated quote".into()),
+            other => err(line, other.to_string()),
+        },
+        |line, f| {
+            let Some((names, c)) = &header else {
+                let names: Vec<String> = f.iter().map(|h| h.to_ascii_lowercase()).collect();
+                let columns = Columns::find(&names).map_err(|m| err(line, m))?;
+                header = Some((names, columns));
+                return Ok(());
+            };
+            if f.len() != names.len() {
+                return Err(err(
                     line,
-                    format!("frame '{}' is not an integer", shortened(&f[c])),
-                )
-            })?),
-            _ => None,
-        };
-        out.push(ManifestRow {
-            line,
-            subject: f[c_subj].clone(),
-            expression: f[c_expr].clone(),
-            sequence: c_seq.map(|c| f[c].clone()).filter(|s| !s.is_empty()),
-            frame,
-            image: PathBuf::from(&f[c_img]),
-            landmarks: PathBuf::from(&f[c_lm]),
-        });
+                    format!(
+                        "{} fields, expected {} as in the header",
+                        f.len(),
+                        names.len()
+                    ),
+                ));
+            }
+            out.push(c.row(line, f).map_err(|m| err(line, m))?);
+            Ok(())
+        },
+    )?;
+    if header.is_none() {
+        return Err(err(1, "empty manifest (expected a header line)".into()));
     }
     Ok(out)
 }
 
-/// Splits one CSV line (commas, optional double quotes with `""` escapes); fields are trimmed.
-fn split_csv(line: &str) -> Result<Vec<String>, String> {
-    let mut fields = Vec::new();
-    let mut cur = String::new();
-    let mut quoted = false;
-    let mut chars = line.chars().peekable();
-    while let Some(c) = chars.next() {
-        match (c, quoted) {
-            ('"', true) if chars.peek() == Some(&'"') => {
-                cur.push('"');
-                chars.next();
+/// Where a manifest's columns are.
+struct Columns {
+    subject: usize,
+    expression: usize,
+    image: usize,
+    landmarks: usize,
+    sequence: Option<usize>,
+    frame: Option<usize>,
+}
+
+impl Columns {
+    /// From the header's names (lower case).
+    fn find(header: &[String]) -> Result<Columns, String> {
+        let col = |name: &str| header.iter().position(|h| h == name);
+        let need = |name: &str| {
+            col(name).ok_or_else(|| {
+                format!(
+                    "no column '{name}' (expected subject, expression, image, landmarks; found {})",
+                    shortened(&header.join(", "))
+                )
+            })
+        };
+        Ok(Columns {
+            subject: need("subject")?,
+            expression: need("expression")?,
+            image: need("image")?,
+            landmarks: need("landmarks")?,
+            sequence: col("sequence"),
+            frame: col("frame"),
+        })
+    }
+
+    /// One row's fields (as many as the header's).
+    fn row(&self, line: usize, f: &[&str]) -> Result<ManifestRow, String> {
+        for (c, name) in [
+            (self.subject, "subject"),
+            (self.expression, "expression"),
+            (self.image, "image"),
+            (self.landmarks, "landmarks"),
+        ] {
+            if f[c].is_empty() {
+                return Err(format!("empty '{name}'"));
             }
-            ('"', true) => quoted = false,
-            ('"', false) if cur.trim().is_empty() => {
-                cur.clear();
-                quoted = true;
-            }
-            (',', false) => fields.push(std::mem::take(&mut cur).trim().to_string()),
-            (c, _) => cur.push(c),
         }
+        let frame = match self.frame {
+            Some(c) if !f[c].is_empty() => Some(
+                f[c].parse::<i64>()
+                    .map_err(|_| format!("frame '{}' is not an integer", shortened(f[c])))?,
+            ),
+            _ => None,
+        };
+        Ok(ManifestRow {
+            line,
+            subject: f[self.subject].to_string(),
+            expression: f[self.expression].to_string(),
+            sequence: self
+                .sequence
+                .map(|c| f[c].to_string())
+                .filter(|s| !s.is_empty()),
+            frame,
+            image: PathBuf::from(f[self.image]),
+            landmarks: PathBuf::from(f[self.landmarks]),
+        })
     }
-    if quoted {
-        return Err("unterminated quote".into());
-    }
-    fields.push(cur.trim().to_string());
-    Ok(fields)
 }
 
 /// User text quoted in a message, cut to a readable length (garbage files have huge "fields").
@@ -187,6 +191,30 @@ mod tests {
         assert_eq!(rows[1].subject, "s\"2");
         assert_eq!((rows[1].line, rows[1].frame), (3, Some(7)));
         assert_eq!(rows[1].sequence.as_deref(), Some("seq"));
+    }
+
+    /// RFC 4180 quoting (the `csv` crate): a quoted path may hold commas and quotes; a quoted field
+    /// after a space that holds a comma is refused naming its line and where the quote goes.
+    #[test]
+    fn quoted_paths_with_commas_and_malformed_rows_name_their_line() {
+        let rows = parse_str(
+            "subject,expression,image,landmarks\n\
+             s1,neutral,\"set, 2/a \"\"b\"\".png\",\"set, 2/a.pts\"\n",
+        )
+        .unwrap();
+        assert_eq!(rows[0].image, PathBuf::from("set, 2/a \"b\".png"));
+        assert_eq!(rows[0].landmarks, PathBuf::from("set, 2/a.pts"));
+        let m = parse_str(
+            "subject,expression,image,landmarks\ns1,n,a.png,a.pts\ns2, n, \"x, y.png\", b.pts\n",
+        )
+        .unwrap_err();
+        assert!(
+            m.contains("m.csv line 3: the quoted field '\"x' starts after a space"),
+            "{m}"
+        );
+        let m = parse_str("subject,expression,image,landmarks\ns1,n,a.png,a.pts\n\ns2,n,b.png\n")
+            .unwrap_err();
+        assert!(m.contains("m.csv line 4: 3 fields, expected 4"), "{m}");
     }
 
     #[test]
