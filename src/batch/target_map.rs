@@ -2,8 +2,12 @@
 //! recorded in many sessions gets the same replacement face in all of them.
 //!
 //! A CSV file with a header line naming its columns: `target` and `input` (or `participant`; other
-//! columns, e.g. notes, are ignored). Blank lines and lines starting with `#` are skipped; fields may
-//! be quoted (`"a, b"`). Each row's `input` is either
+//! columns, e.g. notes, are ignored). Blank lines and lines starting with `#` are skipped; fields are
+//! trimmed and may be quoted (`"a, b"`). The `csv` crate splits them (through
+//! [`crate::landmarks::formats::records`], shared with the other CSV inputs), so RFC 4180 quoting is
+//! the rule: a field is quoted when it starts with `"` (`""` inside is a quote), a quoted field that
+//! holds a comma starts right after the comma (`P01,"a, b.fatt"`), and a quote inside a field
+//! (`a"b`) is text (before, any quote opened or closed quoting). Each row's `input` is either
 //! - a **glob** (it has `*`, `?`, `[` or `/`) matched against the video's path relative to the input
 //!   folder, `*` within a folder and `**` across folders (`P012/**`, `site-a/*/P012_*.mp4`); a glob
 //!   without `/` is matched against the file name alone (`*P012*`), or
@@ -19,6 +23,7 @@
 use std::path::{Path, PathBuf};
 
 use super::BatchError;
+use crate::landmarks::formats::records::{self, Problem};
 
 #[derive(Debug)]
 enum Key {
@@ -51,28 +56,6 @@ fn parse_err(path: &Path, message: String) -> BatchError {
     }
 }
 
-/// Splits one CSV line into fields (double quotes quote, `""` is a quote inside them).
-fn fields(line: &str) -> Result<Vec<String>, String> {
-    let mut out = vec![String::new()];
-    let mut quoted = false;
-    let mut chars = line.chars().peekable();
-    while let Some(c) = chars.next() {
-        match (c, quoted) {
-            ('"', true) if chars.peek() == Some(&'"') => {
-                chars.next();
-                out.last_mut().unwrap().push('"');
-            }
-            ('"', _) => quoted = !quoted,
-            (',', false) => out.push(String::new()),
-            (c, _) => out.last_mut().unwrap().push(c),
-        }
-    }
-    if quoted {
-        return Err("a quote is not closed".into());
-    }
-    Ok(out.into_iter().map(|f| f.trim().to_string()).collect())
-}
-
 fn key(input: &str) -> Result<Key, String> {
     if input.contains(['*', '?', '[', '/']) {
         let pattern = glob::Pattern::new(input).map_err(|e| format!("the glob {input:?}: {e}"))?;
@@ -90,51 +73,59 @@ impl TargetMap {
     pub fn load(path: &Path) -> Result<TargetMap, BatchError> {
         let text = std::fs::read_to_string(path).map_err(BatchError::io(path))?;
         let base = path.parent().unwrap_or(Path::new("."));
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (i + 1, l.trim()))
-            .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
-        let (hline, header) = lines.next().ok_or_else(|| {
-            parse_err(path, "empty: expected a header line `input,target`".into())
-        })?;
-        let header = fields(header).map_err(|e| parse_err(path, format!("line {hline}: {e}")))?;
-        let col = |names: &[&str]| header.iter().position(|h| names.contains(&h.as_str()));
-        let (Some(ci), Some(ct)) = (col(&["input", "participant"]), col(&["target"])) else {
+        // The header's names, the input and target columns, once read.
+        let mut header: Option<(usize, usize, usize)> = None;
+        let mut rows = Vec::new();
+        records::each_record(
+            &text,
+            true,
+            |line, problem| {
+                let m = match problem {
+                    Problem::Unclosed => "a quote is not closed".to_string(),
+                    other => other.to_string(),
+                };
+                parse_err(path, format!("line {line}: {m}"))
+            },
+            |line, f| {
+                let at = |m: String| parse_err(path, format!("line {line}: {m}"));
+                let Some((n, ci, ct)) = header else {
+                    let col = |names: &[&str]| f.iter().position(|h| names.contains(h));
+                    let (Some(ci), Some(ct)) = (col(&["input", "participant"]), col(&["target"]))
+                    else {
+                        return Err(at(format!(
+                            "the header must name the columns `input` (or `participant`) and \
+                             `target`, e.g. `input,target`; found {f:?}"
+                        )));
+                    };
+                    header = Some((f.len(), ci, ct));
+                    return Ok(());
+                };
+                if f.len() != n {
+                    return Err(at(format!("{} fields, the header has {n}", f.len())));
+                }
+                let (input, target) = (f[ci], f[ct]);
+                if input.is_empty() || target.is_empty() {
+                    return Err(at("an empty input or target".into()));
+                }
+                rows.push(Row {
+                    line,
+                    input: input.to_string(),
+                    key: key(input).map_err(at)?,
+                    // A built-in target (`builtin:NAME`) is a name, not a file.
+                    target: if target.starts_with(crate::pipeline::choose::BUILTIN_PREFIX) {
+                        PathBuf::from(target)
+                    } else {
+                        base.join(target)
+                    },
+                });
+                Ok(())
+            },
+        )?;
+        if header.is_none() {
             return Err(parse_err(
                 path,
-                format!(
-                    "line {hline}: the header must name the columns `input` (or `participant`) \
-                     and `target`, e.g. `input,target`; found {header:?}"
-                ),
+                "empty: expected a header line `input,target`".into(),
             ));
-        };
-        let mut rows = Vec::new();
-        for (line, l) in lines {
-            let at = |m: String| parse_err(path, format!("line {line}: {m}"));
-            let f = fields(l).map_err(at)?;
-            if f.len() != header.len() {
-                return Err(at(format!(
-                    "{} fields, the header has {}",
-                    f.len(),
-                    header.len()
-                )));
-            }
-            let (input, target) = (&f[ci], &f[ct]);
-            if input.is_empty() || target.is_empty() {
-                return Err(at("an empty input or target".into()));
-            }
-            rows.push(Row {
-                line,
-                input: input.clone(),
-                key: key(input).map_err(at)?,
-                // A built-in target (`builtin:NAME`) is a name, not a file.
-                target: if target.starts_with(crate::pipeline::choose::BUILTIN_PREFIX) {
-                    PathBuf::from(target)
-                } else {
-                    base.join(target)
-                },
-            });
         }
         if rows.is_empty() {
             return Err(parse_err(path, "no rows after the header".into()));
@@ -246,6 +237,30 @@ mod tests {
         assert_eq!(target(&m, "site/p9/x1.mp4").as_deref(), Some("b.fatt"));
         assert_eq!(target(&m, "site/p9/deep/x1.mp4"), None);
         assert_eq!(target(&m, "deep/down/v.mkv").as_deref(), Some("b.fatt"));
+    }
+
+    /// RFC 4180 quoting (the `csv` crate): a quoted target or input may hold commas.
+    #[test]
+    fn quoted_fields_may_hold_commas() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(d.path().join("a, b.fatt"), b"x").unwrap();
+        let p = d.path().join("map.csv");
+        std::fs::write(
+            &p,
+            "input,target\n\"P01\",\"a, b.fatt\"\n  # indented note\n",
+        )
+        .unwrap();
+        let m = TargetMap::load(&p).unwrap();
+        assert_eq!(target(&m, "P01/s1.mp4").as_deref(), Some("a, b.fatt"));
+        let (_d, m) = map("input,target\nP01,a.fatt\nP02, \"b, c.fatt\"\n");
+        let e = m.unwrap_err().to_string();
+        assert!(
+            e.contains("line 3: the quoted field '\"b' starts after a space"),
+            "{e}"
+        );
+        let (_d, m) = map("\n# notes\ninput,target\nP01,a.fatt,extra\n");
+        let e = m.unwrap_err().to_string();
+        assert!(e.contains("line 4: 3 fields, the header has 2"), "{e}");
     }
 
     #[test]
