@@ -38,15 +38,24 @@ pub(super) struct Source {
     pub face: BBox,
 }
 
+/// A row of the London set's `manifest.csv` (`subject,expression,image,landmarks,age,gender`; the
+/// `csv` crate reads it by the header's names, RFC 4180 quoting, the other columns ignored).
+#[derive(serde::Deserialize)]
+struct LondonRow {
+    image: PathBuf,
+    landmarks: PathBuf,
+}
+
 /// The first `n` pictures of the London set's manifest (neutral and smiling, in turn).
 pub(super) fn london(dir: &Path, n: usize) -> Vec<Source> {
     let dir = dir.join("london");
-    let manifest = std::fs::read_to_string(dir.join("manifest.csv")).expect("london/manifest.csv");
+    let mut manifest =
+        csv::Reader::from_path(dir.join("manifest.csv")).expect("london/manifest.csv");
     let mut out = Vec::new();
-    for line in manifest.lines().skip(1).take(n) {
-        let cols: Vec<&str> = line.split(',').collect();
-        let img = image::open(dir.join(cols[2])).expect("a London picture");
-        let pts = crate::landmarks::read_pts(&dir.join(cols[3])).expect("its landmarks");
+    for row in manifest.deserialize::<LondonRow>().take(n) {
+        let row = row.expect("a row of london/manifest.csv");
+        let img = image::open(dir.join(&row.image)).expect("a London picture");
+        let pts = crate::landmarks::read_pts(&dir.join(&row.landmarks)).expect("its landmarks");
         out.push(Source {
             img: Yuv420::from_rgb(&img.to_rgb8(), ColorSpec::default()),
             face: BBox::of(&pts).expect("finite landmarks"),
