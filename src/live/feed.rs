@@ -127,48 +127,121 @@ impl LineParser {
     }
 }
 
+/// One JSON line as the feed reads it (see the module docs). Every field is lenient, as the feed has
+/// always been: a value of another type than expected reads as absent (a `face_id` as 0, a
+/// `timestamp` or `confidence` as none, a point as NaN), except `frame`, whose bad values are an
+/// error, and `success`, where anything but a boolean or a number (`null` too) reads as false.
+#[derive(serde::Deserialize)]
+struct JsonRow {
+    #[serde(default)]
+    face_id: Lenient<i64>,
+    #[serde(default)]
+    frame: Option<JsonFrame>,
+    #[serde(default)]
+    timestamp: Lenient<f64>,
+    #[serde(default)]
+    confidence: Lenient<f64>,
+    /// `None` only when absent (a present `null` is [`JsonSuccess::Other`]).
+    #[serde(default, deserialize_with = "present")]
+    success: Option<JsonSuccess>,
+    /// `landmarks`, or else `points`: a present `landmarks` wins even when it is not an array.
+    #[serde(default, deserialize_with = "present")]
+    landmarks: Option<Lenient<Vec<Lenient<[f64; 2]>>>>,
+    #[serde(default, deserialize_with = "present")]
+    points: Option<Lenient<Vec<Lenient<[f64; 2]>>>>,
+}
+
+/// A value of type `T`, or anything else.
+#[derive(serde::Deserialize)]
+#[serde(untagged)]
+enum Lenient<T> {
+    Is(T),
+    Other(serde::de::IgnoredAny),
+}
+
+impl<T> Default for Lenient<T> {
+    fn default() -> Self {
+        Lenient::Other(serde::de::IgnoredAny)
+    }
+}
+
+impl<T> Lenient<T> {
+    fn get(self) -> Option<T> {
+        match self {
+            Lenient::Is(v) => Some(v),
+            Lenient::Other(_) => None,
+        }
+    }
+}
+
+/// `frame`: an integer, or any other value (kept for the error message).
+#[derive(serde::Deserialize)]
+#[serde(untagged)]
+enum JsonFrame {
+    Index(u64),
+    Other(serde_json::Value),
+}
+
+#[derive(serde::Deserialize)]
+#[serde(untagged)]
+enum JsonSuccess {
+    Bool(bool),
+    Number(f64),
+    Other(serde::de::IgnoredAny),
+}
+
+/// A field that is there, even as `null` (serde's `Option` would read `null` as absent).
+fn present<'de, D, T>(d: D) -> Result<Option<T>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: serde::Deserialize<'de>,
+{
+    T::deserialize(d).map(Some)
+}
+
 fn parse_json(line: &str) -> Result<Option<LandmarkRow>, String> {
-    let v: serde_json::Value = serde_json::from_str(line)
+    let row: JsonRow = serde_json::from_str(line)
         .map_err(|e| format!("JSON: {}", crate::container::json_error(&e)))?;
-    let obj = v.as_object().ok_or("JSON: expected an object")?;
-    if obj.get("face_id").and_then(|f| f.as_i64()).unwrap_or(0) != 0 {
+    if row.face_id.get().unwrap_or(0) != 0 {
         return Ok(None);
     }
-    let num = |k: &str| obj.get(k).and_then(|x| x.as_f64());
-    let frame = match obj.get("frame") {
-        None | Some(serde_json::Value::Null) => None,
-        Some(f) => match f.as_u64() {
-            Some(0) | None => return Err(format!("JSON: frame {f}: expected an integer >= 1")),
-            Some(n) => Some(n - 1),
-        },
+    let frame = match row.frame {
+        None => None,
+        Some(JsonFrame::Index(n)) if n > 0 => Some(n - 1),
+        Some(JsonFrame::Index(n)) => {
+            return Err(format!("JSON: frame {n}: expected an integer >= 1"))
+        }
+        Some(JsonFrame::Other(f)) => {
+            return Err(format!("JSON: frame {f}: expected an integer >= 1"))
+        }
     };
-    let timestamp = num("timestamp").filter(|t| t.is_finite());
+    let timestamp = row.timestamp.get().filter(|t| t.is_finite());
     if frame.is_none() && timestamp.is_none() {
         return Err("JSON: a row needs \"frame\" (1-based) or \"timestamp\" (seconds)".into());
     }
-    let success = match obj.get("success") {
+    let success = match row.success {
         None => true,
-        Some(serde_json::Value::Bool(b)) => *b,
-        Some(x) => x.as_f64().is_some_and(|s| s != 0.0),
+        Some(JsonSuccess::Bool(b)) => b,
+        Some(JsonSuccess::Number(s)) => s != 0.0,
+        Some(JsonSuccess::Other(_)) => false,
     };
-    let pts = obj
-        .get("landmarks")
-        .or_else(|| obj.get("points"))
-        .and_then(|p| p.as_array())
+    let pts = row
+        .landmarks
+        .or(row.points)
+        .and_then(Lenient::get)
         .ok_or("JSON: no \"landmarks\" array of [x, y] pairs")?;
-    let mut points = Vec::with_capacity(pts.len());
-    for p in pts {
-        let xy = p.as_array().filter(|a| a.len() == 2);
-        let xy = xy.and_then(|a| Some([a[0].as_f64()?, a[1].as_f64()?]));
-        // null or a non-number is NaN: the row is then classified Invalid, not refused.
-        points.push(xy.unwrap_or([f64::NAN, f64::NAN]));
-    }
+    let count = pts.len();
+    // null or a non-number is NaN: the row is then classified Invalid, not refused.
+    let points: Vec<crate::Point> = pts
+        .into_iter()
+        .map(|p| p.get().unwrap_or([f64::NAN, f64::NAN]))
+        .collect();
     let points = crate::landmarks::to_paper66(&points)
-        .ok_or_else(|| format!("JSON: {} points, expected 68 or 66", pts.len()))?;
+        .ok_or_else(|| format!("JSON: {count} points, expected 68 or 66"))?;
     Ok(Some(LandmarkRow {
         frame: frame.unwrap_or(u64::MAX),
         timestamp,
-        confidence: num("confidence"),
+        confidence: row.confidence.get(),
         success,
         points,
     }))
@@ -401,6 +474,72 @@ mod tests {
             FeedSpec::parse("/tmp/lm.fifo").unwrap(),
             FeedSpec::Path("/tmp/lm.fifo".into())
         );
+    }
+
+    /// The row type keeps the forms the feed has always taken: values of another type read as
+    /// absent (or NaN points), `success` absent is true and `null` false, a present `landmarks` wins
+    /// over `points`, and a bad `frame` is an error quoting it.
+    #[test]
+    fn json_lines_are_lenient_as_documented() {
+        let pts = serde_json::to_string(&face(0.0)).unwrap();
+        let row =
+            |extra: &str| LineParser::default().line(&format!("{{{extra}\"points\": {pts}}}"));
+        let r = row("\"frame\": 3, \"face_id\": \"x\", \"confidence\": \"high\", ")
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            (r.frame, r.confidence, r.success, r.timestamp),
+            (2, None, true, None)
+        );
+        assert_eq!(row("\"frame\": 3, \"face_id\": 2, ").unwrap(), None);
+        for (success, want) in [
+            ("null", false),
+            ("\"yes\"", false),
+            ("0.0", false),
+            ("2", true),
+            ("true", true),
+        ] {
+            let r = row(&format!("\"frame\": 1, \"success\": {success}, "))
+                .unwrap()
+                .unwrap();
+            assert_eq!(r.success, want, "{success}");
+        }
+        let r = row("\"frame\": null, \"timestamp\": 0.5, ")
+            .unwrap()
+            .unwrap();
+        assert_eq!((r.frame, r.timestamp), (u64::MAX, Some(0.5)));
+        for (frame, want) in [
+            ("1.5", "JSON: frame 1.5: expected an integer >= 1"),
+            ("-1", "JSON: frame -1: expected"),
+            ("\"2\"", "JSON: frame \"2\": expected"),
+            ("0", "JSON: frame 0: expected"),
+        ] {
+            let m = row(&format!("\"frame\": {frame}, ")).unwrap_err();
+            assert!(m.starts_with(want), "{frame}: {m}");
+        }
+        let m = row("\"timestamp\": \"x\", ").unwrap_err();
+        assert!(m.contains("needs \"frame\""), "{m}");
+        let m = row("\"frame\": 1, \"landmarks\": null, ").unwrap_err();
+        assert_eq!(m, "JSON: no \"landmarks\" array of [x, y] pairs");
+        let mut odd = face(0.0);
+        let line = |o: &Vec<[f64; 2]>, bad: &str| {
+            let mut v = serde_json::to_value(o).unwrap();
+            v[5] = serde_json::from_str(bad).unwrap();
+            LineParser::default()
+                .line(&format!("{{\"frame\": 1, \"landmarks\": {v}}}"))
+                .unwrap()
+                .unwrap()
+        };
+        for bad in ["null", "[1, \"x\"]", "[1, 2, 3]", "\"p\""] {
+            assert!(line(&odd, bad).points[5][0].is_nan(), "{bad}");
+        }
+        odd.pop();
+        let m = LineParser::default()
+            .line(&serde_json::json!({ "frame": 1, "landmarks": odd }).to_string())
+            .unwrap_err();
+        assert_eq!(m, "JSON: 67 points, expected 68 or 66");
+        let m = LineParser::default().line("{\"frame\": 1,").unwrap_err();
+        assert!(m.starts_with("JSON: EOF while parsing"), "{m}");
     }
 
     #[test]
