@@ -105,7 +105,7 @@ pub fn ckplus_seeds() -> Vec<Vec<u8>> {
 pub fn manifest_seeds() -> Vec<Vec<u8>> {
     let full = "subject, expression, image, landmarks, sequence, frame, notes\n\
                 S001, neutral, S001/n.png, S001/n.pts, 1, 1, \n\
-                S001, happy, \"S001/h, 1.png\", S001/h.pts, 1, 2, \"said \"\"hi\"\"\"\n\
+                S001, happy,\"S001/h, 1.png\", S001/h.pts, 1, 2, \"said \"\"hi\"\"\"\n\
                 S002, neutral, S002/n.png, S002/n.pts, , , x\n";
     let minimal = "\u{feff}Subject,Expression,Image,Landmarks\r\na,neutral,a.png,a.txt\r\n";
     vec![full.as_bytes().to_vec(), minimal.as_bytes().to_vec()]
