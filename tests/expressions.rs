@@ -318,7 +318,7 @@ fn check_one_pass(src: &[Option<Shown>], tracked: &[Option<Shown>], online: &[Op
         "--one-pass: only {n} frames of {CONVERGED:?} and {n_all} of all measured"
     );
     // The online estimate depends on when the background search's results arrive, so this varies
-    // from run to run: 0.84 or 0.99 in six runs on the reference machine.
+    // from run to run: 0.84 or 0.99 in five runs on the reference machine.
     assert!(
         r > 0.6,
         "--one-pass: over frames {CONVERGED:?} the output's mouth opening correlates {r:.3} with \

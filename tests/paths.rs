@@ -8,7 +8,7 @@
 mod common;
 
 use std::ffi::OsStr;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use common::*;
 use fat::frame::Yuv420;
@@ -108,23 +108,14 @@ fn is_flat(img: &Yuv420) -> bool {
         .all(|p| p.iter().all(|&v| v == p[0]))
 }
 
-/// The run's scratch folder and the sample target in it.
-fn setup(test: &str) -> Option<(tempfile::TempDir, PathBuf)> {
-    if !ffmpeg_cli(test) {
-        return None;
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let target = sample_target(dir.path());
-    Some((dir, target))
-}
-
 fn sample_deid(target: &Path, landmarks: &Path, out: &Path) -> std::process::Command {
     deidentify(samples().join("clip.mp4"), landmarks, target, out)
 }
 
 #[test]
 fn no_audio_drops_the_audio_and_without_it_the_audio_is_copied() {
-    let Some((dir, target)) = setup("no_audio_drops_the_audio_and_without_it_the_audio_is_copied")
+    let Some((dir, target)) =
+        scratch_with_target("no_audio_drops_the_audio_and_without_it_the_audio_is_copied")
     else {
         return;
     };
@@ -165,7 +156,7 @@ fn no_audio_drops_the_audio_and_without_it_the_audio_is_copied() {
 #[test]
 fn obscure_frame_fills_the_whole_frame_when_the_face_cannot_be_replaced() {
     let Some((dir, target)) =
-        setup("obscure_frame_fills_the_whole_frame_when_the_face_cannot_be_replaced")
+        scratch_with_target("obscure_frame_fills_the_whole_frame_when_the_face_cannot_be_replaced")
     else {
         return;
     };
@@ -211,9 +202,9 @@ fn obscure_frame_fills_the_whole_frame_when_the_face_cannot_be_replaced() {
 
 #[test]
 fn neutral_frame_in_range_changes_the_transfer_and_out_of_range_is_refused() {
-    let Some((dir, target)) =
-        setup("neutral_frame_in_range_changes_the_transfer_and_out_of_range_is_refused")
-    else {
+    let Some((dir, target)) = scratch_with_target(
+        "neutral_frame_in_range_changes_the_transfer_and_out_of_range_is_refused",
+    ) else {
         return;
     };
     let d = dir.path();
@@ -257,7 +248,7 @@ fn neutral_frame_in_range_changes_the_transfer_and_out_of_range_is_refused() {
 
 #[test]
 fn codec_ffv1_in_matroska_writes_ffv1() {
-    let Some((dir, target)) = setup("codec_ffv1_in_matroska_writes_ffv1") else {
+    let Some((dir, target)) = scratch_with_target("codec_ffv1_in_matroska_writes_ffv1") else {
         return;
     };
     let out = dir.path().join("out.mkv");
@@ -285,7 +276,7 @@ fn codec_ffv1_in_matroska_writes_ffv1() {
 #[test]
 fn a_variable_frame_rate_input_keeps_its_frames_timestamps_and_faces() {
     let Some((dir, target)) =
-        setup("a_variable_frame_rate_input_keeps_its_frames_timestamps_and_faces")
+        scratch_with_target("a_variable_frame_rate_input_keeps_its_frames_timestamps_and_faces")
     else {
         return;
     };
@@ -344,9 +335,9 @@ fn a_variable_frame_rate_input_keeps_its_frames_timestamps_and_faces() {
 /// the composite grows it) lies wholly beyond the edge is one flat colour.
 #[test]
 fn late_fallbacks_fill_a_face_at_the_edge_and_the_frame_when_its_boxes_miss() {
-    let Some((dir, target)) =
-        setup("late_fallbacks_fill_a_face_at_the_edge_and_the_frame_when_its_boxes_miss")
-    else {
+    let Some((dir, target)) = scratch_with_target(
+        "late_fallbacks_fill_a_face_at_the_edge_and_the_frame_when_its_boxes_miss",
+    ) else {
         return;
     };
     let d = dir.path();

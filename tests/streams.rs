@@ -28,16 +28,6 @@ const ASS: &str = "[Script Info]\nScriptType: v4.00+\n\n[V4+ Styles]\n\
                    Format: Layer, Start, End, Style, Text\n\
                    Dialogue: 0,0:00:00.50,0:00:02.00,Default,Styled line\n";
 
-/// The scratch folder and the sample target, or `None` (the test skips) without the ffmpeg CLI.
-fn setup(test: &str) -> Option<(tempfile::TempDir, PathBuf)> {
-    if !ffmpeg_cli(test) {
-        return None;
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let target = sample_target(dir.path());
-    Some((dir, target))
-}
-
 fn clip() -> PathBuf {
     samples().join("clip.mp4")
 }
@@ -162,7 +152,7 @@ fn pair(kind: &str, fate: &str) -> (String, String) {
 
 #[test]
 fn mov_text_subtitles_in_mp4_are_kept_with_their_text_and_without_the_audio_too() {
-    let Some((dir, target)) = setup("mov_text_subtitles_in_mp4") else {
+    let Some((dir, target)) = scratch_with_target("mov_text_subtitles_in_mp4") else {
         return;
     };
     let d = dir.path();
@@ -225,7 +215,7 @@ fn mov_text_subtitles_in_mp4_are_kept_with_their_text_and_without_the_audio_too(
 
 #[test]
 fn srt_and_ass_subtitles_and_a_font_in_mkv_are_kept() {
-    let Some((dir, target)) = setup("srt_and_ass_subtitles_and_a_font_in_mkv") else {
+    let Some((dir, target)) = scratch_with_target("srt_and_ass_subtitles_and_a_font_in_mkv") else {
         return;
     };
     let d = dir.path();
@@ -306,7 +296,7 @@ fn srt_and_ass_subtitles_and_a_font_in_mkv_are_kept() {
 
 #[test]
 fn chapters_and_metadata_are_kept_and_a_location_is_dropped_with_a_warning() {
-    let Some((dir, target)) = setup("chapters_and_metadata") else {
+    let Some((dir, target)) = scratch_with_target("chapters_and_metadata") else {
         return;
     };
     let d = dir.path();
@@ -396,7 +386,7 @@ fn chapters_and_metadata_are_kept_and_a_location_is_dropped_with_a_warning() {
 
 #[test]
 fn a_timecode_track_is_kept_in_mp4_and_warned_of_in_mkv() {
-    let Some((dir, target)) = setup("a_timecode_track") else {
+    let Some((dir, target)) = scratch_with_target("a_timecode_track") else {
         return;
     };
     let d = dir.path();
@@ -437,7 +427,7 @@ fn a_timecode_track_is_kept_in_mp4_and_warned_of_in_mkv() {
 
 #[test]
 fn a_subtitle_the_container_cannot_hold_is_warned_of_by_name_and_strict_fails() {
-    let Some((dir, target)) = setup("a_subtitle_the_container_cannot_hold") else {
+    let Some((dir, target)) = scratch_with_target("a_subtitle_the_container_cannot_hold") else {
         return;
     };
     let d = dir.path();
@@ -470,7 +460,7 @@ fn a_subtitle_the_container_cannot_hold_is_warned_of_by_name_and_strict_fails() 
 
 #[test]
 fn other_video_streams_and_cover_art_are_never_copied() {
-    let Some((dir, target)) = setup("other_video_streams_and_cover_art") else {
+    let Some((dir, target)) = scratch_with_target("other_video_streams_and_cover_art") else {
         return;
     };
     let d = dir.path();

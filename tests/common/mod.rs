@@ -230,6 +230,16 @@ fn target_cache_key(image: &Path, landmarks: &Path, flags: &[&str]) -> Option<u6
 }
 
 /// The bundled sample target (`samples/target.png` and `.pts`) as a target file in `dir`.
+/// A scratch folder with the sample target in it, or `None` (the test skips) without the ffmpeg CLI.
+pub fn scratch_with_target(test: &str) -> Option<(tempfile::TempDir, PathBuf)> {
+    if !ffmpeg_cli(test) {
+        return None;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let target = sample_target(dir.path());
+    Some((dir, target))
+}
+
 pub fn sample_target(dir: &Path) -> PathBuf {
     make_target(
         dir,
