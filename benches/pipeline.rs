@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use rand::{Rng, SeedableRng};
 
-use fat::animate::{Animated, Animator};
+use fat::animate::{predict_appearance, Animated, Animator};
 use fat::appearance::template::GrayF32;
 use fat::appearance::{Predictor, Template};
 use fat::composite::{CompositeOptions, Compositor, FaceTexture, MouthSource};
@@ -107,7 +107,7 @@ fn per_frame(c: &mut Criterion) {
         let template = Template::new(&t.template_shape, &t.mesh, t.template_size).unwrap();
         let neutral = clip.frames[0].1.clone();
         let predictor = t.predictors[0].1.clone();
-        let animator = Animator::new(&t.mesh, &t.neutral, &template, &neutral, predictor).unwrap();
+        let animator = Animator::new(&t.mesh, &t.neutral, &template, &neutral).unwrap();
         let mut animated = Animated::default();
         let src = clip.frames[3].1.clone();
         c.bench_function(&format!("shape_transfer/{label}"), |b| {
@@ -121,15 +121,13 @@ fn per_frame(c: &mut Criterion) {
         };
         c.bench_function(&format!("appearance/{label}"), |b| {
             b.iter(|| {
-                animator
-                    .appearance(&animated, &template, &mut s1, &mut s2, &mut delta)
+                predict_appearance(&predictor, &animated, &template, &mut s1, &mut s2, &mut delta)
                     .unwrap()
             })
         });
         // Fill the inputs of the composite even when a filter skips the benches above.
         animator.shape(&src, &mut animated).unwrap();
-        assert!(animator
-            .appearance(&animated, &template, &mut s1, &mut s2, &mut delta)
+        assert!(predict_appearance(&predictor, &animated, &template, &mut s1, &mut s2, &mut delta)
             .unwrap());
         let texture = FaceTexture::new(&t.photo, &t.neutral, ColorSpec::default());
         let mut comp = Compositor::new(
@@ -159,7 +157,7 @@ fn per_frame(c: &mut Criterion) {
 }
 
 /// The appearance stage at 720p with the shipped model (`fat::builtin::model`): a target built from
-/// the synthetic photo by `Target::from_photo_with_model`, its Personal predictor, on the model's
+/// the synthetic photo by `Model::target`, its Personal predictor, on the model's
 /// template. `cargo bench --bench pipeline -- appearance_shipped`.
 fn shipped_appearance(c: &mut Criterion) {
     let Some(model) = fat::builtin::model::default_model().unwrap() else {
@@ -168,14 +166,15 @@ fn shipped_appearance(c: &mut Criterion) {
     };
     let clip = make_clip(1280, 720, 8);
     let (photo, lm) = fat::synth::target_photo(99, 480, 560);
-    let t =
-        Target::from_photo_with_model("bench", &photo, &to_paper66(&lm).unwrap(), &model).unwrap();
+    let t = model
+        .target("bench", &photo, &to_paper66(&lm).unwrap())
+        .unwrap();
     assert_eq!(t.default_kind(), ModelKind::Personal);
     let template = Template::new(&t.template_shape, &t.mesh, t.template_size).unwrap();
     let predictor = t.predictors[0].1.clone();
     let k = predictor.k;
     let animator =
-        Animator::new(&t.mesh, &t.neutral, &template, &clip.frames[0].1, predictor).unwrap();
+        Animator::new(&t.mesh, &t.neutral, &template, &clip.frames[0].1).unwrap();
     let mut animated = Animated::default();
     animator.shape(&clip.frames[3].1, &mut animated).unwrap();
     let (mut s1, mut s2) = (Vec::new(), Vec::new());
@@ -184,15 +183,13 @@ fn shipped_appearance(c: &mut Criterion) {
         height: 0,
         data: Vec::new(),
     };
-    assert!(animator
-        .appearance(&animated, &template, &mut s1, &mut s2, &mut delta)
+    assert!(predict_appearance(&predictor, &animated, &template, &mut s1, &mut s2, &mut delta)
         .unwrap());
     c.bench_function(
         &format!("appearance_shipped/720p (d = {}, rank {k})", template.d()),
         |b| {
             b.iter(|| {
-                animator
-                    .appearance(&animated, &template, &mut s1, &mut s2, &mut delta)
+                predict_appearance(&predictor, &animated, &template, &mut s1, &mut s2, &mut delta)
                     .unwrap()
             })
         },

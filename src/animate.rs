@@ -40,7 +40,6 @@ pub struct Animator {
     align: Similarity,
     template_shape: Vec<Point>,
     template_neutral: Vec<Point>,
-    predictor: Predictor,
     /// The target face's downward axis (perpendicular to its eye line), for the adjustments.
     target_down: Point,
     /// The neutral lid openings of source and target, for [`adjust::close_blinks`].
@@ -54,7 +53,6 @@ impl Animator {
         target_neutral: &[Point],
         template: &Template,
         source_neutral: &[Point],
-        predictor: Predictor,
     ) -> Result<Animator, GeometryError> {
         let transfer = ShapeTransfer::new(mesh, target_neutral)?;
         let prepared = transfer.prepare_source(source_neutral)?;
@@ -74,7 +72,6 @@ impl Animator {
             align,
             template_shape: template.shape.clone(),
             template_neutral,
-            predictor,
             target_down: crate::geometry::neutral::down_axis(target_neutral).unwrap_or([0.0, 1.0]),
             lids: adjust::Lids::new(source_neutral, target_neutral),
         })
@@ -99,11 +96,6 @@ impl Animator {
     /// The source neutral in use.
     pub fn source_neutral(&self) -> &[Point] {
         &self.source_neutral
-    }
-
-    /// Whether the appearance model predicts any change (false for direct warp).
-    pub fn has_appearance(&self) -> bool {
-        !self.predictor.is_zero()
     }
 
     /// The geometry of one frame from its source landmarks (frame pixels).
@@ -138,18 +130,6 @@ impl Animator {
             out.dx.push(q[1] - n[1]);
         }
         Ok(())
-    }
-
-    /// The predicted luminance change as a template image; false (and `out` untouched) for direct warp.
-    pub fn appearance(
-        &self,
-        animated: &Animated,
-        template: &Template,
-        scratch: &mut Vec<f32>,
-        values: &mut Vec<f32>,
-        out: &mut GrayF32,
-    ) -> Result<bool, AppearanceError> {
-        predict_appearance(&self.predictor, animated, template, scratch, values, out)
     }
 }
 

@@ -74,7 +74,8 @@ pub enum TargetError {
     #[error("target: the {kind:?} predictor is unusable: {source}; build the target with `--model none` for a direct warp, or with another model")]
     ZeroPredictor {
         kind: ModelKind,
-        source: crate::model::regress::RegressionError,
+        /// Why (the model's own error: its rank, or what is zero).
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
     /// A file whose Personal or Generic predictor predicts nothing (rank 0, or all zeros).
     #[error("target {path}: the {kind:?} predictor {what}: it would draw no appearance change under the name {kind:?}; build the target again with `fat target` (`--model none` for a direct warp)")]
@@ -215,54 +216,6 @@ impl Target {
             )],
             mesh,
         })
-    }
-
-    /// Builds a target personalized by a trained model: the model's template and mesh, and its
-    /// personal and generic predictors (direct warp stays available).
-    pub fn from_photo_with_model(
-        name: &str,
-        photo: &image::RgbImage,
-        landmarks: &[Point],
-        model: &crate::model::file::Model,
-    ) -> Result<Target, TargetError> {
-        let mut t = Self::from_photo_with(
-            name,
-            photo,
-            landmarks,
-            model.template_shape.clone(),
-            model.template_size,
-            model.mesh.clone(),
-        )?;
-        let luma = crate::model::data::luma_of(&image::DynamicImage::ImageRgb8(t.photo.clone()));
-        let (personal, generic) = model.personalize(&luma, &t.neutral).map_err(|e| match e {
-            crate::model::file::ModelError::Personalize(source) => TargetError::ZeroPredictor {
-                kind: ModelKind::Personal,
-                source,
-            },
-            e => TargetError::Build(e.to_string()),
-        })?;
-        let hint = "the model predicts nothing";
-        generic
-            .require_nonzero("the generic model", 0.0, hint)
-            .map_err(|source| TargetError::ZeroPredictor {
-                kind: ModelKind::Generic,
-                source,
-            })?;
-        // Below a millionth of the generic map, the personal one is zero in all but name.
-        personal
-            .require_nonzero("the personalized predictor", 1e-6 * generic.norm(), hint)
-            .map_err(|source| TargetError::ZeroPredictor {
-                kind: ModelKind::Personal,
-                source,
-            })?;
-        let direct = t.predictors.remove(0);
-        let build = |e: crate::model::regress::SizeMismatch| TargetError::Build(e.to_string());
-        t.predictors = vec![
-            (ModelKind::Personal, personal.to_predictor().map_err(build)?),
-            (ModelKind::Generic, generic.to_predictor().map_err(build)?),
-            direct,
-        ];
-        Ok(t)
     }
 
     /// The predictor of a kind, if the file has one.

@@ -274,7 +274,7 @@ fn rank_0_and_zero_predictors_are_refused_in_targets() {
     for c in &mut m.shape_kernel.centers {
         c.iter_mut().for_each(|x| *x += 10.0);
     }
-    let err = Target::from_photo_with_model("t", &photo, &points, &m).unwrap_err();
+    let err = m.target("t", &photo, &points).unwrap_err();
     assert!(
         matches!(
             err,
@@ -287,7 +287,7 @@ fn rank_0_and_zero_predictors_are_refused_in_targets() {
     );
     assert!(err.to_string().contains("--model none"), "{err}");
 
-    let good = Target::from_photo_with_model("t", &photo, &points, &shipped()).unwrap();
+    let good = shipped().target("t", &photo, &points).unwrap();
     for zero_rank in [true, false] {
         let mut t = good.clone();
         assert_eq!(t.predictors[0].0, ModelKind::Personal);

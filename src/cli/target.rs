@@ -121,7 +121,7 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     };
     let mut target = match &model {
         None => Target::from_photo(&name, &photo, &landmarks),
-        Some(model) => Target::from_photo_with_model(&name, &photo, &landmarks, model),
+        Some(model) => model.target(&name, &photo, &landmarks),
     }
     .with_context(|| format!("building a target from {}", a.image.display()))?;
     // The shipped model's measured better predictor first (docs/appearance-model.md).

@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 
-use fat::animate::{Animated, Animator};
+use fat::animate::{predict_appearance, Animated, Animator};
 use fat::appearance::template::GrayF32;
-use fat::appearance::Template;
+use fat::appearance::{Predictor, Template};
 use fat::composite::{CompositeOptions, Compositor, FaceTexture, MouthSource};
 use fat::frame::{ColorSpec, Yuv420};
 use fat::landmarks::{read_shape, FrameLandmarks, LandmarkTrack};
@@ -62,6 +62,7 @@ fn is_image(p: &Path) -> bool {
 
 struct Renderer {
     animator: Animator,
+    predictor: Predictor,
     template: Template,
     compositor: Compositor,
     base: Yuv420,
@@ -90,7 +91,6 @@ impl Renderer {
             &target.neutral,
             &template,
             source_neutral,
-            predictor,
         )?;
         let texture = FaceTexture::new(&target.photo, &target.neutral, spec);
         // The face is drawn on its own photo: its forehead is already there.
@@ -105,6 +105,7 @@ impl Renderer {
         let photo = image::imageops::crop_imm(&target.photo, 0, 0, w, h).to_image();
         Ok(Renderer {
             animator,
+            predictor,
             template,
             compositor,
             base: Yuv420::from_rgb(&photo, spec),
@@ -128,7 +129,8 @@ impl Renderer {
         out.clone_from(&self.base);
         let Some(source) = source else { return Ok(()) };
         self.animator.shape(source, &mut self.animated)?;
-        let has_delta = self.animator.appearance(
+        let has_delta = predict_appearance(
+            &self.predictor,
             &self.animated,
             &self.template,
             &mut self.scratch.0,

@@ -11,4 +11,5 @@ pub mod kernel;
 pub mod manifest;
 pub mod personal;
 pub mod regress;
+mod target;
 pub mod train;

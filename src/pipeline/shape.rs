@@ -42,7 +42,6 @@ impl ShapeWork {
             &target.neutral,
             template,
             start,
-            crate::appearance::Predictor::zero(0, 2 * crate::N_POINTS),
         )
         .map_err(|e| PipelineError::Config(format!("source/target geometry: {e}")))?;
         Ok(ShapeWork {

@@ -29,7 +29,7 @@ pub(super) fn write(
         *k += 1;
         let p66 = to_paper66(&c.points).ok_or_else(|| inv("average shape"))?;
         let target = match model {
-            Some(m) => Target::from_photo_with_model(&name, &c.average, &p66, m)?,
+            Some(m) => m.target(&name, &c.average, &p66)?,
             None => Target::from_photo(&name, &c.average, &p66)?,
         };
         let fatt = o.out.join(format!("{name}.fatt"));
