@@ -6,8 +6,6 @@
 //! figures of the README.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
@@ -198,30 +196,12 @@ fn shipped_appearance(c: &mut Criterion) {
 
 fn run_pipeline(clip: &Clip, out: &Path) -> f64 {
     let t0 = Instant::now();
-    let config = DeidentifyConfig {
-        input: clip.video.to_string_lossy().into_owned(),
-        input_format: None,
-        output: out.to_string_lossy().into_owned(),
-        encoder: EncoderSettings::default(),
-        landmarks: LandmarkSource::Track(LandmarkTrack::load(&clip.csv).unwrap()),
-        min_confidence: 0.5,
-        targets: vec![clip.target.clone()],
-        chooser: None,
-        others: Default::default(),
-        method: None,
-        composite: CompositeOptions::default(),
-        gate: Default::default(),
-        verify: Default::default(),
-        look_behind: 5,
-        frames_log: None,
-        neutral_frame: None,
-        first_pass: false,
-        channel_capacity: 4,
-        max_frames: None,
-        side_by_side: None,
-        progress: false,
-        quit: Arc::new(AtomicBool::new(false)),
-    };
+    let config = DeidentifyConfig::new(
+        clip.video.to_string_lossy(),
+        out.to_string_lossy(),
+        LandmarkSource::Track(LandmarkTrack::load(&clip.csv).unwrap()),
+        vec![clip.target.clone()],
+    );
     let r = fat::pipeline::run(config).unwrap();
     r.frames as f64 / t0.elapsed().as_secs_f64()
 }

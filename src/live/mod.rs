@@ -181,11 +181,13 @@ fn methods_of(
     let index = methods
         .iter()
         .position(|(m, _)| *m == start)
-        .ok_or_else(|| {
-            PipelineError::Config(format!(
-                "the target file has no {} model (build it with `fat target --model`)",
-                method_name(start)
-            ))
+        .ok_or_else(|| PipelineError::NoModel {
+            target: target.name.clone(),
+            kind: match start {
+                Method::Model(kind) => kind,
+                // Copy is in every list.
+                Method::Copy => ModelKind::Direct,
+            },
         })?;
     Ok((methods, index))
 }
@@ -215,10 +217,11 @@ pub fn run(
     )?;
     let info = decoder.info().clone();
     if info.width % 2 == 1 || info.height % 2 == 1 {
-        return Err(PipelineError::Config(format!(
-            "{}: the video is {}x{}; fat needs even sizes (crop or scale the input)",
-            config.input, info.width, info.height
-        )));
+        return Err(PipelineError::OddSize {
+            input: config.input.clone(),
+            width: info.width,
+            height: info.height,
+        });
     }
     let neutrals = match &config.landmarks {
         LiveLandmarks::File(track) => Some(crate::pipeline::setup::file_neutrals(
@@ -234,8 +237,7 @@ pub fn run(
     };
     let mut source = match config.landmarks {
         LiveLandmarks::File(track) => {
-            crate::landmarks::check::check_geometry(&track, info.width, info.height)
-                .map_err(|e| PipelineError::Config(e.to_string()))?;
+            crate::landmarks::check::check_geometry(&track, info.width, info.height)?;
             Source::Offline(crate::pipeline::Source::File {
                 track,
                 min_confidence: config.min_confidence,
@@ -247,10 +249,7 @@ pub fn run(
         LiveLandmarks::Tracker(mut tc, dc) => {
             // Live, frames do not wait for a whole-frame search.
             tc.background = true;
-            let finder = crate::detect::open(&dc)
-                .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
-            let t = crate::track::MultiTracker::new(tc, finder)
-                .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
+            let t = crate::pipeline::setup::open_tracker(tc, &dc)?;
             Source::Offline(crate::pipeline::Source::Tracker(Box::new(t)))
         }
     };
@@ -554,10 +553,10 @@ pub fn is_device(input: &str) -> bool {
 /// A v4l2loopback device as an output: raw 4:2:0 frames through FFmpeg's v4l2 muxer.
 fn open_output_device(dev: &str, info: &VideoInfo) -> Result<Encoder, PipelineError> {
     if !std::path::Path::new(dev).exists() {
-        return Err(PipelineError::Config(format!(
-            "--output-device {dev}: no such device (load v4l2loopback: `sudo modprobe v4l2loopback \
-             video_nr=10 exclusive_caps=1`, then use /dev/video10)"
-        )));
+        return Err(PipelineError::OutputDevice {
+            device: dev.to_string(),
+            source: None,
+        });
     }
     let settings = EncoderSettings {
         codec: "rawvideo".into(),
@@ -567,7 +566,10 @@ fn open_output_device(dev: &str, info: &VideoInfo) -> Result<Encoder, PipelineEr
         ..EncoderSettings::default()
     };
     Encoder::create_for(dev, info, &settings)
-        .map_err(|e| PipelineError::Config(format!("--output-device {dev}: {e}")))
+        .map_err(|e| PipelineError::OutputDevice {
+            device: dev.to_string(),
+            source: Some(e),
+        })
 }
 
 #[derive(Default)]

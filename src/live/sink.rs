@@ -79,10 +79,10 @@ pub(super) fn run(
             let controls = match d.show(source.as_ref(), &f.image, cx.color, &lines) {
                 Ok(c) => c,
                 Err(e) => {
-                    sink_err = Some(PipelineError::Stage {
-                        stage: "preview",
-                        message: e,
-                    });
+                    sink_err = Some(PipelineError::stage(
+                        "preview",
+                        crate::pipeline::StageError::Window(e),
+                    ));
                     break;
                 }
             };

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use crate::animate::CopyAppearance;
 
 use super::setup::TargetKit;
-use super::{FaceStatus, Frame, Method};
+use super::{FaceStatus, Frame, Method, StageError};
 
 /// The appearance stage of a run.
 pub(crate) struct AppearanceStage<'a> {
@@ -41,7 +41,7 @@ impl<'a> AppearanceStage<'a> {
         }
     }
 
-    pub(crate) fn apply(&mut self, f: &mut Frame) -> Result<(), String> {
+    pub(crate) fn apply(&mut self, f: &mut Frame) -> Result<(), StageError> {
         let i = self.current.load(Ordering::Relaxed);
         if i != self.shown {
             // A switch of method: the Copy neutrals are taken again from the next frames.
@@ -82,7 +82,10 @@ impl<'a> AppearanceStage<'a> {
                     &mut self.values,
                     &mut slot.delta,
                 )
-                .map_err(|e| format!("target {}: {e}", kit.target.name))?,
+                .map_err(|e| StageError::Target {
+                    target: kit.target.name.clone(),
+                    source: e.into(),
+                })?,
             };
         }
         Ok(())

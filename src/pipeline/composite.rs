@@ -16,7 +16,7 @@ use crate::geometry::BBox;
 use crate::privacy::{Cover, Decision, Rejection};
 
 use super::setup::TargetKit;
-use super::{FaceStatus, Frame, PipelineError};
+use super::{FaceStatus, Frame, StageError};
 
 /// A face box grown by this much is the region obscured for a face known by its landmarks (they
 /// span brows to chin: the forehead and hair above them, and the ears, are inside it).
@@ -55,7 +55,7 @@ impl<'a> CompositeStage<'a> {
         }
     }
 
-    fn compositor(&mut self, id: i64, t: usize) -> Result<&mut Compositor, PipelineError> {
+    fn compositor(&mut self, id: i64, t: usize) -> Result<&mut Compositor, StageError> {
         let stale = self.compositors.get(&id).is_none_or(|(ct, _)| *ct != t);
         if stale {
             let kit = &self.kits[t];
@@ -65,13 +65,16 @@ impl<'a> CompositeStage<'a> {
                 kit.texture.clone(),
                 self.options,
             )
-            .map_err(|e| PipelineError::Config(format!("target {}: {e}", kit.target.name)))?;
+            .map_err(|e| StageError::Target {
+                target: kit.target.name.clone(),
+                source: e.into(),
+            })?;
             self.compositors.insert(id, (t, c));
         }
         Ok(&mut self.compositors.get_mut(&id).expect("inserted above").1)
     }
 
-    pub(crate) fn apply(&mut self, f: &mut Frame) -> Result<(), String> {
+    pub(crate) fn apply(&mut self, f: &mut Frame) -> Result<(), StageError> {
         let (w, h) = (f.image.width, f.image.height);
         if f.cut {
             self.compositors
@@ -79,7 +82,7 @@ impl<'a> CompositeStage<'a> {
                 .for_each(|(_, c)| c.reset_color());
         }
         if f.whole_frame.is_none() {
-            self.draw(f).map_err(|e| e.to_string())?;
+            self.draw(f)?;
             self.obscure(f);
         }
         if f.whole_frame.is_some() {
@@ -101,7 +104,7 @@ impl<'a> CompositeStage<'a> {
 
     /// Draws the faces that have a target and a shape inside the frame; the others are marked for
     /// [`CompositeStage::obscure`].
-    fn draw(&mut self, f: &mut Frame) -> Result<(), PipelineError> {
+    fn draw(&mut self, f: &mut Frame) -> Result<(), StageError> {
         let (w, h) = (f.image.width, f.image.height);
         for i in 0..f.faces.len() {
             let slot = &f.faces[i];

@@ -10,7 +10,7 @@ use crate::video::{EncodeStats, Encoder, Passthrough};
 
 use super::report::Tally;
 use super::stats::{LatencyStats, ENCODE};
-use super::{stage_span, Frame, PipelineError};
+use super::{stage_span, Frame, PipelineError, StageError};
 
 pub(crate) struct EncodeOutcome {
     pub tally: Tally,
@@ -35,10 +35,7 @@ pub(crate) fn encode_stage(
         pairs: Vec::new(),
         encoded: EncodeStats::default(),
     };
-    let upstream = || PipelineError::Stage {
-        stage: "encode",
-        message: "stopped by an error upstream".into(),
-    };
+    let upstream = || PipelineError::stage("encode", StageError::Upstream);
     for mut f in rx {
         if failed.load(Ordering::SeqCst) {
             encoder.abandon();

@@ -123,18 +123,17 @@ pub(crate) fn record(
     }
     recorded.wall_s = started.elapsed().as_secs_f64();
     if let Some(n) = neutral_frame.filter(|_| chosen.is_empty()) {
-        return Err(PipelineError::Config(if n >= count {
-            format!(
-                "--neutral-frame {}: {input} has {count} frames: choose a frame in 1..={count} \
-                 where the face is neutral",
-                n + 1
-            )
-        } else {
-            format!(
-                "--neutral-frame {}: the tracker found no face with usable landmarks in that frame",
-                n + 1
-            )
-        }));
+        return Err(PipelineError::NeutralFrame {
+            frame: n + 1,
+            problem: if n >= count {
+                format!(
+                    "{input} has {count} frames: choose a frame in 1..={count} where the face is \
+                     neutral"
+                )
+            } else {
+                "the tracker found no face with usable landmarks in that frame".into()
+            },
+        });
     }
     let mut neutrals: BTreeMap<i64, Vec<Point>> = shapes
         .iter()

@@ -17,8 +17,8 @@ use crossbeam_channel::{bounded, Receiver, Sender};
 
 use super::verify::{verify_stage, VerifyConfig};
 use super::{
-    AppearanceStage, CompositeStage, Frame, PipelineError, ShapeStage, TargetKit, VerifyStage,
-    STAGES,
+    AppearanceStage, CompositeStage, Frame, PipelineError, ShapeStage, StageError, TargetKit,
+    VerifyStage, STAGES,
 };
 use crate::animate::CopyAppearance;
 use crate::composite::{CompositeOptions, ObscureStyle};
@@ -47,10 +47,7 @@ pub(crate) fn first_error<const N: usize>(
         let e = match r {
             Ok(Ok(())) => continue,
             Ok(Err(e)) => e,
-            Err(_) => PipelineError::Stage {
-                stage,
-                message: "the stage panicked".into(),
-            },
+            Err(_) => PipelineError::stage(stage, StageError::Panicked),
         };
         first.get_or_insert(e);
     }
@@ -63,7 +60,7 @@ pub(crate) fn map_stage(
     rx: Receiver<Box<Frame>>,
     tx: Sender<Box<Frame>>,
     failed: &AtomicBool,
-    mut work: impl FnMut(&mut Frame) -> Result<(), String>,
+    mut work: impl FnMut(&mut Frame) -> Result<(), StageError>,
 ) -> Result<(), PipelineError> {
     for mut f in rx {
         if failed.load(Ordering::SeqCst) {
@@ -71,10 +68,7 @@ pub(crate) fn map_stage(
         }
         let span = stage_span(stage, f.index);
         f.timings.start(stage);
-        work(&mut f).map_err(|message| PipelineError::Stage {
-            stage: STAGES[stage],
-            message,
-        })?;
+        work(&mut f).map_err(|e| PipelineError::stage(STAGES[stage], e))?;
         f.timings.end(stage);
         drop(span);
         if tx.send(f).is_err() {
@@ -202,5 +196,75 @@ impl Joins<'_> {
             first = first_error(first, [(h.join(), stage)]);
         }
         first
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::GeometryError;
+
+    fn frame(index: u64) -> Box<Frame> {
+        Frame::reuse(
+            None,
+            crate::video::DecodedFrame {
+                index,
+                pts: None,
+                duration: None,
+                image: crate::frame::Yuv420::new(4, 4),
+                passthrough: Vec::new(),
+            },
+            None,
+        )
+    }
+
+    #[test]
+    fn a_stage_error_names_the_stage_and_keeps_its_cause() {
+        let (tx, rx) = bounded(2);
+        let (tx_out, rx_out) = bounded(2);
+        tx.send(frame(0)).unwrap();
+        tx.send(frame(1)).unwrap();
+        drop(tx);
+        let failed = AtomicBool::new(false);
+        let r = map_stage(2, rx, tx_out, &failed, |f| {
+            if f.index == 1 {
+                Err(GeometryError::Degenerate("test".into()).into())
+            } else {
+                Ok(())
+            }
+        });
+        match r {
+            Err(PipelineError::Stage {
+                stage: "shape",
+                source: StageError::Geometry(GeometryError::Degenerate(m)),
+            }) => assert_eq!(m, "test"),
+            other => panic!("expected the shape stage's geometry error, got {other:?}"),
+        }
+        assert_eq!(rx_out.try_iter().count(), 1, "the frame before the error passed");
+    }
+
+    #[test]
+    fn a_panicked_stage_is_an_error_of_its_own_after_the_first() {
+        let joined = std::thread::scope(|s| {
+            let h = s.spawn(|| -> Result<(), PipelineError> { panic!("test panic") });
+            let ok = s.spawn(|| -> Result<(), PipelineError> { Ok(()) });
+            [(ok.join(), "decode"), (h.join(), "landmarks")]
+        });
+        match first_error(None, joined) {
+            Some(PipelineError::Stage {
+                stage: "landmarks",
+                source: StageError::Panicked,
+            }) => {}
+            other => panic!("expected a panicked landmarks stage, got {other:?}"),
+        }
+        let earlier = PipelineError::Usage("first");
+        let joined = std::thread::scope(|s| {
+            let h = s.spawn(|| -> Result<(), PipelineError> { panic!("test panic") });
+            [(h.join(), "shape")]
+        });
+        assert!(matches!(
+            first_error(Some(earlier), joined),
+            Some(PipelineError::Usage("first"))
+        ));
     }
 }

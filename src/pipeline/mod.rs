@@ -22,6 +22,7 @@ pub mod choose;
 mod composite;
 mod decode;
 mod encode;
+mod error;
 mod first_pass;
 mod frame;
 mod graph;
@@ -48,6 +49,7 @@ use crate::video::{Decoder, Encoder, EncoderSettings, Passthrough, VideoError};
 
 pub(crate) use appearance::AppearanceStage;
 pub(crate) use composite::CompositeStage;
+pub use error::{PipelineError, StageError, TargetProblem};
 pub use frame::{FaceSlot, FaceStatus, Frame};
 pub(crate) use graph::{first_error, stage_span, StageSetup, Stages};
 pub(crate) use landmarks::{LandmarkWork, LookBehind, Observed, Source};
@@ -57,27 +59,6 @@ pub(crate) use shape::ShapeStage;
 pub use stats::{LatencyStats, Summary, Timings, ENCODE, STAGES};
 pub use verify::VerifyConfig;
 pub(crate) use verify::VerifyStage;
-
-/// Errors of a pipeline run.
-#[derive(Debug, thiserror::Error)]
-pub enum PipelineError {
-    #[error(transparent)]
-    Video(#[from] VideoError),
-    #[error("{0}")]
-    Config(String),
-    #[error("stage {stage}: {message}")]
-    Stage {
-        stage: &'static str,
-        message: String,
-    },
-    #[error(transparent)]
-    OutFile(#[from] crate::outfile::OutError),
-    #[error("output {path}: {source}")]
-    Output {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-}
 
 /// Where the landmarks of each frame come from.
 pub enum LandmarkSource {
@@ -165,12 +146,46 @@ pub struct DeidentifyConfig {
     pub quit: Arc<AtomicBool>,
 }
 
+impl DeidentifyConfig {
+    /// A run of `input` to `output`, the faces taking `targets` in order, with the library's
+    /// defaults for the rest: each field's `Default`, rows of confidence 0.5 and up, a look-behind
+    /// of 5 frames, channels of 4 frames, one pass, no progress bar.
+    pub fn new(
+        input: impl Into<String>,
+        output: impl Into<String>,
+        landmarks: LandmarkSource,
+        targets: Vec<Target>,
+    ) -> DeidentifyConfig {
+        DeidentifyConfig {
+            input: input.into(),
+            input_format: None,
+            output: output.into(),
+            encoder: EncoderSettings::default(),
+            landmarks,
+            min_confidence: 0.5,
+            targets,
+            chooser: None,
+            others: ObscureStyle::default(),
+            method: None,
+            composite: CompositeOptions::default(),
+            gate: GateConfig::default(),
+            verify: VerifyConfig::default(),
+            look_behind: 5,
+            neutral_frame: None,
+            first_pass: false,
+            channel_capacity: 4,
+            max_frames: None,
+            side_by_side: None,
+            frames_log: None,
+            progress: false,
+            quit: Arc::new(AtomicBool::new(false)),
+        }
+    }
+}
+
 /// A video error on stdin, with what usually causes it.
 pub(crate) fn stdin_hint(e: VideoError) -> PipelineError {
-    PipelineError::Config(format!(
-        "{e} (reading from stdin: an mp4 must have its index first, e.g. `ffmpeg … -movflags \
-         +faststart`, or send matroska: `ffmpeg -i in.mp4 -c copy -f matroska -`)"
-    ))
+    PipelineError::Stdin { source: e }
 }
 
 pub use crate::outfile::partial_path;
@@ -239,7 +254,7 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
     config
         .gate
         .validate()
-        .map_err(|e| PipelineError::Config(format!("privacy: {e}")))?;
+        .map_err(PipelineError::Privacy)?;
     let input = Path::new(&config.input);
     let inputs = [input];
     let out_file = OutFile::begin(Path::new(&config.output), &inputs)?;
@@ -263,11 +278,11 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         Decoder::open(&config.input, config.input_format.as_deref()).map_err(pipe_hint)?;
     let info = decoder.info().clone();
     if info.width % 2 == 1 || info.height % 2 == 1 {
-        return Err(PipelineError::Config(format!(
-            "{}: the video is {}x{}; 4:2:0 encoders need even sizes, and fat keeps the input's size: \
-             crop or pad it first (e.g. ffmpeg -vf \"crop=trunc(iw/2)*2:trunc(ih/2)*2\")",
-            config.input, info.width, info.height
-        )));
+        return Err(PipelineError::OddSize {
+            input: config.input.clone(),
+            width: info.width,
+            height: info.height,
+        });
     }
     let method = setup::run_method(&config.targets, config.method);
     let (source, neutrals) = setup::open_source(
@@ -364,10 +379,9 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         neutrals = Some(found);
         identities = sampled;
     } else if config.neutral_frame.is_some() && matches!(source, Source::Tracker(_)) {
-        return Err(PipelineError::Config(
+        return Err(PipelineError::Usage(
             "--neutral-frame with the built-in tracker needs an input file read twice (not stdin, \
-             a pipe or --one-pass), or a landmark file (--landmarks)"
-                .into(),
+             a pipe or --one-pass), or a landmark file (--landmarks)",
         ));
     }
     let copy = match (method, &source, &neutrals, kits.first()) {
@@ -498,19 +512,13 @@ pub fn run(config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
                 None
             }
             Err(_) => {
-                first_err.get_or_insert(PipelineError::Stage {
-                    stage: "encode",
-                    message: "the stage panicked".into(),
-                });
+                first_err.get_or_insert(PipelineError::stage("encode", StageError::Panicked));
                 None
             }
         };
         match first_err {
             Some(e) => Err(e),
-            None => enc_out.ok_or_else(|| PipelineError::Stage {
-                stage: "encode",
-                message: "no result".into(),
-            }),
+            None => enc_out.ok_or(PipelineError::stage("encode", StageError::NoResult)),
         }
     });
     if let Some(pb) = &progress {

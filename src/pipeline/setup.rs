@@ -40,12 +40,10 @@ impl TargetKit {
         methods: Vec<(Method, Predictor)>,
     ) -> Result<TargetKit, PipelineError> {
         let template = Template::new(&target.template_shape, &target.mesh, target.template_size)
-            .map_err(|e| PipelineError::Config(format!("target {}: {e}", target.name)))?;
+            .map_err(|e| PipelineError::target(&target.name, None, e))?;
         for (method, p) in &methods {
             p.check_fits(template.d(), 2 * crate::N_POINTS)
-                .map_err(|e| {
-                    PipelineError::Config(format!("target {} ({method:?}): {e}", target.name))
-                })?;
+                .map_err(|e| PipelineError::target(&target.name, Some(*method), e))?;
         }
         let texture = FaceTexture::new(&target.photo, &target.neutral, color);
         Ok(TargetKit {
@@ -60,13 +58,15 @@ impl TargetKit {
 /// The predictor of `method` for `target`, with an error naming the target when it has none.
 pub(crate) fn predictor_for(target: &Target, method: Method) -> Result<Predictor, PipelineError> {
     match method {
-        Method::Model(kind) => target.predictor(kind).cloned().ok_or_else(|| {
-            PipelineError::Config(format!(
-                "the target file of {} has no {} model (build it with `fat target --model`)",
-                target.name,
-                format!("{kind:?}").to_lowercase()
-            ))
-        }),
+        Method::Model(kind) => {
+            target
+                .predictor(kind)
+                .cloned()
+                .ok_or_else(|| PipelineError::NoModel {
+                    target: target.name.clone(),
+                    kind,
+                })
+        }
         Method::Copy => Ok(Predictor::zero(0, 2 * crate::N_POINTS)),
     }
 }
@@ -97,7 +97,10 @@ pub(crate) fn gate_mesh(
         None => {
             let reference = crate::geometry::reference::neutral_66();
             let mesh = Mesh::from_shape(&reference)
-                .map_err(|e| PipelineError::Config(format!("reference mesh: {e}")))?;
+                .map_err(|source| PipelineError::Geometry {
+                    what: "reference mesh",
+                    source,
+                })?;
             Ok((mesh, neutral.map_or(reference, <[Point]>::to_vec)))
         }
     }
@@ -135,12 +138,14 @@ pub(crate) fn file_neutrals(
     if let Some(f) = frame {
         let last = track.rows.iter().map(|r| r.frame + 1).max().unwrap_or(0);
         if f >= last {
-            return Err(PipelineError::Config(format!(
-                "--neutral-frame {}: {} has rows for frames 1 to {last} only: choose a frame in \
-                 1..={last} where the face is neutral",
-                f + 1,
-                track.path.display()
-            )));
+            return Err(PipelineError::NeutralFrame {
+                frame: f + 1,
+                problem: format!(
+                    "{} has rows for frames 1 to {last} only: choose a frame in 1..={last} where \
+                     the face is neutral",
+                    track.path.display()
+                ),
+            });
         }
         let at: Vec<_> = track.faces_at(f, min_confidence);
         let mut any = false;
@@ -151,11 +156,13 @@ pub(crate) fn file_neutrals(
             }
         }
         if !any {
-            return Err(PipelineError::Config(format!(
-                "--neutral-frame {}: that frame has no usable landmarks in {}",
-                f + 1,
-                track.path.display()
-            )));
+            return Err(PipelineError::NeutralFrame {
+                frame: f + 1,
+                problem: format!(
+                    "that frame has no usable landmarks in {}",
+                    track.path.display()
+                ),
+            });
         }
     }
     for face in &track.faces {
@@ -167,10 +174,10 @@ pub(crate) fn file_neutrals(
         }
     }
     if out.is_empty() {
-        return Err(PipelineError::Config(format!(
-            "{}: no frame has usable landmarks (success = 1, confidence >= {min_confidence}, finite)",
-            track.path.display()
-        )));
+        return Err(PipelineError::NoUsableLandmarks {
+            path: track.path.clone(),
+            min_confidence,
+        });
     }
     Ok(out)
 }
@@ -210,9 +217,8 @@ pub(crate) fn copy_source(
     template: &Template,
 ) -> Result<BTreeMap<i64, CopyAppearance>, PipelineError> {
     if input == "-" {
-        return Err(PipelineError::Config(
-            "--method copy reads the neutral frame first, so it needs an input file, not stdin"
-                .into(),
+        return Err(PipelineError::Usage(
+            "--method copy reads the neutral frame first, so it needs an input file, not stdin",
         ));
     }
     let Some((&id, neutral)) = neutrals.iter().next() else {
@@ -221,9 +227,7 @@ pub(crate) fn copy_source(
     let index = neutral_frame
         .or_else(|| nearest_to_neutral(track, id, min_confidence, neutral))
         .ok_or_else(|| {
-            PipelineError::Config(
-                "no frame with usable landmarks for the Copy baseline's neutral".into(),
-            )
+            PipelineError::CopyNeutral("no frame with usable landmarks for the neutral".into())
         })?;
     let shape = track
         .faces_at(index, min_confidence)
@@ -234,13 +238,13 @@ pub(crate) fn copy_source(
             _ => None,
         })
         .ok_or_else(|| {
-            PipelineError::Config(format!("frame {} has no usable landmarks", index + 1))
+            PipelineError::CopyNeutral(format!("frame {} has no usable landmarks", index + 1))
         })?;
     let mut d = Decoder::open(input, input_format)?;
     while let Some(f) = d.next_frame(None)? {
         if f.index == index {
             let c = CopyAppearance::new(template, &f.image, &shape).ok_or_else(|| {
-                PipelineError::Config(format!(
+                PipelineError::CopyNeutral(format!(
                     "frame {}: the face is outside the frame",
                     index + 1
                 ))
@@ -248,7 +252,7 @@ pub(crate) fn copy_source(
             return Ok(BTreeMap::from([(id, c)]));
         }
     }
-    Err(PipelineError::Config(format!(
+    Err(PipelineError::CopyNeutral(format!(
         "the input ends before frame {}",
         index + 1
     )))
@@ -268,7 +272,7 @@ pub(crate) fn check_track(
     width: usize,
     height: usize,
 ) -> Result<(), PipelineError> {
-    check_geometry(track, width, height).map_err(|e| PipelineError::Config(e.to_string()))?;
+    check_geometry(track, width, height)?;
     if input == "-" {
         return Ok(());
     }
@@ -279,8 +283,10 @@ pub(crate) fn check_track(
         min_face: (height as f64 / 12.0).clamp(40.0, 400.0),
         threshold: 0.0,
     };
-    let mut finder = crate::detect::open(&detector)
-        .map_err(|e| PipelineError::Config(format!("landmark check: {e}")))?;
+    let mut finder = crate::detect::open(&detector).map_err(|source| PipelineError::Detector {
+        role: "landmark check",
+        source,
+    })?;
     let mut fitter = crate::track::Tracker::new(crate::track::TrackerConfig {
         smoothing: None,
         ..Default::default()
@@ -293,7 +299,10 @@ pub(crate) fn check_track(
         if SAMPLED.contains(&f.index) {
             let faces: Vec<_> = finder
                 .find(&f.image)
-                .map_err(|e| PipelineError::Config(format!("landmark check: {e}")))?
+                .map_err(|source| PipelineError::Detector {
+                    role: "landmark check",
+                    source,
+                })?
                 .into_iter()
                 .map(|b| b.rect)
                 .collect();
@@ -315,8 +324,18 @@ pub(crate) fn check_track(
         ?samples,
         "landmark check: faces found in the sampled frames"
     );
-    check_detections(track, &samples, width, height)
-        .map_err(|e| PipelineError::Config(e.to_string()))
+    Ok(check_detections(track, &samples, width, height)?)
+}
+
+/// The multi-face tracker with its whole-frame finder.
+pub(crate) fn open_tracker(
+    tc: crate::track::MultiTrackerConfig,
+    dc: &crate::detect::DetectorConfig,
+) -> Result<crate::track::MultiTracker, PipelineError> {
+    let role = "landmark tracker";
+    let finder = crate::detect::open(dc).map_err(|source| PipelineError::Detector { role, source })?;
+    crate::track::MultiTracker::new(tc, finder)
+        .map_err(|source| PipelineError::Tracker { role, source })
 }
 
 /// Opens the landmark source of a run: a landmark file, checked against the video (and the source
@@ -339,10 +358,7 @@ pub(crate) fn open_source(
         tc.background = true;
         let lag = look_behind.saturating_sub(tc.detect_every as usize) / 2;
         tc.max_lag = Some(lag.max(1) as u32);
-        let finder = crate::detect::open(dc)
-            .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))?;
-        crate::track::MultiTracker::new(tc, finder)
-            .map_err(|e| PipelineError::Config(format!("landmark tracker: {e}")))
+        open_tracker(tc, dc)
     };
     let check = |track: &crate::landmarks::LandmarkTrack| {
         check_file(

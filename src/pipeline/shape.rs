@@ -13,7 +13,8 @@ use crate::target::Target;
 use crate::Point;
 
 use super::setup::TargetKit;
-use super::{FaceStatus, Frame, PipelineError};
+use super::{FaceStatus, Frame, StageError};
+use crate::geometry::GeometryError;
 
 /// The shape work of one face (one source person, one target).
 pub(crate) struct ShapeWork {
@@ -33,7 +34,7 @@ impl ShapeWork {
         target: &Target,
         template: &Template,
         neutral: Option<&[Point]>,
-    ) -> Result<ShapeWork, PipelineError> {
+    ) -> Result<ShapeWork, GeometryError> {
         // Until a frame is seen, the target's own neutral stands in (it is replaced by the first
         // accepted frame's shape before any face is drawn).
         let start = neutral.unwrap_or(&target.neutral);
@@ -42,8 +43,7 @@ impl ShapeWork {
             &target.neutral,
             template,
             start,
-        )
-        .map_err(|e| PipelineError::Config(format!("source/target geometry: {e}")))?;
+        )?;
         Ok(ShapeWork {
             animator,
             estimator: neutral.is_none().then(NeutralEstimator::default),
@@ -136,7 +136,7 @@ impl<'a> ShapeStage<'a> {
         }
     }
 
-    pub(crate) fn apply(&mut self, f: &mut Frame) -> Result<(), String> {
+    pub(crate) fn apply(&mut self, f: &mut Frame) -> Result<(), StageError> {
         if f.cut && self.neutrals.is_none() {
             self.works.values_mut().for_each(|(_, w)| w.cut());
         }
@@ -153,8 +153,7 @@ impl<'a> ShapeStage<'a> {
                     .as_ref()
                     .and_then(|n| n.get(&slot.id))
                     .map(Vec::as_slice);
-                let work = ShapeWork::new(&kit.target, &kit.template, neutral)
-                    .map_err(|e| e.to_string())?;
+                let work = ShapeWork::new(&kit.target, &kit.template, neutral)?;
                 self.works.insert(slot.id, (t, work));
             }
             if let Some((_, w)) = self.works.get_mut(&slot.id) {

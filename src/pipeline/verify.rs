@@ -109,7 +109,10 @@ impl VerifyStage {
         } else {
             Some(
                 crate::detect::open(&config.detector)
-                    .map_err(|e| PipelineError::Config(format!("verifier: {e}")))?,
+                    .map_err(|source| PipelineError::Detector {
+                        role: "verifier",
+                        source,
+                    })?,
             )
         };
         let small = if config.small_every == 0 {
@@ -123,7 +126,10 @@ impl VerifyStage {
                 ..config.small_detector.clone()
             };
             let finder = crate::detect::QuarterTurns::new(|| crate::detect::open(&detector))
-                .map_err(|e| PipelineError::Config(format!("verifier: {e}")))?;
+                .map_err(|source| PipelineError::Detector {
+                    role: "verifier",
+                    source,
+                })?;
             let finder = Box::new(finder);
             let n = config.small_every as usize;
             Some(SmallCheck {
@@ -184,13 +190,13 @@ impl VerifyStage {
         }
     }
 
-    pub(crate) fn apply(&mut self, f: &mut Frame) -> Result<(), String> {
+    pub(crate) fn apply(&mut self, f: &mut Frame) {
         let Some(finder) = &mut self.finder else {
-            return Ok(());
+            return;
         };
         self.seen += 1;
         if f.whole_frame.is_some() || !(self.seen - 1).is_multiple_of(self.every) {
-            return Ok(());
+            return;
         }
         let found = match finder.find(&f.image) {
             Ok(found) => found,
@@ -199,7 +205,7 @@ impl VerifyStage {
                 tracing::warn!("frame {}: verifier: {e}; the frame is filled", f.index + 1);
                 f.whole_frame = Some(crate::privacy::Rejection::Invalid);
                 obscure_styled(&mut f.image, None, ObscureStyle::Fill);
-                return Ok(());
+                return;
             }
         };
         for d in found {
@@ -207,7 +213,6 @@ impl VerifyStage {
                 catch(f, d.rect, CAUGHT_GROW, "every frame");
             }
         }
-        Ok(())
     }
 }
 
@@ -351,16 +356,13 @@ pub(crate) fn verify_stage(
     verify: &mut VerifyStage,
 ) -> Result<(), PipelineError> {
     let mut out = VecDeque::with_capacity(verify.window() + 1);
-    let stage = super::STAGES[5];
     for mut f in rx {
         if failed.load(Ordering::SeqCst) {
             return Ok(());
         }
         let span = super::stage_span(5, f.index);
         f.timings.start(5);
-        verify
-            .apply(&mut f)
-            .map_err(|message| PipelineError::Stage { stage, message })?;
+        verify.apply(&mut f);
         f.timings.end(5);
         verify.hold(f, &mut out);
         drop(span);
