@@ -1,6 +1,8 @@
 //! Writing outputs safely: nothing replaced, overwritten or half-written.
 //!
-//! Every file `fat` writes goes through here:
+//! Every file `fat` writes goes through here, but two: the synthetic training set (`fat synth
+//! --subjects`, written by its generator into the folder it makes) and `--trace`'s Chrome trace
+//! (checked here, then written by `tracing-chrome`):
 //! - [`check`] runs before any work: the output is not a folder, its folder exists and is writable,
 //!   and it is none of the command's inputs (compared by resolved path and by device and inode, so a
 //!   symlink or a hard link to an input is caught too).
@@ -108,9 +110,10 @@ pub fn partials(path: &Path) -> Vec<(PathBuf, i32)> {
     out
 }
 
-/// Creates `path` with `bytes` only if it does not exist (`O_EXCL`): `Ok(false)` when it does. The
-/// one write that is not atomic through a rename, on purpose: a lock file, whose creation is the
-/// test-and-set (a batch item's lock, `src/batch/lock.rs`).
+/// Creates `path` with `bytes` only if it does not exist (`O_EXCL`): `Ok(false)` when it does; a
+/// failed write removes the file. The one write that is not atomic through a rename, on purpose: a
+/// lock file, whose creation is the test-and-set (a batch item's lock, `src/batch/lock.rs`), and a
+/// preview snapshot, whose new name is found by trying the next one (`src/preview/mod.rs`).
 pub fn create_exclusive(path: &Path, bytes: &[u8]) -> Result<bool, OutError> {
     let io = |source| OutError::Io {
         path: path.display().to_string(),

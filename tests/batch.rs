@@ -410,15 +410,41 @@ fn ctrl_c_finishes_the_videos_in_flight_and_twice_abandons_them() {
     assert!(out.join(".fat-batch/done/a.mp4.json").exists());
     assert!(!out.join("x/b.mp4").exists() && partials(&out).is_empty());
 
-    // Twice: the video in flight is abandoned, nothing of it left.
-    let out = dir.path().join("out2");
-    let lock = out.join(".fat-batch/locks/a.mp4.lock");
-    let child = batch(&[&input], &out, &target).spawn().unwrap();
-    wait_for(&lock, Duration::from_secs(30));
-    interrupt(&child);
-    std::thread::sleep(Duration::from_millis(100));
-    interrupt(&child);
-    finish(child);
+    // Twice: the video in flight is abandoned, nothing of it left. The second signal is sent once
+    // fat has said it saw the first (two signals close together may be delivered as one); if the
+    // video was finished before the second arrived (a fast machine), that run says nothing of the
+    // second press: run again, saying why.
+    let mut attempt = 0;
+    let (out, lock) = loop {
+        attempt += 1;
+        let out = dir.path().join(format!("out2-{attempt}"));
+        let lock = out.join(".fat-batch/locks/a.mp4.lock");
+        let mut child = batch(&[&input], &out, &target)
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+        wait_for(&lock, Duration::from_secs(30));
+        interrupt(&child);
+        let mut said = String::new();
+        let mut line = String::new();
+        while std::io::BufRead::read_line(&mut stderr, &mut line).unwrap() > 0 {
+            said.push_str(&line);
+            if line.contains("fat: interrupted:") {
+                break;
+            }
+            line.clear();
+        }
+        assert!(said.contains("fat: interrupted:"), "{said}");
+        interrupt(&child);
+        std::io::Read::read_to_string(&mut stderr, &mut said).unwrap();
+        finish(child);
+        if said.contains("interrupted again") || attempt == 3 {
+            assert!(said.contains("interrupted again"), "{said}");
+            break (out, lock);
+        }
+        eprintln!("attempt {attempt}: the video was finished before the second Ctrl-C came: again");
+    };
     assert!(!out.join("a.mp4").exists(), "abandoned output left");
     assert!(partials(&out).is_empty(), "{:?}", partials(&out));
     assert!(!out.join(".fat-batch/done/a.mp4.json").exists() && !lock.exists());

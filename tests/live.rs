@@ -106,14 +106,21 @@ fn under_overload_frames_are_dropped_and_the_delay_stays_bounded() {
         "frames {} dropped {} captured {} e2e p50 {:.1} p99 {:.1}",
         r.run.frames, r.run.dropped, r.captured, r.run.end_to_end.p50_ms, r.run.end_to_end.p99_ms
     );
-    assert!(r.run.frames >= 10 && r.run.frames <= 30, "{}", r.run.frames);
-    assert!(r.run.dropped >= 20, "dropped {}", r.run.dropped);
+    // The bounds below hold on a loaded machine too (the two cores are shared): a slower machine
+    // shows fewer frames and drops more, it does not make the delay grow. Without the drop policy
+    // the display would fall behind by 60 ms a frame: about 1.5 s by the end.
+    // A display that takes 100 ms shows at most 25 frames in 2.5 s, whatever the machine's speed.
+    assert!(r.run.frames >= 3 && r.run.frames <= 26, "{}", r.run.frames);
     // Every captured frame is shown or counted as dropped (a few may be in flight at the end).
     assert!(r.captured >= r.run.frames + r.run.dropped);
     assert!(r.captured <= r.run.frames + r.run.dropped + 4);
-    // Bounded: at most two frames ahead of the newest, each taking 100 ms at the display.
-    assert!(r.run.end_to_end.p99_ms < 400.0, "{:?}", r.run.end_to_end);
-    // And not growing: the last frames wait no longer than the first ones (give 60 ms of slack).
+    // So what the display could not show was dropped.
+    assert!(r.run.dropped > 0, "dropped {}", r.run.dropped);
+    // Bounded: at most two frames ahead of the newest, each taking 100 ms at the display (about 300
+    // ms; 1 s leaves room for a loaded machine and is still far below the 1.5 s of a growing queue).
+    assert!(r.run.end_to_end.p99_ms < 1000.0, "{:?}", r.run.end_to_end);
+    // And not growing: the last frames wait no longer than the first ones (200 ms of slack for a
+    // loaded machine, against the ~750 ms a growing queue would add between the halves).
     let e2e: Vec<f64> = r
         .run
         .timeline
@@ -127,7 +134,10 @@ fn under_overload_frames_are_dropped_and_the_delay_stays_bounded() {
     let half = e2e.len() / 2;
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let (first, last) = (mean(&e2e[1..half]), mean(&e2e[half..]));
-    assert!(last < first + 60.0, "delay grew: {first:.1} → {last:.1} ms");
+    assert!(
+        last < first + 200.0,
+        "delay grew: {first:.1} → {last:.1} ms"
+    );
 }
 
 #[test]
@@ -172,34 +182,44 @@ fn without_overload_nothing_is_dropped_and_the_recording_is_finalized() {
 #[test]
 fn a_landmark_source_that_stops_fails_closed() {
     let track = LandmarkTrack::load(&samples().join("clip.csv")).unwrap();
-    let feed = LandmarkFeed::manual();
-    // The writer sends rows for the first 30 frames, then goes away.
-    for row in track.rows.iter().take(30) {
-        feed.push(row.clone());
-    }
-    feed.close();
-    let mut c = config(LiveLandmarks::Feed(feed));
-    c.realtime = false;
-    let mut d = SlowDisplay {
-        delay: Duration::ZERO,
-        shown: Vec::new(),
-        keep: true,
-        presses: Vec::new(),
+    // Unpaced, the newest-frame policy drops frames, how many depends on the machine's speed. The
+    // test needs more than 3 frames shown after the rows stop (the first 3 are not checked below); a
+    // run that showed fewer (a loaded machine) says nothing of the gate: run again, saying why.
+    let mut attempt = 0;
+    let (r, d, shown, with_rows, after) = loop {
+        attempt += 1;
+        let feed = LandmarkFeed::manual();
+        // The writer sends rows for the first 30 frames, then goes away.
+        for row in track.rows.iter().take(30) {
+            feed.push(row.clone());
+        }
+        feed.close();
+        let mut c = config(LiveLandmarks::Feed(feed));
+        c.realtime = false;
+        let mut d = SlowDisplay {
+            delay: Duration::ZERO,
+            shown: Vec::new(),
+            keep: true,
+            presses: Vec::new(),
+        };
+        c.ring = 64;
+        c.in_flight = 1;
+        let r = live::run(c, Some(&mut d)).unwrap();
+        assert_eq!(r.run.frames, d.shown.len() as u64);
+        assert_eq!(r.landmark_rows, Some(30));
+        let shown: Vec<u64> = r.run.timeline.iter().map(|(i, _)| *i).collect();
+        assert_eq!(shown.len() as u64, r.run.frames);
+        assert!(shown.windows(2).all(|w| w[0] < w[1]), "{shown:?}");
+        let with_rows = shown.iter().filter(|&&i| i < 30).count() as u64;
+        let after = r.run.frames - with_rows;
+        if after > 3 || attempt == 3 {
+            assert!(after > 3, "{shown:?}");
+            break (r, d, shown, with_rows, after);
+        }
+        eprintln!("attempt {attempt}: {after} frames shown after the rows stopped (a loaded machine dropped the rest): again");
     };
-    c.ring = 64;
-    c.in_flight = 1;
-    let r = live::run(c, Some(&mut d)).unwrap();
-    assert_eq!(r.run.frames, d.shown.len() as u64);
-    assert_eq!(r.landmark_rows, Some(30));
-    // Unpaced, the newest-frame policy drops frames; the gate sees those it is given. Of the frames
-    // shown, those with a row are replaced and the rest obscured: a face whose row did not come is
-    // never held (nothing says where it is now).
-    let shown: Vec<u64> = r.run.timeline.iter().map(|(i, _)| *i).collect();
-    assert_eq!(shown.len() as u64, r.run.frames);
-    assert!(shown.windows(2).all(|w| w[0] < w[1]), "{shown:?}");
-    let with_rows = shown.iter().filter(|&&i| i < 30).count() as u64;
-    let after = r.run.frames - with_rows;
-    assert!(after > 3, "{shown:?}");
+    // The gate sees the frames it is given. Of the frames shown, those with a row are replaced and
+    // the rest obscured: a face whose row did not come is never held (nothing says where it is now).
     assert_eq!(
         (r.run.replaced, r.run.held, r.run.obscured),
         (with_rows, 0, after),

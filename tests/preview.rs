@@ -412,43 +412,6 @@ fn opening_without_a_display_says_to_use_no_window_or_xvfb() {
     }
 }
 
-/// The cost of one `show` of a 720p pair (conversion, overlay, and the copy to the X server):
-/// `cargo test --release --test preview -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn timing_show_720p_pair_under_xvfb() {
-    let _guard = lock();
-    let Some(_x) = Xvfb::start() else { return };
-    let spec = ColorSpec::default();
-    let mut src = Yuv420::new(1280, 720);
-    let mut out = Yuv420::new(1280, 720);
-    // Something with gradients rather than a flat colour.
-    for (i, p) in src.y.iter_mut().enumerate() {
-        *p = (16 + (i % 1280) * 219 / 1280) as u8;
-    }
-    for (i, p) in out.y.iter_mut().enumerate() {
-        *p = (16 + (i / 1280) * 219 / 720) as u8;
-    }
-    let lines: Vec<String> = (0..7)
-        .map(|i| format!("line {i} e2e p50 21.3 p99 38.0 ms decode 2.1/4.0 landmarks 3.3/5."))
-        .collect();
-    let mut preview = Preview::open(PreviewConfig::new("fat timing"), 1280, 720).unwrap();
-    let mut ms = Vec::new();
-    for _ in 0..300 {
-        let t = Instant::now();
-        preview.show(Some(&src), &out, spec, &lines).unwrap();
-        ms.push(t.elapsed().as_secs_f64() * 1e3);
-    }
-    ms.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let mean = ms.iter().sum::<f64>() / ms.len() as f64;
-    println!(
-        "show 720p pair (1280x360 window): mean {mean:.2} ms, p50 {:.2}, p99 {:.2}, max {:.2}",
-        ms[ms.len() / 2],
-        ms[ms.len() * 99 / 100],
-        ms[ms.len() - 1]
-    );
-}
-
 /// `fat live` itself under Xvfb: the window shows source | output, and `q` (typed with xdotool when
 /// it is installed, else Ctrl-C) ends the run cleanly with its report.
 #[test]

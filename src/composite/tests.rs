@@ -348,7 +348,7 @@ fn big_scene(
 }
 
 #[test]
-#[ignore]
+#[ignore = "writes pictures to look at, asserts nothing; it stays here until Compositor and the test faces have a `bench`-feature surface an example can use"]
 fn render_png_for_inspection() {
     let (mut comp, mut frame, out, src, delta) = big_scene(640, 480, 3.2);
     comp.render(
@@ -381,7 +381,7 @@ fn render_png_for_inspection() {
 }
 
 #[test]
-#[ignore]
+#[ignore = "prints a time, asserts nothing; belongs in benches/stages.rs once Compositor and the test faces have a `bench`-feature surface"]
 fn render_timing_500px_face_1080p() {
     let (mut comp, frame, out, src, delta) = big_scene(1920, 1080, 5.0);
     let mut f = frame.clone();

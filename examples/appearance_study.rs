@@ -1,18 +1,20 @@
 //! The measurements behind docs/appearance-model.md: why Personal does not beat Generic on the
-//! London set (one smile a person) and what the paper's method allows to try. Every test here is
-//! `#[ignore]`d (minutes each, on the real data); run one by hand, e.g.
+//! London set (one smile a person) and what the paper's method allows to try. Measurements, not
+//! tests (they were `#[ignore]`d tests that only printed; issue 21): minutes each, on the real data
+//! (`../shared/data/london`). Run one by name, or all with no name:
 //!
 //! ```text
-//! cargo test --release --test appearance_study -- --ignored --nocapture diagnose
+//! cargo run --release --example appearance_study -- diagnose
 //! ```
+//!
+//! Names: diagnose, sweep, ridges, personal_at_ridge_10, photometric_and_template,
+//! synthetic_examples, oracle_and_region_weighting.
 //!
 //! All figures are pooled RAE (Σ|y − ŷ| / Σ|y − y_neu| over the test half's images) on random half
 //! splits by subject, mean over splits, with the hyper-parameters fixed per line (no
 //! cross-validation inside, so the lines compare settings, not the selection of them).
 
-mod common;
-
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use fat::model::data::{self, Dataset};
 use fat::model::regress::LowRank;
@@ -21,8 +23,13 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
 fn london() -> Option<PathBuf> {
-    let p = common::shared_data("appearance_study")?.join("london");
-    p.join("manifest.csv").is_file().then_some(p)
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/london");
+    if p.join("manifest.csv").is_file() {
+        Some(p)
+    } else {
+        eprintln!("appearance_study: {} is not there", p.display());
+        None
+    }
 }
 
 fn splits(p: usize, repeats: usize, seed: u64) -> Vec<(Vec<usize>, Vec<usize>)> {
@@ -147,8 +154,6 @@ fn base() -> Hyper {
 /// How much of the direct warp's error is a global change of the photo's brightness and contrast
 /// between the neutral and the smiling photo (which no expression model can predict), and how the
 /// error is spread over the face.
-#[test]
-#[ignore]
 fn diagnose() {
     let Some(path) = london() else { return };
     let d = data::load(&path, 112, false).unwrap();
@@ -188,8 +193,6 @@ fn diagnose() {
 }
 
 /// Generic's rank and ridge, and Personal's factor ridge and bandwidths (10 splits).
-#[test]
-#[ignore]
 fn sweep() {
     let Some(path) = london() else { return };
     let d = data::load(&path, 112, false).unwrap();
@@ -234,8 +237,6 @@ fn sweep() {
 }
 
 /// Larger ridges than the default grid (Generic, then Personal at the best of them).
-#[test]
-#[ignore]
 fn ridges() {
     let Some(path) = london() else { return };
     let d = data::load(&path, 112, false).unwrap();
@@ -255,8 +256,6 @@ fn ridges() {
 }
 
 /// Personal at Generic's best ridge (10): bandwidths and factor ridges (5 splits).
-#[test]
-#[ignore]
 fn personal_at_ridge_10() {
     let Some(path) = london() else { return };
     let d = data::load(&path, 112, false).unwrap();
@@ -286,8 +285,6 @@ fn personal_at_ridge_10() {
 
 /// Each smiling photo's global brightness change removed before training (the test truth stays the
 /// raw photo), and the template's size.
-#[test]
-#[ignore]
 fn photometric_and_template() {
     let Some(path) = london() else { return };
     for size in [64, 80, 112] {
@@ -332,8 +329,6 @@ fn photometric_and_template() {
 
 /// More examples a person: the project's synthetic faces (many frames of several expressions each)
 /// added to every training half, on the London template; tested on London's test halves.
-#[test]
-#[ignore]
 fn synthetic_examples() {
     let Some(path) = london() else { return };
     let d = data::load(&path, 112, false).unwrap();
@@ -387,8 +382,6 @@ fn synthetic_examples() {
 /// Then region weighting: each pixel's prediction scaled by a gain fitted on the training half
 /// (two inner folds: fit on one, least-squares gain of the predictions on the other, clamped to
 /// [0, 1]).
-#[test]
-#[ignore]
 fn oracle_and_region_weighting() {
     let Some(path) = london() else { return };
     let d = data::load(&path, 112, false).unwrap();
@@ -516,4 +509,33 @@ fn oracle_and_region_weighting() {
         sorted[sorted.len() * 9 / 10],
         cov / (va * vg).sqrt()
     );
+}
+
+fn main() {
+    let studies: [(&str, fn()); 7] = [
+        ("diagnose", diagnose),
+        ("sweep", sweep),
+        ("ridges", ridges),
+        ("personal_at_ridge_10", personal_at_ridge_10),
+        ("photometric_and_template", photometric_and_template),
+        ("synthetic_examples", synthetic_examples),
+        ("oracle_and_region_weighting", oracle_and_region_weighting),
+    ];
+    let wanted: Vec<String> = std::env::args().skip(1).collect();
+    for w in &wanted {
+        if !studies.iter().any(|(n, _)| n == w) {
+            let names: Vec<&str> = studies.iter().map(|(n, _)| *n).collect();
+            eprintln!(
+                "appearance_study: no study {w:?} (there are {})",
+                names.join(", ")
+            );
+            std::process::exit(2);
+        }
+    }
+    for (name, study) in studies {
+        if wanted.is_empty() || wanted.iter().any(|w| w == name) {
+            println!("== {name}");
+            study();
+        }
+    }
 }
