@@ -17,8 +17,9 @@ use std::path::{Path, PathBuf};
 
 use common::*;
 use fat::detect::{DetectorConfig, DetectorKind};
-use fat::landmarks::check::{agreements, fit_detections, Agreement, SampledFrame};
+use fat::landmarks::check::{agreements, Agreement, SampledFrame};
 use fat::landmarks::{LandmarkRow, LandmarkTrack};
+use fat::track::fit_detections;
 use fat::track::{Tracker, TrackerConfig};
 use fat::video::Decoder;
 

@@ -9,7 +9,8 @@ use super::region::{Measures, Region};
 use super::{AuditError, MATCH_IOU};
 use crate::frame::{ColorSpec, Yuv420};
 use crate::geometry::BBox;
-use crate::track::{iou, Tracker};
+use crate::raster::iou;
+use crate::track::Tracker;
 
 /// What the output shows where an original face is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

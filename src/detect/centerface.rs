@@ -19,7 +19,7 @@ use std::ptr::NonNull;
 use super::{nms, DetectError, FaceBox, FaceFinder, Scaled};
 use crate::frame::Yuv420;
 use crate::geometry::BBox;
-use crate::track::resample::Resampler;
+use crate::raster::Resampler;
 
 /// The face width (ear to ear, pixels of the network's input) that the input scale is chosen for:
 /// by the measurements in `docs/detectors.md`, at threshold 0.5 every face of 19.6 px and up is

@@ -22,8 +22,8 @@ use super::centerface::Net;
 use super::scenes::{background, london, obama, scene, score, shared_data, Source, H, W};
 use super::{to_frame, CenterFace, DetectError, FaceBox, FaceFinder, Hog, Scaled};
 use crate::frame::{ColorSpec, Yuv420};
-use crate::track::resample::Resampler;
-use crate::track::Gray;
+use crate::raster::Gray;
+use crate::raster::Resampler;
 
 const SIZES: [f64; 5] = [48.0, 64.0, 96.0, 150.0, 300.0];
 

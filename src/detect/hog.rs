@@ -1,4 +1,4 @@
-//! The fallback finder: dlib's HOG frontal face detector (`track::FaceDetector`, compiled into dlib,
+//! The fallback finder: dlib's HOG frontal face detector (`dlib.rs`'s [`FaceDetector`], compiled into dlib,
 //! no model file) on the frame's luma, resampled so that a face of `min_face` frame pixels is
 //! [`HOG_INPUT_FACE`] pixels wide in the image searched.
 //!
@@ -7,11 +7,12 @@
 //! (4/3 for 48-px faces at any frame size), which makes HOG slower than CenterFace for the same
 //! smallest face, and it finds frontal faces only (`docs/detectors.md`).
 
+use super::FaceDetector;
 use super::{DetectError, FaceBox, FaceFinder, Scaled};
 use crate::frame::Yuv420;
 use crate::geometry::BBox;
-use crate::track::resample::Resampler;
-use crate::track::{FaceDetector, Gray};
+use crate::raster::Gray;
+use crate::raster::Resampler;
 
 /// The face width (ear to ear, pixels of the searched image) that the search scale is chosen for:
 /// by the measurements in `docs/detectors.md`, every face of 60 px and up is found (99% of 56-px

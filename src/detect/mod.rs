@@ -19,6 +19,7 @@
 //! fetches it into `models/`. [`default_model_path`] says where it is looked for.
 
 mod centerface;
+pub mod dlib;
 #[cfg(test)]
 mod figures;
 mod hog;
@@ -31,12 +32,13 @@ mod turned;
 use std::path::PathBuf;
 
 pub use centerface::{CenterFace, CENTERFACE_INPUT_FACE};
+pub use dlib::{Detection, DlibError, FaceDetector};
 pub use hog::{Hog, HOG_INPUT_FACE};
 pub use turned::QuarterTurns;
 
 use crate::frame::Yuv420;
 use crate::geometry::BBox;
-use crate::track::Gray;
+use crate::raster::Gray;
 
 /// A face found in a frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -309,7 +311,7 @@ fn nms(mut found: Vec<FaceBox>, max_iou: f64) -> Vec<FaceBox> {
     for f in found {
         if kept
             .iter()
-            .all(|k| crate::track::iou(&k.rect, &f.rect) <= max_iou)
+            .all(|k| crate::raster::iou(&k.rect, &f.rect) <= max_iou)
         {
             kept.push(f);
         }

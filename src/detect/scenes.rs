@@ -13,8 +13,8 @@ use rand_chacha::ChaCha8Rng;
 use super::FaceBox;
 use crate::frame::{ColorSpec, Yuv420};
 use crate::geometry::BBox;
-use crate::track::resample::Resampler;
-use crate::track::Gray;
+use crate::raster::Gray;
+use crate::raster::Resampler;
 
 pub(super) const W: usize = 1280;
 pub(super) const H: usize = 720;

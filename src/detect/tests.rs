@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use super::scenes::{background, london, paste, score, shared_data, Source};
 use super::*;
 use crate::frame::ColorSpec;
-use crate::track::resample::Resampler;
+use crate::raster::Resampler;
 
 fn model(test: &str) -> Option<PathBuf> {
     let p = default_model_path();

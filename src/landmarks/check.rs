@@ -161,7 +161,7 @@ pub struct SampledFrame {
     pub frame: u64,
     pub faces: Vec<BBox>,
     /// The landmarks (66-point scheme) that dlib's shape predictor fits at each detection that its
-    /// own detector confirms ([`fit_detections`]); empty without the shape model, and then the
+    /// own detector confirms (`track::fit_detections`); empty without the shape model, and then the
     /// boxes are compared instead.
     pub fits: Vec<Vec<Point>>,
 }
@@ -173,24 +173,6 @@ pub const MAX_OFFSET: f64 = 0.06;
 pub const MAX_SCALE: f64 = 0.15;
 /// The file is refused when more than this share of the compared faces disagree.
 pub const MAX_DISAGREEING: f64 = 1.0 / 3.0;
-
-/// The landmarks that dlib's shape predictor fits at each of `faces` in `img` (66-point scheme),
-/// for the faces that its own detector confirms in a crop around them (see
-/// [`crate::track::Tracker::follow`]); the others are left out.
-pub fn fit_detections(
-    tracker: &mut crate::track::Tracker,
-    img: &crate::frame::Yuv420,
-    faces: &[BBox],
-) -> Vec<Vec<Point>> {
-    faces
-        .iter()
-        .filter_map(|d| {
-            tracker.reset();
-            let r = tracker.follow(&img.y, img.width, img.height, 0.0, Some(*d));
-            r.points68.as_deref().and_then(super::to_paper66)
-        })
-        .collect()
-}
 
 /// How a file's face compares with the face fitted in the video: the offset of its centroid (pixels)
 /// and its size over the fitted face's, with the fitted face's width.

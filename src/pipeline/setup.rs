@@ -11,9 +11,10 @@ use crate::composite::FaceTexture;
 use crate::detect::{DetectorConfig, DetectorKind};
 use crate::frame::ColorSpec;
 use crate::geometry::Mesh;
-use crate::landmarks::check::{check_detections, check_geometry, fit_detections, SampledFrame};
+use crate::landmarks::check::{check_detections, check_geometry, SampledFrame};
 use crate::landmarks::{FrameLandmarks, LandmarkTrack};
 use crate::target::{ModelKind, Target};
+use crate::track::fit_detections;
 use crate::video::Decoder;
 use crate::Point;
 

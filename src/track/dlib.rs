@@ -1,9 +1,11 @@
-//! The safe face of the C++ shim over dlib (`shim.cpp`): the shape predictor ([`ShapeModel`]) and the
-//! HOG frontal face detector ([`FaceDetector`]). All of `fat`'s `unsafe` for dlib is in this file.
+//! The safe face of the C++ shim over dlib (`shim.cpp`) for the shape predictor ([`ShapeModel`]).
+//! With `src/detect/dlib.rs` (the HOG face detector, which the finders share), this file holds all of
+//! `fat`'s `unsafe` for dlib.
 //!
 //! The shim catches every C++ exception and returns a status with a message, so nothing unwinds
 //! across the boundary; here each status becomes a [`TrackError`].
 
+use crate::raster::Gray;
 use crate::shim_status::{message, ERR_LEN, FAT_ERR_FORMAT, FAT_ERR_IO, FAT_OK};
 use std::ffi::{c_char, c_int, c_long, CString};
 use std::path::{Path, PathBuf};
@@ -16,22 +18,6 @@ use crate::Point;
 #[repr(C)]
 struct RawShapeModel {
     _opaque: [u8; 0],
-}
-
-#[repr(C)]
-struct RawFaceDetector {
-    _opaque: [u8; 0],
-}
-
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default)]
-struct RawRect {
-    left: c_long,
-    top: c_long,
-    right: c_long,
-    bottom: c_long,
-    score: f64,
-    sub_detector: c_int,
 }
 
 extern "C" {
@@ -62,77 +48,6 @@ extern "C" {
         err: *mut c_char,
         err_len: usize,
     ) -> c_int;
-    fn fat_face_detector_new(
-        serialized: *const u8,
-        len: usize,
-        out: *mut *mut RawFaceDetector,
-        err: *mut c_char,
-        err_len: usize,
-    ) -> c_int;
-    fn fat_face_detector_free(det: *mut RawFaceDetector);
-    fn fat_face_detector_is_dlibs(serialized: *const u8, len: usize) -> c_int;
-    #[allow(clippy::too_many_arguments)]
-    fn fat_face_detector_detect(
-        det: *mut RawFaceDetector,
-        data: *const u8,
-        width: c_long,
-        height: c_long,
-        stride: c_long,
-        adjust_threshold: f64,
-        out: *mut RawRect,
-        cap: usize,
-        count: *mut usize,
-        err: *mut c_char,
-        err_len: usize,
-    ) -> c_int;
-}
-
-/// A borrowed 8-bit grayscale image: `height` rows of `width` samples, `stride` bytes apart.
-#[derive(Debug, Clone, Copy)]
-pub struct Gray<'a> {
-    data: &'a [u8],
-    width: usize,
-    height: usize,
-    stride: usize,
-}
-
-impl<'a> Gray<'a> {
-    /// `None` when the buffer is too short for the size, or the size is empty or beyond `c_long`.
-    pub fn new(data: &'a [u8], width: usize, height: usize, stride: usize) -> Option<Gray<'a>> {
-        let limit = c_long::MAX as usize / 4;
-        let ok = width > 0
-            && height > 0
-            && stride >= width
-            && width < limit
-            && height < limit
-            && stride < limit
-            && stride
-                .checked_mul(height - 1)
-                .and_then(|n| n.checked_add(width))
-                .is_some_and(|n| n <= data.len());
-        ok.then_some(Gray {
-            data,
-            width,
-            height,
-            stride,
-        })
-    }
-
-    pub fn width(&self) -> usize {
-        self.width
-    }
-
-    pub fn height(&self) -> usize {
-        self.height
-    }
-
-    pub fn stride(&self) -> usize {
-        self.stride
-    }
-
-    pub fn data(&self) -> &'a [u8] {
-        self.data
-    }
 }
 
 /// dlib's shape predictor, loaded once and shared (it is immutable once loaded).
@@ -271,10 +186,10 @@ impl ShapeModel {
         let status = unsafe {
             fat_shape_model_fit(
                 self.raw.as_ptr(),
-                img.data.as_ptr(),
-                img.width as c_long,
-                img.height as c_long,
-                img.stride as c_long,
+                img.data().as_ptr(),
+                img.width() as c_long,
+                img.height() as c_long,
+                img.stride() as c_long,
                 l,
                 t,
                 r,
@@ -298,137 +213,6 @@ impl Drop for ShapeModel {
     fn drop(&mut self) {
         // SAFETY: `raw` came from `fat_shape_model_load` and is freed once, here.
         unsafe { fat_shape_model_free(self.raw.as_ptr()) }
-    }
-}
-
-/// A face found by the detector.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Detection {
-    /// dlib's rectangle (corner pixels inclusive: `x1 - x0` is the side), in the detector's image.
-    pub rect: BBox,
-    /// The detector's score (0 is its default decision threshold; good frontal faces score 1 to 3).
-    pub score: f64,
-    /// Which of dlib's five HOG filters fired (0 frontal, 1 and 2 turned left/right, 3 and 4 tilted).
-    pub sub_detector: i32,
-}
-
-/// dlib's HOG frontal face detector (built into dlib: no file). Finds faces of about 80×80 pixels and
-/// up, roughly frontal (up to about 45° of yaw).
-pub struct FaceDetector {
-    raw: NonNull<RawFaceDetector>,
-    found: Vec<RawRect>,
-}
-
-// SAFETY: the detector is owned by this value alone and holds no thread-affine state; it is only used
-// through `&mut self`, so moving it to another thread is sound. (It is not `Sync`: detection writes
-// into the detector's scratch buffers.)
-unsafe impl Send for FaceDetector {}
-
-impl std::fmt::Debug for FaceDetector {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("FaceDetector").finish_non_exhaustive()
-    }
-}
-
-impl FaceDetector {
-    /// The detector. The first one of the process reads the embedded copy (`DETECTOR`, a
-    /// millisecond); the next ones copy it.
-    pub fn new() -> Result<FaceDetector, TrackError> {
-        let mut raw: *mut RawFaceDetector = std::ptr::null_mut();
-        let mut err = [0u8; ERR_LEN];
-        // SAFETY: `DETECTOR` is valid for reads of its length; `raw` and `err` are valid for writes
-        // of a pointer and of `ERR_LEN` bytes.
-        let status = unsafe {
-            fat_face_detector_new(
-                DETECTOR.as_ptr(),
-                DETECTOR.len(),
-                &mut raw,
-                err.as_mut_ptr().cast(),
-                ERR_LEN,
-            )
-        };
-        match (status, NonNull::new(raw)) {
-            (FAT_OK, Some(raw)) => Ok(FaceDetector {
-                raw,
-                found: vec![RawRect::default(); 16],
-            }),
-            _ => Err(TrackError::Dlib {
-                message: format!("face detector: {}", message(&err)),
-            }),
-        }
-    }
-
-    /// The faces in `img` scoring above `adjust_threshold` (0 is dlib's default; negative values also
-    /// return weaker candidates), strongest first, at most 16.
-    pub fn detect(
-        &mut self,
-        img: Gray<'_>,
-        adjust_threshold: f64,
-    ) -> Result<Vec<Detection>, TrackError> {
-        let mut count = 0usize;
-        let mut err = [0u8; ERR_LEN];
-        // SAFETY: `img` was checked by `Gray::new`; `found` has room for `found.len()` rectangles,
-        // `count` for a `usize`, `err` for `ERR_LEN` bytes; the detector is live and exclusively
-        // borrowed for the call.
-        let status = unsafe {
-            fat_face_detector_detect(
-                self.raw.as_ptr(),
-                img.data.as_ptr(),
-                img.width as c_long,
-                img.height as c_long,
-                img.stride as c_long,
-                adjust_threshold,
-                self.found.as_mut_ptr(),
-                self.found.len(),
-                &mut count,
-                err.as_mut_ptr().cast(),
-                ERR_LEN,
-            )
-        };
-        if status != FAT_OK {
-            return Err(TrackError::Dlib {
-                message: format!("face detector: {}", message(&err)),
-            });
-        }
-        Ok(self.found[..count.min(self.found.len())]
-            .iter()
-            .map(|r| Detection {
-                rect: BBox {
-                    x0: r.left as f64,
-                    y0: r.top as f64,
-                    x1: r.right as f64,
-                    y1: r.bottom as f64,
-                },
-                score: r.score,
-                sub_detector: r.sub_detector,
-            })
-            .collect())
-    }
-}
-
-impl Drop for FaceDetector {
-    fn drop(&mut self) {
-        // SAFETY: `raw` came from `fat_face_detector_new` and is freed once, here.
-        unsafe { fat_face_detector_free(self.raw.as_ptr()) }
-    }
-}
-
-/// dlib's HOG face detector, serialized without compression at build time (build.rs,
-/// `serialized_detector`); empty when that could not be done, and the shim then decompresses dlib's
-/// own copy (most of a second in every process).
-const DETECTOR: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/frontal_face_detector.dat"));
-
-/// Whether the embedded detector is dlib's own, serialized alike (`None`: none is embedded, or it
-/// cannot be read).
-pub fn embedded_detector_is_dlibs() -> Option<bool> {
-    if DETECTOR.is_empty() {
-        return None;
-    }
-    // SAFETY: `DETECTOR` is valid for reads of its length.
-    match unsafe { fat_face_detector_is_dlibs(DETECTOR.as_ptr(), DETECTOR.len()) } {
-        1 => Some(true),
-        0 => Some(false),
-        _ => None,
     }
 }
 

@@ -2,6 +2,7 @@
 //! small predictors written here by an independent encoder of the format, and on broken files.
 
 use super::*;
+use crate::detect::dlib::embedded_detector_is_dlibs;
 
 /// dlib's packed integer: a control byte (0x80 negative, low bits the byte count), then the
 /// magnitude's bytes, least significant first (dlib/serialize.h, `pack_int`).

@@ -68,17 +68,6 @@ pub fn shape_residual(mean_unit: &[Point], points: &[Point]) -> f64 {
     (ss / points.len().max(1) as f64).sqrt() / side
 }
 
-/// Intersection over union of two boxes (0 when either is empty).
-pub fn iou(a: &BBox, b: &BBox) -> f64 {
-    let inter = a.intersection_area(b);
-    let union = a.width() * a.height() + b.width() * b.height() - inter;
-    if union > 0.0 {
-        inter / union
-    } else {
-        0.0
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -124,29 +113,5 @@ mod tests {
         let r = shape_residual(&mean, &bent);
         assert!(r > 0.01 && r < 0.05, "{r}");
         assert_eq!(shape_residual(&mean, &vec![[3.0, 3.0]; 68]), f64::INFINITY);
-    }
-
-    #[test]
-    fn iou_of_boxes() {
-        let a = BBox {
-            x0: 0.0,
-            y0: 0.0,
-            x1: 10.0,
-            y1: 10.0,
-        };
-        let b = BBox {
-            x0: 5.0,
-            y0: 0.0,
-            x1: 15.0,
-            y1: 10.0,
-        };
-        assert!((iou(&a, &a) - 1.0).abs() < 1e-12);
-        assert!((iou(&a, &b) - 1.0 / 3.0).abs() < 1e-12);
-        let far = BBox {
-            x0: 20.0,
-            x1: 30.0,
-            ..a
-        };
-        assert_eq!(iou(&a, &far), 0.0);
     }
 }

@@ -6,8 +6,8 @@
 //! The roll comes from the face's last landmarks while it is tracked; a face found anew is checked
 //! at a few rolls (`ACQUIRE_ROLLS`) until one shows it upright.
 
-use super::dlib::Gray;
 use crate::geometry::BBox;
+use crate::raster::Gray;
 use crate::Point;
 
 /// Rolls (radians) below this are handled by dlib as they are: no view.
@@ -188,12 +188,12 @@ impl super::Tracker {
         img: Gray<'_>,
         rect: &BBox,
         roll: f64,
-    ) -> Result<Option<super::Detection>, super::TrackError> {
+    ) -> Result<Option<crate::detect::Detection>, super::TrackError> {
         if roll.abs() < UPRIGHT_BELOW {
             return self.check_detection(img, rect);
         }
         // Room for the check's crop (1.5 boxes) at any angle.
-        let extent = rect.width() * super::CHECK_GROW * std::f64::consts::SQRT_2;
+        let extent = rect.width() * super::tracker::CHECK_GROW * std::f64::consts::SQRT_2;
         let buffer = std::mem::take(&mut self.view_buffer);
         let Some(view) = View::new(img, rect.center(), extent, roll, buffer) else {
             return Ok(None);
@@ -203,7 +203,7 @@ impl super::Tracker {
             None => Ok(None),
         };
         let found = found.map(|f| {
-            f.map(|d| super::Detection {
+            f.map(|d| crate::detect::Detection {
                 rect: view.box_to_frame(&d.rect),
                 ..d
             })
@@ -222,7 +222,7 @@ impl super::Tracker {
         &mut self,
         img: Gray<'_>,
         square: &BBox,
-    ) -> Result<Option<(super::Detection, f64)>, super::TrackError> {
+    ) -> Result<Option<(crate::detect::Detection, f64)>, super::TrackError> {
         let hint = self.roll_hint;
         let turned = |r: f64| {
             let d = (r - hint).rem_euclid(std::f64::consts::TAU);

@@ -4,7 +4,7 @@
 //! A separable tent filter whose radius is the scale factor (at least one pixel): antialiased when
 //! shrinking, bilinear when enlarging. Samples past the image's edge repeat the edge.
 
-use super::dlib::Gray;
+use super::Gray;
 
 /// Per-output-sample taps along one axis: source indices and weights (summing to 1) for each output
 /// sample, stored flat.
