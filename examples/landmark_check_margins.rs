@@ -7,7 +7,8 @@
 use std::path::Path;
 
 use fat::detect::{DetectorConfig, DetectorKind};
-use fat::landmarks::check::{agreements, fit_detections, Agreement, SampledFrame};
+use fat::landmarks::check::{agreements, Agreement, SampledFrame};
+use fat::track::fit_detections;
 use fat::landmarks::{LandmarkRow, LandmarkTrack};
 use fat::track::{Tracker, TrackerConfig};
 use fat::video::Decoder;
