@@ -119,14 +119,18 @@ fn per_frame(c: &mut Criterion) {
         };
         c.bench_function(&format!("appearance/{label}"), |b| {
             b.iter(|| {
-                predict_appearance(&predictor, &animated, &template, &mut s1, &mut s2, &mut delta)
-                    .unwrap()
+                predict_appearance(
+                    &predictor, &animated, &template, &mut s1, &mut s2, &mut delta,
+                )
+                .unwrap()
             })
         });
         // Fill the inputs of the composite even when a filter skips the benches above.
         animator.shape(&src, &mut animated).unwrap();
-        assert!(predict_appearance(&predictor, &animated, &template, &mut s1, &mut s2, &mut delta)
-            .unwrap());
+        assert!(
+            predict_appearance(&predictor, &animated, &template, &mut s1, &mut s2, &mut delta)
+                .unwrap()
+        );
         let texture = FaceTexture::new(&t.photo, &t.neutral, ColorSpec::default());
         let mut comp = Compositor::new(
             t.mesh.clone(),
@@ -171,8 +175,7 @@ fn shipped_appearance(c: &mut Criterion) {
     let template = Template::new(&t.template_shape, &t.mesh, t.template_size).unwrap();
     let predictor = t.predictors[0].1.clone();
     let k = predictor.k;
-    let animator =
-        Animator::new(&t.mesh, &t.neutral, &template, &clip.frames[0].1).unwrap();
+    let animator = Animator::new(&t.mesh, &t.neutral, &template, &clip.frames[0].1).unwrap();
     let mut animated = Animated::default();
     animator.shape(&clip.frames[3].1, &mut animated).unwrap();
     let (mut s1, mut s2) = (Vec::new(), Vec::new());
@@ -181,14 +184,17 @@ fn shipped_appearance(c: &mut Criterion) {
         height: 0,
         data: Vec::new(),
     };
-    assert!(predict_appearance(&predictor, &animated, &template, &mut s1, &mut s2, &mut delta)
-        .unwrap());
+    assert!(
+        predict_appearance(&predictor, &animated, &template, &mut s1, &mut s2, &mut delta).unwrap()
+    );
     c.bench_function(
         &format!("appearance_shipped/720p (d = {}, rank {k})", template.d()),
         |b| {
             b.iter(|| {
-                predict_appearance(&predictor, &animated, &template, &mut s1, &mut s2, &mut delta)
-                    .unwrap()
+                predict_appearance(
+                    &predictor, &animated, &template, &mut s1, &mut s2, &mut delta,
+                )
+                .unwrap()
             })
         },
     );

@@ -8,8 +8,8 @@ use std::path::Path;
 
 use fat::detect::{DetectorConfig, DetectorKind};
 use fat::landmarks::check::{agreements, Agreement, SampledFrame};
-use fat::track::fit_detections;
 use fat::landmarks::{LandmarkRow, LandmarkTrack};
+use fat::track::fit_detections;
 use fat::track::{Tracker, TrackerConfig};
 use fat::video::Decoder;
 

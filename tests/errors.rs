@@ -139,7 +139,9 @@ fn an_odd_sized_video_is_odd_size() {
     config.input = odd.to_string_lossy().into_owned();
     config.landmarks = LandmarkSource::Tracker(Default::default(), Default::default());
     match run(config) {
-        Err(PipelineError::OddSize { width, height, .. }) => assert_eq!((width, height), (321, 240)),
+        Err(PipelineError::OddSize { width, height, .. }) => {
+            assert_eq!((width, height), (321, 240))
+        }
         other => panic!("expected OddSize, got {other:?}"),
     }
 }

@@ -86,12 +86,7 @@ impl Renderer {
             )
         })?;
         predictor.check_fits(template.d(), 2 * fat::N_POINTS)?;
-        let animator = Animator::new(
-            &target.mesh,
-            &target.neutral,
-            &template,
-            source_neutral,
-        )?;
+        let animator = Animator::new(&target.mesh, &target.neutral, &template, source_neutral)?;
         let texture = FaceTexture::new(&target.photo, &target.neutral, spec);
         // The face is drawn on its own photo: its forehead is already there.
         let options = CompositeOptions {

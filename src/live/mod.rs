@@ -13,38 +13,29 @@
 
 mod capture;
 pub mod feed;
+mod run;
 mod select;
 mod sink;
+
+#[cfg(test)]
+use run::methods_of;
+pub use run::{method_name, run};
 
 pub use sink::latency_lines;
 #[cfg(test)]
 use sink::Recent;
 
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use crossbeam_channel::bounded;
-use ringbuf::traits::Split;
-use ringbuf::HeapRb;
-
-use capture::{capture, Capture};
-use select::select_stage;
-
-use crate::appearance::Predictor;
 use crate::composite::CompositeOptions;
 use crate::composite::ObscureStyle;
 use crate::landmarks::LandmarkTrack;
-use crate::landmarks::{FaceLandmarks, FrameLandmarks};
-use crate::outfile::OutFile;
-use crate::pipeline::{
-    Frame, LandmarkWork, Method, Observed, PipelineError, RunReport, StageSetup, Stages, TargetKit,
-    VerifyConfig,
-};
+use crate::pipeline::{Method, RunReport, VerifyConfig};
 use crate::privacy::GateConfig;
 use crate::target::{ModelKind, Target};
-use crate::video::{Decoder, Encoder, EncoderSettings, VideoInfo};
+use crate::video::EncoderSettings;
 pub use feed::{FeedSpec, LandmarkFeed};
 
 /// Where a live run's landmarks come from.
@@ -154,422 +145,16 @@ pub struct LiveReport {
 }
 
 /// The order in which the window's `m` key cycles the appearance methods.
-const CYCLE: [Method; 4] = [
+pub(super) const CYCLE: [Method; 4] = [
     Method::Model(ModelKind::Personal),
     Method::Model(ModelKind::Generic),
     Method::Copy,
     Method::Model(ModelKind::Direct),
 ];
 
-/// The methods the target supports, in [`CYCLE`] order, and the index of the one to start with.
-fn methods_of(
-    target: &Target,
-    start: Option<Method>,
-) -> Result<(Vec<(Method, Predictor)>, usize), PipelineError> {
-    let mut methods = Vec::new();
-    for m in CYCLE {
-        match m {
-            Method::Model(kind) => {
-                if let Some(p) = target.predictor(kind) {
-                    methods.push((m, p.clone()));
-                }
-            }
-            Method::Copy => methods.push((m, Predictor::zero(0, 2 * crate::N_POINTS))),
-        }
-    }
-    let start = start.unwrap_or(Method::Model(target.default_kind()));
-    let index = methods
-        .iter()
-        .position(|(m, _)| *m == start)
-        .ok_or_else(|| PipelineError::NoModel {
-            target: target.name.clone(),
-            kind: match start {
-                Method::Model(kind) => kind,
-                // Copy is in every list.
-                Method::Copy => ModelKind::Direct,
-            },
-        })?;
-    Ok((methods, index))
-}
-
-pub fn method_name(m: Method) -> String {
-    match m {
-        Method::Model(kind) => format!("{kind:?}").to_lowercase(),
-        Method::Copy => "copy".into(),
-    }
-}
-
-/// Runs a live session until the input ends, `quit` is set, or the limits are reached.
-pub fn run(
-    config: LiveConfig,
-    display: Option<&mut dyn Display>,
-) -> Result<LiveReport, PipelineError> {
-    let is_device = is_device(&config.input)
-        || matches!(
-            config.input_format.as_deref(),
-            Some("v4l2" | "video4linux2")
-        );
-    let paced = !is_device && (config.realtime || config.input_format.as_deref() == Some("lavfi"));
-    let decoder = Decoder::open_with_options(
-        &config.input,
-        config.input_format.as_deref(),
-        &config.input_options,
-    )?;
-    let info = decoder.info().clone();
-    if info.width % 2 == 1 || info.height % 2 == 1 {
-        return Err(PipelineError::OddSize {
-            input: config.input.clone(),
-            width: info.width,
-            height: info.height,
-        });
-    }
-    let neutrals = match &config.landmarks {
-        LiveLandmarks::File(track) => Some(crate::pipeline::setup::file_neutrals(
-            track,
-            config.min_confidence,
-            None,
-        )?),
-        LiveLandmarks::Feed(_) | LiveLandmarks::Tracker(..) => None,
-    };
-    let feed = match &config.landmarks {
-        LiveLandmarks::Feed(f) => Some(f.clone()),
-        _ => None,
-    };
-    let mut source = match config.landmarks {
-        LiveLandmarks::File(track) => {
-            crate::landmarks::check::check_geometry(&track, info.width, info.height)?;
-            Source::Offline(crate::pipeline::Source::File {
-                track,
-                min_confidence: config.min_confidence,
-                // Live, a landmark file is trusted to hold every face (the verifier still looks).
-                undescribed: None,
-            })
-        }
-        LiveLandmarks::Feed(f) => Source::Feed(f),
-        LiveLandmarks::Tracker(mut tc, dc) => {
-            // Live, frames do not wait for a whole-frame search.
-            tc.background = true;
-            let t = crate::pipeline::setup::open_tracker(tc, &dc)?;
-            Source::Offline(crate::pipeline::Source::Tracker(Box::new(t)))
-        }
-    };
-    let mut tracker_stats = None;
-    // The methods to cycle: the first target's; the other targets take the same method when they
-    // have it, and direct warp when they do not.
-    let (first_methods, start) = match config.targets.first() {
-        Some(t) => methods_of(t, config.method)?,
-        None => (
-            vec![(
-                Method::Model(ModelKind::Direct),
-                Predictor::zero(0, 2 * crate::N_POINTS),
-            )],
-            0,
-        ),
-    };
-    let method_names: Vec<String> = first_methods.iter().map(|(m, _)| method_name(*m)).collect();
-    let kits: Vec<TargetKit> = config
-        .targets
-        .iter()
-        .map(|t| {
-            let methods = first_methods
-                .iter()
-                .map(|(m, _)| {
-                    let p = crate::pipeline::setup::predictor_for(t, *m)
-                        .unwrap_or_else(|_| Predictor::zero(0, 2 * crate::N_POINTS));
-                    (*m, p)
-                })
-                .collect();
-            TargetKit::new(t.clone(), info.color, methods)
-        })
-        .collect::<Result<_, _>>()?;
-    let current = Arc::new(AtomicUsize::new(start));
-    let first_neutral = neutrals.as_ref().and_then(|n| n.values().next().cloned());
-    let forget_after = match &source {
-        Source::Offline(crate::pipeline::Source::Tracker(_)) => 1,
-        _ => 30,
-    };
-    let choices = Arc::new(std::sync::Mutex::new(Vec::new()));
-    let chooser = config.chooser.clone().map(|spec| {
-        let recognizer = crate::pipeline::setup::choice_recognizer();
-        crate::pipeline::choose::Chooser::new(spec, recognizer, info.color, choices.clone())
-    });
-    let work = LandmarkWork::new(
-        config.gate.clone(),
-        crate::pipeline::setup::gate_mesh(&config.targets, first_neutral.as_deref())?,
-        kits.len(),
-        forget_after,
-    )
-    .with_chooser(chooser);
-    let mut stages = Stages::new(StageSetup {
-        kits: &kits,
-        neutrals,
-        current: current.clone(),
-        copy: Default::default(),
-        composite: config.composite,
-        others: config.others,
-        verify: &config.verify,
-    })?;
-
-    // The device first: a recording is not started for a run that cannot begin.
-    let mut device = match &config.output_device {
-        Some(dev) => Some(open_output_device(dev, &info)?),
-        None => None,
-    };
-
-    let mut record = match &config.record {
-        Some((path, settings)) => {
-            let settings = EncoderSettings {
-                low_latency: true,
-                // The loop drops frames to keep up: no other stream would stay in step.
-                copy_audio: false,
-                copy_streams: false,
-                ..settings.clone()
-            };
-            let file = OutFile::begin(Path::new(path), &[Path::new(&config.input)])?;
-            let enc = Encoder::create(&file.path().to_string_lossy(), &decoder, &settings)
-                .map_err(|e| e.naming(path))?;
-            Some((enc, file))
-        }
-        None => None,
-    };
-    let ring = HeapRb::<Box<Frame>>::new(config.ring.max(1));
-    let (prod, cons) = ring.split();
-    let (tx_recycle, rx_recycle) = bounded::<Box<Frame>>(config.ring + 16);
-    let (tx_lm, rx_shape) = bounded::<Box<Frame>>(1);
-
-    let quit = config.quit.clone();
-    let failed = Arc::new(AtomicBool::new(false));
-    let captured_all = Arc::new(AtomicBool::new(false));
-    let want_source = Arc::new(AtomicBool::new(
-        display.as_ref().is_some_and(|d| d.wants_source()),
-    ));
-    let counters = Arc::new(Counters::default());
-    let started = Instant::now();
-    // A duration past what an Instant can hold is no limit (adding it would panic).
-    let deadline = config.duration.and_then(|d| started.checked_add(d));
-    let selector = std::sync::OnceLock::<std::thread::Thread>::new();
-
-    let result = std::thread::scope(|s| {
-        let h_cap = {
-            let (quit, failed, done) = (quit.clone(), failed.clone(), captured_all.clone());
-            let (want_source, counters) = (want_source.clone(), counters.clone());
-            let selector = &selector;
-            let input = config.input.clone();
-            let (format, options) = (config.input_format.clone(), config.input_options.clone());
-            let looped = config.looped;
-            s.spawn(move || {
-                let r = capture(
-                    Capture {
-                        decoder,
-                        input,
-                        format,
-                        options,
-                        paced,
-                        looped,
-                        is_device,
-                    },
-                    prod,
-                    rx_recycle,
-                    &quit,
-                    &failed,
-                    &want_source,
-                    &counters,
-                    selector,
-                );
-                done.store(true, Ordering::SeqCst);
-                if let Some(t) = selector.get() {
-                    t.unpark();
-                }
-                if r.is_err() {
-                    failed.store(true, Ordering::SeqCst);
-                }
-                r
-            })
-        };
-        let h_lm = {
-            let (quit, failed, done) = (quit.clone(), failed.clone(), captured_all.clone());
-            let counters = counters.clone();
-            let tx_recycle = tx_recycle.clone();
-            let selector = &selector;
-            let tracker_stats = &mut tracker_stats;
-            let (wait, min_conf) = (config.landmark_wait, config.min_confidence);
-            let max_in_flight = config.in_flight.max(1);
-            let interval = 1.0 / info.frame_rate.map_or(30.0, |r| r.as_f64()).max(1.0);
-            s.spawn(move || {
-                let _ = selector.set(std::thread::current());
-                let mut work = work;
-                select_stage(
-                    cons,
-                    tx_lm,
-                    tx_recycle,
-                    &quit,
-                    &failed,
-                    &done,
-                    &counters,
-                    max_in_flight,
-                    |f: &mut Frame| {
-                        work.detect_cut(f);
-                        let seen = match &mut source {
-                            Source::Offline(s) => s.observe(f, &work),
-                            Source::Feed(feed) => {
-                                let lm = feed.get(f.index, f.time, interval, wait, min_conf);
-                                let complete = lm != FrameLandmarks::Missing;
-                                Observed {
-                                    faces: if complete {
-                                        vec![FaceLandmarks {
-                                            id: 0,
-                                            landmarks: lm,
-                                            region: None,
-                                        }]
-                                    } else {
-                                        Vec::new()
-                                    },
-                                    complete,
-                                    sightings: Vec::new(),
-                                }
-                            }
-                        };
-                        work.decide(f, seen);
-                    },
-                );
-                if let Source::Offline(crate::pipeline::Source::Tracker(t)) = &source {
-                    *tracker_stats = Some((t.tracker_stats(), t.stats()));
-                }
-                Ok::<(), PipelineError>(())
-            })
-        };
-        let (rx_sink, middle) = stages.spawn(s, rx_shape, 1, &failed);
-
-        // The sink, on this thread.
-        let (sink, ended, sink_err) = sink::run(
-            &rx_sink,
-            sink::Outputs {
-                record: &mut record,
-                device: &mut device,
-                display,
-            },
-            &sink::Context {
-                quit: &quit,
-                want_source: &want_source,
-                counters: &counters,
-                current: &current,
-                method_names: &method_names,
-                color: info.color,
-                print_status: config.print_status,
-                record_timeline: config.record_timeline,
-                max_frames: config.max_frames,
-                deadline,
-                started,
-                recycle: &tx_recycle,
-            },
-        );
-        let mut ended_by = ended;
-        if sink_err.is_some() {
-            failed.store(true, Ordering::SeqCst);
-        }
-        // Drain what is still in flight so every stage can end.
-        for f in rx_sink.iter() {
-            counters.in_flight.fetch_sub(1, Ordering::SeqCst);
-            drop(f);
-        }
-        let first_err = crate::pipeline::first_error(
-            sink_err,
-            [(h_cap.join(), "capture"), (h_lm.join(), "landmarks")],
-        );
-        let first_err = middle.join(first_err);
-        if quit.load(Ordering::SeqCst) && ended_by == "input ended" {
-            ended_by = "interrupted".into();
-        }
-        match first_err {
-            Some(e) => Err(e),
-            None => Ok((sink, ended_by)),
-        }
-    });
-    let (sink, ended_by) = match result {
-        Ok(v) => v,
-        Err(e) => {
-            if let Some((enc, _file)) = record.take() {
-                // Dropping the file removes the partial recording.
-                enc.abandon();
-            }
-            return Err(e);
-        }
-    };
-    let mut streams = Vec::new();
-    if let Some((enc, file)) = record.take() {
-        streams = enc.finish()?.streams;
-        file.commit()?;
-    }
-    if let Some(dev) = device.take() {
-        dev.finish()?;
-    }
-    let wall_s = started.elapsed().as_secs_f64();
-    let (rows, bad) = match &feed {
-        Some(f) => {
-            let (r, b, _) = f.counts();
-            (Some(r), Some(b))
-        }
-        None => (None, None),
-    };
-    let names = crate::pipeline::setup::target_names(&config.targets);
-    let choices = choices.lock().map(|c| c.clone()).unwrap_or_default();
-    Ok(LiveReport {
-        run: RunReport {
-            targets: sink.tally.targets(&names, &choices),
-            dropped: counters.dropped(),
-            tracker: tracker_stats.map(|(t, _)| t),
-            face_search: tracker_stats.map(|(_, s)| s),
-            interrupted: ended_by == "interrupted" || ended_by == "quit",
-            timeline: sink.timeline,
-            streams,
-            ..RunReport::new(
-                &sink.tally,
-                &sink.stats,
-                wall_s,
-                method_names
-                    .get(current.load(Ordering::Relaxed) % method_names.len().max(1))
-                    .cloned()
-                    .unwrap_or_default(),
-                config
-                    .record
-                    .as_ref()
-                    .map(|r| r.0.clone())
-                    .unwrap_or_default(),
-            )
-        },
-        captured: counters.captured.load(Ordering::SeqCst),
-        dropped_late: counters.late.load(Ordering::SeqCst),
-        landmark_rows: rows,
-        landmark_bad_lines: bad,
-        ended_by,
-    })
-}
-
 /// Whether an input names a V4L2 device.
 pub fn is_device(input: &str) -> bool {
     input.starts_with("/dev/video")
-}
-
-/// A v4l2loopback device as an output: raw 4:2:0 frames through FFmpeg's v4l2 muxer.
-fn open_output_device(dev: &str, info: &VideoInfo) -> Result<Encoder, PipelineError> {
-    if !std::path::Path::new(dev).exists() {
-        return Err(PipelineError::OutputDevice {
-            device: dev.to_string(),
-            source: None,
-        });
-    }
-    let settings = EncoderSettings {
-        codec: "rawvideo".into(),
-        format: Some("v4l2".into()),
-        copy_audio: false,
-        low_latency: true,
-        ..EncoderSettings::default()
-    };
-    Encoder::create_for(dev, info, &settings)
-        .map_err(|e| PipelineError::OutputDevice {
-            device: dev.to_string(),
-            source: Some(e),
-        })
 }
 
 #[derive(Default)]
@@ -592,6 +177,8 @@ impl Counters {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pipeline::Frame;
+    use std::time::Instant;
 
     #[test]
     fn recent_window_counts_frames_and_merges_spans() {

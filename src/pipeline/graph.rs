@@ -240,7 +240,11 @@ mod tests {
             }) => assert_eq!(m, "test"),
             other => panic!("expected the shape stage's geometry error, got {other:?}"),
         }
-        assert_eq!(rx_out.try_iter().count(), 1, "the frame before the error passed");
+        assert_eq!(
+            rx_out.try_iter().count(),
+            1,
+            "the frame before the error passed"
+        );
     }
 
     #[test]

@@ -78,8 +78,12 @@ pub fn run(mut config: DeidentifyConfig) -> Result<RunReport, PipelineError> {
         let names = config.targets.iter().map(|t| t.name.clone()).collect();
         tally.log = Some(FramesLog::create(p, names)?);
     }
-    let encoder = Encoder::create(&out_file.path().to_string_lossy(), &decoder, &config.encoder)
-        .map_err(|e| e.naming(&config.output))?;
+    let encoder = Encoder::create(
+        &out_file.path().to_string_lossy(),
+        &decoder,
+        &config.encoder,
+    )
+    .map_err(|e| e.naming(&config.output))?;
     let threads = Threads {
         decoder,
         encoder,
@@ -134,10 +138,11 @@ impl Opened {
             crate::outfile::check(p, &also)?;
         }
         let format = config.input_format.as_deref();
-        let decoder = Decoder::open(&config.input, format).map_err(|e| match config.input.as_str() {
-            "-" => stdin_hint(e),
-            _ => e.into(),
-        })?;
+        let decoder =
+            Decoder::open(&config.input, format).map_err(|e| match config.input.as_str() {
+                "-" => stdin_hint(e),
+                _ => e.into(),
+            })?;
         let info = decoder.info().clone();
         if info.width % 2 == 1 || info.height % 2 == 1 {
             return Err(PipelineError::OddSize {
@@ -165,7 +170,10 @@ impl Opened {
         let first_neutral = neutrals.as_ref().and_then(|n| n.values().next().cloned());
         let opened = Opened {
             gate_mesh: setup::gate_mesh(&config.targets, first_neutral.as_deref())?,
-            recognizer: config.chooser.as_ref().and_then(|_| setup::choice_recognizer()),
+            recognizer: config
+                .chooser
+                .as_ref()
+                .and_then(|_| setup::choice_recognizer()),
             untargeted_from: source.untargeted_from(),
             out_file,
             decoder,
@@ -300,7 +308,12 @@ fn copy_baseline(
     opened: &Opened,
     pass: &Pass,
 ) -> Result<BTreeMap<i64, CopyAppearance>, PipelineError> {
-    match (opened.method, &pass.source, &pass.neutrals, opened.kits.first()) {
+    match (
+        opened.method,
+        &pass.source,
+        &pass.neutrals,
+        opened.kits.first(),
+    ) {
         (Method::Copy, Source::File { track, .. }, Some(n), Some(kit)) => setup::copy_source(
             &config.input,
             config.input_format.as_deref(),
@@ -322,11 +335,14 @@ fn file_identities(
     source: &Source,
 ) -> Result<Option<choose::Identities>, PipelineError> {
     let look_ahead = config.chooser.is_some() && first_pass::rereadable(&config.input);
-    let (Source::File {
-        track,
-        min_confidence,
-        ..
-    }, true) = (source, look_ahead)
+    let (
+        Source::File {
+            track,
+            min_confidence,
+            ..
+        },
+        true,
+    ) = (source, look_ahead)
     else {
         return Ok(None);
     };
@@ -398,8 +414,9 @@ fn write_pass(
         let (rx_enc, middle) = stages.spawn(s, rx_shape, cap, failed);
         let progress = progress.clone();
         let h_enc = s.spawn(move || {
-            let r =
-                encode::encode_stage(encoder, rx_enc, rx_tail, tx_recycle, failed, progress, tally);
+            let r = encode::encode_stage(
+                encoder, rx_enc, rx_tail, tx_recycle, failed, progress, tally,
+            );
             if r.is_err() {
                 failed.store(true, Ordering::SeqCst);
             }
@@ -513,7 +530,7 @@ fn report(
         tracker: tracker.map(|(t, _)| t),
         face_search: tracker.map(|(_, s)| s).or(search),
         verifier_small_checks: done.small_checks,
-        first_pass: pass.first_pass.clone(),
+        first_pass: pass.first_pass,
         interrupted,
         ..RunReport::new(
             &out.tally,

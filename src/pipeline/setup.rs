@@ -97,11 +97,10 @@ pub(crate) fn gate_mesh(
         )),
         None => {
             let reference = crate::geometry::reference::neutral_66();
-            let mesh = Mesh::from_shape(&reference)
-                .map_err(|source| PipelineError::Geometry {
-                    what: "reference mesh",
-                    source,
-                })?;
+            let mesh = Mesh::from_shape(&reference).map_err(|source| PipelineError::Geometry {
+                what: "reference mesh",
+                source,
+            })?;
             Ok((mesh, neutral.map_or(reference, <[Point]>::to_vec)))
         }
     }
@@ -334,7 +333,8 @@ pub(crate) fn open_tracker(
     dc: &crate::detect::DetectorConfig,
 ) -> Result<crate::track::MultiTracker, PipelineError> {
     let role = "landmark tracker";
-    let finder = crate::detect::open(dc).map_err(|source| PipelineError::Detector { role, source })?;
+    let finder =
+        crate::detect::open(dc).map_err(|source| PipelineError::Detector { role, source })?;
     crate::track::MultiTracker::new(tc, finder)
         .map_err(|source| PipelineError::Tracker { role, source })
 }

@@ -38,12 +38,7 @@ impl ShapeWork {
         // Until a frame is seen, the target's own neutral stands in (it is replaced by the first
         // accepted frame's shape before any face is drawn).
         let start = neutral.unwrap_or(&target.neutral);
-        let animator = Animator::new(
-            &target.mesh,
-            &target.neutral,
-            template,
-            start,
-        )?;
+        let animator = Animator::new(&target.mesh, &target.neutral, template, start)?;
         Ok(ShapeWork {
             animator,
             estimator: neutral.is_none().then(NeutralEstimator::default),

@@ -107,13 +107,12 @@ impl VerifyStage {
         let finder = if config.every == 0 {
             None
         } else {
-            Some(
-                crate::detect::open(&config.detector)
-                    .map_err(|source| PipelineError::Detector {
-                        role: "verifier",
-                        source,
-                    })?,
-            )
+            Some(crate::detect::open(&config.detector).map_err(|source| {
+                PipelineError::Detector {
+                    role: "verifier",
+                    source,
+                }
+            })?)
         };
         let small = if config.small_every == 0 {
             None
