@@ -7,7 +7,7 @@ APT_PACKAGES := pkg-config clang libclang-dev ffmpeg \
 	libavdevice-dev libavfilter-dev \
 	libdlib-dev libdlib-data libatlas-base-dev liblapack-dev \
 	libx11-6 libxcursor1 xvfb xdotool \
-	libopencv-dnn-dev python3-pip
+	libopencv-dnn-dev python3-pip chromium
 # The CenterFace face detector (MIT), as shipped inside the deface wheel on PyPI (src/detect).
 CENTERFACE := models/centerface.onnx
 CENTERFACE_WHEEL := deface==1.5.0

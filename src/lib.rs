@@ -36,6 +36,7 @@ pub mod outfile;
 pub mod pipeline;
 pub mod preview;
 pub mod privacy;
+pub mod review;
 mod shim_status;
 pub mod synth;
 pub mod target;

@@ -38,7 +38,7 @@
 //! *inconclusive* (an untouched face that its detector does not see would otherwise pass). `plot.rs` draws the action curves, `sheet.rs` a
 //! contact sheet of the worst frames; `draw.rs` holds their raster helpers.
 
-mod draw;
+pub(crate) mod draw;
 pub mod embed;
 pub mod judge;
 pub mod lookalike;

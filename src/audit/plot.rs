@@ -45,6 +45,11 @@ pub fn curves(audit: &Audit) -> Option<Curves> {
         .max_by_key(|(id, n)| (**n, -**id))?
         .0
         .to_owned();
+    curves_of(audit, id)
+}
+
+/// The curves of face `id` over the frames that both videos have its landmarks in.
+pub fn curves_of(audit: &Audit, id: i64) -> Option<Curves> {
     let mut c = Curves {
         id,
         time: Vec::new(),

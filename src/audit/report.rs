@@ -143,7 +143,7 @@ pub fn identities(faces: &[FaceFrame]) -> BTreeMap<i64, Embedding> {
 }
 
 /// The distance of a record's output face to its source's identity.
-pub(super) fn to_source(f: &FaceFrame, ids: &BTreeMap<i64, Embedding>) -> Option<f64> {
+pub fn to_source(f: &FaceFrame, ids: &BTreeMap<i64, Embedding>) -> Option<f64> {
     Some(distance(ids.get(&f.id)?, f.output_embedding.as_ref()?))
 }
 

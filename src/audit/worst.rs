@@ -124,16 +124,25 @@ impl Worst {
 
 /// The output around the face, padded to a square where it leaves the frame.
 fn picture(record: &FaceFrame, image: &Yuv420, color: ColorSpec) -> Option<RgbImage> {
-    let b = BBox::of(&record.original)?;
+    picture_at(image, color, &square_around(&BBox::of(&record.original)?))
+}
+
+/// The square a picture of the face in box `b` shows: its longer side grown 1.6 times.
+pub fn square_around(b: &BBox) -> BBox {
     let side = b.width().max(b.height()) * 1.6;
     let [cx, cy] = b.center();
-    let square = BBox {
+    BBox {
         x0: cx - side / 2.0,
         y0: cy - side / 2.0,
         x1: cx + side / 2.0,
         y1: cy + side / 2.0,
-    };
-    let (crop, x0, y0) = super::draw::rgb_crop(image, color, &square)?;
+    }
+}
+
+/// `image` inside `square`, padded dark grey where it leaves the frame, [`PICTURE`] pixels a side.
+pub fn picture_at(image: &Yuv420, color: ColorSpec, square: &BBox) -> Option<RgbImage> {
+    let side = square.width();
+    let (crop, x0, y0) = super::draw::rgb_crop(image, color, square)?;
     let s = side.ceil().max(2.0) as u32;
     let mut padded = RgbImage::from_pixel(s, s, image::Rgb([40, 40, 40]));
     let (dx, dy) = (x0 as f64 - square.x0, y0 as f64 - square.y0);

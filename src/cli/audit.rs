@@ -12,6 +12,7 @@ use anyhow::Context;
 
 use fat::audit::{self, AuditConfig, Verdict};
 use fat::detect::DetectorConfig;
+use fat::review::{FramesLog, Review, RunFacts};
 
 /// The exit code of an audit that could not be done.
 pub const EXIT_ERROR: u8 = 2;
@@ -56,6 +57,21 @@ pub struct Args {
     /// The dlib 68-point model of the tracker (default: $FAT_DLIB_MODEL, else Debian's).
     #[arg(long)]
     pub dlib_model: Option<PathBuf>,
+    /// Write a review page: one self-contained HTML file for whoever decides whether the video may
+    /// be shared (verdict in words, files and SHA-256, faces, expression figures, worst frames). It
+    /// holds no pixel of the original unless --show-original is given.
+    #[arg(long)]
+    pub html: Option<PathBuf>,
+    /// On the review page, show the original beside each picture of the output (the page then
+    /// shows identifiable faces, and says so at its top).
+    #[arg(long, requires = "html")]
+    pub show_original: bool,
+    /// The run's --frames-log, for the review page: each face's status in each frame.
+    #[arg(long, requires = "html")]
+    pub frames_log: Option<PathBuf>,
+    /// The run's --report, for the review page: each face's target and counts.
+    #[arg(long, requires = "html")]
+    pub report: Option<PathBuf>,
 }
 
 impl Args {
@@ -72,7 +88,11 @@ impl Args {
             .with_max_reid(self.max_reid)
             .with_face_model(self.face_model.clone())
             .with_target(self.target.clone())
-            .with_keep_worst(if self.sheet.is_some() { 12 } else { 0 });
+            .with_keep_worst(if self.sheet.is_some() || self.html.is_some() {
+                12
+            } else {
+                0
+            });
         config.tracker.detect_every = self.detect_every;
         config.max_frames = self.max_frames;
         if let Some(m) = &self.dlib_model {
@@ -94,15 +114,25 @@ impl Args {
             .map(std::path::Path::new)
             .chain(self.target.as_deref())
             .chain(self.face_model.as_deref())
+            .chain(self.frames_log.as_deref())
+            .chain(self.report.as_deref())
             .collect();
         super::check_outputs(
             &[
                 ("--json", self.json.as_deref()),
                 ("--plot", self.plot.as_deref()),
                 ("--sheet", self.sheet.as_deref()),
+                ("--html", self.html.as_deref()),
             ],
             &inputs,
         )?;
+        // Read before the audit, so that a bad file is said at once.
+        let run = self.report.as_deref().map(RunFacts::load).transpose()?;
+        let log = self
+            .frames_log
+            .as_deref()
+            .map(FramesLog::load)
+            .transpose()?;
         let result = audit::run(&config)?;
         if let Some(path) = &self.json {
             let json = serde_json::to_string_pretty(&result.report)?;
@@ -114,6 +144,17 @@ impl Args {
         }
         if let Some(path) = &self.sheet {
             audit::sheet::write(&result, path)?;
+        }
+        if let Some(path) = &self.html {
+            let review = Review {
+                audit: &result,
+                made_with: Vec::new(),
+                audited_with: audited_with(&config, &result.report),
+                run,
+                log,
+                show_original: self.show_original,
+            };
+            review.write(path, &inputs)?;
         }
         // The figures go to stdout; a reader that stopped early (`| head`) is not an error.
         let mut out = std::io::stdout().lock();
@@ -148,16 +189,45 @@ pub fn check_before_deidentify(input: &str, output: &str) -> anyhow::Result<()> 
 }
 
 /// `fat deidentify --audit`: audits what the run wrote against its input with the defaults of `fat
-/// audit` (with `target`, also how often the output looks like it) and prints the summary.
+/// audit` (with `target`, also how often the output looks like it; keeping pictures of the worst
+/// frames for a review page when `pictures`) and prints the summary.
 pub fn after_deidentify(
     input: &str,
     output: &str,
     target: Option<PathBuf>,
-) -> anyhow::Result<fat::audit::AuditReport> {
-    let config = AuditConfig::new(input, output).with_target(target);
+    pictures: bool,
+) -> anyhow::Result<(fat::audit::Audit, AuditConfig)> {
+    let config = AuditConfig::new(input, output)
+        .with_target(target)
+        .with_keep_worst(if pictures { 12 } else { 0 });
     let result = audit::run(&config).with_context(|| format!("auditing {output}"))?;
     for line in result.report.summary().lines() {
         eprintln!("fat: {line}");
     }
-    Ok(result.report)
+    Ok((result, config))
+}
+
+/// The audit's settings as the review page lists them.
+pub fn audited_with(
+    config: &AuditConfig,
+    report: &fat::audit::AuditReport,
+) -> Vec<(String, String)> {
+    let mut v = vec![
+        ("--every".to_string(), config.every.to_string()),
+        ("--max-reid".into(), config.max_reid.to_string()),
+        ("--min-face".into(), config.detector.min_face.to_string()),
+        (
+            "--detect-every".into(),
+            config.tracker.detect_every.to_string(),
+        ),
+    ];
+    if let Some(m) = config.max_frames {
+        v.push(("--max-frames".into(), m.to_string()));
+    }
+    if let Some(t) = &config.target {
+        v.push(("--target".into(), t.display().to_string()));
+    }
+    v.push(("face model".into(), report.face_model.clone()));
+    v.push(("command".into(), super::command_line()));
+    v
 }

@@ -184,6 +184,15 @@ pub struct Args {
     /// caught), and the box changed.
     #[arg(long)]
     pub frames_log: Option<PathBuf>,
+    /// With --audit: write the review page, one self-contained HTML file for whoever decides
+    /// whether the output may be shared (`fat audit --help`); it holds no pixel of the original
+    /// unless --show-original is given.
+    #[arg(long, requires = "audit")]
+    pub html: Option<PathBuf>,
+    /// On the review page, show the original beside each picture of the output (the page then
+    /// shows identifiable faces, and says so at its top).
+    #[arg(long, requires = "html")]
+    pub show_original: bool,
     /// Print `fat-progress frames N` lines on stdout as frames are encoded (for the batch runner).
     #[arg(long, hide = true)]
     pub batch_progress: bool,
@@ -335,9 +344,19 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
             ("--report", a.report.as_deref()),
             ("--frames-log", a.frames_log.as_deref()),
             ("--side-by-side", a.side_by_side.as_deref()),
+            ("--html", a.html.as_deref()),
         ],
         &inputs,
     )?;
+    // The page shows each face's status per frame: without a --frames-log, one is kept aside.
+    let log_dir = match (&a.html, &a.frames_log) {
+        (Some(_), None) => Some(tempfile::tempdir().context("a folder for the frames log")?),
+        _ => None,
+    };
+    let frames_log = match &log_dir {
+        Some(d) => Some(d.path().join("frames.csv")),
+        None => a.frames_log.clone(),
+    };
     let st = a.settings;
     let encoder = st.encoder();
     check_encoder("-o", Some(&a.output), &encoder)?;
@@ -384,7 +403,7 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
         // A face first found is covered in the frames before it: the search interval, and twice
         // as much again for a search running in the background (it may lag by that).
         look_behind: 5 * st.find.detect_every as usize,
-        frames_log: a.frames_log.clone(),
+        frames_log: frames_log.clone(),
         neutral_frame: st.neutral_frame.map(|f| f - 1),
         first_pass: !st.one_pass,
         channel_capacity: st.channel_capacity,
@@ -404,10 +423,31 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
                 .next()
                 .map(|t| PathBuf::from(&t.name))
         });
-        Some(super::audit::after_deidentify(&input, &a.output, target)?)
+        Some(super::audit::after_deidentify(
+            &input,
+            &a.output,
+            target,
+            a.html.is_some(),
+        )?)
     } else {
         None
     };
+    if let (Some(path), Some((result, config))) = (&a.html, &audit) {
+        let log = frames_log
+            .as_deref()
+            .map(fat::review::FramesLog::load)
+            .transpose()?;
+        let review = fat::review::Review {
+            audit: result,
+            made_with: made_with(&a.target, a.landmarks.as_deref())?,
+            audited_with: super::audit::audited_with(config, &result.report),
+            run: Some(fat::review::RunFacts::of(&report)),
+            log,
+            show_original: a.show_original,
+        };
+        review.write(path, &inputs)?;
+    }
+    let audit = audit.map(|(r, _)| r.report);
     if let Some(path) = &a.report {
         let mut json = serde_json::to_value(&report)?;
         if let (Some(audit), Some(map)) = (&audit, json.as_object_mut()) {
@@ -435,6 +475,37 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// How the output was made, for the review page: the targets, the landmark file, and every
+/// de-identification setting with its value (given or default), then the command line.
+fn made_with(
+    targets: &[PathBuf],
+    landmarks: Option<&Path>,
+) -> anyhow::Result<Vec<(String, String)>> {
+    let mut v: Vec<(String, String)> = targets
+        .iter()
+        .map(|t| ("--target".to_string(), t.display().to_string()))
+        .collect();
+    if targets.is_empty() {
+        v.push((
+            "--target".into(),
+            "(none: built-in targets chosen per person)".into(),
+        ));
+    }
+    v.push((
+        "--landmarks".into(),
+        landmarks.map_or("(none: every face tracked by fat)".into(), |l| {
+            l.display().to_string()
+        }),
+    ));
+    let (flags, _) = super::batch::settings_args(&["deidentify"])?;
+    for f in flags {
+        let (k, val) = f.split_once('=').unwrap_or((&f, ""));
+        v.push((k.to_string(), val.to_string()));
+    }
+    v.push(("command".into(), super::command_line()));
+    Ok(v)
 }
 
 /// Warns about each target whose photo already looks like the person in the video (see

@@ -202,6 +202,23 @@ pub fn check_outputs(
     Ok(())
 }
 
+/// This process's command line, each argument quoted when the shell would split it.
+pub fn command_line() -> String {
+    std::env::args()
+        .map(|a| {
+            if !a.is_empty()
+                && a.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_=./:,+@".contains(c))
+            {
+                a
+            } else {
+                format!("'{}'", a.replace('\'', "'\\''"))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// Prints an error with its whole chain of causes, as `main` does; a cause that the lines above
 /// already say (an error that words its source into its own message) is not printed again.
 pub fn print_error(err: &anyhow::Error) {

@@ -35,6 +35,7 @@ pub fn run_local(
         ("--landmarks", a.landmarks.is_some()),
         ("--frames-log", a.frames_log.is_some()),
         ("--side-by-side", a.side_by_side.is_some()),
+        ("--html", a.html.is_some()),
     ] {
         if given {
             bail!(
@@ -338,6 +339,39 @@ pub(super) fn show_status(a: StatusArgs) -> anyhow::Result<ExitCode> {
             println!("  at work: {}", m.describe());
         }
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+pub(super) fn write_report(a: super::ReportArgs) -> anyhow::Result<ExitCode> {
+    if a.html.is_none() && a.json.is_none() {
+        bail!("give --html FILE, --json FILE or both");
+    }
+    super::super::check_outputs(
+        &[("--html", a.html.as_deref()), ("--json", a.json.as_deref())],
+        &[],
+    )?;
+    let manifest = Manifest::load(&a.outdir)?;
+    let states = status::states(&manifest);
+    let report = BatchReport::build(&manifest, &states, RunCounts::default());
+    if let Some(path) = &a.json {
+        let json = serde_json::to_string_pretty(&report)?;
+        fat::outfile::write_bytes(path, json.as_bytes(), &[])
+            .with_context(|| format!("writing the batch report {}", path.display()))?;
+    }
+    if let Some(path) = &a.html {
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let page = fat::review::batch::render(&report, &dir);
+        fat::outfile::write_bytes(path, page.as_bytes(), &[])
+            .with_context(|| format!("writing the batch page {}", path.display()))?;
+    }
+    eprintln!(
+        "fat: {}: {}",
+        manifest.outdir.display(),
+        Status::of(&manifest, &states).summary_line()
+    );
     Ok(ExitCode::SUCCESS)
 }
 

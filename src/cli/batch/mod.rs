@@ -1,5 +1,5 @@
 //! Batch mode of `fat deidentify` (several inputs, a folder, or `-o DIR/`) and `fat batch plan |
-//! submit | run | status`. This file has the flags, the settings passed on to every video, and the
+//! submit | run | status | report`. This file has the flags, the settings passed on to every video, and the
 //! Ctrl-C and SIGTERM handlers; `commands.rs` runs each command and prints its summary. The work is
 //! in `fat::batch`.
 
@@ -97,6 +97,10 @@ pub enum BatchCommand {
     /// Count a batch's items done, failed, running and pending (with why: not done yet, its input
     /// changed, made by another fat or with other settings …), the errors, and the batches at work.
     Status(StatusArgs),
+    /// Write the batch's report: a review page with a row a video (--html: its state, the audit's
+    /// verdict, its faces, how often the person was recognized, a link to the video's own page
+    /// OUTPUT.html when there is one), failures first, and the JSON batch report (--json).
+    Report(ReportArgs),
 }
 
 /// What a batch is: its videos, targets, output folder and settings.
@@ -179,6 +183,18 @@ pub struct StatusArgs {
     pub json: bool,
 }
 
+#[derive(Debug, clap::Args)]
+pub struct ReportArgs {
+    /// The output folder of a batch.
+    pub outdir: PathBuf,
+    /// Write the batch's review page (one self-contained HTML file).
+    #[arg(long)]
+    pub html: Option<PathBuf>,
+    /// Write the batch report as JSON (as `fat deidentify DIR -o OUTDIR/ --report` does).
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
 /// Ctrl-C and termination of a batch: see `fat::batch::pool`.
 static INTERRUPTS: Interrupts = Interrupts {
     stop: std::sync::atomic::AtomicBool::new(false),
@@ -226,7 +242,7 @@ const PATH_FLAGS: &[&str] = &["dlib-model"];
 /// is made with, however it was spelled), and the files they name: what every video of the batch
 /// gets, and what its record compares. `path` is the subcommand (`["deidentify"]`, `["batch",
 /// "submit"]`).
-fn settings_args(path: &[&str]) -> anyhow::Result<(Vec<String>, Vec<PathBuf>)> {
+pub(super) fn settings_args(path: &[&str]) -> anyhow::Result<(Vec<String>, Vec<PathBuf>)> {
     let root = super::Cli::command().try_get_matches_from(std::env::args_os())?;
     let mut m = &root;
     for p in path {
@@ -275,5 +291,6 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
         BatchCommand::Submit(s) => commands::submit(s, quiet, strict),
         BatchCommand::Run(r) => commands::run_one(r),
         BatchCommand::Status(s) => commands::show_status(s),
+        BatchCommand::Report(r) => commands::write_report(r),
     }
 }
