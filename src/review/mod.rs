@@ -156,8 +156,8 @@ impl Review<'_> {
             s += "</ul>";
         }
         s += &format!(
-            "<p class=\"muted\">How it was checked: every {} of the original and of the \
-             output were compared ({} frames, {} with a face). A face recognizer (dlib's, which \
+            "<p class=\"muted\">How it was checked: every {} of both videos was compared \
+             ({} frames, {} with a face in the original). A face recognizer (dlib's, which \
              did not make the video) measured how alike each output face and the person look: \
              below {SAME_PERSON} it takes them for the same person. The audit also looked for \
              pixels of the original face left in the output, faces only blurred, and faces lost \
