@@ -72,18 +72,37 @@ struct Logging<'a> {
     progress: bool,
 }
 
-/// Logs to stderr (filtered by -v/-q or FAT_LOG); with `trace`, also every frame's stage spans
-/// (target `fat::frames`) into a Chrome trace file, written out when the returned guard drops.
+/// `fat bench --trace`'s Chrome trace, written under a temporary name (`src/outfile.rs`): when
+/// dropped, after the run whatever its result (a failed run's trace is the one to look at), it is
+/// flushed and then renamed to its name.
+struct Trace {
+    guard: Option<tracing_chrome::FlushGuard>,
+    file: Option<fat::outfile::OutFile>,
+}
+
+impl Drop for Trace {
+    fn drop(&mut self) {
+        drop(self.guard.take());
+        if let Some(file) = self.file.take() {
+            if let Err(e) = file.commit() {
+                eprintln!("fat: error: --trace: {e}");
+            }
+        }
+    }
+}
+
 /// Whether log lines on stderr are coloured: only when it is a terminal and `NO_COLOR` is not set
 /// (<https://no-color.org>).
 fn colour_on_stderr() -> bool {
     cli::stderr_is_terminal() && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty())
 }
 
+/// Logs to stderr (filtered by -v/-q or FAT_LOG); with `trace`, also every frame's stage spans
+/// (target `fat::frames`) into a Chrome trace file, written out when the returned guard drops.
 fn init_tracing(
     logging: &Logging,
     inputs: &[&std::path::Path],
-) -> Result<Option<tracing_chrome::FlushGuard>, String> {
+) -> Result<Option<Trace>, String> {
     let Logging {
         verbose,
         quiet,
@@ -115,13 +134,20 @@ fn init_tracing(
     let (chrome, guard) = match trace {
         Some(path) => {
             // Fail before the run, not after it, when the file cannot be written.
-            fat::outfile::check(path, inputs).map_err(|e| format!("--trace: {e}"))?;
-            std::fs::File::create(path).map_err(|e| format!("--trace {}: {e}", path.display()))?;
+            let file = fat::outfile::OutFile::begin(path, inputs)
+                .map_err(|e| format!("--trace: {e}"))?;
+            let writer = file
+                .create_file()
+                .map_err(|e| format!("--trace {}: {e}", path.display()))?;
             let (layer, guard) = tracing_chrome::ChromeLayerBuilder::new()
-                .file(path)
+                .writer(writer)
                 .include_args(true)
                 .build();
-            (Some(layer.with_filter(frames())), Some(guard))
+            let trace = Trace {
+                guard: Some(guard),
+                file: Some(file),
+            };
+            (Some(layer.with_filter(frames())), Some(trace))
         }
         None => (None, None),
     };

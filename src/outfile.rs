@@ -1,8 +1,8 @@
 //! Writing outputs safely: nothing replaced, overwritten or half-written.
 //!
-//! Every file `fat` writes goes through here, but two: the synthetic training set (`fat synth
-//! --subjects`, written by its generator into the folder it makes) and `--trace`'s Chrome trace
-//! (checked here, then written by `tracing-chrome`):
+//! Every file `fat` writes goes through here (`--trace`'s Chrome trace too: an [`OutFile`] that
+//! `tracing-chrome` writes, committed when the command ends), but one: the synthetic training set
+//! (`fat synth --subjects`, written by its generator into the folder it makes):
 //! - [`check`] runs before any work: the output is not a folder, its folder exists and is writable,
 //!   and it is none of the command's inputs (compared by resolved path and by device and inode, so a
 //!   symlink or a hard link to an input is caught too).

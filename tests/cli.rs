@@ -670,7 +670,14 @@ fn bench_writes_figures_and_a_chrome_trace_of_every_frame() {
         assert!(b["stages"][s]["p99_ms"].as_f64().is_some(), "{s}: {b}");
     }
     assert!(b["end_to_end"]["p50_ms"].as_f64().unwrap() > 0.0);
-    // The trace: for each of the 12 frames, one span per stage, in stage order.
+    // The trace: renamed into place when the command ended, no temporary file left beside it.
+    let mut names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["b.json", "t.json"]);
+    // For each of the 12 frames, one span per stage, in stage order.
     let t = read_json(&trace);
     let events = t
         .as_array()
