@@ -15,7 +15,11 @@ use std::time::Instant;
 /// The CPU time this thread has run, in milliseconds (Linux's scheduler statistics).
 fn thread_cpu_ms() -> Result<f64, Box<dyn std::error::Error>> {
     let stat = std::fs::read_to_string("/proc/thread-self/schedstat")?;
-    let ns: f64 = stat.split_whitespace().next().ok_or("empty schedstat")?.parse()?;
+    let ns: f64 = stat
+        .split_whitespace()
+        .next()
+        .ok_or("empty schedstat")?
+        .parse()?;
     Ok(ns / 1e6)
 }
 
