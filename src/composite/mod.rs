@@ -38,7 +38,7 @@ use crate::geometry::{BBox, Mesh};
 use crate::Point;
 use forehead::{strip_photo, Forehead, PHOTO_HEIGHT};
 use mask::Mask;
-use warp::{warp_face, Source, View};
+use warp::{warp_face, Face, Source, View};
 
 /// Errors found when a compositor is assembled from parts that do not fit together.
 #[derive(Debug, thiserror::Error)]
@@ -275,6 +275,23 @@ impl Compositor {
         delta_y: Option<&GrayF32>,
         mouth: MouthSource,
     ) -> Option<BBox> {
+        let at = self.place(frame, out_shape)?;
+        // Colour first: the source skin must be measured before the face is overwritten.
+        let colour = self.color_gain_bias(frame, source_shape);
+        self.draw_face(frame, &at, colour, delta_y, mouth);
+        let [x0, y0, x1, y1] = at.bx;
+        Some(BBox {
+            x0: x0 as f64,
+            y0: y0 as f64,
+            x1: x1 as f64,
+            y1: y1 as f64,
+        })
+    }
+
+    /// Where the face at `out_shape` goes in `frame`, with its forehead's points (`out_ext`,
+    /// `photo_ext`, and the mesh with the strip when it is drawn); `None` when it cannot be drawn
+    /// (see [`Compositor::render`]).
+    fn place(&mut self, frame: &Yuv420, out_shape: &[Point]) -> Option<Placed> {
         let (fw, fh) = (frame.width, frame.height);
         if fw == 0 || fh == 0 || frame.y.len() < fw * fh || out_shape.len() < self.min_points {
             return None;
@@ -288,7 +305,22 @@ impl Compositor {
         if face.width() < 1.0 || face.height() < 1.0 || size > 64.0 * (fw.max(fh) as f64) {
             return None;
         }
-        // The forehead's points on the output and on the photo, when it is drawn.
+        let with_forehead = self.extend_forehead(out_shape);
+        let bb = BBox::of(&self.out_ext)?;
+        if !meets(&bb, fw, fh) {
+            return None;
+        }
+        let bx = even_box(&bb, 1.0, 2.0, fw, fh)?;
+        Some(Placed {
+            bx,
+            size,
+            with_forehead,
+        })
+    }
+
+    /// The forehead's points on the output (`out_ext`) and on the photo (`photo_ext`), and the mesh
+    /// with its strip (`full`), when it is drawn (`true`); else the shapes as they are.
+    fn extend_forehead(&mut self, out_shape: &[Point]) -> bool {
         let h = self.options.forehead;
         let with_forehead = match &self.forehead {
             Some(f) => {
@@ -315,15 +347,21 @@ impl Compositor {
             self.photo_ext.clear();
             self.photo_ext.extend_from_slice(&self.texture.neutral);
         }
-        let bb = BBox::of(&self.out_ext)?;
-        if !meets(&bb, fw, fh) {
-            return None;
-        }
-        let bx = even_box(&bb, 1.0, 2.0, fw, fh)?;
+        with_forehead
+    }
 
-        // Colour first: the source skin must be measured before the face is overwritten.
-        let (gain, bias) = self.color_gain_bias(frame, source_shape);
-
+    /// Draws the face placed `at` into `frame`: the photo with the colour map `(gain, bias)`, ΔY
+    /// (tapered under the forehead's strip), the mouth from `mouth` when asked, under the feathered
+    /// mask.
+    fn draw_face(
+        &mut self,
+        frame: &mut Yuv420,
+        at: &Placed,
+        (gain, bias): ([f64; 3], [f64; 3]),
+        delta_y: Option<&GrayF32>,
+        mouth: MouthSource,
+    ) {
+        let with_forehead = at.with_forehead;
         // The mouth source, copied out of the frame when it is the frame itself.
         let mouth = if self.options.mouth_from_source {
             mouth::select(
@@ -338,8 +376,9 @@ impl Compositor {
         };
 
         // Feathered mask over the box, at reduced resolution.
-        let feather = self.options.feather.max(0.0) * size;
-        self.mask.build(&self.out_ext, feather, bx, &mut self.hull);
+        let feather = self.options.feather.max(0.0) * at.size;
+        self.mask
+            .build(&self.out_ext, feather, at.bx, &mut self.hull);
 
         let photo = Source {
             view: View::of(&self.texture.image, 0, 0),
@@ -371,29 +410,27 @@ impl Compositor {
             gain: photo.gain,
             bias: photo.bias,
         });
-        warp_face(
-            frame,
-            bx,
+        let face = Face {
             mesh,
-            &self.out_ext,
-            &photo,
-            mouth.as_ref(),
-            strip
+            out_shape: &self.out_ext,
+            photo: &photo,
+            mouth: mouth.as_ref(),
+            strip: strip
                 .as_ref()
                 .filter(|_| with_forehead)
                 .map(|s| (s, self.mesh.len())),
-            delta_y.map(|d| (d, &self.template.shape[..])),
-            &mut self.dq,
-            &self.mask,
-        );
-        let [x0, y0, x1, y1] = bx;
-        Some(BBox {
-            x0: x0 as f64,
-            y0: y0 as f64,
-            x1: x1 as f64,
-            y1: y1 as f64,
-        })
+            delta: delta_y.map(|d| (d, &self.template.shape[..])),
+        };
+        warp_face(frame, at.bx, &face, &mut self.dq, &self.mask);
     }
+}
+
+/// Where [`Compositor::render`] draws a face: its even box (see there), its size (the longer side
+/// of its box, px), and whether its forehead's strip is drawn.
+struct Placed {
+    bx: [usize; 4],
+    size: f64,
+    with_forehead: bool,
 }
 
 /// `b` grown by `lo` px up/left and `hi` px down/right, clipped to a `fw`×`fh` frame, with even

@@ -22,111 +22,124 @@ pub(super) struct Source<'a> {
     pub(super) bias: [f32; 3],
 }
 
-/// Draws every triangle of `mesh` at `out_shape` into `frame`, within the even box `bx`
-/// (`[x0, y0, x1, y1]`, luma px), blended with `mask`: the mouth triangles from `mouth` when there
-/// is one (as they are, without ΔY), the triangles from index `strip.1` on from `strip.0` when
-/// given (the forehead's, without ΔY), the others from `photo` plus ΔY when `delta` gives it (a
-/// template image and the template shape it is drawn on). `dq` is scratch for ΔY in fixed point.
-#[allow(clippy::too_many_arguments)]
+/// What [`warp_face`] draws: the triangles of `mesh` at `out_shape`, the mouth triangles from `mouth`
+/// when there is one (as they are, without ΔY), the triangles from index `strip.1` on from `strip.0`
+/// when given (the forehead's, without ΔY), the others from `photo` plus ΔY when `delta` gives it (a
+/// template image and the template shape it is drawn on).
+pub(super) struct Face<'a> {
+    pub(super) mesh: &'a Mesh,
+    pub(super) out_shape: &'a [Point],
+    pub(super) photo: &'a Source<'a>,
+    pub(super) mouth: Option<&'a Source<'a>>,
+    pub(super) strip: Option<(&'a Source<'a>, usize)>,
+    pub(super) delta: Option<(&'a GrayF32, &'a [Point])>,
+}
+
+/// Where [`warp_face`] draws, shared by its triangles: the even box in luma and in chroma pixels,
+/// ΔY in fixed point, and the feathered mask.
+struct Target<'a> {
+    luma_clip: Clip,
+    chroma_clip: Clip,
+    dq: &'a [i16],
+    mask: &'a Mask,
+}
+
+/// Draws `face` into `frame`, within the even box `bx` (`[x0, y0, x1, y1]`, luma px), blended with
+/// `mask`. `dq` is scratch for ΔY in fixed point.
 pub(super) fn warp_face(
     frame: &mut Yuv420,
     bx: [usize; 4],
-    mesh: &Mesh,
-    out_shape: &[Point],
-    photo: &Source,
-    mouth: Option<&Source>,
-    strip: Option<(&Source, usize)>,
-    delta: Option<(&GrayF32, &[Point])>,
+    face: &Face,
     dq: &mut Vec<i16>,
     mask: &Mask,
 ) {
-    let (fw, cw) = (frame.width, frame.chroma_width());
     let [x0, y0, x1, y1] = bx;
-    let luma_clip = Clip {
-        x0: x0 as i64,
-        y0: y0 as i64,
-        x1: x1 as i64,
-        y1: y1 as i64,
-    };
-    let chroma_clip = Clip {
-        x0: (x0 / 2) as i64,
-        y0: (y0 / 2) as i64,
-        x1: x1.div_ceil(2) as i64,
-        y1: y1.div_ceil(2) as i64,
-    };
-    let to_chroma = |p: Point, o: [f64; 2]| [(p[0] - o[0] - 0.5) / 2.0, (p[1] - o[1] - 0.5) / 2.0];
-    let delta_y = delta.map(|(d, _)| d);
-
     dq.clear();
-    if let Some(d) = delta_y {
+    if let Some((d, _)) = face.delta {
         dq.extend(
             d.data
                 .iter()
                 .map(|v| (v * 16.0).round().clamp(-2047.0, 2047.0) as i16),
         );
     }
-    for (j, t) in mesh.triangles.iter().enumerate() {
-        let dest = [out_shape[t[0]], out_shape[t[1]], out_shape[t[2]]];
-        let (source, delta) = match (mouth, strip) {
-            (Some(m), _) if mesh.mouth[j] => (m, None),
-            (_, Some((s, first))) if j >= first => (s, None),
-            _ => (photo, delta),
+    let at = Target {
+        luma_clip: Clip {
+            x0: x0 as i64,
+            y0: y0 as i64,
+            x1: x1 as i64,
+            y1: y1 as i64,
+        },
+        chroma_clip: Clip {
+            x0: (x0 / 2) as i64,
+            y0: (y0 / 2) as i64,
+            x1: x1.div_ceil(2) as i64,
+            y1: y1.div_ceil(2) as i64,
+        },
+        dq,
+        mask,
+    };
+    for (j, t) in face.mesh.triangles.iter().enumerate() {
+        draw_triangle(frame, face, &at, j, t);
+    }
+}
+
+/// Draws triangle `j` (`t`, its corners' indices) of `face` into the three planes of `frame`, from
+/// the source it takes (mouth, forehead strip or photo).
+fn draw_triangle(frame: &mut Yuv420, face: &Face, at: &Target, j: usize, t: &[usize; 3]) {
+    let (fw, cw) = (frame.width, frame.chroma_width());
+    let to_chroma = |p: Point, o: [f64; 2]| [(p[0] - o[0] - 0.5) / 2.0, (p[1] - o[1] - 0.5) / 2.0];
+    let out_shape = face.out_shape;
+    let dest = [out_shape[t[0]], out_shape[t[1]], out_shape[t[2]]];
+    let (source, delta) = match (face.mouth, face.strip) {
+        (Some(m), _) if face.mesh.mouth[j] => (m, None),
+        (_, Some((s, first))) if j >= first => (s, None),
+        _ => (face.photo, face.delta),
+    };
+    let (view, src_pts) = (&source.view, source.points);
+    let src = [src_pts[t[0]], src_pts[t[1]], src_pts[t[2]]];
+    let off = [view.ox as f64, view.oy as f64];
+    let Some(m) = Affine::between(dest, src.map(|p| [p[0] - off[0], p[1] - off[1]])) else {
+        return;
+    };
+    // Triangles beyond the template's points (the forehead's) get no ΔY.
+    let tmpl = delta
+        .filter(|(_, ts)| t.iter().all(|&i| i < ts.len()))
+        .and_then(|(d, ts)| Affine::between(dest, [ts[t[0]], ts[t[1]], ts[t[2]]]).map(|a| (d, a)));
+    let luma = Paint {
+        gain: source.gain[0],
+        bias: source.bias[0],
+        delta: tmpl,
+        dq: at.dq,
+        mask: at.mask,
+        to_luma: (1.0, 0.0),
+    };
+    let sampler = Sampler {
+        plane: view.y,
+        w: view.w,
+        h: view.h,
+        map: m,
+    };
+    draw(&mut frame.y, fw, at.luma_clip, dest, sampler, &luma);
+    let dest_c = dest.map(|p| to_chroma(p, [0.0, 0.0]));
+    let Some(mc) = Affine::between(dest_c, src.map(|p| to_chroma(p, off))) else {
+        return;
+    };
+    for (plane, sp, c) in [(&mut frame.u, view.u, 1), (&mut frame.v, view.v, 2)] {
+        let s = Sampler {
+            plane: sp,
+            w: view.cw,
+            h: view.ch,
+            map: mc,
         };
-        let (view, src_pts) = (&source.view, source.points);
-        let src = [src_pts[t[0]], src_pts[t[1]], src_pts[t[2]]];
-        let off = [view.ox as f64, view.oy as f64];
-        let Some(m) = Affine::between(dest, src.map(|p| [p[0] - off[0], p[1] - off[1]])) else {
-            continue;
+        let chroma = Paint {
+            gain: source.gain[c],
+            bias: source.bias[c],
+            delta: None,
+            dq: &[],
+            mask: at.mask,
+            to_luma: (2.0, 0.5),
         };
-        // Triangles beyond the template's points (the forehead's) get no ΔY.
-        let tmpl = delta
-            .filter(|(_, ts)| t.iter().all(|&i| i < ts.len()))
-            .and_then(|(d, ts)| {
-                Affine::between(dest, [ts[t[0]], ts[t[1]], ts[t[2]]]).map(|a| (d, a))
-            });
-        draw(
-            &mut frame.y,
-            fw,
-            luma_clip,
-            dest,
-            Sampler {
-                plane: view.y,
-                w: view.w,
-                h: view.h,
-                map: m,
-            },
-            source.gain[0],
-            source.bias[0],
-            tmpl,
-            dq,
-            mask,
-            (1.0, 0.0),
-        );
-        let dest_c = dest.map(|p| to_chroma(p, [0.0, 0.0]));
-        let Some(mc) = Affine::between(dest_c, src.map(|p| to_chroma(p, off))) else {
-            continue;
-        };
-        for (plane, sp, c) in [(&mut frame.u, view.u, 1), (&mut frame.v, view.v, 2)] {
-            let s = Sampler {
-                plane: sp,
-                w: view.cw,
-                h: view.ch,
-                map: mc,
-            };
-            draw(
-                plane,
-                cw,
-                chroma_clip,
-                dest_c,
-                s,
-                source.gain[c],
-                source.bias[c],
-                None,
-                &[],
-                mask,
-                (2.0, 0.5),
-            );
-        }
+        draw(plane, cw, at.chroma_clip, dest_c, s, &chroma);
     }
 }
 
@@ -178,29 +191,54 @@ struct Sampler<'a> {
     map: Affine,
 }
 
-/// Rasterizes `dest` (in this plane's pixel coordinates) into `dst`, blending
-/// `(sample + ΔY)·gain + bias` over the existing pixels with the mask's alpha. `to_luma` = (s, o)
-/// maps this plane's coordinates to luma ones (s·x + o) for the mask lookup.
+/// How [`draw`] paints a plane: the colour map `(sample + ΔY)·gain + bias`, ΔY when given (the
+/// template image, the map from destination pixels to it, and `dq`, the image in fixed point), and
+/// the mask's alpha. `to_luma` = (s, o) maps this plane's coordinates to luma ones (s·x + o) for
+/// the mask lookup.
+struct Paint<'a> {
+    gain: f32,
+    bias: f32,
+    delta: Option<(&'a GrayF32, Affine)>,
+    dq: &'a [i16],
+    mask: &'a Mask,
+    to_luma: (f64, f64),
+}
+
+/// Rasterizes `dest` (in this plane's pixel coordinates) into `dst`, blending the sample painted as
+/// `paint` says over the existing pixels with the mask's alpha.
 ///
 /// Each span is split where the mask is exactly 1 (most of the face), which skips the mask lookup and
 /// the blend there; a triangle whose source lies inside the sampled image skips the border clamps.
-#[allow(clippy::too_many_arguments)]
-fn draw(
-    dst: &mut [u8],
-    stride: usize,
-    clip: Clip,
-    dest: [Point; 3],
-    src: Sampler,
-    gain: f32,
-    bias: f32,
-    delta: Option<(&GrayF32, Affine)>,
-    dq: &[i16],
-    mask: &Mask,
-    to_luma: (f64, f64),
-) {
+fn draw(dst: &mut [u8], stride: usize, clip: Clip, dest: [Point; 3], src: Sampler, paint: &Paint) {
     if src.w < 2 || src.h < 2 || src.plane.len() < src.w * src.h {
         return;
     }
+    let delta = paint.delta;
+    let fast = fast_path(dest, &src, delta);
+    let mut ctx = Run::start(&src.map, paint);
+    let empty = GrayF32 {
+        width: 0,
+        height: 0,
+        data: Vec::new(),
+    };
+    let d_img = delta.map_or(&empty, |(d, _)| d);
+    for_each_span(dest, clip, 1, |y, xs, xe| {
+        ctx.begin_row(&src.map, paint, y, xs);
+        let n = xe - xs;
+        let cuts = full_alpha(paint, y, xs, n);
+        let row = &mut dst[y * stride + xs..y * stride + xe];
+        match (delta.is_some(), fast) {
+            (false, false) => spans::<false, false>(&ctx, &src, d_img, paint, row, cuts),
+            (false, true) => spans::<false, true>(&ctx, &src, d_img, paint, row, cuts),
+            (true, false) => spans::<true, false>(&ctx, &src, d_img, paint, row, cuts),
+            (true, true) => spans::<true, true>(&ctx, &src, d_img, paint, row, cuts),
+        }
+    });
+}
+
+/// Whether a triangle at `dest` can take the fixed-point path without clamps: its source positions
+/// (and template ones, with `delta`) lie inside the images, at moderate scales.
+fn fast_path(dest: [Point; 3], src: &Sampler, delta: Option<(&GrayF32, Affine)>) -> bool {
     // Source positions of the pixel centres lie in the source triangle (up to rounding).
     let interior = |pts: [[f64; 2]; 3], w: usize, h: usize| {
         pts.iter().all(|p| {
@@ -219,94 +257,51 @@ fn draw(
             .iter()
             .all(|v| v.abs() < 64.0)
     };
-    let fast = interior(src_tri, src.w, src.h)
+    interior(src_tri, src.w, src.h)
         && moderate(&src.map)
         && delta.is_none_or(|(d, tm)| {
             d.data.len() >= d.width * d.height
                 && moderate(&tm)
                 && interior(dest.map(|p| tm.apply(p[0], p[1])), d.width, d.height)
-        });
-    let m = src.map.0;
-    let mut ctx = Run {
-        sdx: m[0] as f32,
-        sdy: m[3] as f32,
-        sdxq: fixed(m[0]),
-        sdyq: fixed(m[3]),
-        gain,
-        bias,
-        ..Run::default()
+        })
+}
+
+/// The pixels of a span of `n` from `xs` on row `y` where the mask's alpha is exactly 1, as offsets
+/// `[a, b)` from `xs` (`a == b == n` when there are none), with `n`: `[a, b, n]`.
+#[inline(always)]
+fn full_alpha(paint: &Paint, y: usize, xs: usize, n: usize) -> [usize; 3] {
+    let to_luma = paint.to_luma;
+    let (lo, hi) = paint.mask.full_span_of_row(to_luma.0 > 1.5, y);
+    // Clamped only after rounding: an interval that ends left of this span must leave the
+    // span's first pixel to the blend (clamping first made it `0..1`, drawn at full alpha).
+    let to_k = |x: f64| (x - to_luma.1) / to_luma.0 - xs as f64;
+    let (a, b) = if lo <= hi {
+        (
+            to_k(lo).ceil().clamp(0.0, n as f64) as usize,
+            (to_k(hi).floor() + 1.0).clamp(0.0, n as f64) as usize,
+        )
+    } else {
+        (0, 0)
     };
-    if let Some((_, tm)) = delta {
-        (ctx.tdx, ctx.tdy) = (tm.0[0] as f32, tm.0[3] as f32);
-        (ctx.tdxq, ctx.tdyq) = (fixed(tm.0[0]), fixed(tm.0[3]));
-    }
-    let empty = GrayF32 {
-        width: 0,
-        height: 0,
-        data: Vec::new(),
-    };
-    let d_img = delta.map_or(&empty, |(d, _)| d);
-    for_each_span(dest, clip, 1, |y, xs, xe| {
-        let yf = y as f64;
-        let [sx0, sy0] = src.map.apply(xs as f64, yf);
-        (ctx.sx0, ctx.sy0) = (sx0 as f32, sy0 as f32);
-        (ctx.sxq, ctx.syq) = (fixed(sx0), fixed(sy0));
-        if let Some((_, tm)) = delta {
-            let [tx0, ty0] = tm.apply(xs as f64, yf);
-            (ctx.tx0, ctx.ty0) = (tx0 as f32, ty0 as f32);
-            (ctx.txq, ctx.tyq) = (fixed(tx0), fixed(ty0));
-        }
-        let (ax0, ay0, adx) = mask.row(
-            xs as f64 * to_luma.0 + to_luma.1,
-            yf * to_luma.0 + to_luma.1,
-            to_luma.0,
-        );
-        (ctx.auq, ctx.adq) = (fixed(ax0 as f64), fixed(adx as f64));
-        if mask.on {
-            let v = ay0.clamp(0.0, (mask.ny - 1) as f32);
-            let j0 = (v as i32 as usize).min(mask.ny - 2);
-            (ctx.ar0, ctx.ar1, ctx.afy) = (j0 * mask.nx, (j0 + 1) * mask.nx, v - j0 as f32);
-        }
-        // The sub-span where alpha is exactly 1, as offsets from xs.
-        let (lo, hi) = mask.full_span_of_row(to_luma.0 > 1.5, y);
-        let n = xe - xs;
-        // Clamped only after rounding: an interval that ends left of this span must leave the
-        // span's first pixel to the blend (clamping first made it `0..1`, drawn at full alpha).
-        let to_k = |x: f64| (x - to_luma.1) / to_luma.0 - xs as f64;
-        let (a, b) = if lo <= hi {
-            (
-                to_k(lo).ceil().clamp(0.0, n as f64) as usize,
-                (to_k(hi).floor() + 1.0).clamp(0.0, n as f64) as usize,
-            )
-        } else {
-            (0, 0)
-        };
-        let (a, b) = if a < b { (a, b) } else { (n, n) };
-        let row = &mut dst[y * stride + xs..y * stride + xe];
-        let p = src.plane;
-        match (delta.is_some(), fast) {
-            (false, false) => {
-                ctx.go::<false, true, false>(p, src.w, src.h, d_img, dq, mask, row, 0, a);
-                ctx.go::<false, false, false>(p, src.w, src.h, d_img, dq, mask, row, a, b);
-                ctx.go::<false, true, false>(p, src.w, src.h, d_img, dq, mask, row, b, n);
-            }
-            (false, true) => {
-                ctx.go::<false, true, true>(p, src.w, src.h, d_img, dq, mask, row, 0, a);
-                ctx.go::<false, false, true>(p, src.w, src.h, d_img, dq, mask, row, a, b);
-                ctx.go::<false, true, true>(p, src.w, src.h, d_img, dq, mask, row, b, n);
-            }
-            (true, false) => {
-                ctx.go::<true, true, false>(p, src.w, src.h, d_img, dq, mask, row, 0, a);
-                ctx.go::<true, false, false>(p, src.w, src.h, d_img, dq, mask, row, a, b);
-                ctx.go::<true, true, false>(p, src.w, src.h, d_img, dq, mask, row, b, n);
-            }
-            (true, true) => {
-                ctx.go::<true, true, true>(p, src.w, src.h, d_img, dq, mask, row, 0, a);
-                ctx.go::<true, false, true>(p, src.w, src.h, d_img, dq, mask, row, a, b);
-                ctx.go::<true, true, true>(p, src.w, src.h, d_img, dq, mask, row, b, n);
-            }
-        }
-    });
+    let (a, b) = if a < b { (a, b) } else { (n, n) };
+    [a, b, n]
+}
+
+/// One span of `row`, in three parts (`cuts` = `[a, b, n]`): blended `0..a`, at full alpha `a..b`,
+/// blended `b..n`. DELTA and FAST as for [`Run::go`].
+#[inline(always)]
+fn spans<const DELTA: bool, const FAST: bool>(
+    ctx: &Run,
+    src: &Sampler,
+    d_img: &GrayF32,
+    paint: &Paint,
+    row: &mut [u8],
+    [a, b, n]: [usize; 3],
+) {
+    let (p, w, h, dq, mask) = (src.plane, src.w, src.h, paint.dq, paint.mask);
+    ctx.go::<DELTA, true, FAST>(p, w, h, d_img, dq, mask, row, 0, a);
+    ctx.go::<DELTA, false, FAST>(p, w, h, d_img, dq, mask, row, a, b);
+    ctx.go::<DELTA, true, FAST>(p, w, h, d_img, dq, mask, row, b, n);
 }
 
 /// The per-row state of [`draw`]: start positions and per-pixel steps of the source, the template
@@ -353,6 +348,53 @@ fn fixed(v: f64) -> i32 {
 }
 
 impl Run {
+    /// The state of a triangle drawn with source map `map`, before its first row: the per-pixel
+    /// steps and the colour map.
+    #[inline(always)]
+    fn start(map: &Affine, paint: &Paint) -> Run {
+        let m = map.0;
+        let mut ctx = Run {
+            sdx: m[0] as f32,
+            sdy: m[3] as f32,
+            sdxq: fixed(m[0]),
+            sdyq: fixed(m[3]),
+            gain: paint.gain,
+            bias: paint.bias,
+            ..Run::default()
+        };
+        if let Some((_, tm)) = paint.delta {
+            (ctx.tdx, ctx.tdy) = (tm.0[0] as f32, tm.0[3] as f32);
+            (ctx.tdxq, ctx.tdyq) = (fixed(tm.0[0]), fixed(tm.0[3]));
+        }
+        ctx
+    }
+
+    /// Starts the span at `xs` on row `y`: the source, template and mask positions there, and the
+    /// mask rows it reads.
+    #[inline(always)]
+    fn begin_row(&mut self, map: &Affine, paint: &Paint, y: usize, xs: usize) {
+        let (to_luma, mask) = (paint.to_luma, paint.mask);
+        let yf = y as f64;
+        let [sx0, sy0] = map.apply(xs as f64, yf);
+        (self.sx0, self.sy0) = (sx0 as f32, sy0 as f32);
+        (self.sxq, self.syq) = (fixed(sx0), fixed(sy0));
+        if let Some((_, tm)) = paint.delta {
+            let [tx0, ty0] = tm.apply(xs as f64, yf);
+            (self.tx0, self.ty0) = (tx0 as f32, ty0 as f32);
+            (self.txq, self.tyq) = (fixed(tx0), fixed(ty0));
+        }
+        let (ax0, ay0, adx) = mask.row(
+            xs as f64 * to_luma.0 + to_luma.1,
+            yf * to_luma.0 + to_luma.1,
+            to_luma.0,
+        );
+        (self.auq, self.adq) = (fixed(ax0 as f64), fixed(adx as f64));
+        if mask.on {
+            let v = ay0.clamp(0.0, (mask.ny - 1) as f32);
+            let j0 = (v as i32 as usize).min(mask.ny - 2);
+            (self.ar0, self.ar1, self.afy) = (j0 * mask.nx, (j0 + 1) * mask.nx, v - j0 as f32);
+        }
+    }
     /// Pixels `k0..k1` of `row`. DELTA: add ΔY; MASK: blend with the mask's alpha (else alpha = 1);
     /// FAST: positions are known to be inside the images, skip the clamps.
     #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]

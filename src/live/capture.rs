@@ -37,18 +37,7 @@ pub(super) fn capture(
     counters: &Counters,
     selector: &std::sync::OnceLock<std::thread::Thread>,
 ) -> Result<(), PipelineError> {
-    let info = c.decoder.info().clone();
-    let tb = info.time_base.as_f64();
-    let interval = 1.0 / info.frame_rate.map_or(30.0, |r| r.as_f64()).max(1.0);
-    // Timestamps stay integers in the stream's time base; each loop continues one frame after the
-    // last one ended. `t` (seconds since the first frame) paces and joins.
-    let step = ((interval / tb).round() as i64).max(1);
-    let mut first_pts: Option<i64> = None;
-    let mut loop_offset: i64 = 0;
-    let mut last_pts: i64 = -step;
-    let mut clock: Option<Instant> = None;
-    let mut next_index = 0u64;
-    let mut late_run = 0u32;
+    let mut clock = Clock::new(c.decoder.info());
     let mut carry: Option<Box<Frame>> = None;
     let mut count = 0u64;
     loop {
@@ -58,14 +47,8 @@ pub(super) fn capture(
         // A frame dropped here keeps its buffers for the next one.
         let mut shell = carry.take().or_else(|| recycle.try_recv().ok());
         let recycled = shell.as_mut().map(|f| f.take_image());
-        // Paced: wait until the next frame is due (at the average rate), then decode it, so that
-        // decoding counts in its latency as it would for a camera frame.
-        if let (true, Some(start)) = (c.paced, clock) {
-            let due = start + Duration::from_secs_f64((last_pts + step).max(0) as f64 * tb);
-            let now = Instant::now();
-            if due > now {
-                std::thread::sleep(due - now);
-            }
+        if c.paced {
+            clock.wait_for_next();
         }
         let read_at = Instant::now();
         let decoded = match c.decoder.next_frame(recycled) {
@@ -73,9 +56,7 @@ pub(super) fn capture(
             Ok(None) if c.looped && count > 0 => {
                 tracing::info!("{}: looping", c.input);
                 c.decoder = Decoder::open_with_options(&c.input, c.format.as_deref(), &c.options)?;
-                loop_offset = last_pts + step;
-                first_pts = None;
-                next_index = 0;
+                clock.restart();
                 continue;
             }
             Ok(None) => return Ok(()),
@@ -88,53 +69,16 @@ pub(super) fn capture(
         };
         count += 1;
         counters.captured.fetch_add(1, Ordering::Relaxed);
-        let pts = decoded.pts;
-        let first = *first_pts.get_or_insert(pts.unwrap_or(0));
-        let out_pts = loop_offset
-            + match pts {
-                Some(p) => p - first,
-                None => next_index as i64 * step,
-            };
-        // A timestamp that does not increase (a broken stream) takes the next frame's slot.
-        let out_pts = out_pts.max(last_pts + 1);
-        last_pts = out_pts;
-        let t = out_pts as f64 * tb;
-        let index = next_index;
-        next_index += 1;
-        // When the frame is due: camera frames are due when they arrive.
-        let due = if c.paced {
-            let start = *clock.get_or_insert_with(|| Instant::now() - Duration::from_secs_f64(t));
-            let due = start + Duration::from_secs_f64(t.max(0.0));
-            let now = Instant::now();
-            if due > now {
-                // A frame later than the average rate said (variable frame rate).
-                std::thread::sleep(due - now);
-            } else if now - due > Duration::from_secs_f64(1.5 * interval) && late_run < 10 {
-                // Behind the clock (decoding is too slow): drop, as a camera would.
-                late_run += 1;
-                counters.late.fetch_add(1, Ordering::Relaxed);
-                carry = Some(Frame::reuse(shell, decoded, None));
-                continue;
-            }
-            late_run = 0;
-            due
-        } else if c.is_device {
-            // The device delivered the frame when the read returned (its decode is a copy).
-            Instant::now()
-        } else {
-            read_at
+        let (index, out_pts, t) = clock.stamp(decoded.pts);
+        let Some(due) = clock.due(&c, t, read_at, counters) else {
+            carry = Some(Frame::reuse(shell, decoded, None));
+            continue;
         };
-        // The source image for the window, copied into the recycled frame's buffer when it has one.
-        let spare = shell.as_mut().and_then(|f| f.original.take());
-        let original = want_source.load(Ordering::Relaxed).then(|| {
-            let mut o = spare.unwrap_or_else(|| crate::frame::Yuv420::new(0, 0));
-            o.width = decoded.image.width;
-            o.height = decoded.image.height;
-            o.y.clone_from(&decoded.image.y);
-            o.u.clone_from(&decoded.image.u);
-            o.v.clone_from(&decoded.image.v);
-            o
-        });
+        let original = source_copy(
+            &mut shell,
+            &decoded.image,
+            want_source.load(Ordering::Relaxed),
+        );
         let mut frame = Frame::reuse(shell, decoded, original);
         frame.index = index;
         frame.time = t;
@@ -150,6 +94,140 @@ pub(super) fn capture(
         }
         if let Some(t) = selector.get() {
             t.unpark();
+        }
+    }
+}
+
+/// The source image for the window when it is `wanted`: a copy of `image`, into the recycled
+/// frame's buffer when `shell` has one (which is taken out of it either way).
+fn source_copy(
+    shell: &mut Option<Box<Frame>>,
+    image: &crate::frame::Yuv420,
+    wanted: bool,
+) -> Option<crate::frame::Yuv420> {
+    let spare = shell.as_mut().and_then(|f| f.original.take());
+    wanted.then(|| {
+        let mut o = spare.unwrap_or_else(|| crate::frame::Yuv420::new(0, 0));
+        o.width = image.width;
+        o.height = image.height;
+        o.y.clone_from(&image.y);
+        o.u.clone_from(&image.u);
+        o.v.clone_from(&image.v);
+        o
+    })
+}
+
+/// The capture's timestamps and pacing, kept from frame to frame. Timestamps stay integers in the
+/// stream's time base; each loop continues one frame after the last one ended. `t` (seconds since
+/// the first frame) paces and joins.
+struct Clock {
+    /// The stream's time base (seconds per tick) and frame interval (seconds, at the average rate).
+    tb: f64,
+    interval: f64,
+    /// One frame interval in ticks.
+    step: i64,
+    /// The first timestamp of this loop, and where this loop starts in the output.
+    first_pts: Option<i64>,
+    loop_offset: i64,
+    /// The last output timestamp.
+    last_pts: i64,
+    /// When (paced) the frame at t = 0 was due.
+    start: Option<Instant>,
+    /// The index of the next frame in this loop.
+    next_index: u64,
+    /// Frames dropped in a row for being late.
+    late_run: u32,
+}
+
+impl Clock {
+    /// The clock of a stream described by `info`.
+    fn new(info: &crate::video::VideoInfo) -> Clock {
+        let tb = info.time_base.as_f64();
+        let interval = 1.0 / info.frame_rate.map_or(30.0, |r| r.as_f64()).max(1.0);
+        let step = ((interval / tb).round() as i64).max(1);
+        Clock {
+            tb,
+            interval,
+            step,
+            first_pts: None,
+            loop_offset: 0,
+            last_pts: -step,
+            start: None,
+            next_index: 0,
+            late_run: 0,
+        }
+    }
+
+    /// Paced: waits until the next frame is due (at the average rate), before it is decoded, so that
+    /// decoding counts in its latency as it would for a camera frame.
+    fn wait_for_next(&self) {
+        if let Some(start) = self.start {
+            let due = start
+                + Duration::from_secs_f64((self.last_pts + self.step).max(0) as f64 * self.tb);
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+    }
+
+    /// The input starts again (looped): its frames follow the last one.
+    fn restart(&mut self) {
+        self.loop_offset = self.last_pts + self.step;
+        self.first_pts = None;
+        self.next_index = 0;
+    }
+
+    /// A decoded frame's index in its loop, output timestamp and time (seconds), from its own
+    /// timestamp `pts`.
+    fn stamp(&mut self, pts: Option<i64>) -> (u64, i64, f64) {
+        let first = *self.first_pts.get_or_insert(pts.unwrap_or(0));
+        let out_pts = self.loop_offset
+            + match pts {
+                Some(p) => p - first,
+                None => self.next_index as i64 * self.step,
+            };
+        // A timestamp that does not increase (a broken stream) takes the next frame's slot.
+        let out_pts = out_pts.max(self.last_pts + 1);
+        self.last_pts = out_pts;
+        let t = out_pts as f64 * self.tb;
+        let index = self.next_index;
+        self.next_index += 1;
+        (index, out_pts, t)
+    }
+
+    /// When the frame at `t`, read at `read_at`, is due: paced, the capture waits for it, and a
+    /// frame already late is dropped (`None`, counted); camera frames are due when they arrive.
+    fn due(
+        &mut self,
+        c: &Capture,
+        t: f64,
+        read_at: Instant,
+        counters: &Counters,
+    ) -> Option<Instant> {
+        if c.paced {
+            let start = *self
+                .start
+                .get_or_insert_with(|| Instant::now() - Duration::from_secs_f64(t));
+            let due = start + Duration::from_secs_f64(t.max(0.0));
+            let now = Instant::now();
+            if due > now {
+                // A frame later than the average rate said (variable frame rate).
+                std::thread::sleep(due - now);
+            } else if now - due > Duration::from_secs_f64(1.5 * self.interval) && self.late_run < 10
+            {
+                // Behind the clock (decoding is too slow): drop, as a camera would.
+                self.late_run += 1;
+                counters.late.fetch_add(1, Ordering::Relaxed);
+                return None;
+            }
+            self.late_run = 0;
+            Some(due)
+        } else if c.is_device {
+            // The device delivered the frame when the read returned (its decode is a copy).
+            Some(Instant::now())
+        } else {
+            Some(read_at)
         }
     }
 }

@@ -57,13 +57,8 @@ pub(super) fn run(
     for mut f in rx.iter() {
         f.timings.start(ENCODE);
         let source = f.original.take();
-        // The recording, then the virtual camera; each hands the buffer back.
-        let encoders = [out.record.as_mut().map(|(enc, _)| enc), out.device.as_mut()];
-        if let Err(e) = encoders.into_iter().flatten().try_for_each(|enc| {
-            let image = f.take_image();
-            enc.write(image, f.pts, Vec::new()).map(|img| f.image = img)
-        }) {
-            sink_err = Some(e.into());
+        if let Err(e) = encode(&mut f, &mut out) {
+            sink_err = Some(e);
             break;
         }
         let method = cx
@@ -76,32 +71,14 @@ pub(super) fn run(
             let mut lines =
                 figures.overlay(dropped, method, f.status() == Some(FaceStatus::Obscured));
             lines.push("stage p50/p99 ms (last 2 s)".into());
-            let controls = match d.show(source.as_ref(), &f.image, cx.color, &lines) {
-                Ok(c) => c,
+            match show(d, source.as_ref(), &f.image, &lines, cx) {
+                Ok(true) => ended_by = "quit".into(),
+                Ok(false) => {}
                 Err(e) => {
-                    sink_err = Some(PipelineError::stage(
-                        "preview",
-                        crate::pipeline::StageError::Window(e),
-                    ));
+                    sink_err = Some(e);
                     break;
                 }
-            };
-            for c in controls {
-                match c {
-                    Control::Quit => {
-                        ended_by = "quit".into();
-                        cx.quit.store(true, Ordering::SeqCst);
-                    }
-                    Control::CycleMethod => {
-                        let n = cx.method_names.len().max(1);
-                        cx.current.store(
-                            (cx.current.load(Ordering::Relaxed) + 1) % n,
-                            Ordering::Relaxed,
-                        );
-                    }
-                }
             }
-            cx.want_source.store(d.wants_source(), Ordering::Relaxed);
         }
         f.timings.end(ENCODE);
         cx.counters.in_flight.fetch_sub(1, Ordering::SeqCst);
@@ -129,6 +106,50 @@ pub(super) fn run(
         }
     }
     (sink, ended_by, sink_err)
+}
+
+/// Writes `f` to the recording, then to the virtual camera; each encoder hands the image buffer
+/// back into `f`.
+fn encode(f: &mut Frame, out: &mut Outputs<'_, '_>) -> Result<(), PipelineError> {
+    let encoders = [out.record.as_mut().map(|(enc, _)| enc), out.device.as_mut()];
+    encoders.into_iter().flatten().try_for_each(|enc| {
+        let image = f.take_image();
+        enc.write(image, f.pts, Vec::new())
+            .map(|img| f.image = img)
+            .map_err(Into::into)
+    })
+}
+
+/// Shows the frame pair (`source` when kept, and `output`) with the overlay's `lines` in the
+/// window, and acts on its keys (quitting, cycling the method shown); `true` when asked to quit.
+fn show(
+    d: &mut dyn Display,
+    source: Option<&crate::frame::Yuv420>,
+    output: &crate::frame::Yuv420,
+    lines: &[String],
+    cx: &Context<'_>,
+) -> Result<bool, PipelineError> {
+    let controls = d
+        .show(source, output, cx.color, lines)
+        .map_err(|e| PipelineError::stage("preview", crate::pipeline::StageError::Window(e)))?;
+    let mut quit = false;
+    for c in controls {
+        match c {
+            Control::Quit => {
+                quit = true;
+                cx.quit.store(true, Ordering::SeqCst);
+            }
+            Control::CycleMethod => {
+                let n = cx.method_names.len().max(1);
+                cx.current.store(
+                    (cx.current.load(Ordering::Relaxed) + 1) % n,
+                    Ordering::Relaxed,
+                );
+            }
+        }
+    }
+    cx.want_source.store(d.wants_source(), Ordering::Relaxed);
+    Ok(quit)
 }
 
 pub(super) struct SinkState {

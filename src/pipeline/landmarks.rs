@@ -11,6 +11,7 @@
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
+use crate::frame::Yuv420;
 use crate::geometry::{BBox, Mesh};
 use crate::landmarks::{FaceLandmarks, FrameLandmarks, LandmarkTrack};
 use crate::privacy::{Cover, Decision, Gate, GateConfig, Rejection};
@@ -320,64 +321,12 @@ impl LandmarkWork {
         self.new_faces.clear();
         self.sightings = std::mem::take(&mut seen.sightings);
         if f.cut && seen.complete {
-            // A new shot that the source looked at: the faces of the last shot that it does not see
-            // in this one are gone (their targets go to the faces of the new shot).
-            let ids: BTreeSet<i64> = seen.faces.iter().map(|o| o.id).collect();
-            let gone: Vec<i64> = self
-                .faces
-                .keys()
-                .copied()
-                .filter(|id| !ids.contains(id))
-                .collect();
-            for id in gone {
-                if let Some(t) = self.faces.remove(&id).and_then(|k| k.target) {
-                    self.free_targets.insert(t);
-                }
-            }
+            self.forget_unseen(&seen.faces);
         }
         let mut present = BTreeSet::new();
         for obs in seen.faces {
             present.insert(obs.id);
-            let new = !self.faces.contains_key(&obs.id);
-            let appearance = match self.faces.get(&obs.id) {
-                Some(k) => (obs.id, k.appearance),
-                None => {
-                    let count = self.appearances.entry(obs.id).or_default();
-                    *count += 1;
-                    (obs.id, *count - 1)
-                }
-            };
-            let points = match &obs.landmarks {
-                FrameLandmarks::Good(p) => Some(p.as_slice()),
-                _ => None,
-            };
-            if let (Some(c), Some(p)) = (&mut self.chooser, points) {
-                c.sample(appearance, &f.image, p);
-            }
-            if new {
-                let target = match &mut self.chooser {
-                    _ if obs.id >= self.untargeted_from => None,
-                    None => self.free_targets.pop_first(),
-                    Some(c) => {
-                        let t = c.choose(appearance, &f.image, points, &self.free_targets);
-                        if let Some(t) = t {
-                            self.free_targets.remove(&t);
-                        }
-                        t
-                    }
-                };
-                let gate = Gate::new(self.config.clone(), Some((&self.mesh.0, &self.mesh.1)));
-                self.faces.insert(
-                    obs.id,
-                    Known {
-                        gate,
-                        target,
-                        absent: 0,
-                        appearance: appearance.1,
-                    },
-                );
-                self.new_faces.push((obs.id, obs.region));
-            }
+            self.admit(&f.image, &obs);
             let Some(k) = self.faces.get_mut(&obs.id) else {
                 continue;
             };
@@ -385,7 +334,82 @@ impl LandmarkWork {
             let d = k.gate.decide(obs.landmarks, obs.region);
             f.push_face(obs.id, k.target, d);
         }
-        // Faces the source said nothing of: missing, until forgotten.
+        self.decide_absent(f, &present);
+        let untargeted = self.untargeted_from;
+        if !seen.complete && self.faces.keys().all(|&id| id >= untargeted) {
+            // The source knows nothing of this frame and no face has been seen: fail closed. (A
+            // face whose own place is unknown, `Cover::Frame`, is filled whole by the composite.)
+            f.whole_frame = Some(Rejection::Missing);
+        }
+        self.check_sightings(f);
+    }
+
+    /// A new shot that the source looked at: the faces of the last shot that it does not see in
+    /// this one (`seen`) are gone, and their targets go to the faces of the new shot.
+    fn forget_unseen(&mut self, seen: &[FaceLandmarks]) {
+        let ids: BTreeSet<i64> = seen.iter().map(|o| o.id).collect();
+        let gone: Vec<i64> = self
+            .faces
+            .keys()
+            .copied()
+            .filter(|id| !ids.contains(id))
+            .collect();
+        for id in gone {
+            if let Some(t) = self.faces.remove(&id).and_then(|k| k.target) {
+                self.free_targets.insert(t);
+            }
+        }
+    }
+
+    /// Takes face `obs` of frame `image` in: samples its appearance for the chooser, and a face not
+    /// known yet gets its gate and a target (from the chooser, or the next free one), if any is free.
+    fn admit(&mut self, image: &Yuv420, obs: &FaceLandmarks) {
+        let new = !self.faces.contains_key(&obs.id);
+        let appearance = match self.faces.get(&obs.id) {
+            Some(k) => (obs.id, k.appearance),
+            None => {
+                let count = self.appearances.entry(obs.id).or_default();
+                *count += 1;
+                (obs.id, *count - 1)
+            }
+        };
+        let points = match &obs.landmarks {
+            FrameLandmarks::Good(p) => Some(p.as_slice()),
+            _ => None,
+        };
+        if let (Some(c), Some(p)) = (&mut self.chooser, points) {
+            c.sample(appearance, image, p);
+        }
+        if !new {
+            return;
+        }
+        let target = match &mut self.chooser {
+            _ if obs.id >= self.untargeted_from => None,
+            None => self.free_targets.pop_first(),
+            Some(c) => {
+                let t = c.choose(appearance, image, points, &self.free_targets);
+                if let Some(t) = t {
+                    self.free_targets.remove(&t);
+                }
+                t
+            }
+        };
+        let gate = Gate::new(self.config.clone(), Some((&self.mesh.0, &self.mesh.1)));
+        self.faces.insert(
+            obs.id,
+            Known {
+                gate,
+                target,
+                absent: 0,
+                appearance: appearance.1,
+            },
+        );
+        self.new_faces.push((obs.id, obs.region));
+    }
+
+    /// The faces the source said nothing of (not in `present`): missing, into `f`, until forgotten
+    /// (then their targets are free again).
+    fn decide_absent(&mut self, f: &mut Frame, present: &BTreeSet<i64>) {
         let mut forgotten = Vec::new();
         for (&id, k) in self
             .faces
@@ -405,13 +429,6 @@ impl LandmarkWork {
                 self.free_targets.insert(t);
             }
         }
-        let untargeted = self.untargeted_from;
-        if !seen.complete && self.faces.keys().all(|&id| id >= untargeted) {
-            // The source knows nothing of this frame and no face has been seen: fail closed. (A
-            // face whose own place is unknown, `Cover::Frame`, is filled whole by the composite.)
-            f.whole_frame = Some(Rejection::Missing);
-        }
-        self.check_sightings(f);
     }
 
     /// Checks the faces of `f` against the searches that saw them in it: a face whose landmarks

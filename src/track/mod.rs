@@ -64,6 +64,7 @@ mod euro;
 pub mod multi;
 mod shape;
 mod shots;
+mod step;
 mod still;
 #[cfg(test)]
 mod tests;

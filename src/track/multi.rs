@@ -17,7 +17,7 @@
 use std::sync::Arc;
 
 use super::{ShapeModel, Tracker, TrackerConfig};
-use crate::detect::FaceFinder;
+use crate::detect::{DetectError, FaceBox, FaceFinder};
 use crate::frame::Yuv420;
 use crate::geometry::BBox;
 use crate::landmarks::{to_paper66, FaceLandmarks, FrameLandmarks};
@@ -211,54 +211,85 @@ impl MultiTracker {
         self.frame += 1;
         self.search_now = false;
         self.sightings.clear();
-        let mut searched_at = self.frame;
-        let (found, failed) = match &mut self.finder {
-            Finder::Here(finder) => match search.then(|| {
-                self.stats.searches += 1;
-                finder.find(img)
-            }) {
-                Some(Ok(f)) => (Some(f), None),
-                Some(Err(e)) => (Some(Vec::new()), Some(e)),
-                None => (None, None),
-            },
-            Finder::Background(bg) => {
-                // The first frame of a shot waits for its search: no face is shown before it.
-                let first = std::mem::take(&mut self.after_cut);
-                let late = match (bg.running(), self.config.max_lag) {
-                    (Some(k), Some(lag)) => self.frame - k >= lag as u64,
-                    _ => false,
-                };
-                let mut done = if first || late { bg.wait() } else { bg.poll() };
-                if first && bg.submit(self.frame, img) {
-                    self.stats.searches += 1;
-                    done = bg.wait();
-                }
-                if search && !first {
-                    if bg.submit(self.frame, img) {
-                        self.stats.searches += 1;
-                    } else {
-                        // A search is still running: this frame's is taken by the next one.
-                        self.search_now = true;
-                    }
-                }
-                if let Some((k, _)) = &done {
-                    searched_at = *k;
-                }
-                match done {
-                    Some((_, Ok(f))) => (Some(f), None),
-                    Some((_, Err(e))) => (Some(Vec::new()), Some(e)),
-                    None => (None, None),
-                }
-            }
-        };
-        if let Some(e) = failed {
-            tracing::warn!("frame {}: {e}; searched again next frame", self.frame);
-            self.search_now = true;
-        }
+        let found = self.search(img, search);
         self.stats.frames += 1;
         let frame = self.frame;
         let mut out = Vec::with_capacity(self.faces.len() + 1);
-        // Faces already followed.
+        self.follow_known(img, t, wants_landmarks, &mut out);
+        let Some((found, searched_at)) = found else {
+            return out;
+        };
+        tracing::debug!(frame, ?found, "multi-face tracker: search");
+        let new_faces = self.match_found(&found, searched_at);
+        self.forget_lost(img.width, img.height);
+        self.start_new(img, t, new_faces, new_with_landmarks, &mut out);
+        out
+    }
+
+    /// This frame's whole-frame search, when one is due (`search`) or, in the background, when one
+    /// has finished: the faces found and the frame searched. A search that fails is warned about,
+    /// finds no face, and is tried again next frame.
+    fn search(&mut self, img: &Yuv420, search: bool) -> Option<(Vec<FaceBox>, u64)> {
+        let done = match &mut self.finder {
+            Finder::Here(finder) => search.then(|| {
+                self.stats.searches += 1;
+                (self.frame, finder.find(img))
+            }),
+            Finder::Background(_) => self.search_background(img, search),
+        };
+        match done? {
+            (k, Ok(f)) => Some((f, k)),
+            (k, Err(e)) => {
+                tracing::warn!("frame {}: {e}; searched again next frame", self.frame);
+                self.search_now = true;
+                Some((Vec::new(), k))
+            }
+        }
+    }
+
+    /// The background search's side of [`MultiTracker::search`]: submits this frame when a search is
+    /// due, and takes the search that has finished, if any (waiting for it on the first frame of a
+    /// shot, or when it lags more than `max_lag` frames).
+    fn search_background(
+        &mut self,
+        img: &Yuv420,
+        search: bool,
+    ) -> Option<(u64, Result<Vec<FaceBox>, DetectError>)> {
+        let Finder::Background(bg) = &mut self.finder else {
+            return None;
+        };
+        // The first frame of a shot waits for its search: no face is shown before it.
+        let first = std::mem::take(&mut self.after_cut);
+        let late = match (bg.running(), self.config.max_lag) {
+            (Some(k), Some(lag)) => self.frame - k >= lag as u64,
+            _ => false,
+        };
+        let mut done = if first || late { bg.wait() } else { bg.poll() };
+        if first && bg.submit(self.frame, img) {
+            self.stats.searches += 1;
+            done = bg.wait();
+        }
+        if search && !first {
+            if bg.submit(self.frame, img) {
+                self.stats.searches += 1;
+            } else {
+                // A search is still running: this frame's is taken by the next one.
+                self.search_now = true;
+            }
+        }
+        done
+    }
+
+    /// The faces already followed, into `out`: by their own tracker when their landmarks are wanted
+    /// (`wants_landmarks`), else by their last search box, grown for the motion since.
+    fn follow_known(
+        &mut self,
+        img: &Yuv420,
+        t: f64,
+        wants_landmarks: &dyn Fn(i64) -> bool,
+        out: &mut Vec<FaceLandmarks>,
+    ) {
+        let frame = self.frame;
         for f in &mut self.faces {
             let since = (frame - f.found_at) as f64;
             let wanted = wants_landmarks(f.id);
@@ -302,14 +333,15 @@ impl MultiTracker {
                 region: Some(f.region),
             });
         }
-        let Some(found) = found else {
-            return out;
-        };
-        tracing::debug!(frame, ?found, "multi-face tracker: search");
-        // Match the search's faces to the faces followed; the rest are new faces.
+    }
+
+    /// Matches the search's faces (of frame `searched_at`) to the faces followed, each to the one
+    /// it overlaps most, recording the sightings; the faces that match none are new, returned.
+    fn match_found(&mut self, found: &[FaceBox], searched_at: u64) -> Vec<FaceBox> {
+        let frame = self.frame;
         let mut taken = vec![false; self.faces.len()];
         let mut new_faces = Vec::new();
-        for d in &found {
+        for d in found {
             let best = (0..self.faces.len())
                 .filter(|&i| !taken[i])
                 .filter(|&i| self.faces[i].region.same_face(&d.rect))
@@ -331,13 +363,17 @@ impl MultiTracker {
                 None => new_faces.push(*d),
             }
         }
-        // Drop faces that no search has found for long, unless their own landmarks are still
-        // confident: a face being tracked is not dropped because the search cannot see it (smaller
-        // than its smallest face, or turned further than it goes).
+        new_faces
+    }
+
+    /// Drops faces that no search has found for long, unless their own landmarks are still
+    /// confident: a face being tracked is not dropped because the search cannot see it (smaller
+    /// than its smallest face, or turned further than it goes). `w`, `h`: the frame's size.
+    fn forget_lost(&mut self, w: usize, h: usize) {
+        let frame = self.frame;
         let forget = self.config.forget_after as u64;
         let per_face = &mut self.per_face;
         let dropped = &mut self.stats.dropped;
-        let (w, h) = (img.width, img.height);
         let warn = self.config.warn_dropped;
         self.faces.retain(|f| {
             let keep = frame - f.found_at < forget || f.confident;
@@ -362,47 +398,28 @@ impl MultiTracker {
             }
             keep
         });
-        // Larger faces first: after a cut they take the earlier ids.
+    }
+
+    /// Starts following the faces new in this frame, into `out`, larger first (after a cut they take
+    /// the earlier ids); the first `new_with_landmarks` get a tracker and this frame's landmarks.
+    fn start_new(
+        &mut self,
+        img: &Yuv420,
+        t: f64,
+        mut new_faces: Vec<FaceBox>,
+        new_with_landmarks: usize,
+        out: &mut Vec<FaceLandmarks>,
+    ) {
         new_faces.sort_by(|a, b| {
             (b.rect.width() * b.rect.height()).total_cmp(&(a.rect.width() * a.rect.height()))
         });
         let mut with_landmarks = new_with_landmarks;
         for d in new_faces {
-            let id = if self.reuse.is_empty() {
-                self.next_id += 1;
-                self.next_id - 1
-            } else {
-                self.reuse.remove(0)
-            };
+            let id = self.next_face_id();
             self.stats.faces += 1;
-            let mut f = Followed {
-                id,
-                found: d.rect,
-                found_at: frame,
-                tracker: None,
-                region: d.rect,
-                confident: false,
-            };
-            let mut landmarks = FrameLandmarks::Missing;
-            if with_landmarks > 0 {
-                with_landmarks -= 1;
-                if let Ok(mut tr) =
-                    Tracker::with_model(self.config.tracker.clone(), self.model.clone())
-                {
-                    let r = tr.follow(&img.y, img.width, img.height, t, Some(d.rect));
-                    if let Some(p) = r.points68.as_deref().and_then(to_paper66) {
-                        if let Some(b) = BBox::of(&p) {
-                            f.region = b.union(&d.rect);
-                        }
-                        f.confident = true;
-                        landmarks = FrameLandmarks::Good(p);
-                    } else {
-                        self.stats.no_landmarks += 1;
-                        landmarks = FrameLandmarks::LowConfidence(r.confidence);
-                    }
-                    f.tracker = Some(tr);
-                }
-            }
+            let wanted = with_landmarks > 0;
+            with_landmarks = with_landmarks.saturating_sub(1);
+            let (f, landmarks) = self.start_one(img, t, id, &d.rect, wanted);
             out.push(FaceLandmarks {
                 id,
                 landmarks,
@@ -414,7 +431,55 @@ impl MultiTracker {
             self.next_id = self.reuse.iter().copied().max().unwrap_or(-1) + 1;
         }
         self.reuse.clear();
-        out
+    }
+
+    /// The id of a new face: the next id of the previous shot's faces after a cut, else a fresh one.
+    fn next_face_id(&mut self) -> i64 {
+        if self.reuse.is_empty() {
+            self.next_id += 1;
+            self.next_id - 1
+        } else {
+            self.reuse.remove(0)
+        }
+    }
+
+    /// A new face `id` found at `rect`, and its landmarks in this frame: with a tracker of its own
+    /// when its landmarks are `wanted` (and the tracker can be made), else followed by its box.
+    fn start_one(
+        &mut self,
+        img: &Yuv420,
+        t: f64,
+        id: i64,
+        rect: &BBox,
+        wanted: bool,
+    ) -> (Followed, FrameLandmarks) {
+        let mut f = Followed {
+            id,
+            found: *rect,
+            found_at: self.frame,
+            tracker: None,
+            region: *rect,
+            confident: false,
+        };
+        let mut landmarks = FrameLandmarks::Missing;
+        if wanted {
+            if let Ok(mut tr) = Tracker::with_model(self.config.tracker.clone(), self.model.clone())
+            {
+                let r = tr.follow(&img.y, img.width, img.height, t, Some(*rect));
+                if let Some(p) = r.points68.as_deref().and_then(to_paper66) {
+                    if let Some(b) = BBox::of(&p) {
+                        f.region = b.union(rect);
+                    }
+                    f.confident = true;
+                    landmarks = FrameLandmarks::Good(p);
+                } else {
+                    self.stats.no_landmarks += 1;
+                    landmarks = FrameLandmarks::LowConfidence(r.confidence);
+                }
+                f.tracker = Some(tr);
+            }
+        }
+        (f, landmarks)
     }
 }
 
@@ -429,173 +494,5 @@ fn add_stats(a: &mut super::TrackStats, b: &super::TrackStats) {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::detect::{DetectError, FaceBox, FaceFinder};
-
-    /// A finder that returns fixed boxes per call.
-    struct Scripted(Vec<Vec<BBox>>, usize);
-
-    impl FaceFinder for Scripted {
-        fn find(&mut self, _img: &Yuv420) -> Result<Vec<FaceBox>, DetectError> {
-            let i = self.1.min(self.0.len() - 1);
-            self.1 += 1;
-            Ok(self.0[i]
-                .iter()
-                .map(|&rect| FaceBox { rect, score: 1.0 })
-                .collect())
-        }
-        fn min_face(&self, _: usize, _: usize) -> f64 {
-            48.0
-        }
-        fn name(&self) -> &'static str {
-            "scripted"
-        }
-    }
-
-    fn b(x: f64, y: f64, s: f64) -> BBox {
-        BBox {
-            x0: x,
-            y0: y,
-            x1: x + s,
-            y1: y + s,
-        }
-    }
-
-    fn tracker(script: Vec<Vec<BBox>>, every: u32) -> Option<MultiTracker> {
-        let config = MultiTrackerConfig {
-            detect_every: every,
-            forget_after: 6,
-            ..Default::default()
-        };
-        if !config.tracker.model.exists() {
-            crate::test_env::skip(&format!(
-                "skipped: no dlib model at {}",
-                config.tracker.model.display()
-            ));
-            return None;
-        }
-        Some(MultiTracker::new(config, Box::new(Scripted(script, 0))).unwrap())
-    }
-
-    #[test]
-    fn faces_get_stable_ids_and_boxes_between_searches() {
-        let Some(mut mt) = tracker(
-            vec![
-                vec![b(100.0, 100.0, 60.0), b(400.0, 100.0, 60.0)],
-                vec![b(402.0, 101.0, 60.0), b(103.0, 100.0, 60.0)],
-            ],
-            3,
-        ) else {
-            return;
-        };
-        let img = Yuv420::new(640, 360);
-        let none = |_: i64| false;
-        let f0 = mt.track(&img, 0.0, &none, 0);
-        assert_eq!(f0.iter().map(|f| f.id).collect::<Vec<_>>(), vec![0, 1]);
-        // Between searches the boxes are kept (grown), ids the same.
-        for k in 1..3 {
-            let f = mt.track(&img, k as f64 / 30.0, &none, 0);
-            assert_eq!(f.len(), 2);
-            let r = f[0].region.unwrap();
-            assert!(r.width() > 60.0 && r.same_place(&b(100.0, 100.0, 60.0)));
-        }
-        // The next search lists them in another order: matched by place, not order.
-        let f3 = mt.track(&img, 0.1, &none, 0);
-        assert_eq!(f3.len(), 2);
-        let right = f3.iter().find(|f| f.id == 1).unwrap();
-        assert!(right.region.unwrap().x0 > 300.0);
-        assert_eq!(mt.stats().faces, 2);
-    }
-
-    #[test]
-    fn a_face_no_search_finds_is_forgotten_and_after_a_cut_ids_are_reused() {
-        let Some(mut mt) = tracker(vec![vec![b(100.0, 100.0, 60.0)], vec![]], 1) else {
-            return;
-        };
-        let img = Yuv420::new(640, 360);
-        let none = |_: i64| false;
-        assert_eq!(mt.track(&img, 0.0, &none, 0).len(), 1);
-        for _ in 0..6 {
-            mt.track(&img, 0.0, &none, 0);
-        }
-        assert!(mt.track(&img, 0.0, &none, 0).is_empty(), "forgotten");
-        // A cut with a face followed: the face of the new shot takes its id.
-        let Some(mut mt) = tracker(
-            vec![vec![b(100.0, 100.0, 60.0)], vec![b(300.0, 50.0, 90.0)]],
-            100,
-        ) else {
-            return;
-        };
-        assert_eq!(mt.track(&img, 0.0, &none, 0)[0].id, 0);
-        mt.cut();
-        let after = mt.track(&img, 0.0, &none, 0);
-        assert_eq!(after.len(), 1);
-        assert_eq!(after[0].id, 0);
-        assert!(after[0].region.unwrap().x0 > 250.0);
-    }
-    #[test]
-    fn a_face_tracked_with_confident_landmarks_is_not_dropped_when_the_searches_miss_it() {
-        // The sample target's face, found by the first search only (as a face smaller than the
-        // search's smallest would be): its own tracker keeps it.
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/samples/target.png");
-        let rgb = image::open(path).unwrap().to_rgb8();
-        let img = Yuv420::from_rgb(&rgb, crate::frame::ColorSpec::default());
-        let pts = crate::landmarks::formats::read_pts(std::path::Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/samples/target.pts"
-        )));
-        let face = BBox::of(&pts.unwrap()).unwrap();
-        let Some(mut mt) = tracker(vec![vec![face], vec![]], 1) else {
-            return;
-        };
-        let all = |_: i64| true;
-        for k in 0..20 {
-            let f = mt.track(&img, k as f64 / 30.0, &all, 1);
-            assert_eq!(f.len(), 1, "frame {k}: the face is still followed");
-            assert!(
-                matches!(f[0].landmarks, FrameLandmarks::Good(_)),
-                "frame {k}: {:?}",
-                f[0].landmarks
-            );
-        }
-        assert_eq!(mt.stats().dropped, 0);
-        // A face followed by its box alone is dropped, and counted.
-        let Some(mut mt) = tracker(vec![vec![face], vec![]], 1) else {
-            return;
-        };
-        let none = |_: i64| false;
-        for k in 0..8 {
-            mt.track(&img, k as f64 / 30.0, &none, 0);
-        }
-        assert_eq!(mt.stats().dropped, 1);
-    }
-
-    #[test]
-    fn a_search_that_finds_a_followed_face_reports_it_as_a_sighting() {
-        let Some(mut mt) = tracker(
-            vec![vec![b(100.0, 100.0, 60.0)], vec![b(104.0, 100.0, 60.0)]],
-            2,
-        ) else {
-            return;
-        };
-        let img = Yuv420::new(640, 360);
-        let none = |_: i64| false;
-        // The first search starts the face: a new face, not a sighting.
-        mt.track(&img, 0.0, &none, 0);
-        assert!(mt.sightings().is_empty());
-        // No search in this frame: nothing reported.
-        mt.track(&img, 0.03, &none, 0);
-        assert!(mt.sightings().is_empty());
-        // The next search finds it again: reported with its box, for this frame.
-        mt.track(&img, 0.07, &none, 0);
-        assert_eq!(
-            mt.sightings(),
-            &[Sighting {
-                id: 0,
-                rect: b(104.0, 100.0, 60.0),
-                frames_ago: 0
-            }]
-        );
-    }
-}
+#[path = "multi_tests.rs"]
+mod tests;

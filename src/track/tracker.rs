@@ -1,13 +1,13 @@
 //! The single-face tracker ([`Tracker`]): acquisition, tracking from the previous frame's
 //! landmarks, the crop check, re-anchoring and smoothing, as the module documentation of `track`
 //! describes them; and what it reports per frame ([`TrackResult`]) and per run ([`TrackStats`]).
-//! The rolled-face views are `upright.rs`, the multi-face tracker that runs one of these per face
-//! is `multi.rs`.
+//! One frame's steps are `step.rs`, the rolled-face views `upright.rs`, the multi-face tracker
+//! that runs one of these per face `multi.rs`.
 
 use std::sync::Arc;
 
-use super::shape::{implied_rect, shape_residual};
-use super::{upright, ShapeFilter, ShapeModel, TrackError, TrackerConfig};
+use super::shape::implied_rect;
+use super::{ShapeFilter, ShapeModel, TrackError, TrackerConfig};
 use crate::detect::{Detection, FaceDetector};
 use crate::geometry::BBox;
 use crate::landmarks::{to_paper66, LandmarkRow};
@@ -260,149 +260,6 @@ impl Tracker {
         }
     }
 
-    /// `external`: `None` to search the frame as configured, `Some(seed)` to never search (see
-    /// [`Tracker::follow`]).
-    pub(super) fn step(
-        &mut self,
-        img: Gray<'_>,
-        t: f64,
-        external: Option<Option<BBox>>,
-    ) -> Result<TrackResult, TrackError> {
-        let model = self.model.clone();
-        let mean = model.mean_shape();
-        let predicted = self
-            .face
-            .as_ref()
-            .and_then(|f| implied_rect(mean, &f.points))
-            .map(|(r, _)| r);
-        let since = self.face.as_ref().map_or(0, |f| f.since_search);
-        // A face rolled past what dlib follows is landmarked in an upright view (`upright`).
-        let mut roll = self
-            .face
-            .as_ref()
-            .and_then(|f| upright::roll_of(&f.points))
-            .unwrap_or(0.0);
-        let due = self.config.redetect_every > 0 && since + 1 >= self.config.redetect_every;
-        let searched = external.is_none() && (predicted.is_none() || due);
-        let mut rect = predicted;
-        let mut score = None;
-        let mut detected = false;
-        if let (None, Some(Some(seed))) = (predicted, external) {
-            // A face found by another detector: dlib's own rectangle for it, from the crop check.
-            if !plausible_rect(&seed, img.width(), img.height()) {
-                return Ok(TrackResult::none());
-            }
-            let side = seed.width().max(seed.height()) * 0.8;
-            let [cx, cy] = seed.center();
-            let square = BBox {
-                x0: cx - side / 2.0,
-                y0: cy - side / 2.0 + 0.05 * side,
-                x1: cx + side / 2.0,
-                y1: cy + side / 2.0 + 0.05 * side,
-            };
-            match self.acquire(img, &square)? {
-                Some((d, r)) => {
-                    rect = Some(d.rect);
-                    score = Some(d.score);
-                    detected = true;
-                    roll = r;
-                }
-                None => {
-                    return Ok(TrackResult {
-                        face_box: Some(seed),
-                        ..TrackResult::none()
-                    })
-                }
-            }
-        }
-        if searched {
-            let found = self.search(img)?;
-            let frame = self.stats.frames;
-            let near = predicted.or_else(|| {
-                self.hint
-                    .filter(|&(_, f)| frame - f <= HINT_FRAMES)
-                    .map(|(b, _)| b)
-            });
-            let chosen = match near.and_then(|b| best_overlap(&found, &b)) {
-                Some(i) => Some(i),
-                // While tracking, a search that misses the face keeps the face (the downscaled frame
-                // may be too small for it); only a search for a new face uses the choice rule.
-                None if predicted.is_some() => None,
-                None => {
-                    // A new face must be one that dlib itself calls a face (score >= 0): weaker
-                    // candidates serve only to re-find a face already known.
-                    let strong: Vec<usize> = (0..found.len())
-                        .filter(|&i| found[i].score >= 0.0)
-                        .collect();
-                    let boxes: Vec<BBox> = strong.iter().map(|&i| found[i].rect).collect();
-                    self.config
-                        .face
-                        .pick(&boxes, img.width(), img.height())
-                        .map(|k| strong[k])
-                }
-            };
-            if let Some(i) = chosen {
-                rect = Some(found[i].rect);
-                score = Some(found[i].score);
-                detected = true;
-            }
-        }
-        let Some(rect) = rect else {
-            return Ok(TrackResult::none());
-        };
-        if !plausible_rect(&rect, img.width(), img.height()) {
-            // Landmarks that ran off the frame or blew up: start again.
-            self.lose(None);
-            return Ok(TrackResult::none());
-        }
-        let checked = detected || self.config.check_each_frame;
-        if !detected && self.config.check_each_frame {
-            score = self.check_rolled(img, &rect, roll)?.map(|d| d.score);
-        }
-        let points = self.fit_rolled(img, &rect, roll)?;
-        let residual = shape_residual(mean, &points);
-        let confidence = confidence(score, residual, checked);
-        tracing::trace!(
-            frame = self.stats.frames,
-            detected,
-            ?score,
-            residual,
-            confidence,
-            "tracker"
-        );
-        if confidence < self.config.min_confidence {
-            self.lose(Some(rect));
-            return Ok(TrackResult {
-                points68: None,
-                confidence,
-                detected,
-                face_box: Some(rect),
-            });
-        }
-        if self.face.is_none() {
-            self.stats.acquisitions += 1;
-            if let Some(s) = &mut self.smoother {
-                s.reset();
-            }
-        }
-        let out = match &mut self.smoother {
-            None => points.clone(),
-            Some(s) => s.filter(&points, t, rect.width()),
-        };
-        self.roll_hint = upright::roll_of(&points).unwrap_or(roll);
-        self.face = Some(Face {
-            points,
-            since_search: if searched { 0 } else { since + 1 },
-        });
-        self.hint = Some((rect, self.stats.frames));
-        Ok(TrackResult {
-            points68: Some(out),
-            confidence,
-            detected,
-            face_box: Some(rect),
-        })
-    }
-
     /// Searches the frame, downscaled to `detect_size`; detections in frame pixels.
     pub(super) fn search(&mut self, img: Gray<'_>) -> Result<Vec<Detection>, TrackError> {
         self.stats.detections += 1;
@@ -539,9 +396,9 @@ pub(super) fn best_overlap(found: &[Detection], b: &BBox) -> Option<usize> {
         .map(|(i, _)| i)
 }
 
-/// The shape residual ([`shape_residual`]) up to which landmarks are fully face-like: the largest
-/// measured on real faces (talking, smiling) was 0.068; the shape term falls linearly from 1 here to
-/// 0 at twice this.
+/// The shape residual ([`shape_residual`](super::shape_residual)) up to which landmarks are fully
+/// face-like: the largest measured on real faces (talking, smiling) was 0.068; the shape term falls
+/// linearly from 1 here to 0 at twice this.
 pub(super) const SHAPE_OK: f64 = 0.09;
 /// The confidence of a frame whose face the detector did not check (`check_each_frame` off).
 pub(super) const UNCHECKED: f64 = 0.8;

@@ -1,0 +1,171 @@
+//! The multi-face tracker against scripted searches: stable ids, boxes between searches, drops
+//! and sightings.
+
+use super::*;
+use crate::detect::{DetectError, FaceBox, FaceFinder};
+
+/// A finder that returns fixed boxes per call.
+struct Scripted(Vec<Vec<BBox>>, usize);
+
+impl FaceFinder for Scripted {
+    fn find(&mut self, _img: &Yuv420) -> Result<Vec<FaceBox>, DetectError> {
+        let i = self.1.min(self.0.len() - 1);
+        self.1 += 1;
+        Ok(self.0[i]
+            .iter()
+            .map(|&rect| FaceBox { rect, score: 1.0 })
+            .collect())
+    }
+    fn min_face(&self, _: usize, _: usize) -> f64 {
+        48.0
+    }
+    fn name(&self) -> &'static str {
+        "scripted"
+    }
+}
+
+fn b(x: f64, y: f64, s: f64) -> BBox {
+    BBox {
+        x0: x,
+        y0: y,
+        x1: x + s,
+        y1: y + s,
+    }
+}
+
+fn tracker(script: Vec<Vec<BBox>>, every: u32) -> Option<MultiTracker> {
+    let config = MultiTrackerConfig {
+        detect_every: every,
+        forget_after: 6,
+        ..Default::default()
+    };
+    if !config.tracker.model.exists() {
+        crate::test_env::skip(&format!(
+            "skipped: no dlib model at {}",
+            config.tracker.model.display()
+        ));
+        return None;
+    }
+    Some(MultiTracker::new(config, Box::new(Scripted(script, 0))).unwrap())
+}
+
+#[test]
+fn faces_get_stable_ids_and_boxes_between_searches() {
+    let Some(mut mt) = tracker(
+        vec![
+            vec![b(100.0, 100.0, 60.0), b(400.0, 100.0, 60.0)],
+            vec![b(402.0, 101.0, 60.0), b(103.0, 100.0, 60.0)],
+        ],
+        3,
+    ) else {
+        return;
+    };
+    let img = Yuv420::new(640, 360);
+    let none = |_: i64| false;
+    let f0 = mt.track(&img, 0.0, &none, 0);
+    assert_eq!(f0.iter().map(|f| f.id).collect::<Vec<_>>(), vec![0, 1]);
+    // Between searches the boxes are kept (grown), ids the same.
+    for k in 1..3 {
+        let f = mt.track(&img, k as f64 / 30.0, &none, 0);
+        assert_eq!(f.len(), 2);
+        let r = f[0].region.unwrap();
+        assert!(r.width() > 60.0 && r.same_place(&b(100.0, 100.0, 60.0)));
+    }
+    // The next search lists them in another order: matched by place, not order.
+    let f3 = mt.track(&img, 0.1, &none, 0);
+    assert_eq!(f3.len(), 2);
+    let right = f3.iter().find(|f| f.id == 1).unwrap();
+    assert!(right.region.unwrap().x0 > 300.0);
+    assert_eq!(mt.stats().faces, 2);
+}
+
+#[test]
+fn a_face_no_search_finds_is_forgotten_and_after_a_cut_ids_are_reused() {
+    let Some(mut mt) = tracker(vec![vec![b(100.0, 100.0, 60.0)], vec![]], 1) else {
+        return;
+    };
+    let img = Yuv420::new(640, 360);
+    let none = |_: i64| false;
+    assert_eq!(mt.track(&img, 0.0, &none, 0).len(), 1);
+    for _ in 0..6 {
+        mt.track(&img, 0.0, &none, 0);
+    }
+    assert!(mt.track(&img, 0.0, &none, 0).is_empty(), "forgotten");
+    // A cut with a face followed: the face of the new shot takes its id.
+    let Some(mut mt) = tracker(
+        vec![vec![b(100.0, 100.0, 60.0)], vec![b(300.0, 50.0, 90.0)]],
+        100,
+    ) else {
+        return;
+    };
+    assert_eq!(mt.track(&img, 0.0, &none, 0)[0].id, 0);
+    mt.cut();
+    let after = mt.track(&img, 0.0, &none, 0);
+    assert_eq!(after.len(), 1);
+    assert_eq!(after[0].id, 0);
+    assert!(after[0].region.unwrap().x0 > 250.0);
+}
+#[test]
+fn a_face_tracked_with_confident_landmarks_is_not_dropped_when_the_searches_miss_it() {
+    // The sample target's face, found by the first search only (as a face smaller than the
+    // search's smallest would be): its own tracker keeps it.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/samples/target.png");
+    let rgb = image::open(path).unwrap().to_rgb8();
+    let img = Yuv420::from_rgb(&rgb, crate::frame::ColorSpec::default());
+    let pts = crate::landmarks::formats::read_pts(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/samples/target.pts"
+    )));
+    let face = BBox::of(&pts.unwrap()).unwrap();
+    let Some(mut mt) = tracker(vec![vec![face], vec![]], 1) else {
+        return;
+    };
+    let all = |_: i64| true;
+    for k in 0..20 {
+        let f = mt.track(&img, k as f64 / 30.0, &all, 1);
+        assert_eq!(f.len(), 1, "frame {k}: the face is still followed");
+        assert!(
+            matches!(f[0].landmarks, FrameLandmarks::Good(_)),
+            "frame {k}: {:?}",
+            f[0].landmarks
+        );
+    }
+    assert_eq!(mt.stats().dropped, 0);
+    // A face followed by its box alone is dropped, and counted.
+    let Some(mut mt) = tracker(vec![vec![face], vec![]], 1) else {
+        return;
+    };
+    let none = |_: i64| false;
+    for k in 0..8 {
+        mt.track(&img, k as f64 / 30.0, &none, 0);
+    }
+    assert_eq!(mt.stats().dropped, 1);
+}
+
+#[test]
+fn a_search_that_finds_a_followed_face_reports_it_as_a_sighting() {
+    let Some(mut mt) = tracker(
+        vec![vec![b(100.0, 100.0, 60.0)], vec![b(104.0, 100.0, 60.0)]],
+        2,
+    ) else {
+        return;
+    };
+    let img = Yuv420::new(640, 360);
+    let none = |_: i64| false;
+    // The first search starts the face: a new face, not a sighting.
+    mt.track(&img, 0.0, &none, 0);
+    assert!(mt.sightings().is_empty());
+    // No search in this frame: nothing reported.
+    mt.track(&img, 0.03, &none, 0);
+    assert!(mt.sightings().is_empty());
+    // The next search finds it again: reported with its box, for this frame.
+    mt.track(&img, 0.07, &none, 0);
+    assert_eq!(
+        mt.sightings(),
+        &[Sighting {
+            id: 0,
+            rect: b(104.0, 100.0, 60.0),
+            frames_ago: 0
+        }]
+    );
+}
