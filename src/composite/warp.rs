@@ -37,7 +37,7 @@ pub(super) struct Face<'a> {
 
 /// Where [`warp_face`] draws, shared by its triangles: the even box in luma and in chroma pixels,
 /// ΔY in fixed point, and the feathered mask.
-struct Target<'a> {
+struct Canvas<'a> {
     luma_clip: Clip,
     chroma_clip: Clip,
     dq: &'a [i16],
@@ -62,7 +62,7 @@ pub(super) fn warp_face(
                 .map(|v| (v * 16.0).round().clamp(-2047.0, 2047.0) as i16),
         );
     }
-    let at = Target {
+    let at = Canvas {
         luma_clip: Clip {
             x0: x0 as i64,
             y0: y0 as i64,
@@ -85,7 +85,7 @@ pub(super) fn warp_face(
 
 /// Draws triangle `j` (`t`, its corners' indices) of `face` into the three planes of `frame`, from
 /// the source it takes (mouth, forehead strip or photo).
-fn draw_triangle(frame: &mut Yuv420, face: &Face, at: &Target, j: usize, t: &[usize; 3]) {
+fn draw_triangle(frame: &mut Yuv420, face: &Face, at: &Canvas, j: usize, t: &[usize; 3]) {
     let (fw, cw) = (frame.width, frame.chroma_width());
     let to_chroma = |p: Point, o: [f64; 2]| [(p[0] - o[0] - 0.5) / 2.0, (p[1] - o[1] - 0.5) / 2.0];
     let out_shape = face.out_shape;
