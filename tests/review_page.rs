@@ -417,7 +417,7 @@ fn a_batchs_page_has_a_row_a_video_failures_first_and_links_each_videos_page() {
     let d = dir.path();
     let input = d.join("in");
     std::fs::create_dir(&input).unwrap();
-    let clip = put_sample(&input, "clip.mp4");
+    put_sample(&input, "clip.mp4");
     // A second video that fat cannot read fails.
     std::fs::write(input.join("broken.mp4"), b"not a video").unwrap();
     let out = d.join("out");
@@ -430,16 +430,14 @@ fn a_batchs_page_has_a_row_a_video_failures_first_and_links_each_videos_page() {
         .output()
         .unwrap();
     assert!(!status.status.success(), "a failed video fails the batch");
-    // The video's own page, beside its output.
-    let deid = out.join("clip.mp4");
-    let mut audit = fat();
-    audit
-        .arg("audit")
-        .arg(&clip)
-        .arg(&deid)
-        .args(["--every", "5", "--html"])
-        .arg(out.join("clip.html"));
-    assert!(audit.output().unwrap().status.code() == Some(0));
+    // A batch that audits writes each video's page beside its output.
+    let page = out.join("clip.mp4.html");
+    let own = std::fs::read_to_string(&page).expect("the video's page, written by the batch");
+    assert!(own.contains("data-verdict=\"pass\""), "its verdict");
+    assert!(
+        own.contains(&sha256(&out.join("clip.mp4"))),
+        "its output's SHA-256"
+    );
     let index = d.join("index.html");
     run_ok(
         fat()
@@ -459,8 +457,179 @@ fn a_batchs_page_has_a_row_a_video_failures_first_and_links_each_videos_page() {
     let passed = html.find("clip.mp4</b>").unwrap();
     assert!(broken < passed, "the failure comes first");
     assert!(
-        html.contains("href=\"out/clip.html\""),
+        html.contains("href=\"out/clip.mp4.html\""),
         "the video's page is linked"
     );
     assert!(html.contains(">PASS<"), "the audited video's verdict");
+}
+
+/// The face 0 rows of a two-face OpenFace CSV, those of `weak` frames with a confidence too low to
+/// use (so that the run holds the face there).
+fn face_0_weak_in(src: &Path, dst: &Path, weak: &[&str]) {
+    let text = std::fs::read_to_string(src).unwrap();
+    let mut lines = text.lines();
+    let mut out = format!("{}\n", lines.next().unwrap());
+    for l in lines {
+        let mut f: Vec<&str> = l.split(", ").collect();
+        if f[1] != "0" {
+            continue;
+        }
+        if weak.contains(&f[0]) {
+            (f[3], f[4]) = ("0.1000", "0");
+        }
+        out += &format!("{}\n", f.join(", "));
+    }
+    std::fs::write(dst, out).unwrap();
+}
+
+/// A batch that audits: a video whose landmark file leaves two frames of face 0 unusable (held) and
+/// does not describe face 1 at all (caught by the verifier in every frame). Its page, written by the
+/// batch beside the output, shows held and caught tiles at those frames and the flags the output
+/// was made with; the audit fails (the synthetic faces are all one person to the recognizer), so the
+/// item is failed for its audit, with its output, its page and its verdict kept; the batch's page
+/// links the video's; and `fat audit --report` of the run shows the same settings.
+#[test]
+fn a_batch_that_audits_writes_each_videos_page_with_its_held_and_caught_frames() {
+    let Some(_) = model() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    run_ok(
+        fat()
+            .args(["synth", "--faces", "2", "--width", "960", "--height", "360"])
+            .args(["--frames", "12", "--seed", "4", "--sample"])
+            .arg(d.join("s")),
+    );
+    let t = sample_target(d);
+    let input = d.join("in");
+    std::fs::create_dir(&input).unwrap();
+    let clip = input.join("clip.mp4");
+    std::fs::copy(d.join("s/clip.mp4"), &clip).unwrap();
+    face_0_weak_in(
+        &d.join("s/clip.csv"),
+        &input.join("clip.one.csv"),
+        &["5", "6"],
+    );
+    let out = d.join("out");
+    let run = fat()
+        .arg("deidentify")
+        .arg(&input)
+        .arg("-o")
+        .arg(format!("{}/", out.display()))
+        .arg("--target")
+        .arg(&t)
+        .args(["--landmarks-suffix", ".one.csv", "--trust-landmarks"])
+        .args(["--verify-min-face", "120", "--verify-small-every", "0"])
+        .args(["--audit", "--no-lookalike-check"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(1), "the audit fails: {stderr}");
+    assert!(stderr.contains("failed its audit"), "{stderr}");
+    let deid = out.join("clip.mp4");
+    assert!(deid.is_file(), "the output is kept");
+
+    let page = std::fs::read_to_string(out.join("clip.mp4.html")).expect("the video's page");
+    let tiles: Vec<(String, u64, String)> = page
+        .split("<div class=\"tile ")
+        .skip(1)
+        .map(|t| {
+            let why = t
+                .split("data-why=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap();
+            let frame = t
+                .split("<b>frame ")
+                .nth(1)
+                .unwrap()
+                .split('<')
+                .next()
+                .unwrap();
+            let caption = t.split("<br>").last().unwrap().split('<').next().unwrap();
+            (why.to_string(), frame.parse().unwrap(), caption.to_string())
+        })
+        .collect();
+    let of = |why: &str| -> Vec<(u64, String)> {
+        tiles
+            .iter()
+            .filter(|t| t.0 == why)
+            .map(|t| (t.1, t.2.clone()))
+            .collect()
+    };
+    assert_eq!(
+        of("held"),
+        vec![(5, "held".to_string()), (6, "held".to_string())],
+        "a held tile at each frame the face was held: {tiles:?}"
+    );
+    let caught = of("caught");
+    assert_eq!(
+        caught.len(),
+        4,
+        "caught tiles spread over the video: {tiles:?}"
+    );
+    assert!(caught
+        .iter()
+        .all(|(f, c)| (1..=12).contains(f) && c == "caught and filled"));
+    assert!(page.contains("<code class=\"flag\">--verify-min-face 120</code>"));
+    assert!(page.contains("<code class=\"flag\">--landmarks "));
+
+    let status = run_ok(fat().args(["batch", "status"]).arg(&out));
+    let status = String::from_utf8_lossy(&status.stdout).to_string();
+    assert!(
+        status.contains("1 failed") && status.contains("failed its audit"),
+        "{status}"
+    );
+    let (index, json) = (d.join("index.html"), d.join("batch.json"));
+    run_ok(
+        fat()
+            .args(["batch", "report"])
+            .arg(&out)
+            .arg("--html")
+            .arg(&index)
+            .arg("--json")
+            .arg(&json),
+    );
+    let html = std::fs::read_to_string(&index).unwrap();
+    assert!(
+        html.contains("href=\"out/clip.mp4.html\""),
+        "the video's page is linked"
+    );
+    assert!(html.contains(">FAIL<"), "its verdict");
+    let report = read_json(&json)["files"][0]["report"].clone();
+    assert_eq!(report["audit"]["verdict"], "fail", "{report}");
+
+    // The run's report says how the output was made; a standalone audit given it shows that.
+    let settings = report["settings"]
+        .as_array()
+        .expect("the report's settings");
+    assert!(
+        settings
+            .iter()
+            .any(|s| s["flag"] == "--crf" && s["value"] == "20"),
+        "defaults too"
+    );
+    let run_json = d.join("run.json");
+    std::fs::write(&run_json, report.to_string()).unwrap();
+    let again = d.join("again.html");
+    let out = fat()
+        .arg("audit")
+        .arg(&clip)
+        .arg(&deid)
+        .args(["--every", "6", "--html"])
+        .arg(&again)
+        .arg("--report")
+        .arg(&run_json)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let again = std::fs::read_to_string(&again).unwrap();
+    let made = again
+        .find("De-identified with")
+        .expect("the run's settings on the page");
+    assert!(again[made..].contains("<code class=\"flag\">--verify-min-face 120</code>"));
+    assert!(again[made..].contains("<code class=\"flag\">--crf 20</code>"));
 }

@@ -60,6 +60,9 @@ fn command(manifest: &Manifest, item: &Item, report: &Path) -> Command {
         c.arg("--landmarks").arg(l);
     }
     c.arg("--report").arg(report).arg("--batch-progress");
+    if super::audits(&manifest.settings) {
+        c.arg("--html").arg(super::review_page(&item.output));
+    }
     c.args(&manifest.settings);
     c.stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -85,6 +88,10 @@ pub fn run_item(manifest: &Manifest, index: usize, hooks: &Hooks) -> Result<Outc
     super::make_parent(&item.output)?;
     super::make_parent(&report)?;
     remove_unfinished(item, &report);
+    if super::audits(&manifest.settings) {
+        // The page of an earlier output: this run writes its own, or none if it fails before.
+        let _ = std::fs::remove_file(super::review_page(&item.output));
+    }
     let started = Instant::now();
     let mut cmd = command(manifest, item, &report);
     let mut child = cmd.spawn().map_err(BatchError::io(&manifest.fat))?;
@@ -114,10 +121,15 @@ pub fn run_item(manifest: &Manifest, index: usize, hooks: &Hooks) -> Result<Outc
         return Ok(Outcome::Abandoned);
     };
     let seconds = started.elapsed().as_secs_f64();
-    let outcome = if status.success() {
-        finish(&layout, manifest, item, &report, seconds)
+    let (outcome, failed_report) = if status.success() {
+        (finish(&layout, manifest, item, &report, seconds), None)
     } else {
-        Err(describe(status, &log))
+        let written = read_report(&report);
+        let error = written
+            .as_ref()
+            .and_then(|r| failed_audit(r, item))
+            .unwrap_or_else(|| describe(status, &log));
+        (Err(error), written)
     };
     let _ = std::fs::remove_file(&report);
     drop(lock);
@@ -131,6 +143,7 @@ pub fn run_item(manifest: &Manifest, index: usize, hooks: &Hooks) -> Result<Outc
                 log_tail: log[log.len().saturating_sub(TAIL)..].to_vec(),
                 host: super::hostname(),
                 at_s: super::now_s(),
+                report: failed_report,
             };
             record::write_failed(&layout, item, &failure)?;
             Ok(Outcome::Failed(Box::new(failure)))
@@ -178,6 +191,42 @@ fn finish(
     };
     record::write_done(layout, item, &record).map_err(|e| e.to_string())?;
     Ok(record)
+}
+
+/// The report a child left, if any (a failed audit leaves one; other failures none).
+fn read_report(path: &Path) -> Option<serde_json::Value> {
+    serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
+}
+
+/// The error of a child whose audit failed (its report says so): the reasons, and that the output
+/// and its review page are kept for a look.
+fn failed_audit(report: &serde_json::Value, item: &Item) -> Option<String> {
+    let audit = report.get("audit")?;
+    if audit.get("verdict")?.as_str()? != "fail" {
+        return None;
+    }
+    let reasons: Vec<&str> = audit
+        .get("reasons")
+        .and_then(|r| r.as_array())
+        .into_iter()
+        .flatten()
+        .filter_map(|r| r.as_str())
+        .collect();
+    let page = super::review_page(&item.output);
+    Some(format!(
+        "failed its audit{}; its output {} is kept{}",
+        if reasons.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", reasons.join("; "))
+        },
+        item.output.display(),
+        if page.is_file() {
+            format!(", its review page is {}", page.display())
+        } else {
+            String::new()
+        }
+    ))
 }
 
 /// The error of a child that failed: its `fat: error:` line (with its causes), else its last line.
@@ -241,4 +290,35 @@ fn write_log(layout: &Layout, item: &Item, text: &str) -> Result<(), BatchError>
     super::make_parent(&path)?;
     crate::outfile::write_bytes(&path, text.as_bytes(), &[])?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn a_failed_audit_is_said_with_its_reasons_and_a_passed_one_is_not_a_failure() {
+        let item = Item {
+            input: "/in/clip.mp4".into(),
+            rel: "clip.mp4".into(),
+            output: "/nonexistent/clip.mp4".into(),
+            targets: vec![],
+            landmarks: None,
+        };
+        let failed = json!({"audit": {"verdict": "fail", "reasons": ["3 of 30 re-identified"]}});
+        assert_eq!(
+            failed_audit(&failed, &item).as_deref(),
+            Some("failed its audit (3 of 30 re-identified); its output /nonexistent/clip.mp4 is kept")
+        );
+        assert_eq!(
+            failed_audit(&json!({"audit": {"verdict": "pass"}}), &item),
+            None
+        );
+        assert_eq!(failed_audit(&json!({"frames": 3}), &item), None);
+        assert_eq!(
+            crate::batch::review_page(Path::new("/o/a.b/clip.mp4")),
+            Path::new("/o/a.b/clip.mp4.html")
+        );
+    }
 }

@@ -55,6 +55,19 @@ pub const STATE_DIR: &str = ".fat-batch";
 /// This fat's version, kept in every completion record: a record of another version is redone.
 pub const FAT_VERSION: &str = env!("CARGO_PKG_VERSION");
 
+/// The review page of an output (`clip.mp4` → `clip.mp4.html`, beside it): what a batch that
+/// audits (`--audit`) writes for each video, and what the batch's page links to.
+pub fn review_page(output: &std::path::Path) -> std::path::PathBuf {
+    let mut name = output.as_os_str().to_os_string();
+    name.push(".html");
+    name.into()
+}
+
+/// Whether the batch's settings audit each video (`--audit`).
+pub fn audits(settings: &[String]) -> bool {
+    settings.iter().any(|a| a == "--audit")
+}
+
 /// Why a batch cannot be planned or run.
 #[derive(Debug, thiserror::Error)]
 pub enum BatchError {

@@ -151,6 +151,7 @@ fn worker(sh: &Shared) {
                 log_tail: Vec::new(),
                 host: super::hostname(),
                 at_s: super::now_s(),
+                report: None,
             }))
         });
         settle_bar(sh, k, &outcome, counted.load(Ordering::Relaxed));

@@ -269,6 +269,10 @@ pub struct Failure {
     pub log_tail: Vec<String>,
     pub host: String,
     pub at_s: f64,
+    /// The run's report when it wrote one: a video whose audit failed (`--audit`) has its output,
+    /// its review page and this report, with the verdict under `audit`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub report: Option<serde_json::Value>,
 }
 
 /// Where an item stands.

@@ -109,7 +109,11 @@ impl BatchReport {
                     State::Failed(f) => Some(f.error.clone()),
                     _ => None,
                 },
-                report,
+                // A failed audit's report too (its verdict), not counted in the totals.
+                report: match state {
+                    State::Failed(f) => f.report.clone(),
+                    _ => report,
+                },
             });
         }
         BatchReport {

@@ -69,7 +69,9 @@ pub struct Args {
     /// The run's --frames-log, for the review page: each face's status in each frame.
     #[arg(long, requires = "html")]
     pub frames_log: Option<PathBuf>,
-    /// The run's --report, for the review page: each face's target and counts.
+    /// The run's --report, for the review page: each face's target and counts, and how the output
+    /// was made (its `settings`: every flag of `fat deidentify` with its value, the targets and the
+    /// landmark file).
     #[arg(long, requires = "html")]
     pub report: Option<PathBuf>,
 }
@@ -146,9 +148,11 @@ impl Args {
             audit::sheet::write(&result, path)?;
         }
         if let Some(path) = &self.html {
+            // How the output was made, from the run's report (`settings`), when given.
+            let made_with = run.as_ref().map(RunFacts::made_with).unwrap_or_default();
             let review = Review {
                 audit: &result,
-                made_with: Vec::new(),
+                made_with,
                 audited_with: audited_with(&config, &result.report),
                 run,
                 log,

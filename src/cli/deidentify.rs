@@ -177,7 +177,9 @@ pub struct Args {
     /// Also write a PNG of source | output for a few frames.
     #[arg(long)]
     pub side_by_side: Option<PathBuf>,
-    /// Write the run's summary as JSON (batch mode: the batch report, every video's summed).
+    /// Write the run's summary as JSON, with how the output was made (`settings`: every flag with its
+    /// value, the targets, the landmark file; `command`), which `fat audit --report` puts on its
+    /// review page (batch mode: the batch report, every video's summed).
     #[arg(long)]
     pub report: Option<PathBuf>,
     /// Write one CSV row per frame and face: frame, pts, face_id, status (replaced, held, obscured,
@@ -250,7 +252,9 @@ pub struct Settings {
     #[arg(long)]
     pub max_frames: Option<u64>,
     /// After the run, audit the output against the input (`fat audit` with its defaults): the
-    /// verdict goes into the summary and --report (`audit`); a failed audit exits 1.
+    /// verdict goes into the summary and --report (`audit`); a failed audit exits 1. In batch mode
+    /// each video's review page is written beside its output (`clip.mp4.html`), and a video whose
+    /// audit fails is a failed item whose output and page are kept.
     #[arg(long)]
     pub audit: bool,
 }
@@ -412,7 +416,9 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
         progress: !quiet && super::stderr_is_terminal(),
         quit,
     };
-    let report = pipeline::run(config).with_context(|| format!("de-identifying {input}"))?;
+    let mut report = pipeline::run(config).with_context(|| format!("de-identifying {input}"))?;
+    report.settings = settings_of(&a.target, a.landmarks.as_deref())?;
+    report.command = Some(super::command_line());
     eprintln!("fat: {}", report.summary_line());
     let audit = if st.audit && !report.interrupted {
         // The first face's target (a built-in one's name, `builtin:NAME`, when chosen by fat).
@@ -437,11 +443,12 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
             .as_deref()
             .map(fat::review::FramesLog::load)
             .transpose()?;
+        let run = fat::review::RunFacts::of(&report);
         let review = fat::review::Review {
             audit: result,
-            made_with: made_with(&a.target, a.landmarks.as_deref())?,
+            made_with: run.made_with(),
             audited_with: super::audit::audited_with(config, &result.report),
-            run: Some(fat::review::RunFacts::of(&report)),
+            run: Some(run),
             log,
             show_original: a.show_original,
         };
@@ -477,24 +484,30 @@ pub fn run(a: Args, quiet: bool, strict: bool) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// How the output was made, for the review page: the targets, the landmark file, and every
-/// de-identification setting with its value (given or default), then the command line.
-fn made_with(
+/// How the output was made, for the run report (`settings`) and so the review page: the targets,
+/// the landmark file, and every de-identification setting with its value (given or default): the
+/// list that a batch's completion records hash ([`super::batch::settings_args`]), with the targets
+/// and the landmark file by name.
+fn settings_of(
     targets: &[PathBuf],
     landmarks: Option<&Path>,
-) -> anyhow::Result<Vec<(String, String)>> {
-    let mut v: Vec<(String, String)> = targets
+) -> anyhow::Result<Vec<fat::pipeline::Setting>> {
+    let setting = |flag: &str, value: String| fat::pipeline::Setting {
+        flag: flag.to_string(),
+        value,
+    };
+    let mut v: Vec<_> = targets
         .iter()
-        .map(|t| ("--target".to_string(), t.display().to_string()))
+        .map(|t| setting("--target", t.display().to_string()))
         .collect();
     if targets.is_empty() {
-        v.push((
-            "--target".into(),
+        v.push(setting(
+            "--target",
             "(none: built-in targets chosen per person)".into(),
         ));
     }
-    v.push((
-        "--landmarks".into(),
+    v.push(setting(
+        "--landmarks",
         landmarks.map_or("(none: every face tracked by fat)".into(), |l| {
             l.display().to_string()
         }),
@@ -502,9 +515,8 @@ fn made_with(
     let (flags, _) = super::batch::settings_args(&["deidentify"])?;
     for f in flags {
         let (k, val) = f.split_once('=').unwrap_or((&f, ""));
-        v.push((k.to_string(), val.to_string()));
+        v.push(setting(k, val.to_string()));
     }
-    v.push(("command".into(), super::command_line()));
     Ok(v)
 }
 

@@ -50,7 +50,9 @@ pub use error::{PipelineError, StageError, TargetProblem};
 pub use frame::{FaceSlot, FaceStatus, Frame};
 pub(crate) use graph::{first_error, stage_span, StageSetup, Stages};
 pub(crate) use landmarks::{LandmarkWork, LookBehind, Observed, Source};
-pub use report::{write_side_by_side, FaceCounts, FirstPassReport, FramesLog, RunReport, Tally};
+pub use report::{
+    write_side_by_side, FaceCounts, FirstPassReport, FramesLog, RunReport, Setting, Tally,
+};
 pub use run::run;
 pub(crate) use setup::TargetKit;
 pub(crate) use shape::ShapeStage;

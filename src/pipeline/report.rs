@@ -82,9 +82,25 @@ pub struct RunReport {
     /// The run's warnings (the first few), as logged: a non-empty list means the result is not
     /// quite what was asked for (`--strict` makes that an error).
     pub warnings: Vec<String>,
+    /// How the output was made (`fat deidentify`): every de-identification flag with its value
+    /// (given or default), the targets and the landmark file, in the order the review page lists
+    /// them; empty when the front end did not say (live runs).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub settings: Vec<Setting>,
+    /// The command line of the run, when the front end gave it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub command: Option<String>,
     /// Every frame's stage instants (frame index, timings), when asked for (live runs).
     #[serde(skip)]
     pub timeline: Vec<(u64, Timings)>,
+}
+
+/// A setting of the run as the review page shows it: a flag (`--crf`) and its value (empty for a
+/// switch such as `--audit`).
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq, Eq)]
+pub struct Setting {
+    pub flag: String,
+    pub value: String,
 }
 
 /// The target a face was given.
@@ -151,6 +167,8 @@ impl RunReport {
             output,
             streams: Vec::new(),
             warnings: crate::warnings::messages(),
+            settings: Vec::new(),
+            command: None,
             timeline: Vec::new(),
         }
     }

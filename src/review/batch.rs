@@ -1,7 +1,8 @@
 //! The page of a whole batch (`fat batch report OUTDIR --html index.html`): a row a video, with its
 //! state, the audit's verdict (when the batch ran with `--audit`), its faces, how often the person
-//! was recognized, and a link to the video's own review page when there is one (`OUTPUT` with the
-//! extension `.html`, as `fat audit IN OUT --html` names it by convention). Failures come first;
+//! was recognized, and a link to the video's own review page when there is one (`OUTPUT.html`, which
+//! a batch that audits writes for each video, else `OUTPUT` with the extension `.html`, made by hand
+//! with `fat audit IN OUT --html`). Failures come first;
 //! a click on a column heading sorts by it (a small inline script; the page reads without it).
 
 use std::path::Path;
@@ -11,10 +12,15 @@ use serde_json::Value;
 use super::html::{esc, page, pct};
 use crate::batch::report::{BatchReport, FileEntry};
 
-/// The review page of a video of the batch, when one is beside its output.
+/// The review page of a video of the batch, when one is beside its output: the batch's own
+/// (`clip.mp4.html`, written by a batch that audits), else one made by hand (`clip.html`).
 pub fn page_of(output: &Path) -> Option<std::path::PathBuf> {
-    let p = output.with_extension("html");
-    p.is_file().then_some(p)
+    [
+        crate::batch::review_page(output),
+        output.with_extension("html"),
+    ]
+    .into_iter()
+    .find(|p| p.is_file())
 }
 
 /// A row's order: failed runs, failed audits, unfinished, unaudited, passed.

@@ -284,7 +284,8 @@ pub fn section(
         table += &format!(
             "<tr class=\"face\" data-face=\"{}\"><td>{}</td><td>{target_cell}</td><td class=\"n\">{counts_cell}</td>\
              <td>{reid_cell}</td><td>{dist_cell}</td><td class=\"n\">{target_dist}</td><td>{}</td></tr>\n",
-            esc(&rid.map_or(format!("audit-{}", aids[0]), |r| r.to_string())),
+            // Lazily: a run face joined to no audit face (no frames log to join by) has no `aids`.
+            esc(&rid.map_or_else(|| format!("audit-{}", aids[0]), |r| r.to_string())),
             esc(&label),
             esc(&looks)
         );

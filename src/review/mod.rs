@@ -291,6 +291,11 @@ impl Review<'_> {
     }
 
     fn tile(&self, t: &Tile) -> Result<String, ReviewError> {
+        let why = match t.why {
+            Why::Nearest { .. } => "nearest",
+            Why::Held => "held",
+            Why::Caught => "caught",
+        };
         let (class, caption) = match t.why {
             Why::Nearest { leaked: true, .. } => ("badtile", "ORIGINAL FACE LEFT".to_string()),
             Why::Nearest {
@@ -338,7 +343,7 @@ impl Review<'_> {
             out
         };
         Ok(format!(
-            "<div class=\"tile {class}\">{pictures}<b>frame {}</b>{face}<br>{}</div>\n",
+            "<div class=\"tile {class}\" data-why=\"{why}\">{pictures}<b>frame {}</b>{face}<br>{}</div>\n",
             t.frame + 1,
             esc(&caption)
         ))

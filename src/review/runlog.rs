@@ -9,7 +9,7 @@ use serde::Deserialize;
 
 use super::ReviewError;
 use crate::geometry::BBox;
-use crate::pipeline::{FaceCounts, RunReport};
+use crate::pipeline::{FaceCounts, RunReport, Setting};
 
 /// A face's target as the run report names it.
 #[derive(Debug, Clone, Deserialize)]
@@ -43,6 +43,10 @@ pub struct RunFacts {
     pub targets: BTreeMap<String, TargetFacts>,
     pub verifier_caught: u64,
     pub warnings: Vec<String>,
+    /// How the output was made (the report's `settings`; empty in a report of a fat before it).
+    pub settings: Vec<Setting>,
+    /// The run's command line, when the report has it.
+    pub command: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -59,6 +63,10 @@ struct ReportFile {
     verifier_caught: u64,
     #[serde(default)]
     warnings: Vec<String>,
+    #[serde(default)]
+    settings: Vec<Setting>,
+    #[serde(default)]
+    command: Option<String>,
 }
 
 impl RunFacts {
@@ -82,7 +90,20 @@ impl RunFacts {
                 .collect(),
             verifier_caught: r.verifier_caught,
             warnings: r.warnings.clone(),
+            settings: r.settings.clone(),
+            command: r.command.clone(),
         }
+    }
+
+    /// How the output was made, as the page lists it: each setting, then the command line.
+    pub fn made_with(&self) -> Vec<(String, String)> {
+        let mut v: Vec<(String, String)> = self
+            .settings
+            .iter()
+            .map(|s| (s.flag.clone(), s.value.clone()))
+            .collect();
+        v.extend(self.command.clone().map(|c| ("command".to_string(), c)));
+        v
     }
 
     /// Reads a run report written by `fat deidentify --report`.
@@ -114,6 +135,8 @@ impl RunFacts {
             targets: r.targets,
             verifier_caught: r.verifier_caught,
             warnings: r.warnings,
+            settings: r.settings,
+            command: r.command,
         })
     }
 }

@@ -98,8 +98,9 @@ pub enum BatchCommand {
     /// changed, made by another fat or with other settings …), the errors, and the batches at work.
     Status(StatusArgs),
     /// Write the batch's report: a review page with a row a video (--html: its state, the audit's
-    /// verdict, its faces, how often the person was recognized, a link to the video's own page
-    /// OUTPUT.html when there is one), failures first, and the JSON batch report (--json).
+    /// verdict, its faces, how often the person was recognized, a link to the video's own page:
+    /// OUTPUT.html, which a batch run with --audit writes beside each output, else OUTPUT's name
+    /// with .html made by hand with `fat audit`), failures first, and the JSON batch report (--json).
     Report(ReportArgs),
 }
 
