@@ -1,5 +1,5 @@
 //! Compiles the C++ shims: over dlib (`src/track/shim.cpp`, Debian: `libdlib-dev`), over dlib's DNN
-//! face recognizer (`src/audit/facerec.cpp`, the same package) and over OpenCV's DNN module
+//! face recognizer (`src/recognize/facerec.cpp`, the same package) and over OpenCV's DNN module
 //! (`src/detect/centerface.cpp`, Debian: `libopencv-dnn-dev`).
 //!
 //! dlib's detector and shape predictor are header templates instantiated in the shim, so the shim is
@@ -16,7 +16,7 @@ fn main() {
     println!("cargo:rerun-if-changed=src/track/shim.cpp");
     println!("cargo:rerun-if-changed=src/track/shape_read.h");
     println!("cargo:rerun-if-changed=src/detect/centerface.cpp");
-    println!("cargo:rerun-if-changed=src/audit/facerec.cpp");
+    println!("cargo:rerun-if-changed=src/recognize/facerec.cpp");
     println!("cargo:rerun-if-changed=build.rs");
     println!("cargo:rerun-if-changed=src/shim_status.h");
     println!("cargo:rerun-if-changed=src/dlib_view.h");
@@ -36,7 +36,7 @@ fn main() {
     dlib_unit("src/track/shim.cpp", "fat_dlib_shim", &dlib.include_paths);
     // The face recognizer's network is a deep template type: its own unit, compiled once.
     dlib_unit(
-        "src/audit/facerec.cpp",
+        "src/recognize/facerec.cpp",
         "fat_facerec_shim",
         &dlib.include_paths,
     );

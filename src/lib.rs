@@ -37,6 +37,7 @@ pub mod pipeline;
 pub mod preview;
 pub mod privacy;
 pub mod raster;
+pub mod recognize;
 pub mod review;
 mod shim_status;
 pub mod synth;

@@ -19,7 +19,7 @@ use fat::audit::{distance, FaceRecognizer};
 fn model() -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("models")
-        .join(fat::audit::embed::MODEL_FILE);
+        .join(fat::recognize::MODEL_FILE);
     if p.is_file() {
         Some(p)
     } else {

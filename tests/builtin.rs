@@ -13,10 +13,10 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use common::*;
-use fat::audit::embed::{distance, Embedding, FaceRecognizer};
 use fat::builtin::london::Person;
 use fat::builtin::search::{embed, embed_target};
 use fat::builtin::{Sex, CREDIT};
+use fat::recognize::{distance, Embedding, FaceRecognizer};
 
 /// The distance every target keeps from every London photo.
 const REQUIRED: f64 = 0.65;
@@ -24,7 +24,7 @@ const REQUIRED: f64 = 0.65;
 fn model() -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("models")
-        .join(fat::audit::embed::MODEL_FILE);
+        .join(fat::recognize::MODEL_FILE);
     p.is_file().then_some(p)
 }
 

@@ -44,7 +44,7 @@ fn dlib_model(test: &str) -> bool {
 fn face_model(test: &str) -> bool {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("models")
-        .join(fat::audit::embed::MODEL_FILE);
+        .join(fat::recognize::MODEL_FILE);
     let ok = p.is_file();
     if !ok {
         skip(&format!(

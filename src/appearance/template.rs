@@ -498,4 +498,19 @@ mod tests {
         assert!(out.iter().all(|v| *v == 0.0));
         t.warp_from(&GrayF32::new(0, 0), &t.shape.clone(), &mut out);
     }
+
+    /// Moved from `geometry::mesh`'s tests, so that geometry's tests need no appearance.
+    #[test]
+    fn a_template_on_the_older_mesh_has_the_same_pixels() {
+        let shape: Vec<Point> = crate::geometry::reference::neutral_66()
+            .iter()
+            .map(|p| [p[0] * 300.0, p[1] * 300.0])
+            .collect();
+        let new = Mesh::from_shape(&shape).unwrap();
+        let old = crate::geometry::mesh::old_delaunay(&shape);
+        // The template's pixels (what a trained predictor is sized for) are the same on both.
+        let t_old = Template::new(&shape, &old, 64).unwrap();
+        let t_new = Template::new(&shape, &new, 64).unwrap();
+        assert_eq!(t_old.d(), t_new.d());
+    }
 }

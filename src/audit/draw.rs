@@ -4,35 +4,7 @@
 use font8x8::UnicodeFonts;
 use image::{Rgb, RgbImage};
 
-use crate::frame::{ColorSpec, Yuv420};
-use crate::geometry::BBox;
-
-/// The RGB crop of `img` inside `b` (clipped to the frame) and the crop's top-left corner in the
-/// frame; `None` when less than 2x2 pixels of it are inside.
-pub fn rgb_crop(img: &Yuv420, color: ColorSpec, b: &BBox) -> Option<(RgbImage, usize, usize)> {
-    let b = b.clipped(img.width, img.height)?;
-    let (x0, y0) = (
-        b.x0.floor().max(0.0) as usize,
-        b.y0.floor().max(0.0) as usize,
-    );
-    let x1 = (b.x1.ceil() as usize).min(img.width);
-    let y1 = (b.y1.ceil() as usize).min(img.height);
-    if x1 <= x0 + 1 || y1 <= y0 + 1 || img.y.len() < img.width * img.height {
-        return None;
-    }
-    let cw = img.chroma_width();
-    let crop = RgbImage::from_fn((x1 - x0) as u32, (y1 - y0) as u32, |x, y| {
-        let (fx, fy) = (x0 + x as usize, y0 + y as usize);
-        let ci = (fy / 2) * cw + fx / 2;
-        let rgb = color.yuv_to_rgb([
-            img.y[fy * img.width + fx] as f64,
-            img.u.get(ci).copied().unwrap_or(128) as f64,
-            img.v.get(ci).copied().unwrap_or(128) as f64,
-        ]);
-        Rgb(rgb.map(|c| c.round().clamp(0.0, 255.0) as u8))
-    });
-    Some((crop, x0, y0))
-}
+pub use crate::recognize::rgb_crop;
 
 /// Fills the rectangle `[x0, x1) × [y0, y1)` (clipped).
 pub fn fill(img: &mut RgbImage, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb<u8>) {
@@ -123,29 +95,5 @@ mod tests {
             Rgb([0, 0, 255]),
         );
         line(&mut img, [f64::NAN, 0.0], [1.0, 1.0], 3.0, Rgb([0, 0, 255]));
-    }
-
-    #[test]
-    fn a_crop_of_a_grey_frame_is_grey() {
-        let mut f = Yuv420::new(64, 48);
-        f.y.iter_mut().for_each(|v| *v = 126);
-        let spec = ColorSpec::default();
-        let b = BBox {
-            x0: -10.0,
-            y0: 10.0,
-            x1: 20.0,
-            y1: 30.0,
-        };
-        let (c, x0, y0) = rgb_crop(&f, spec, &b).unwrap();
-        assert_eq!((x0, y0, c.width(), c.height()), (0, 10, 20, 20));
-        let p = c.get_pixel(5, 5);
-        assert!(p[0] == p[1] && p[1] == p[2], "{p:?}");
-        let outside = BBox {
-            x0: 100.0,
-            y0: 0.0,
-            x1: 120.0,
-            y1: 10.0,
-        };
-        assert!(rgb_crop(&f, spec, &outside).is_none());
     }
 }

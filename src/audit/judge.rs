@@ -4,12 +4,12 @@
 
 use serde::Serialize;
 
-use super::embed::{Embedding, Face68, FaceRecognizer};
 use super::region::{Measures, Region};
 use super::{AuditError, MATCH_IOU};
 use crate::frame::{ColorSpec, Yuv420};
 use crate::geometry::BBox;
 use crate::raster::iou;
+use crate::recognize::{Embedding, Face68, FaceRecognizer};
 use crate::track::Tracker;
 
 /// What the output shows where an original face is.

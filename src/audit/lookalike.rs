@@ -12,9 +12,9 @@
 
 use std::path::{Path, PathBuf};
 
-use super::embed::{self, FaceRecognizer};
 use super::AuditError;
 use crate::geometry::BBox;
+use crate::recognize::{self, FaceRecognizer, RecognizeError};
 use crate::track::{landmarks68_of_image, TrackerConfig};
 use crate::video::Decoder;
 
@@ -37,8 +37,8 @@ pub fn target_distances(
 ) -> Result<Option<Vec<f64>>, AuditError> {
     let mut recognizer = match FaceRecognizer::open(None) {
         Ok(r) => r,
-        Err(AuditError::ModelMissing { .. }) => return Ok(None),
-        Err(e) => return Err(e),
+        Err(RecognizeError::ModelMissing { .. }) => return Ok(None),
+        Err(e) => return Err(e.into()),
     };
     let tracker = TrackerConfig::default();
     let mut decoder = Decoder::open(input, input_format).map_err(|e| video_err(input, e))?;
@@ -66,14 +66,14 @@ pub fn target_distances(
             break;
         }
     }
-    let Some(identity) = embed::mean(&found) else {
+    let Some(identity) = recognize::mean(&found) else {
         return Ok(None);
     };
     targets
         .iter()
         .map(|t| {
             super::target::embedding(Path::new(t), &mut recognizer, &tracker)
-                .map(|e| embed::distance(&e, &identity))
+                .map(|e| recognize::distance(&e, &identity))
         })
         .collect::<Result<Vec<f64>, AuditError>>()
         .map(Some)

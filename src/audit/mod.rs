@@ -7,13 +7,13 @@
 //! - **Faces.** The built-in multi-face tracker ([`crate::track::MultiTracker`], CenterFace and dlib's
 //!   68 points) runs on both videos' sampled frames. An output face belongs to the original face
 //!   whose landmark box it overlaps most (IoU ≥ [`MATCH_IOU`]).
-//! - **Re-identification** (`embed.rs`). dlib's ResNet face recognizer embeds each original face (in
+//! - **Re-identification** ([`crate::recognize`]). dlib's ResNet face recognizer embeds each original face (in
 //!   every sampled frame while the face has fewer than [`IDENTITY_MIN`] embeddings, then in every
 //!   [`IDENTITY_EVERY`]-th), and each source face's identity is the mean of its embeddings. Each
 //!   output face is embedded where the output's tracker found it or, when it found none there, at
 //!   the original's landmarks (a face the tracker misses is still judged); an obscured region is not
 //!   embedded. An output face within
-//!   [`embed::SAME_PERSON`] (0.6, dlib's same-person threshold) of its source identity is
+//!   [`SAME_PERSON`] (0.6, dlib's same-person threshold) of its source identity is
 //!   re-identified.
 //! - **Raw-face leaks** (`region.rs`, `judge.rs`). A face leaks in a frame when 60% or more of the
 //!   original's detailed pixels in its region (the landmark hull and the forehead, without the inner
@@ -39,7 +39,6 @@
 //! contact sheet of the worst frames; `draw.rs` holds their raster helpers.
 
 pub(crate) mod draw;
-pub mod embed;
 pub mod judge;
 pub mod lookalike;
 pub mod motion;
@@ -53,7 +52,7 @@ pub mod worst;
 
 use std::path::PathBuf;
 
-pub use embed::{distance, Embedding, FaceRecognizer, SAME_PERSON};
+pub use crate::recognize::{distance, Embedding, FaceRecognizer, RecognizeError, SAME_PERSON};
 pub use report::{AuditReport, Verdict};
 pub use scan::Audit;
 
@@ -76,17 +75,9 @@ pub enum AuditError {
         value: String,
         expected: String,
     },
-    #[error(
-        "audit: no face recognition model (looked for {}); `make deps` fetches \
-         dlib_face_recognition_resnet_model_v1.dat into models/ (from the face_recognition_models \
-         package on PyPI), or name a copy with --face-model or FAT_FACE_MODEL",
-        list(tried)
-    )]
-    ModelMissing { tried: Vec<PathBuf> },
-    #[error("audit: face recognition model {path}: {message}")]
-    Model { path: PathBuf, message: String },
-    #[error("audit: face recognizer: {0}")]
-    Recognizer(String),
+    /// The face recognizer's (`crate::recognize`), its message unchanged.
+    #[error(transparent)]
+    Recognize(#[from] RecognizeError),
     #[error("audit: {path}: {message}")]
     Video { path: String, message: String },
     #[error("audit: the videos differ in size: {original} is {ow}x{oh}, {output} is {uw}x{uh}")]
@@ -110,11 +101,6 @@ pub enum AuditError {
     Panicked,
 }
 
-fn list(paths: &[PathBuf]) -> String {
-    let v: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
-    v.join(", ")
-}
-
 /// What to audit and how.
 #[derive(Debug, Clone)]
 pub struct AuditConfig {
@@ -126,7 +112,7 @@ pub struct AuditConfig {
     pub every: u32,
     /// The highest re-identified rate (of the sampled frames with a face) that still passes.
     pub max_reid: f64,
-    /// The face recognition model; `None`: the first of [`embed::model_candidates`] that exists.
+    /// The face recognition model; `None`: the first of [`crate::recognize::model_candidates`] that exists.
     pub face_model: Option<PathBuf>,
     /// A target (a photo or a `.fatt`): the report says how often the output looks like it.
     pub target: Option<PathBuf>,

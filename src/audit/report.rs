@@ -11,11 +11,11 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use super::embed::{distance, mean, Embedding, SAME_PERSON};
 use super::judge::{FaceFrame, Seen};
 use super::motion::{self, PerAction, ACTION_NAMES};
 use super::worst::Kept;
 use super::AuditConfig;
+use crate::recognize::{distance, mean, Embedding, SAME_PERSON};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]

@@ -10,13 +10,13 @@ use std::time::Instant;
 
 use crossbeam_channel::{bounded, Receiver, Sender};
 
-use super::embed::{Face68, FaceRecognizer};
 use super::judge::{FaceFrame, Judge, Tracked};
 use super::report::AuditReport;
 use super::worst::{Kept, Worst};
 use super::{AuditConfig, AuditError, IDENTITY_EVERY, IDENTITY_MIN};
 use crate::frame::Yuv420;
 use crate::landmarks::{to_ibug68, FrameLandmarks};
+use crate::recognize::{Face68, FaceRecognizer};
 use crate::track::{MultiTracker, ShotDetector, Tracker};
 use crate::video::Decoder;
 

@@ -12,10 +12,10 @@ use std::path::Path;
 use image::{Rgb, RgbImage};
 
 use super::draw::{fill, frame, text};
-use super::embed::SAME_PERSON;
 use super::report::kept_figures;
 use super::scan::Audit;
 use super::AuditError;
+use crate::recognize::SAME_PERSON;
 
 const TILE: u32 = 160;
 const CAPTION: u32 = 30;

@@ -4,9 +4,9 @@
 
 use std::path::Path;
 
-use super::embed::{Embedding, Face68, FaceRecognizer};
 use super::AuditError;
 use crate::landmarks::to_ibug68;
+use crate::recognize::{Embedding, Face68, FaceRecognizer};
 use crate::target::Target;
 use crate::track::{landmarks68_of_image, TrackerConfig};
 
@@ -25,7 +25,7 @@ pub fn embedding(
         .is_some_and(|e| e.eq_ignore_ascii_case("fatt"));
     let builtin = path
         .to_str()
-        .and_then(|p| p.strip_prefix(crate::pipeline::choose::BUILTIN_PREFIX));
+        .and_then(|p| p.strip_prefix(crate::builtin::BUILTIN_PREFIX));
     let (photo, face): (image::RgbImage, Vec<crate::Point>) = if is_fatt || builtin.is_some() {
         let t = match builtin {
             Some(name) => crate::builtin::load(name).map_err(|e| err(e.to_string()))?,

@@ -6,11 +6,11 @@ use std::collections::HashMap;
 
 use image::RgbImage;
 
-use super::embed::{distance, Embedding};
 use super::judge::FaceFrame;
 use super::report::{identities, to_source};
 use crate::frame::{ColorSpec, Yuv420};
 use crate::geometry::BBox;
+use crate::recognize::{distance, Embedding};
 
 /// The side of a kept picture.
 pub const PICTURE: u32 = 160;

@@ -18,7 +18,7 @@ use super::average::Frame;
 use super::london::Person;
 use super::search::{embed, search, Goal, World};
 use super::{BuiltinError, Pool, Sex};
-use crate::audit::embed::{Embedding, FaceRecognizer};
+use crate::recognize::{Embedding, FaceRecognizer};
 
 mod write;
 

@@ -31,6 +31,9 @@ use serde::{Deserialize, Serialize};
 use crate::target::{Target, TargetError};
 use crate::Point;
 
+/// How a built-in target is named on the command line and in reports: `builtin:NAME`.
+pub const BUILTIN_PREFIX: &str = "builtin:";
+
 /// The pool as shipped: `builtin/targets/` of the source tree, embedded at compile time.
 static FILES: include_dir::Dir = include_dir::include_dir!("$CARGO_MANIFEST_DIR/builtin/targets");
 

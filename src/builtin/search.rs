@@ -20,7 +20,7 @@ use rand::Rng;
 use super::average::{average, Face, Frame};
 use super::london::Person;
 use super::BuiltinError;
-use crate::audit::embed::{distance, Embedding, Face68, FaceRecognizer};
+use crate::recognize::{distance, Embedding, Face68, FaceRecognizer};
 use crate::target::Target;
 
 /// The smallest and largest group.

@@ -525,7 +525,7 @@ fn warn_lookalike_targets(input: &str, input_format: Option<&str>, targets: &[Pa
                          than the photo is), so the output may be recognized: choose a target \
                          further away, and check the output with `fat audit`",
                         t.display(),
-                        fat::audit::embed::SAME_PERSON
+                        fat::recognize::SAME_PERSON
                     );
                 }
             }

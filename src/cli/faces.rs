@@ -7,12 +7,13 @@ use std::path::{Path, PathBuf};
 use anyhow::bail;
 use clap::ValueEnum;
 
-use fat::audit::embed::Embedding;
 use fat::builtin::Sex;
+use fat::builtin::BUILTIN_PREFIX;
 use fat::composite::ObscureStyle;
 use fat::detect::{DetectorConfig, DetectorKind, MIN_FACE_RANGE};
-use fat::pipeline::choose::{ChooserSpec, SexPolicy, BUILTIN_PREFIX};
+use fat::pipeline::choose::{ChooserSpec, SexPolicy};
 use fat::pipeline::VerifyConfig;
+use fat::recognize::Embedding;
 use fat::target::Target;
 use fat::track::MultiTrackerConfig;
 

@@ -328,6 +328,37 @@ pub(crate) fn point_in_polygon(p: Point, polygon: &[Point]) -> bool {
     inside
 }
 
+/// The unconstrained Delaunay mesh of older versions (no mouth corners in the mouth), for the tests
+/// that compare with it (also `appearance::template`'s).
+#[cfg(test)]
+pub(crate) fn old_delaunay(shape: &[Point]) -> Mesh {
+    let mut dt: spade::DelaunayTriangulation<Vertex> = spade::DelaunayTriangulation::new();
+    for (index, p) in shape.iter().enumerate() {
+        dt.insert(Vertex {
+            position: Point2::new(p[0], p[1]),
+            index,
+        })
+        .unwrap();
+    }
+    let triangles: Vec<[usize; 3]> = dt
+        .inner_faces()
+        .map(|f| {
+            let [a, b, c] = f.vertices().map(|v| v.data().index);
+            if signed_area2(shape[a], shape[b], shape[c]) > 0.0 {
+                [a, b, c]
+            } else {
+                [a, c, b]
+            }
+        })
+        .filter(|t| min_angle_deg(t.map(|i| shape[i])) >= SLIVER_MIN_ANGLE_DEG)
+        .collect();
+    let mouth = triangles
+        .iter()
+        .map(|t| t.iter().all(|i| INNER_LIPS.contains(i)))
+        .collect();
+    Mesh { triangles, mouth }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -356,35 +387,6 @@ mod tests {
             }
         }
         hull
-    }
-
-    /// The unconstrained Delaunay mesh of older versions (no mouth corners in the mouth).
-    fn old_delaunay(shape: &[Point]) -> Mesh {
-        let mut dt: spade::DelaunayTriangulation<Vertex> = spade::DelaunayTriangulation::new();
-        for (index, p) in shape.iter().enumerate() {
-            dt.insert(Vertex {
-                position: Point2::new(p[0], p[1]),
-                index,
-            })
-            .unwrap();
-        }
-        let triangles: Vec<[usize; 3]> = dt
-            .inner_faces()
-            .map(|f| {
-                let [a, b, c] = f.vertices().map(|v| v.data().index);
-                if signed_area2(shape[a], shape[b], shape[c]) > 0.0 {
-                    [a, b, c]
-                } else {
-                    [a, c, b]
-                }
-            })
-            .filter(|t| min_angle_deg(t.map(|i| shape[i])) >= SLIVER_MIN_ANGLE_DEG)
-            .collect();
-        let mouth = triangles
-            .iter()
-            .map(|t| t.iter().all(|i| INNER_LIPS.contains(i)))
-            .collect();
-        Mesh { triangles, mouth }
     }
 
     fn polygon_area(poly: &[Point]) -> f64 {
@@ -529,10 +531,7 @@ mod tests {
         assert!(!old.opens_at_corners());
         assert_eq!(old.clone().upgraded(&shape), new);
         assert_eq!(new.clone().upgraded(&shape), new);
-        // The template's pixels (what a trained predictor is sized for) are the same on both.
-        let t_old = crate::appearance::Template::new(&shape, &old_delaunay(&shape), 64).unwrap();
-        let t_new = crate::appearance::Template::new(&shape, &new, 64).unwrap();
-        assert_eq!(t_old.d(), t_new.d());
+        // That the template's pixels are the same on both: `appearance::template`'s tests.
     }
 
     #[test]

@@ -25,13 +25,13 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::{Arc, Mutex};
 
-use crate::audit::embed::{self, Embedding, FaceRecognizer};
 use crate::builtin::{Sex, SexClassifier};
 use crate::frame::{ColorSpec, Yuv420};
+use crate::recognize::{self, Embedding, FaceRecognizer};
 use crate::Point;
 
-/// How a built-in target is named on the command line and in reports: `builtin:NAME`.
-pub const BUILTIN_PREFIX: &str = "builtin:";
+/// Re-exported for the callers that still name it here (`src/batch/`); it is the built-in pool's.
+pub use crate::builtin::BUILTIN_PREFIX;
 
 /// Two embeddings nearer than this are taken for the same person coming back.
 pub const SAME_PERSON: f64 = 0.5;
@@ -73,7 +73,7 @@ impl IdentitySamples {
     pub(crate) fn means(&self) -> Identities {
         self.faces
             .iter()
-            .filter_map(|(&id, (_, e))| embed::mean(e).map(|m| (id, m)))
+            .filter_map(|(&id, (_, e))| recognize::mean(e).map(|m| (id, m)))
             .collect()
     }
 }
@@ -222,7 +222,7 @@ impl Chooser {
             target: chosen,
             distance: identity
                 .as_ref()
-                .map(|e| embed::distance(e, &self.spec.targets[chosen].0)),
+                .map(|e| recognize::distance(e, &self.spec.targets[chosen].0)),
             sex: identity.as_ref().map(|e| self.spec.classifier.classify(e)),
         });
         Some(chosen)
@@ -243,8 +243,8 @@ impl Chooser {
         if let Some(&(_, t)) = self
             .people
             .iter()
-            .filter(|(p, t)| free.contains(t) && embed::distance(p, e) < SAME_PERSON)
-            .min_by(|a, b| embed::distance(&a.0, e).total_cmp(&embed::distance(&b.0, e)))
+            .filter(|(p, t)| free.contains(t) && recognize::distance(p, e) < SAME_PERSON)
+            .min_by(|a, b| recognize::distance(&a.0, e).total_cmp(&recognize::distance(&b.0, e)))
         {
             return Some(t);
         }
@@ -261,7 +261,7 @@ impl Chooser {
                 (
                     wanted.is_none_or(|w| w == *sex),
                     !self.used.contains(&t),
-                    embed::distance(emb, e),
+                    recognize::distance(emb, e),
                 )
             };
             let (ka, kb) = (key(a), key(b));

@@ -19,9 +19,9 @@ use super::choose::{embed_face, Identities, IdentitySamples, IDENTITY_EVERY, IDE
 use super::landmarks::{LandmarkWork, Observed, Source};
 use super::setup::Neutrals;
 use super::{Frame, PipelineError};
-use crate::audit::embed::FaceRecognizer;
 use crate::frame::ColorSpec;
 use crate::landmarks::LandmarkTrack;
+use crate::recognize::FaceRecognizer;
 
 /// What the tracker saw in every frame of the first pass, replayed in the second.
 #[derive(Debug, Default)]

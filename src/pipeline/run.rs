@@ -23,9 +23,9 @@ use super::{
     PipelineError, Source, StageError, StageSetup, Stages, TargetKit,
 };
 use crate::animate::CopyAppearance;
-use crate::audit::embed::FaceRecognizer;
 use crate::geometry::Mesh;
 use crate::outfile::OutFile;
+use crate::recognize::FaceRecognizer;
 use crate::track::multi::MultiStats;
 use crate::track::TrackStats;
 use crate::video::{Decoder, Encoder, Passthrough, VideoInfo};

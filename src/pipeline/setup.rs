@@ -445,8 +445,8 @@ pub(crate) fn kits(
 
 /// The face recognizer that chooses the built-in targets, `None` (with a warning) when its model
 /// is not installed or cannot be read: the targets are then handed out in the pool's order.
-pub(crate) fn choice_recognizer() -> Option<crate::audit::embed::FaceRecognizer> {
-    match crate::audit::embed::FaceRecognizer::open(None) {
+pub(crate) fn choice_recognizer() -> Option<crate::recognize::FaceRecognizer> {
+    match crate::recognize::FaceRecognizer::open(None) {
         Ok(r) => Some(r),
         Err(e) => {
             tracing::warn!(
@@ -465,7 +465,7 @@ pub(crate) fn target_names(targets: &[Target]) -> Vec<(String, bool)> {
         .map(|t| {
             (
                 t.name.clone(),
-                t.name.starts_with(super::choose::BUILTIN_PREFIX),
+                t.name.starts_with(crate::builtin::BUILTIN_PREFIX),
             )
         })
         .collect()

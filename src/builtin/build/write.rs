@@ -5,9 +5,9 @@ use super::super::average::{average, Face};
 use super::super::search::{embed, embed_target, nearest, Candidate, World};
 use super::super::{BuiltinError, Entry, Pool, Sex, SexClassifier, CREDIT};
 use super::{inv, name, Options, REQUIRED};
-use crate::audit::embed::{distance, FaceRecognizer};
 use crate::geometry::STABLE_POINTS;
 use crate::landmarks::{to_ibug68, to_paper66};
+use crate::recognize::{distance, FaceRecognizer};
 use crate::target::Target;
 
 /// Writes every chosen target and the pool's files; returns the pool and the targets' pairwise
@@ -109,7 +109,7 @@ pub(super) fn write(
             entries
                 .iter()
                 .map(|b| {
-                    let (ea, eb): (crate::audit::Embedding, crate::audit::Embedding) = (
+                    let (ea, eb): (crate::recognize::Embedding, crate::recognize::Embedding) = (
                         a.embedding.clone().try_into().unwrap_or([0.0; 128]),
                         b.embedding.clone().try_into().unwrap_or([0.0; 128]),
                     );

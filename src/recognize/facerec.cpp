@@ -1,4 +1,4 @@
-// A small C interface to dlib's face recognition network for `fat::audit`: the ResNet of dlib's
+// A small C interface to dlib's face recognition network for `fat::recognize`: the ResNet of dlib's
 // `dnn_face_recognition_ex.cpp` (`dlib_face_recognition_resnet_model_v1.dat`), run on the 150x150
 // face chip that dlib's own `get_face_chip_details(shape, 150, 0.25)` cuts out of a packed RGB
 // buffer around a 68-point face. It returns the face's 128-value embedding: faces of the same person

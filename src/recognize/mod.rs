@@ -1,6 +1,8 @@
-//! The face recognizer of the audit: dlib's ResNet face embedding
-//! (`dlib_face_recognition_resnet_model_v1.dat`) through the C++ shim `facerec.cpp`. All of
-//! `fat::audit`'s `unsafe` is in this file.
+//! The face recognizer: dlib's ResNet face embedding (`dlib_face_recognition_resnet_model_v1.dat`)
+//! through the C++ shim `facerec.cpp`. A leaf that the audit (judging re-identification), the
+//! built-in targets (their embeddings) and the pipeline (choosing each face's built-in target) share;
+//! it uses only the frame, the geometry's box and the shims' status codes. All of its `unsafe` is in
+//! this file.
 //!
 //! A face is given by its 68 landmarks (iBUG order); the shim cuts dlib's standard 150x150 face
 //! chip (`get_face_chip_details(shape, 150, 0.25)`) and runs the network on it, which gives a
@@ -17,11 +19,34 @@ use std::ffi::{c_char, c_long, CString};
 use std::path::{Path, PathBuf};
 use std::ptr::NonNull;
 
-use super::AuditError;
+use image::{Rgb, RgbImage};
+
 use crate::frame::{ColorSpec, Yuv420};
 use crate::geometry::BBox;
 use crate::shim_status::{message, ERR_LEN, FAT_ERR_FORMAT, FAT_ERR_IO, FAT_OK};
 use crate::Point;
+
+/// Errors of the recognizer. Their messages start with "audit", as when the recognizer was the
+/// audit's alone; the audit's error carries them unchanged (`AuditError::Recognize`).
+#[derive(Debug, thiserror::Error)]
+pub enum RecognizeError {
+    #[error(
+        "audit: no face recognition model (looked for {}); `make deps` fetches \
+         dlib_face_recognition_resnet_model_v1.dat into models/ (from the face_recognition_models \
+         package on PyPI), or name a copy with --face-model or FAT_FACE_MODEL",
+        list(tried)
+    )]
+    ModelMissing { tried: Vec<PathBuf> },
+    #[error("audit: face recognition model {path}: {message}")]
+    Model { path: PathBuf, message: String },
+    #[error("audit: face recognizer: {0}")]
+    Recognizer(String),
+}
+
+fn list(paths: &[PathBuf]) -> String {
+    let v: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+    v.join(", ")
+}
 
 /// dlib's same-person threshold on the distance between two embeddings.
 pub const SAME_PERSON: f64 = 0.6;
@@ -86,6 +111,33 @@ pub fn model_candidates() -> Vec<PathBuf> {
     paths
 }
 
+/// The RGB crop of `img` inside `b` (clipped to the frame) and the crop's top-left corner in the
+/// frame; `None` when less than 2x2 pixels of it are inside.
+pub fn rgb_crop(img: &Yuv420, color: ColorSpec, b: &BBox) -> Option<(RgbImage, usize, usize)> {
+    let b = b.clipped(img.width, img.height)?;
+    let (x0, y0) = (
+        b.x0.floor().max(0.0) as usize,
+        b.y0.floor().max(0.0) as usize,
+    );
+    let x1 = (b.x1.ceil() as usize).min(img.width);
+    let y1 = (b.y1.ceil() as usize).min(img.height);
+    if x1 <= x0 + 1 || y1 <= y0 + 1 || img.y.len() < img.width * img.height {
+        return None;
+    }
+    let cw = img.chroma_width();
+    let crop = RgbImage::from_fn((x1 - x0) as u32, (y1 - y0) as u32, |x, y| {
+        let (fx, fy) = (x0 + x as usize, y0 + y as usize);
+        let ci = (fy / 2) * cw + fx / 2;
+        let rgb = color.yuv_to_rgb([
+            img.y[fy * img.width + fx] as f64,
+            img.u.get(ci).copied().unwrap_or(128) as f64,
+            img.v.get(ci).copied().unwrap_or(128) as f64,
+        ]);
+        Rgb(rgb.map(|c| c.round().clamp(0.0, 255.0) as u8))
+    });
+    Some((crop, x0, y0))
+}
+
 #[repr(C)]
 struct RawFaceRec {
     _opaque: [u8; 0],
@@ -146,13 +198,13 @@ pub type Face68 = [Point; 68];
 
 impl FaceRecognizer {
     /// Loads the model at `path` (about 0.1 s).
-    pub fn load(path: &Path) -> Result<FaceRecognizer, AuditError> {
+    pub fn load(path: &Path) -> Result<FaceRecognizer, RecognizeError> {
         if !path.is_file() {
-            return Err(AuditError::ModelMissing {
+            return Err(RecognizeError::ModelMissing {
                 tried: vec![path.to_path_buf()],
             });
         }
-        let model_err = |message: String| AuditError::Model {
+        let model_err = |message: String| RecognizeError::Model {
             path: path.to_path_buf(),
             message,
         };
@@ -178,7 +230,7 @@ impl FaceRecognizer {
 
     /// `explicit` when given, else `$FAT_FACE_MODEL` when set (a named file must exist), else the
     /// first of [`model_candidates`] that exists.
-    pub fn open(explicit: Option<&Path>) -> Result<FaceRecognizer, AuditError> {
+    pub fn open(explicit: Option<&Path>) -> Result<FaceRecognizer, RecognizeError> {
         let env = std::env::var_os(MODEL_ENV).filter(|v| !v.is_empty());
         match explicit {
             Some(p) => FaceRecognizer::load(p),
@@ -187,7 +239,7 @@ impl FaceRecognizer {
                 let tried = model_candidates();
                 match tried.iter().find(|p| p.is_file()) {
                     Some(p) => FaceRecognizer::load(p),
-                    None => Err(AuditError::ModelMissing { tried }),
+                    None => Err(RecognizeError::ModelMissing { tried }),
                 }
             }
         }
@@ -198,7 +250,7 @@ impl FaceRecognizer {
     }
 
     /// Another copy of the network, for another thread.
-    pub fn try_clone(&self) -> Result<FaceRecognizer, AuditError> {
+    pub fn try_clone(&self) -> Result<FaceRecognizer, RecognizeError> {
         let mut raw: *mut RawFaceRec = std::ptr::null_mut();
         let mut err = [0u8; ERR_LEN];
         // SAFETY: `self.raw` is live; `raw` and `err` are valid for writes of a pointer and of
@@ -216,7 +268,7 @@ impl FaceRecognizer {
                 raw,
                 path: self.path.clone(),
             }),
-            _ => Err(AuditError::Recognizer(format!(
+            _ => Err(RecognizeError::Recognizer(format!(
                 "copying the network: {}",
                 message(&err)
             ))),
@@ -232,15 +284,15 @@ impl FaceRecognizer {
         height: usize,
         faces: &[Face68],
         chips: Option<&mut Vec<u8>>,
-    ) -> Result<Vec<Embedding>, AuditError> {
+    ) -> Result<Vec<Embedding>, RecognizeError> {
         let limit = c_long::MAX as usize / 4;
         if width == 0 || height == 0 || width > limit || height > limit {
-            return Err(AuditError::Recognizer(format!(
+            return Err(RecognizeError::Recognizer(format!(
                 "invalid image {width}x{height}"
             )));
         }
         if rgb.len() < 3 * width * height {
-            return Err(AuditError::Recognizer(format!(
+            return Err(RecognizeError::Recognizer(format!(
                 "{} bytes for a {width}x{height} RGB image",
                 rgb.len()
             )));
@@ -249,7 +301,7 @@ impl FaceRecognizer {
         for f in faces {
             for p in f {
                 if !(p[0].is_finite() && p[1].is_finite() && p[0].abs() < 1e7 && p[1].abs() < 1e7) {
-                    return Err(AuditError::Recognizer(format!(
+                    return Err(RecognizeError::Recognizer(format!(
                         "a landmark at ({}, {}) is not a place in the image",
                         p[0], p[1]
                     )));
@@ -286,7 +338,7 @@ impl FaceRecognizer {
             )
         };
         if status != FAT_OK {
-            return Err(AuditError::Recognizer(message(&err)));
+            return Err(RecognizeError::Recognizer(message(&err)));
         }
         Ok(out)
     }
@@ -300,11 +352,11 @@ impl FaceRecognizer {
         color: ColorSpec,
         face: &Face68,
         chip: Option<&mut Vec<u8>>,
-    ) -> Result<Option<Embedding>, AuditError> {
+    ) -> Result<Option<Embedding>, RecognizeError> {
         let Some(b) = BBox::of(face) else {
             return Ok(None);
         };
-        let Some((crop, x0, y0)) = super::draw::rgb_crop(img, color, &b.grown(1.9)) else {
+        let Some((crop, x0, y0)) = rgb_crop(img, color, &b.grown(1.9)) else {
             return Ok(None);
         };
         let mut moved = *face;
@@ -322,5 +374,34 @@ impl Drop for FaceRecognizer {
     fn drop(&mut self) {
         // SAFETY: `raw` came from `fat_facerec_load` or `fat_facerec_clone` and is freed once, here.
         unsafe { fat_facerec_free(self.raw.as_ptr()) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_crop_of_a_grey_frame_is_grey() {
+        let mut f = Yuv420::new(64, 48);
+        f.y.iter_mut().for_each(|v| *v = 126);
+        let spec = ColorSpec::default();
+        let b = BBox {
+            x0: -10.0,
+            y0: 10.0,
+            x1: 20.0,
+            y1: 30.0,
+        };
+        let (c, x0, y0) = rgb_crop(&f, spec, &b).unwrap();
+        assert_eq!((x0, y0, c.width(), c.height()), (0, 10, 20, 20));
+        let p = c.get_pixel(5, 5);
+        assert!(p[0] == p[1] && p[1] == p[2], "{p:?}");
+        let outside = BBox {
+            x0: 100.0,
+            y0: 0.0,
+            x1: 120.0,
+            y1: 10.0,
+        };
+        assert!(rgb_crop(&f, spec, &outside).is_none());
     }
 }
