@@ -99,10 +99,7 @@ fn colour_on_stderr() -> bool {
 
 /// Logs to stderr (filtered by -v/-q or FAT_LOG); with `trace`, also every frame's stage spans
 /// (target `fat::frames`) into a Chrome trace file, written out when the returned guard drops.
-fn init_tracing(
-    logging: &Logging,
-    inputs: &[&std::path::Path],
-) -> Result<Option<Trace>, String> {
+fn init_tracing(logging: &Logging, inputs: &[&std::path::Path]) -> Result<Option<Trace>, String> {
     let Logging {
         verbose,
         quiet,
@@ -134,8 +131,8 @@ fn init_tracing(
     let (chrome, guard) = match trace {
         Some(path) => {
             // Fail before the run, not after it, when the file cannot be written.
-            let file = fat::outfile::OutFile::begin(path, inputs)
-                .map_err(|e| format!("--trace: {e}"))?;
+            let file =
+                fat::outfile::OutFile::begin(path, inputs).map_err(|e| format!("--trace: {e}"))?;
             let writer = file
                 .create_file()
                 .map_err(|e| format!("--trace {}: {e}", path.display()))?;

@@ -123,7 +123,7 @@ fn check_targets(items: &[Item], missing: &mut Vec<String>) {
     for t in seen {
         let builtin = t
             .to_str()
-            .and_then(|s| s.strip_prefix(crate::pipeline::choose::BUILTIN_PREFIX));
+            .and_then(|s| s.strip_prefix(crate::builtin::BUILTIN_PREFIX));
         let loaded = match builtin {
             Some(name) => crate::builtin::load(name)
                 .map(drop)

@@ -112,7 +112,7 @@ impl TargetMap {
                     input: input.to_string(),
                     key: key(input).map_err(at)?,
                     // A built-in target (`builtin:NAME`) is a name, not a file.
-                    target: if target.starts_with(crate::pipeline::choose::BUILTIN_PREFIX) {
+                    target: if target.starts_with(crate::builtin::BUILTIN_PREFIX) {
                         PathBuf::from(target)
                     } else {
                         base.join(target)
@@ -137,7 +137,7 @@ impl TargetMap {
                     && !r
                         .target
                         .to_string_lossy()
-                        .starts_with(crate::pipeline::choose::BUILTIN_PREFIX)
+                        .starts_with(crate::builtin::BUILTIN_PREFIX)
             })
             .map(|r| format!("line {}: {}", r.line, r.target.display()))
             .collect();

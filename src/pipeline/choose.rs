@@ -30,9 +30,6 @@ use crate::frame::{ColorSpec, Yuv420};
 use crate::recognize::{self, Embedding, FaceRecognizer};
 use crate::Point;
 
-/// Re-exported for the callers that still name it here (`src/batch/`); it is the built-in pool's.
-pub use crate::builtin::BUILTIN_PREFIX;
-
 /// Two embeddings nearer than this are taken for the same person coming back.
 pub const SAME_PERSON: f64 = 0.5;
 
