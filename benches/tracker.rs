@@ -12,7 +12,8 @@ use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 
-use fat::track::{default_model_path, Gray, Tracker, TrackerConfig};
+use fat::raster::Gray;
+use fat::track::{default_model_path, Tracker, TrackerConfig};
 
 /// A 1280x720 luma plane with a face in it, and where it came from.
 fn frame() -> (Vec<u8>, usize, usize, &'static str) {
