@@ -16,21 +16,6 @@ use std::process::{Command, Output};
 use common::*;
 use fat::audit::{distance, FaceRecognizer};
 
-fn model() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("models")
-        .join(fat::recognize::MODEL_FILE);
-    if p.is_file() {
-        Some(p)
-    } else {
-        skip(&format!(
-            "audit: skipped: no face recognition model at {} (make deps fetches it)",
-            p.display()
-        ));
-        None
-    }
-}
-
 /// [`common::ffmpeg`] with string arguments.
 fn ffmpeg_str(args: &[&str]) {
     let args: Vec<&std::ffi::OsStr> = args.iter().map(std::ffi::OsStr::new).collect();
@@ -82,7 +67,7 @@ fn tmp() -> tempfile::TempDir {
 
 #[test]
 fn the_sample_re_encoded_fails_as_re_identified_and_leaking() {
-    if model().is_none() {
+    if recognition_model("audit").is_none() {
         return;
     }
     let dir = tmp();
@@ -107,7 +92,7 @@ fn the_sample_re_encoded_fails_as_re_identified_and_leaking() {
 
 #[test]
 fn the_sample_box_blurred_fails() {
-    if model().is_none() {
+    if recognition_model("audit").is_none() {
         return;
     }
     let dir = tmp();
@@ -206,7 +191,10 @@ fn embed_photo(rec: &mut FaceRecognizer, photo: &Path, pts: &Path) -> fat::audit
 
 #[test]
 fn embedding_distances_separate_people_and_match_the_audit() {
-    let (Some(model), Some(data)) = (model(), shared_data("embedding_distances")) else {
+    let (Some(model), Some(data)) = (
+        recognition_model("audit"),
+        shared_data("embedding_distances"),
+    ) else {
         return;
     };
     let london = data.join("london");
@@ -318,7 +306,8 @@ fn real_case(dir: &Path, data: &Path) -> RealCase {
 
 #[test]
 fn fat_output_of_a_real_clip_passes_and_looks_like_the_target_also_in_deidentify_audit() {
-    let (Some(_), Some(data)) = (model(), shared_data("fat_output_passes")) else {
+    let (Some(_), Some(data)) = (recognition_model("audit"), shared_data("fat_output_passes"))
+    else {
         return;
     };
     let dir = tmp();
@@ -379,7 +368,10 @@ fn fat_output_of_a_real_clip_passes_and_looks_like_the_target_also_in_deidentify
 
 #[test]
 fn a_real_clip_re_encoded_or_blurred_fails() {
-    let (Some(_), Some(data)) = (model(), shared_data("re_encoded_or_blurred_fails")) else {
+    let (Some(_), Some(data)) = (
+        recognition_model("audit"),
+        shared_data("re_encoded_or_blurred_fails"),
+    ) else {
         return;
     };
     let dir = tmp();
@@ -401,7 +393,10 @@ fn a_real_clip_re_encoded_or_blurred_fails() {
 
 #[test]
 fn deidentify_warns_of_a_target_that_looks_like_the_person() {
-    let (Some(_), Some(data)) = (model(), shared_data("deidentify_warns_of_a_lookalike")) else {
+    let (Some(_), Some(data)) = (
+        recognition_model("audit"),
+        shared_data("deidentify_warns_of_a_lookalike"),
+    ) else {
         return;
     };
     let dir = tmp();

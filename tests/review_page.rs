@@ -16,21 +16,6 @@ use base64::Engine as _;
 use common::*;
 use sha2::{Digest, Sha256};
 
-fn model() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("models")
-        .join(fat::recognize::MODEL_FILE);
-    if p.is_file() {
-        Some(p)
-    } else {
-        skip(&format!(
-            "review_page: skipped: no face recognition model at {} (make deps fetches it)",
-            p.display()
-        ));
-        None
-    }
-}
-
 fn chromium() -> Option<PathBuf> {
     for name in ["chromium", "chromium-browser"] {
         let runs = Command::new(name)
@@ -281,8 +266,11 @@ const SAME_AS_ORIGINAL: f64 = 3.0;
 #[test]
 fn a_real_clips_review_page_renders_offline_with_the_verdict_hashes_and_faces_and_no_original_face()
 {
-    let (Some(_), Some(data), Some(chromium)) = (model(), shared_data("review_page"), chromium())
-    else {
+    let (Some(_), Some(data), Some(chromium)) = (
+        recognition_model("review_page"),
+        shared_data("review_page"),
+        chromium(),
+    ) else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -410,7 +398,7 @@ fn a_real_clips_review_page_renders_offline_with_the_verdict_hashes_and_faces_an
 
 #[test]
 fn a_batchs_page_has_a_row_a_video_failures_first_and_links_each_videos_page() {
-    let Some(_) = model() else {
+    let Some(_) = recognition_model("review_page") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -490,7 +478,7 @@ fn face_0_weak_in(src: &Path, dst: &Path, weak: &[&str]) {
 /// links the video's; and `fat audit --report` of the run shows the same settings.
 #[test]
 fn a_batch_that_audits_writes_each_videos_page_with_its_held_and_caught_frames() {
-    let Some(_) = model() else {
+    let Some(_) = recognition_model("review_page") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();

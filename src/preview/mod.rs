@@ -312,16 +312,7 @@ impl Preview {
         }
         check_frame("output", output, w, h)?;
 
-        compose(
-            &mut self.buf,
-            &self.layout,
-            self.view,
-            source,
-            output,
-            color,
-            overlay,
-        );
-        self.present()?;
+        self.redraw(source, output, color, overlay)?;
 
         let mut events = Vec::new();
         loop {
@@ -335,16 +326,7 @@ impl Preview {
                     Key::M => events.push(PreviewEvent::CycleMethod),
                     Key::Space => {
                         self.view = self.view.toggled();
-                        compose(
-                            &mut self.buf,
-                            &self.layout,
-                            self.view,
-                            source,
-                            output,
-                            color,
-                            overlay,
-                        );
-                        self.present()?;
+                        self.redraw(source, output, color, overlay)?;
                     }
                     Key::S => events.push(match self.save_png(&self.save_dir) {
                         Ok(path) => PreviewEvent::Saved(path),
@@ -418,6 +400,26 @@ impl Preview {
             path: dir.join(snapshot_name(secs, 1)),
             message: "1000 snapshots already exist for this second".into(),
         })
+    }
+
+    /// Composes the frame pair in the current view and shows it.
+    fn redraw(
+        &mut self,
+        source: Option<&Yuv420>,
+        output: &Yuv420,
+        color: ColorSpec,
+        overlay: &[String],
+    ) -> Result<(), PreviewError> {
+        compose(
+            &mut self.buf,
+            &self.layout,
+            self.view,
+            source,
+            output,
+            color,
+            overlay,
+        );
+        self.present()
     }
 
     fn present(&mut self) -> Result<(), PreviewError> {

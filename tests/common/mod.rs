@@ -121,6 +121,22 @@ pub fn shared_data(test: &str) -> Option<PathBuf> {
     }
 }
 
+/// dlib's face recognition model that `make deps` fetches, or `None` (after saying so) without it.
+pub fn recognition_model(test: &str) -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models")
+        .join(fat::recognize::MODEL_FILE);
+    if p.is_file() {
+        Some(p)
+    } else {
+        skip(&format!(
+            "{test}: skipped: no face recognition model at {} (make deps fetches it)",
+            p.display()
+        ));
+        None
+    }
+}
+
 /// Every frame of a video: (pts, image), and the number of audio and subtitle streams and packets.
 pub struct Decoded {
     pub frames: Vec<(Option<i64>, Yuv420)>,
