@@ -9,7 +9,9 @@
 //! with a finder of its own (OpenCV builds a new network whenever a CenterFace's input size
 //! changes, 16 ms, and the turns alternate between two sizes), and maps the turned searches' boxes
 //! back. Turning is a transpose of the luma, not a resampling: the four cost four searches of the
-//! frame's size.
+//! frame's size. [`QuarterTurns::on_two_threads`] searches two of them on a second thread: the
+//! small-face check's frames wait for it, and with it on one thread the check held the second pass
+//! to one core (`docs/profile.md`).
 
 use super::{DetectError, FaceBox, FaceFinder};
 use crate::frame::Yuv420;
@@ -22,37 +24,84 @@ const TURNS: [usize; 4] = [0, 1, 2, 3];
 /// the module docs).
 pub struct QuarterTurns {
     finders: Vec<Box<dyn FaceFinder>>,
-    turned: Yuv420,
+    /// A turned copy of the frame for each thread.
+    turned: [Yuv420; 2],
+    /// Search turns 2 and 3 on a second thread while this one searches 0 and 1.
+    two_threads: bool,
 }
 
 impl QuarterTurns {
-    /// Four finders made by `make`, one for each turn.
+    /// Four finders made by `make`, one for each turn, searched one after the other.
     pub fn new(
         mut make: impl FnMut() -> Result<Box<dyn FaceFinder>, DetectError>,
     ) -> Result<QuarterTurns, DetectError> {
         Ok(QuarterTurns {
             finders: TURNS.iter().map(|_| make()).collect::<Result<_, _>>()?,
-            turned: Yuv420::new(0, 0),
+            turned: [Yuv420::new(0, 0), Yuv420::new(0, 0)],
+            two_threads: false,
         })
     }
+
+    /// Searches half of the turns on a second thread (started for each frame, joined before
+    /// `find` returns): the four searches then take the time of two when a core is free. The
+    /// faces found, and their order, are those of one thread.
+    pub fn on_two_threads(mut self) -> QuarterTurns {
+        self.two_threads = true;
+        self
+    }
+}
+
+/// The faces that `finders` find in `img` turned by each of `turns`, mapped back to the frame.
+fn search(
+    img: &Yuv420,
+    turns: &[usize],
+    finders: &mut [Box<dyn FaceFinder>],
+    turned: &mut Yuv420,
+) -> Result<Vec<FaceBox>, DetectError> {
+    let mut found = Vec::new();
+    for (&quarters, finder) in turns.iter().zip(finders) {
+        let faces = if quarters == 0 {
+            finder.find(img)?
+        } else {
+            turn(img, quarters, turned);
+            finder.find(turned)?
+        };
+        found.extend(faces.into_iter().map(|f| FaceBox {
+            rect: unturn(&f.rect, quarters, img.width, img.height),
+            ..f
+        }));
+    }
+    Ok(found)
 }
 
 impl FaceFinder for QuarterTurns {
     fn find(&mut self, img: &Yuv420) -> Result<Vec<FaceBox>, DetectError> {
-        let mut found = Vec::new();
-        for (&quarters, finder) in TURNS.iter().zip(&mut self.finders) {
-            let faces = if quarters == 0 {
-                finder.find(img)?
-            } else {
-                turn(img, quarters, &mut self.turned);
-                finder.find(&self.turned)?
-            };
-            found.extend(faces.into_iter().map(|f| FaceBox {
-                rect: unturn(&f.rect, quarters, img.width, img.height),
-                ..f
-            }));
+        let [near, far] = &mut self.turned;
+        if !self.two_threads {
+            return search(img, &TURNS, &mut self.finders, near);
         }
-        Ok(found)
+        // Each thread searches one turn of each shape (0 and 1, 2 and 3): equal work.
+        let (first, second) = self.finders.split_at_mut(2);
+        std::thread::scope(|s| {
+            let other = std::thread::Builder::new()
+                .name("fat-face-search-2".into())
+                .spawn_scoped(s, || search(img, &TURNS[2..], second, far));
+            let mut found = search(img, &TURNS[..2], first, near)?;
+            let rest = match other {
+                Ok(handle) => handle.join().unwrap_or_else(|_| {
+                    Err(DetectError::Backend {
+                        backend: "quarter turns",
+                        message: "the second search thread panicked".into(),
+                    })
+                }),
+                Err(e) => Err(DetectError::Backend {
+                    backend: "quarter turns",
+                    message: format!("cannot start the second search thread: {e}"),
+                }),
+            };
+            found.extend(rest?);
+            Ok(found)
+        })
     }
 
     fn min_face(&self, width: usize, height: usize) -> f64 {
@@ -171,6 +220,65 @@ mod tests {
         }
         let f = QuarterTurns::new(brightest).unwrap();
         assert_eq!(f.min_face(40, 24), 4.0);
+    }
+
+    #[test]
+    fn two_threads_find_what_one_finds_in_the_same_order() {
+        let (w, h) = (40, 24);
+        let mut one = QuarterTurns::new(brightest).unwrap();
+        let mut two = QuarterTurns::new(brightest).unwrap().on_two_threads();
+        for (x, y) in [(0, 0), (39, 23), (7, 15)] {
+            let mut img = Yuv420::new(w, h);
+            img.y[y * w + x] = 250;
+            // A second bright pixel, seen first by some turns and not by others (the
+            // brightest's first pixel in each turned copy's reading order).
+            img.y[(h - 1 - y) * w + (w - 1 - x)] = 250;
+            let a = one.find(&img).unwrap();
+            assert_eq!(a.len(), 4);
+            assert_eq!(a, two.find(&img).unwrap(), "({x}, {y})");
+        }
+    }
+
+    /// Fails on the second call.
+    struct FailsLater(u32);
+
+    impl FaceFinder for FailsLater {
+        fn find(&mut self, img: &Yuv420) -> Result<Vec<FaceBox>, DetectError> {
+            self.0 += 1;
+            if self.0 > 1 {
+                return Err(DetectError::Frame {
+                    width: img.width,
+                    height: img.height,
+                    message: "test".into(),
+                });
+            }
+            Ok(Vec::new())
+        }
+        fn min_face(&self, _: usize, _: usize) -> f64 {
+            1.0
+        }
+        fn name(&self) -> &'static str {
+            "fails later"
+        }
+    }
+
+    #[test]
+    fn an_error_on_the_second_thread_is_the_search_s_error() {
+        let mut k = 0;
+        // Turn 3 (on the second thread) fails from its second search on.
+        let mut f = QuarterTurns::new(|| {
+            k += 1;
+            Ok(if k == 4 {
+                Box::new(FailsLater(0)) as Box<dyn FaceFinder>
+            } else {
+                Box::new(Brightest)
+            })
+        })
+        .unwrap()
+        .on_two_threads();
+        let img = Yuv420::new(8, 6);
+        assert!(f.find(&img).is_ok());
+        assert!(matches!(f.find(&img), Err(DetectError::Frame { .. })));
     }
 
     #[test]

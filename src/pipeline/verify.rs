@@ -11,7 +11,8 @@
 //! search's own detector (CenterFace), on the composited frame of every N-th frame, upright, turned
 //! a quarter turn each way and upside down ([`crate::detect::QuarterTurns`]: small faces rolled past
 //! about 60° are missed upright), at the scale of faces of [`ROLL_MARGIN`] times the search's
-//! smallest (48 px at 720p), so that faces of that size are found at every roll. Frames wait in the stage until the check that closes their window (every N
+//! smallest (48 px at 720p), so that faces of that size are found at every roll; the four searches
+//! run two at a time, on the search's thread and a second one. Frames wait in the stage until the check that closes their window (every N
 //! frames, and before a cut and at the end), so no frame is written before a check has looked at it
 //! or at a frame at most N-1 later: a face that check finds where fat did not draw is obscured in
 //! that frame and in the frames of its window where it is not drawn either, as is a face the
@@ -129,7 +130,8 @@ impl VerifyStage {
                     role: "verifier",
                     source,
                 })?;
-            let finder = Box::new(finder);
+            // Two threads: a check is four searches, and the frames of its window wait for it.
+            let finder = Box::new(finder.on_two_threads());
             let n = config.small_every as usize;
             Some(SmallCheck {
                 search: Background::new(finder),
