@@ -97,8 +97,9 @@ impl BatchReport {
                 add_counts(&mut totals, Some(r), Some(COUNTERS));
                 add_counts(&mut rejected, r.get("rejected"), None);
                 let w = r.get("warnings").and_then(Value::as_array);
+                let input = item.input.display().to_string();
                 for m in w.into_iter().flatten().filter_map(Value::as_str) {
-                    warnings.push(format!("{}: {m}", item.input.display()));
+                    warnings.push(with_input(&input, m));
                 }
             }
             files.push(FileEntry {
@@ -124,5 +125,32 @@ impl BatchReport {
             warnings,
             files,
         }
+    }
+}
+
+/// A video's warning in the batch's list: named by its input, unless it names it already (the
+/// decoder's and encoder's begin with `video PATH:`).
+fn with_input(input: &str, warning: &str) -> String {
+    if warning.contains(input) {
+        warning.to_string()
+    } else {
+        format!("{input}: {warning}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::with_input;
+
+    #[test]
+    fn a_warning_names_its_input_once() {
+        assert_eq!(
+            with_input("in/a.mp4", "video in/a.mp4: the input ended early"),
+            "video in/a.mp4: the input ended early"
+        );
+        assert_eq!(
+            with_input("in/a.mp4", "mp4 cannot hold subrip"),
+            "in/a.mp4: mp4 cannot hold subrip"
+        );
     }
 }
