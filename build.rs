@@ -138,7 +138,9 @@ fn serialized_detector(dlib: &pkg_config::Library) {
     }
 }
 
-/// Compiles one C++ unit against dlib into the static library `name`.
+/// Compiles one C++ unit against dlib into the static library `name`. At -O3 (GCC vectorizes the
+/// shape predictor's and HOG's inner loops; no fast-math, so the results are the same bit for bit):
+/// the tracker's frame took 11.3-12.4 ms on `s01` against 14.7-14.9 ms at -O2 (docs/profile.md).
 fn dlib_unit(file: &str, name: &str, include_paths: &[std::path::PathBuf]) {
     let mut build = cc::Build::new();
     build
@@ -147,7 +149,7 @@ fn dlib_unit(file: &str, name: &str, include_paths: &[std::path::PathBuf]) {
         .flag_if_supported("-std=c++14")
         .flag_if_supported("-Wno-deprecated-copy")
         .flag_if_supported("-Wno-misleading-indentation")
-        .opt_level(2)
+        .opt_level(3)
         .debug(false)
         .warnings(false);
     for dir in include_paths {
