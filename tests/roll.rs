@@ -70,7 +70,11 @@ fn rolls(test: &str, file: bool) {
     );
     let src = Source::obama(&data, "s01");
     let mut lines = Vec::new();
-    for degrees in [30.0, 60.0, 90.0, 180.0] {
+    // 45°: the tracker used to keep such a head at about 5° of roll in its first frames, its
+    // landmarks half a face beside it, and the target was drawn there with the real eye, nose
+    // and mouth beside it, logged "replaced" (frames 7-12 and 14-19 of a hostile test). The crop
+    // check's box now catches a fit that slid off the face (`src/track/step.rs`, `SLID`).
+    for degrees in [30.0, 45.0, 60.0, 90.0, 180.0] {
         let clip = Clip::rotated(d, &src, FRAMES, degrees);
         let label = format!("roll{degrees}-{}", if file { "file" } else { "tracked" });
         let r = run(d, &clip, &target, file, &label);

@@ -490,6 +490,7 @@ fn add_stats(a: &mut super::TrackStats, b: &super::TrackStats) {
     a.checks += b.checks;
     a.acquisitions += b.acquisitions;
     a.losses += b.losses;
+    a.slid += b.slid;
     a.errors += b.errors;
 }
 

@@ -88,15 +88,7 @@ impl Tracker {
         if !plausible_rect(seed, img.width(), img.height()) {
             return Ok(Some(TrackResult::none()));
         }
-        let side = seed.width().max(seed.height()) * 0.8;
-        let [cx, cy] = seed.center();
-        let square = BBox {
-            x0: cx - side / 2.0,
-            y0: cy - side / 2.0 + 0.05 * side,
-            x1: cx + side / 2.0,
-            y1: cy + side / 2.0 + 0.05 * side,
-        };
-        match self.acquire(img, &square)? {
+        match self.acquire(img, &seed_square(seed))? {
             Some((d, r)) => {
                 plan.rect = Some(d.rect);
                 plan.score = Some(d.score);
@@ -165,10 +157,37 @@ impl Tracker {
             return Ok(TrackResult::none());
         }
         let checked = detected || self.config.check_each_frame;
+        let mut check = None;
         if !detected && self.config.check_each_frame {
-            score = self.check_rolled(img, &rect, roll)?.map(|d| d.score);
+            check = self.check_rolled(img, &rect, roll)?;
+            score = check.map(|d| d.score);
         }
-        let points = self.fit_rolled(img, &rect, roll)?;
+        let mut points = self.fit_rolled(img, &rect, roll)?;
+        let mut rect = rect;
+        // Where dlib's detector puts the face in this frame: the detection fitted in, or the
+        // crop check's.
+        let found = if detected {
+            Some(rect)
+        } else {
+            check.map(|d| d.rect)
+        };
+        if let Some(d) = found.filter(|d| self.slid(&points, d)) {
+            // Drawn there, the real face would show beside the target's: fitted again in the
+            // detection's box, or lost (and obscured where the detector found it).
+            self.stats.slid += 1;
+            match self.refit(img, &d, roll)? {
+                Some(p) => (points, rect) = (p, d),
+                None => {
+                    self.lose(Some(d));
+                    return Ok(TrackResult {
+                        points68: None,
+                        confidence: 0.0,
+                        detected,
+                        face_box: Some(d),
+                    });
+                }
+            }
+        }
         let residual = shape_residual(self.model.mean_shape(), &points);
         let confidence = confidence(score, residual, checked);
         tracing::trace!(
@@ -210,5 +229,53 @@ impl Tracker {
             detected,
             face_box: Some(rect),
         })
+    }
+}
+
+/// dlib's square for a face that another detector found at `seed` (detectors' boxes reach from the
+/// forehead to the chin; dlib's from the brows).
+pub(super) fn seed_square(seed: &BBox) -> BBox {
+    let side = seed.width().max(seed.height()) * 0.8;
+    let [cx, cy] = seed.center();
+    BBox {
+        x0: cx - side / 2.0,
+        y0: cy - side / 2.0 + 0.05 * side,
+        x1: cx + side / 2.0,
+        y1: cy + side / 2.0 + 0.05 * side,
+    }
+}
+
+/// A fit whose face box (the rectangle its landmarks imply) has its centre further than this, in
+/// widths of the crop check's detection, from the detection's centre has slid off the face. On the
+/// seven Obama clips, rolled 20°–180°, small, dark, noisy, two and three people and a pan, the
+/// centres of fits on the face were at most 0.14 apart (0.01 typically); a fit that kept a 45° head
+/// at about 5° of roll, half a face beside it, was 0.24–0.40 apart (`tests/roll.rs` checks that case).
+const SLID: f64 = 0.2;
+
+impl Tracker {
+    /// Whether the landmarks `points` have slid off the face detected at `detection` ([`SLID`]).
+    fn slid(&self, points: &[crate::Point], detection: &BBox) -> bool {
+        let Some((fitted, _)) = implied_rect(self.model.mean_shape(), points) else {
+            return true;
+        };
+        let (a, b) = (fitted.center(), detection.center());
+        (a[0] - b[0]).hypot(a[1] - b[1]) > SLID * detection.width()
+    }
+
+    /// The landmarks fitted in the crop check's box `detection`, at the roll `roll` and then at the
+    /// rolls of [`upright::ACQUIRE_ROLLS`]: the first fit that lies over the detection, if any.
+    fn refit(
+        &mut self,
+        img: Gray<'_>,
+        detection: &BBox,
+        roll: f64,
+    ) -> Result<Option<Vec<crate::Point>>, TrackError> {
+        for r in std::iter::once(roll).chain(upright::ACQUIRE_ROLLS) {
+            let points = self.fit_rolled(img, detection, r)?;
+            if !self.slid(&points, detection) {
+                return Ok(Some(points));
+            }
+        }
+        Ok(None)
     }
 }

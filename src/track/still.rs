@@ -99,6 +99,16 @@ pub fn fit_detections(
         .iter()
         .filter_map(|d| {
             tracker.reset();
+            // Checked at the roll that shows the face most strongly: at the last roll seen (or
+            // upright), a head rolled 45° can pass dlib's check and be fitted a little beside
+            // itself (0.08 of its width on `s01` rolled 45°), which the landmark file's check
+            // (0.06) calls a file made for another video.
+            let gray = crate::raster::Gray::new(&img.y, img.width, img.height, img.width);
+            if let Some(Ok(Some(roll))) =
+                gray.map(|g| tracker.strongest_roll(g, &super::step::seed_square(d)))
+            {
+                tracker.roll_hint = roll;
+            }
             let r = tracker.follow(&img.y, img.width, img.height, 0.0, Some(*d));
             r.points68.as_deref().and_then(to_paper66)
         })

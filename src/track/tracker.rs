@@ -72,6 +72,9 @@ pub struct TrackStats {
     pub losses: u64,
     /// Frames that could not be processed (a bad buffer, a dlib failure): counted as no face.
     pub errors: u64,
+    /// Fits that slid off the face that the crop check found (fitted again in its box, or the face
+    /// lost there).
+    pub slid: u64,
 }
 
 /// How long (in frames) a search after a loss prefers a face where the last one was.

@@ -212,6 +212,24 @@ impl super::Tracker {
         found
     }
 
+    /// The roll of [`ACQUIRE_ROLLS`] at which dlib's check finds the face at `square` most strongly,
+    /// if it finds it at any.
+    pub(super) fn strongest_roll(
+        &mut self,
+        img: Gray<'_>,
+        square: &BBox,
+    ) -> Result<Option<f64>, super::TrackError> {
+        let mut best: Option<(f64, f64)> = None;
+        for roll in ACQUIRE_ROLLS {
+            if let Some(d) = self.check_rolled(img, square, roll)? {
+                if best.is_none_or(|(s, _)| d.score > s) {
+                    best = Some((d.score, roll));
+                }
+            }
+        }
+        Ok(best.map(|(_, roll)| roll))
+    }
+
     /// A face found by another detector at `square`, with the roll it was found at: checked at the
     /// last roll seen (0 for a first face). A face that check finds is taken at that roll, unless
     /// dlib's check does not call it a face (score under 0) and does at a quarter or half turn from
