@@ -110,6 +110,21 @@ pub fn lies_over(drawn: &BBox, detection: &BBox) -> bool {
         && (1.0 / 1.6..=1.6).contains(&ratio)
 }
 
+/// A face is held (drawn from its last good landmarks, at their place) only where the source places
+/// it within this fraction of its size of that place.
+const HOLD_NEAR: f64 = 0.25;
+
+/// Whether a face last drawn at `last` may be held where the source now places it, `here`: about
+/// the same size, and within [`HOLD_NEAR`] of its size. Held further away, the real face would show
+/// beside the held one: a face leaving the frame at 900 px/s was held three frames (90 px, 0.6 of
+/// its width) behind itself under the looser rule this replaced (centre within the last box grown
+/// 1.5 times).
+fn holds_at(last: &BBox, here: &BBox) -> bool {
+    let (a, b) = (last.center(), here.center());
+    let size = last.width().max(last.height());
+    (a[0] - b[0]).hypot(a[1] - b[1]) <= HOLD_NEAR * size && last.grown(1.5).same_place(here)
+}
+
 /// What is obscured.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Cover {
@@ -314,7 +329,7 @@ impl Gate {
             && !(rejection == Rejection::Jump && here.is_some());
         if let (Some(last), Some(last_box), true) = (&self.last_good, last_box, may_hold) {
             // Hold only where the face is known to be now, and that is where it was.
-            if here.is_some_and(|h| last_box.grown(1.5).same_place(&h)) {
+            if here.is_some_and(|h| holds_at(&last_box, &h)) {
                 return Decision::Hold(last.clone(), rejection);
             }
         }

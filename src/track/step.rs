@@ -178,12 +178,16 @@ impl Tracker {
             match self.refit(img, &d, roll)? {
                 Some(p) => (points, rect) = (p, d),
                 None => {
-                    self.lose(Some(d));
+                    // Its place is both where the detector found it and where the fit put it: a
+                    // box around both, which no earlier landmarks are held in (its size changed).
+                    let place = implied_rect(self.model.mean_shape(), &points)
+                        .map_or(d, |(r, _)| r.union(&d));
+                    self.lose(Some(place));
                     return Ok(TrackResult {
                         points68: None,
                         confidence: 0.0,
                         detected,
-                        face_box: Some(d),
+                        face_box: Some(place),
                     });
                 }
             }
