@@ -1,6 +1,7 @@
 //! One frame of the single-face tracker (`Tracker::step`), in its steps: where the face followed
 //! should be (`plan`), a face handed over by another detector (`acquire_seed`) or the tracker's
-//! own search (`search_near`), then its landmarks, checked, scored and smoothed (`land`). Apart
+//! own search (`search_near`), then its landmarks, checked, scored and smoothed (`land`; a fit
+//! that slid off the face dlib's detector finds is fitted again, `refit`, or the face is lost). Apart
 //! from `tracker.rs`, which holds the tracker's state, its entry points and the searches they use,
 //! so that each file reads as one concern.
 
@@ -250,7 +251,8 @@ pub(super) fn seed_square(seed: &BBox) -> BBox {
 }
 
 /// A fit whose face box (the rectangle its landmarks imply) has its centre further than this, in
-/// widths of the crop check's detection, from the detection's centre has slid off the face. On the
+/// widths of dlib's detection (the one fitted in, or the crop check's), from the detection's centre
+/// has slid off the face. On the
 /// seven Obama clips, rolled 20°–180°, small, dark, noisy, two and three people and a pan, the
 /// centres of fits on the face were at most 0.14 apart (0.01 typically); a fit that kept a 45° head
 /// at about 5° of roll, half a face beside it, was 0.24–0.40 apart (`tests/roll.rs` checks that case).
