@@ -451,25 +451,6 @@ fn a_batchs_page_has_a_row_a_video_failures_first_and_links_each_videos_page() {
     assert!(html.contains(">PASS<"), "the audited video's verdict");
 }
 
-/// The face 0 rows of a two-face OpenFace CSV, those of `weak` frames with a confidence too low to
-/// use (so that the run holds the face there).
-fn face_0_weak_in(src: &Path, dst: &Path, weak: &[&str]) {
-    let text = std::fs::read_to_string(src).unwrap();
-    let mut lines = text.lines();
-    let mut out = format!("{}\n", lines.next().unwrap());
-    for l in lines {
-        let mut f: Vec<&str> = l.split(", ").collect();
-        if f[1] != "0" {
-            continue;
-        }
-        if weak.contains(&f[0]) {
-            (f[3], f[4]) = ("0.1000", "0");
-        }
-        out += &format!("{}\n", f.join(", "));
-    }
-    std::fs::write(dst, out).unwrap();
-}
-
 /// A batch that audits: a video whose landmark file leaves two frames of face 0 unusable (held) and
 /// does not describe face 1 at all (caught by the verifier in every frame). Its page, written by the
 /// batch beside the output, shows held and caught tiles at those frames and the flags the output
@@ -483,18 +464,13 @@ fn a_batch_that_audits_writes_each_videos_page_with_its_held_and_caught_frames()
     };
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    run_ok(
-        fat()
-            .args(["synth", "--faces", "2", "--width", "960", "--height", "360"])
-            .args(["--frames", "12", "--seed", "4", "--sample"])
-            .arg(d.join("s")),
-    );
+    two_face_clip(d);
     let t = sample_target(d);
     let input = d.join("in");
     std::fs::create_dir(&input).unwrap();
     let clip = input.join("clip.mp4");
     std::fs::copy(d.join("s/clip.mp4"), &clip).unwrap();
-    face_0_weak_in(
+    face_0_only(
         &d.join("s/clip.csv"),
         &input.join("clip.one.csv"),
         &["5", "6"],

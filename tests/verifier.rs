@@ -9,38 +9,16 @@
 
 mod common;
 
-use std::path::Path;
-
 use common::*;
-
-/// Keeps only the rows of face_id 0 of a multi-face OpenFace CSV.
-fn only_face_0(src: &Path, dst: &Path) {
-    let text = std::fs::read_to_string(src).unwrap();
-    let mut lines = text.lines();
-    let mut out = String::from(lines.next().unwrap());
-    out.push('\n');
-    for l in lines {
-        if l.split(", ").nth(1) == Some("0") {
-            out.push_str(l);
-            out.push('\n');
-        }
-    }
-    std::fs::write(dst, out).unwrap();
-}
 
 #[test]
 fn a_face_the_landmark_file_does_not_know_is_caught_by_the_verifier() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    run_ok(
-        fat()
-            .args(["synth", "--faces", "2", "--width", "960", "--height", "360"])
-            .args(["--frames", "12", "--seed", "4", "--sample"])
-            .arg(d.join("s")),
-    );
+    two_face_clip(d);
     let t = sample_target(d);
     let csv = d.join("one.csv");
-    only_face_0(&d.join("s/clip.csv"), &csv);
+    face_0_only(&d.join("s/clip.csv"), &csv, &[]);
     let input = d.join("s/clip.mp4");
     // The right half holds face 1; its face is about 150 px wide: a verifier that catches 120 px
     // in every frame.

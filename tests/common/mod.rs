@@ -256,6 +256,38 @@ pub fn scratch_with_target(test: &str) -> Option<(tempfile::TempDir, PathBuf)> {
     Some((dir, target))
 }
 
+/// `fat synth --sample` of two faces side by side in 960x360, 12 frames, into `dir/s` (`clip.mp4`,
+/// `clip.csv`): face 1 in the right half, about 150 px wide.
+pub fn two_face_clip(dir: &Path) -> PathBuf {
+    let s = dir.join("s");
+    run_ok(
+        fat()
+            .args(["synth", "--faces", "2", "--width", "960", "--height", "360"])
+            .args(["--frames", "12", "--seed", "4", "--sample"])
+            .arg(&s),
+    );
+    s
+}
+
+/// The OpenFace CSV `src` with face 0's rows only, into `dst`; the rows of the frames in `weak`
+/// (frame numbers as written) get confidence 0.1 and success 0, which fat does not use.
+pub fn face_0_only(src: &Path, dst: &Path, weak: &[&str]) {
+    let text = std::fs::read_to_string(src).unwrap();
+    let mut lines = text.lines();
+    let mut out = format!("{}\n", lines.next().unwrap());
+    for l in lines {
+        let mut f: Vec<&str> = l.split(", ").collect();
+        if f[1] != "0" {
+            continue;
+        }
+        if weak.contains(&f[0]) {
+            (f[3], f[4]) = ("0.1000", "0");
+        }
+        out += &format!("{}\n", f.join(", "));
+    }
+    std::fs::write(dst, out).unwrap();
+}
+
 pub fn sample_target(dir: &Path) -> PathBuf {
     make_target(
         dir,
