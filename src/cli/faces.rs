@@ -49,8 +49,8 @@ pub struct FindArgs {
     #[arg(long, default_value_t = 48.0)]
     pub min_face: f64,
     /// Search the whole frame for faces every N frames (offline, the search runs beside the
-    /// tracking, up to 2N frames behind, and a face found is also covered in the 5N frames before
-    /// it). Risk: a face that comes into view is found only by a search, so with a large N a face
+    /// tracking, in step with it: every N-th frame is searched whatever the machine's load, its faces
+    /// arrive N frames later, and a face found is also covered in the 5N frames before it). Risk: a face that comes into view is found only by a search, so with a large N a face
     /// that appears, or one the tracker loses, can stay untouched for up to N frames (more if the
     /// search misses it); keep N small (the default 5) for anything sensitive.
     #[arg(long, default_value_t = 5)]

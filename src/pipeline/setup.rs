@@ -350,14 +350,15 @@ pub(crate) fn open_source(
     neutral_frame: Option<u64>,
     look_behind: usize,
 ) -> Result<(Source, Option<Neutrals>), PipelineError> {
-    // The search runs beside the per-frame work, at most `max_lag` frames behind. A face that
-    // appears at frame t is in the next search, submitted by t + detect_every + max_lag (a due
-    // search waits for the one running), whose result comes by another max_lag frames: a
-    // look-behind of detect_every + 2 max_lag frames covers it from frame t.
+    // The search runs beside the per-frame work in step with it (`max_lag`): a face that appears
+    // at frame t is in the search of frame t + detect_every at the latest, whose faces arrive
+    // max_lag frames later: a look-behind of detect_every + max_lag frames covers it from frame t.
+    // max_lag = detect_every keeps one search running while the next frames are tracked.
     let searching = |mut tc: crate::track::MultiTrackerConfig,
                      dc: &crate::detect::DetectorConfig| {
         tc.background = true;
-        let lag = look_behind.saturating_sub(tc.detect_every as usize) / 2;
+        let every = tc.detect_every as usize;
+        let lag = every.min(look_behind.saturating_sub(every));
         tc.max_lag = Some(lag.max(1) as u32);
         open_tracker(tc, dc)
     };

@@ -35,8 +35,11 @@ pub struct MultiTrackerConfig {
     /// Search on a thread of its own: the frames do not wait for a search, whose faces arrive a few
     /// frames later (faces found are matched to the faces followed then).
     pub background: bool,
-    /// With `background`, a search may lag behind the frames by at most this many frames: then the
-    /// frame waits for it (offline runs, whose look-behind covers that many frames; `None` live).
+    /// With `background`, offline: the search of frame k is taken at frame k + `max_lag` (the frame
+    /// waits for it if need be), and every frame due is searched (waiting for the search running),
+    /// so the frames searched and the frames their faces arrive in do not depend on the machine's
+    /// load; the look-behind must cover `detect_every + max_lag` frames. `None` live: a frame never
+    /// waits for the search, whose faces arrive when it finishes.
     pub max_lag: Option<u32>,
     /// Warn about each face dropped while still inside the frame (off where the caller judges
     /// which drops matter: the search beside a landmark file).
@@ -249,7 +252,10 @@ impl MultiTracker {
 
     /// The background search's side of [`MultiTracker::search`]: submits this frame when a search is
     /// due, and takes the search that has finished, if any (waiting for it on the first frame of a
-    /// shot, or when it lags more than `max_lag` frames).
+    /// shot). With `max_lag` (offline) the search keeps step with the frames, whatever the machine's
+    /// load: every frame due is searched (it waits for the search running), and a search of frame k
+    /// is taken at frame k + `max_lag` exactly (waiting for it), never sooner; live, a due search
+    /// that finds one running is made on the next frame, and a search is taken when it finishes.
     fn search_background(
         &mut self,
         img: &Yuv420,
@@ -260,11 +266,18 @@ impl MultiTracker {
         };
         // The first frame of a shot waits for its search: no face is shown before it.
         let first = std::mem::take(&mut self.after_cut);
-        let late = match (bg.running(), self.config.max_lag) {
-            (Some(k), Some(lag)) => self.frame - k >= lag as u64,
+        let lockstep = self.config.max_lag;
+        let due = match (bg.running(), lockstep) {
+            (Some(k), Some(lag)) => self.frame - k >= lag as u64 || search,
             _ => false,
         };
-        let mut done = if first || late { bg.wait() } else { bg.poll() };
+        let mut done = if first || due {
+            bg.wait()
+        } else if lockstep.is_some() {
+            None
+        } else {
+            bg.poll()
+        };
         if first && bg.submit(self.frame, img) {
             self.stats.searches += 1;
             done = bg.wait();
@@ -273,7 +286,7 @@ impl MultiTracker {
             if bg.submit(self.frame, img) {
                 self.stats.searches += 1;
             } else {
-                // A search is still running: this frame's is taken by the next one.
+                // A search is still running (live): this frame's is taken by the next one.
                 self.search_now = true;
             }
         }

@@ -169,3 +169,78 @@ fn a_search_that_finds_a_followed_face_reports_it_as_a_sighting() {
         }]
     );
 }
+
+/// A scripted finder that takes `delay` per search.
+struct Slow(Scripted, std::time::Duration);
+
+impl FaceFinder for Slow {
+    fn find(&mut self, img: &Yuv420) -> Result<Vec<FaceBox>, DetectError> {
+        std::thread::sleep(self.1);
+        self.0.find(img)
+    }
+    fn min_face(&self, w: usize, h: usize) -> f64 {
+        self.0.min_face(w, h)
+    }
+    fn name(&self) -> &'static str {
+        "slow"
+    }
+}
+
+/// Offline (`max_lag`), the search in the background keeps step with the frames: a slow search
+/// searches the same frames, and its faces arrive in the same frames, as a fast one.
+#[test]
+fn offline_background_search_keeps_step_whatever_its_speed() {
+    let script = || {
+        Scripted(
+            vec![
+                vec![],
+                vec![],
+                vec![b(100.0, 100.0, 60.0)],
+                vec![b(104.0, 100.0, 60.0), b(400.0, 100.0, 60.0)],
+                vec![b(400.0, 100.0, 60.0)],
+            ],
+            0,
+        )
+    };
+    let run = |delay_ms: u64| {
+        let config = MultiTrackerConfig {
+            detect_every: 2,
+            forget_after: 6,
+            background: true,
+            max_lag: Some(3),
+            ..Default::default()
+        };
+        if !config.tracker.model.exists() {
+            crate::test_env::skip(&format!(
+                "skipped: no dlib model at {}",
+                config.tracker.model.display()
+            ));
+            return None;
+        }
+        let finder = Slow(script(), std::time::Duration::from_millis(delay_ms));
+        let mut mt = MultiTracker::new(config, Box::new(finder)).unwrap();
+        let img = Yuv420::new(640, 360);
+        let none = |_: i64| false;
+        let frames: Vec<Vec<(i64, bool)>> = (0..16)
+            .map(|k| {
+                let f = mt.track(&img, k as f64 / 30.0, &none, 0);
+                f.iter().map(|f| (f.id, f.region.unwrap().x0 > 300.0)).collect()
+            })
+            .collect();
+        Some((frames, mt.stats().searches))
+    };
+    let Some((fast, fast_searches)) = run(0) else {
+        return;
+    };
+    let (slow, slow_searches) = run(40).unwrap();
+    // Frames 1, 3, 5, …, 15 (1-based) are searched, each a search running when the next is due
+    // (a search is taken when the next is due, 2 frames on, before its lag of 3); the first frame
+    // waits for its own search.
+    assert_eq!((fast_searches, slow_searches), (8, 8));
+    assert_eq!(fast, slow);
+    // The third search (of frame 5) finds the first face, in frame 7; the fourth the second.
+    let first_seen = fast.iter().position(|f| !f.is_empty()).unwrap();
+    assert_eq!(first_seen, 6, "{fast:?}");
+    assert!(!fast[7].iter().any(|&(_, right)| right), "{fast:?}");
+    assert!(fast[8].iter().any(|&(_, right)| right), "{fast:?}");
+}
