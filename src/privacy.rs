@@ -112,7 +112,7 @@ pub fn lies_over(drawn: &BBox, detection: &BBox) -> bool {
 
 /// A face is held (drawn from its last good landmarks, at their place) only where the source places
 /// it within this fraction of its size of that place.
-const HOLD_NEAR: f64 = 0.25;
+pub(crate) const HOLD_NEAR: f64 = 0.25;
 
 /// Whether a face last drawn at `last` may be held where the source now places it, `here`: about
 /// the same size, and within [`HOLD_NEAR`] of its size. Held further away, the real face would show

@@ -330,6 +330,78 @@ fn a_small_face() {
     });
 }
 
+/// A small face (about 80 px synthetic, 50 px real) crossing the frame and back at 50 px a frame
+/// (1,250 px/s synthetic, 1,500 real; several box widths between two searches): covered in every
+/// frame on both paths.
+#[test]
+fn a_fast_small_face() {
+    let test = "a_fast_small_face";
+    each_case(test, |case| {
+        let clip = Clip::moving(&case.dir, &case.a, 40, case.small_scale, 50, 300);
+        run_and_check(test, case, &clip, 1, &[]);
+        let out = case.dir.join("tracked.mp4");
+        run_ok(deid(case, &clip.video, None, 1, &out));
+        assert_no_face_left(
+            &format!("{test}, tracked [{}]", case.name),
+            &case.dir,
+            &clip,
+            &out,
+        );
+    });
+}
+
+/// Fast small faces at several sizes and speeds, with no option but input and output: the frames
+/// in which the face is left, of those judged. The figures of README "What is not guaranteed".
+#[test]
+#[ignore = "prints figures only (a minute or two: twelve real clips); left a test because it runs the fat binary, which an example cannot"]
+fn measure_fast_faces() {
+    let test = "measure_fast_faces";
+    let Some(data) = shared_data(test) else {
+        return;
+    };
+    let scratch = Scratch::new(test);
+    let src = Source::obama(&data, "s01");
+    println!("scale | face px | px a frame | px/s | frames left / judged | linked");
+    for s in [0.25, 0.35, 0.5] {
+        for v in [30, 50, 70, 90] {
+            let w = (1280.0 * s) as usize;
+            let n = (2 * ((1280 - w / 2) / v / 2 * 2).min(20)).min(40);
+            let clip = Clip::moving(scratch.path(), &src, n, s, v, 300);
+            let (out, report) = (scratch.path().join("o.mp4"), scratch.path().join("r.json"));
+            run_ok(
+                fat()
+                    .arg("deidentify")
+                    .arg(&clip.video)
+                    .arg("-o")
+                    .arg(&out)
+                    .arg("--report")
+                    .arg(&report),
+            );
+            let (judged, _) = leak::judge(&clip, &decode_all(&clip.video), &decode_all(&out));
+            let left = judged
+                .iter()
+                .filter(|j| j.fraction >= leak::LEFT_FRACTION)
+                .count();
+            let face = clip.truth.frames[0][0]
+                .1
+                .iter()
+                .map(|q| q[0])
+                .fold(f64::MIN, f64::max)
+                - clip.truth.frames[0][0]
+                    .1
+                    .iter()
+                    .map(|q| q[0])
+                    .fold(f64::MAX, f64::min);
+            let linked = &read_json(&report)["face_search"]["linked"];
+            println!(
+                "{s} | {face:.0} | {v} | {:.0} | {left} / {} | {linked}",
+                v as f64 * src.fps,
+                judged.len()
+            );
+        }
+    }
+}
+
 /// No landmark file: the built-in tracker must find both people.
 #[test]
 fn the_tracker_covers_both_faces() {

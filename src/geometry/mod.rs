@@ -81,6 +81,26 @@ impl BBox {
         }
     }
 
+    /// The box moved by `(dx, dy)`.
+    pub fn shifted(&self, dx: f64, dy: f64) -> BBox {
+        BBox {
+            x0: self.x0 + dx,
+            y0: self.y0 + dy,
+            x1: self.x1 + dx,
+            y1: self.y1 + dy,
+        }
+    }
+
+    /// The box with `px` pixels more on the left and right, `py` above and below.
+    pub fn padded(&self, px: f64, py: f64) -> BBox {
+        BBox {
+            x0: self.x0 - px,
+            y0: self.y0 - py,
+            x1: self.x1 + px,
+            y1: self.y1 + py,
+        }
+    }
+
     /// The union of two boxes.
     pub fn union(&self, o: &BBox) -> BBox {
         BBox {

@@ -535,7 +535,7 @@ fn observe(
             Observed {
                 faces,
                 complete,
-                sightings: Vec::new(),
+                ..Observed::default()
             }
         }
     }

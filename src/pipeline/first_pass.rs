@@ -214,7 +214,7 @@ mod tests {
                 region: None,
             }],
             complete: true,
-            sightings: Vec::new(),
+            ..Observed::default()
         };
         let mut r = Recorded {
             frames: [(0, seen(7)), (1, seen(8)), (3, seen(9))]

@@ -18,6 +18,7 @@ use crate::privacy::{Cover, Decision, Gate, GateConfig, Rejection};
 use crate::track::{MultiTracker, ShotDetector};
 use crate::Point;
 
+use super::undescribed::Undescribed;
 use super::Frame;
 
 /// What a landmark source knows of one frame.
@@ -32,6 +33,9 @@ pub struct Observed {
     /// Faces followed that a face search found, apart from their landmarks: (frame index, face id,
     /// box). A search in the background reports a frame a few frames back.
     pub sightings: Vec<(u64, i64, BBox)>,
+    /// Places a face passed through, found when a search saw it far from where it was followed
+    /// (`crate::track::multi::MultiTracker::paths`): (frame index, face id, box), to be covered.
+    pub paths: Vec<(u64, i64, BBox)>,
 }
 
 /// Where the landmarks of each frame come from.
@@ -66,7 +70,7 @@ impl Source {
                 Observed {
                     complete,
                     faces,
-                    sightings: Vec::new(),
+                    ..Observed::default()
                 }
             }
             Source::Tracker(t) => {
@@ -79,16 +83,17 @@ impl Source {
                     &|id| work.wants_landmarks(id),
                     work.free_targets(),
                 );
-                let sightings = t
-                    .sightings()
-                    .iter()
-                    .filter(|s| s.frames_ago <= f.index)
-                    .map(|s| (f.index - s.frames_ago, s.id, s.rect))
-                    .collect();
+                let at = |s: &[crate::track::multi::Sighting]| {
+                    s.iter()
+                        .filter(|s| s.frames_ago <= f.index)
+                        .map(|s| (f.index - s.frames_ago, s.id, s.rect))
+                        .collect()
+                };
                 Observed {
                     faces,
                     complete: true,
-                    sightings,
+                    sightings: at(t.sightings()),
+                    paths: at(t.paths()),
                 }
             }
             Source::Recorded(r) => r.take(f.index),
@@ -104,99 +109,6 @@ impl Source {
             } => u.base,
             _ => i64::MAX,
         }
-    }
-}
-
-/// The whole-frame search beside a landmark file: the faces that the file does not describe (a
-/// second person, a face the file's tracker missed) are found as on the tracked path (the
-/// multi-face tracker's search, in the background, every `detect_every` frames), followed by their
-/// box, and obscured. They take the ids after the file's, in order, and no target.
-pub(crate) struct Undescribed {
-    tracker: Box<MultiTracker>,
-    base: i64,
-    /// The ids given: by the tracker's id of the face, while the tracker follows it.
-    ids: BTreeMap<i64, i64>,
-    next: i64,
-    /// The tracker's ids that were undescribed in the last frame, with their region (and the
-    /// map of the frame before, kept for its allocation).
-    last: BTreeMap<i64, BBox>,
-    now: BTreeMap<i64, BBox>,
-    /// Undescribed faces that the search stopped finding while they were inside the frame.
-    pub(crate) dropped: u64,
-}
-
-impl Undescribed {
-    /// `tracker` searches beside the landmark file `track` (its drops are warned about here, for
-    /// the undescribed faces only: `warn_dropped` should be off).
-    pub(crate) fn new(tracker: MultiTracker, track: &LandmarkTrack) -> Undescribed {
-        let top = track.faces.iter().map(|f| f.id).max().unwrap_or(-1);
-        Undescribed {
-            tracker: Box::new(tracker),
-            base: top.saturating_add(1),
-            ids: BTreeMap::new(),
-            next: top.saturating_add(1),
-            last: BTreeMap::new(),
-            now: BTreeMap::new(),
-            dropped: 0,
-        }
-    }
-
-    pub(crate) fn stats(&self) -> crate::track::multi::MultiStats {
-        let mut s = self.tracker.stats();
-        s.dropped = self.dropped;
-        s
-    }
-
-    /// Adds to the file's `faces` of frame `f` those the search follows that none of them
-    /// describes (the same place as the file's face, within a margin: [`BBox::same_face`]).
-    fn add(&mut self, f: &Frame, faces: &mut Vec<FaceLandmarks>) {
-        if f.cut {
-            self.tracker.cut();
-        }
-        let found = self.tracker.track(&f.image, f.time, &|_| false, 0);
-        let followed = |id: &i64| found.iter().any(|o| o.id == *id);
-        // The file's faces are the first `n`.
-        let n = faces.len();
-        let mut now = std::mem::take(&mut self.now);
-        now.clear();
-        for o in &found {
-            let Some(r) = o.region.filter(BBox::is_finite) else {
-                continue;
-            };
-            if faces[..n]
-                .iter()
-                .filter_map(|d| d.region)
-                .any(|d| d.same_face(&r))
-            {
-                continue;
-            }
-            now.insert(o.id, r);
-            let next = &mut self.next;
-            let id = *self.ids.entry(o.id).or_insert_with(|| {
-                *next = next.saturating_add(1);
-                *next - 1
-            });
-            faces.push(FaceLandmarks {
-                id,
-                landmarks: FrameLandmarks::Missing,
-                region: Some(r),
-            });
-        }
-        let (w, h) = (f.image.width, f.image.height);
-        for (id, r) in &self.last {
-            if !followed(id) && r.clipped(w, h).is_some() {
-                self.dropped += 1;
-                tracing::warn!(
-                    "frame {}: a face that the landmark file does not describe was dropped: no face \
-                     search found it for a while; if it is still there, it is written as it is until a \
-                     search finds it again (lower --min-face or --detect-every, or check the output \
-                     with `fat audit`)",
-                    f.index + 1
-                );
-            }
-        }
-        self.ids.retain(|id, _| followed(id));
-        self.now = std::mem::replace(&mut self.last, now);
     }
 }
 
@@ -234,6 +146,8 @@ pub(crate) struct LandmarkWork {
     new_faces: Vec<(i64, Option<BBox>)>,
     /// The source's sightings of the last frame decided (`Observed::sightings`).
     sightings: Vec<(u64, i64, BBox)>,
+    /// The source's paths of the last frame decided (`Observed::paths`).
+    paths: Vec<(u64, i64, BBox)>,
     /// Chooses the built-in target of a new face; without it, faces take the free targets in
     /// order.
     chooser: Option<super::choose::Chooser>,
@@ -262,6 +176,7 @@ impl LandmarkWork {
             shots: ShotDetector::default(),
             new_faces: Vec::new(),
             sightings: Vec::new(),
+            paths: Vec::new(),
             chooser: None,
             appearances: BTreeMap::new(),
             untargeted_from: i64::MAX,
@@ -320,6 +235,7 @@ impl LandmarkWork {
     pub(crate) fn decide(&mut self, f: &mut Frame, mut seen: Observed) {
         self.new_faces.clear();
         self.sightings = std::mem::take(&mut seen.sightings);
+        self.paths = std::mem::take(&mut seen.paths);
         if f.cut && seen.complete {
             self.forget_unseen(&seen.faces);
         }
@@ -342,6 +258,7 @@ impl LandmarkWork {
             f.whole_frame = Some(Rejection::Missing);
         }
         self.check_sightings(f);
+        self.cover_paths(f);
     }
 
     /// A new shot that the source looked at: the faces of the last shot that it does not see in
@@ -463,6 +380,18 @@ impl LandmarkWork {
         }
     }
 
+    /// Covers, in `f`, the places its faces passed through (`Observed::paths`): a face drawn
+    /// elsewhere is obscured there and at the path's box; a face obscured there has the box added;
+    /// a face not in `f` is obscured at the box.
+    pub(crate) fn cover_paths(&self, f: &mut Frame) {
+        for &(index, id, rect) in &self.paths {
+            if index != f.index || !rect.is_finite() {
+                continue;
+            }
+            super::paths::cover(f, id, self.target_of(id), rect);
+        }
+    }
+
     /// Ids first seen in the last frame decided, with where they were.
     pub(crate) fn new_faces(&self) -> &[(i64, Option<BBox>)] {
         &self.new_faces
@@ -523,6 +452,7 @@ impl LookBehind {
         }
         for (_, earlier) in self.frames.iter_mut() {
             work.check_sightings(earlier);
+            work.cover_paths(earlier);
         }
         self.frames.push_back((self.shot, f));
         if self.frames.len() > self.depth {

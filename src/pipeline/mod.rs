@@ -27,11 +27,13 @@ mod first_pass;
 mod frame;
 mod graph;
 pub(crate) mod landmarks;
+mod paths;
 mod report;
 mod run;
 pub(crate) mod setup;
 mod shape;
 pub mod stats;
+mod undescribed;
 mod verify;
 
 use std::path::PathBuf;
@@ -67,7 +69,7 @@ pub enum LandmarkSource {
     Track(LandmarkTrack),
     /// A per-frame file, and beside it the tracker's whole-frame search (every `detect_every`
     /// frames, in the background) for the faces that the file does not describe: each is followed
-    /// by its box and obscured (see `landmarks::Undescribed`).
+    /// by its box and obscured (see `undescribed::Undescribed`).
     TrackAndSearch(
         LandmarkTrack,
         crate::track::MultiTrackerConfig,

@@ -421,7 +421,7 @@ fn file_source(
     min_confidence: f64,
     search: Option<crate::track::MultiTracker>,
 ) -> Source {
-    let undescribed = search.map(|t| Box::new(super::landmarks::Undescribed::new(t, &track)));
+    let undescribed = search.map(|t| Box::new(super::undescribed::Undescribed::new(t, &track)));
     Source::File {
         track,
         min_confidence,

@@ -61,6 +61,7 @@
 pub(crate) mod background;
 pub mod dlib;
 mod euro;
+mod motion;
 pub mod multi;
 mod shape;
 mod shots;

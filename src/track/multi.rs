@@ -65,6 +65,11 @@ struct Followed {
     /// The last box a search gave, and the frame of that search.
     found: BBox,
     found_at: u64,
+    /// The frame that search looked at (a search in the background reports a few frames late).
+    seen_at: u64,
+    /// Its velocity between its last two sightings, pixels a frame (zero for a face that keeps
+    /// still, or seen once): `super::motion`.
+    velocity: super::motion::Velocity,
     /// The per-face tracker, for faces whose landmarks are wanted.
     tracker: Option<Tracker>,
     /// This frame's region (updated every frame).
@@ -104,6 +109,9 @@ pub struct MultiStats {
     /// landmarks were not confident (or they had no tracker). Each is warned about: if the face was
     /// still there, its later frames are written as they are until a search finds it again.
     pub dropped: u64,
+    /// Faces found far from where they were followed, taken for the same face moving fast, whose
+    /// path was covered (`super::motion`).
+    pub linked: u64,
 }
 
 /// Follows every face of a video (see the module docs).
@@ -123,6 +131,10 @@ pub struct MultiTracker {
     per_face: super::TrackStats,
     /// The faces followed that the search reported in the last frame tracked.
     sightings: Vec<Sighting>,
+    /// Where faces linked in the last frame tracked passed (`super::motion::path_covers`).
+    paths: Vec<Sighting>,
+    /// The faces that the last frame tracked started, where the search found them.
+    started: Vec<Sighting>,
 }
 
 impl MultiTracker {
@@ -157,6 +169,8 @@ impl MultiTracker {
             stats: MultiStats::default(),
             per_face: super::TrackStats::default(),
             sightings: Vec::new(),
+            started: Vec::new(),
+            paths: Vec::new(),
         })
     }
 
@@ -169,6 +183,19 @@ impl MultiTracker {
     /// with (`crate::privacy::lies_over`).
     pub fn sightings(&self) -> &[Sighting] {
         &self.sightings
+    }
+
+    /// The faces that the last frame tracked started, with the detection that started each and the
+    /// frame it was found in.
+    pub fn started(&self) -> &[Sighting] {
+        &self.started
+    }
+
+    /// The places that the faces linked in the last frame tracked (found far from where they were
+    /// followed: `super::motion`) passed through, a box for each frame back to a search's interval
+    /// before their last sighting: to be covered in those frames.
+    pub fn paths(&self) -> &[Sighting] {
+        &self.paths
     }
 
     /// The per-face trackers' counters, summed (trackers of faces dropped included).
@@ -214,6 +241,8 @@ impl MultiTracker {
         self.frame += 1;
         self.search_now = false;
         self.sightings.clear();
+        self.paths.clear();
+        self.started.clear();
         let found = self.search(img, search);
         self.stats.frames += 1;
         let frame = self.frame;
@@ -223,9 +252,15 @@ impl MultiTracker {
             return out;
         };
         tracing::debug!(frame, ?found, "multi-face tracker: search");
-        let new_faces = self.match_found(&found, searched_at);
+        let new_faces = self.match_found(&found, searched_at, (img.width, img.height));
         self.forget_lost(img.width, img.height);
-        self.start_new(img, t, new_faces, new_with_landmarks, &mut out);
+        self.start_new(
+            img,
+            t,
+            (new_faces, searched_at),
+            new_with_landmarks,
+            &mut out,
+        );
         out
     }
 
@@ -303,8 +338,12 @@ impl MultiTracker {
         out: &mut Vec<FaceLandmarks>,
     ) {
         let frame = self.frame;
+        let horizon = 2 * self.config.detect_every as u64;
         for f in &mut self.faces {
             let since = (frame - f.found_at) as f64;
+            // Where it may be now: from its sighting to where its velocity takes it.
+            let swept =
+                super::motion::swept(&f.found, f.velocity, (frame - f.seen_at).min(horizon));
             let wanted = wants_landmarks(f.id);
             if wanted && f.tracker.is_none() {
                 f.tracker =
@@ -312,7 +351,7 @@ impl MultiTracker {
             }
             let landmarks = match &mut f.tracker {
                 Some(tr) if wanted => {
-                    let seed = tr.face_box().is_none().then_some(f.found);
+                    let seed = tr.face_box().is_none().then_some(swept);
                     let r = tr.follow(&img.y, img.width, img.height, t, seed);
                     f.confident = false;
                     match r.points68.as_deref().and_then(to_paper66) {
@@ -327,7 +366,13 @@ impl MultiTracker {
                             self.stats.no_landmarks += 1;
                             f.region = r
                                 .face_box
-                                .unwrap_or(f.found)
+                                .map_or(swept, |b| {
+                                    if f.velocity == [0.0; 2] {
+                                        b
+                                    } else {
+                                        b.union(&swept)
+                                    }
+                                })
                                 .grown(1.0 + (0.1 * since).min(0.5));
                             FrameLandmarks::LowConfidence(r.confidence)
                         }
@@ -336,7 +381,7 @@ impl MultiTracker {
                 _ => {
                     // Followed by its box alone: grown for the motion since the search, up to 1.5x.
                     f.confident = false;
-                    f.region = f.found.grown(1.0 + (0.1 * since).min(0.5));
+                    f.region = swept.grown(1.0 + (0.1 * since).min(0.5));
                     FrameLandmarks::Missing
                 }
             };
@@ -349,11 +394,16 @@ impl MultiTracker {
     }
 
     /// Matches the search's faces (of frame `searched_at`) to the faces followed, each to the one
-    /// it overlaps most, recording the sightings; the faces that match none are new, returned.
-    fn match_found(&mut self, found: &[FaceBox], searched_at: u64) -> Vec<FaceBox> {
-        let frame = self.frame;
+    /// it overlaps most, recording the sightings; a face that matches none may be a followed face
+    /// that moved fast (`link_moved`); the others are new, returned. `size`: the frame's.
+    fn match_found(
+        &mut self,
+        found: &[FaceBox],
+        searched_at: u64,
+        size: (usize, usize),
+    ) -> Vec<FaceBox> {
         let mut taken = vec![false; self.faces.len()];
-        let mut new_faces = Vec::new();
+        let mut unmatched = Vec::new();
         for d in found {
             let best = (0..self.faces.len())
                 .filter(|&i| !taken[i])
@@ -365,18 +415,82 @@ impl MultiTracker {
             match best {
                 Some(i) => {
                     taken[i] = true;
-                    self.faces[i].found = d.rect;
-                    self.faces[i].found_at = frame;
-                    self.sightings.push(Sighting {
-                        id: self.faces[i].id,
-                        rect: d.rect,
-                        frames_ago: frame.saturating_sub(searched_at),
-                    });
+                    let f = &mut self.faces[i];
+                    if f.velocity != [0.0; 2] {
+                        f.velocity =
+                            super::motion::updated(&f.found, f.seen_at, &d.rect, searched_at);
+                    }
+                    self.sight(i, d.rect, searched_at);
                 }
-                None => new_faces.push(*d),
+                None => unmatched.push(*d),
             }
         }
-        new_faces
+        unmatched
+            .into_iter()
+            .filter(|d| !self.link_moved(d, searched_at, &mut taken, size))
+            .collect()
+    }
+
+    /// Face `i` was found at `rect` by the search of frame `searched_at`.
+    fn sight(&mut self, i: usize, rect: BBox, searched_at: u64) {
+        let frame = self.frame;
+        let f = &mut self.faces[i];
+        f.found = rect;
+        f.found_at = frame;
+        f.seen_at = searched_at;
+        self.sightings.push(Sighting {
+            id: f.id,
+            rect,
+            frames_ago: frame.saturating_sub(searched_at),
+        });
+    }
+
+    /// Links a face found (`d`, by the search of frame `searched_at`) that matches no face followed
+    /// to the nearest followed face that this search did not find (not `taken`), whose landmarks
+    /// are not confident, and that can have moved there (`super::motion::link`): that face is seen
+    /// there, with the velocity of the move, and its path is covered (`paths`). False when no face
+    /// can be linked (`d` is a new face).
+    fn link_moved(
+        &mut self,
+        d: &FaceBox,
+        searched_at: u64,
+        taken: &mut [bool],
+        size: (usize, usize),
+    ) -> bool {
+        let nearest = (0..self.faces.len())
+            .filter(|&i| !taken[i] && !self.faces[i].confident)
+            .filter_map(|i| {
+                let f = &self.faces[i];
+                let v = super::motion::link(&f.found, f.seen_at, &d.rect, searched_at)?;
+                let dist = v[0].hypot(v[1]) * (searched_at - f.seen_at) as f64;
+                Some((i, v, dist))
+            })
+            .min_by(|a, b| a.2.total_cmp(&b.2));
+        let Some((i, v, _)) = nearest else {
+            return false;
+        };
+        taken[i] = true;
+        self.stats.linked += 1;
+        let frame = self.frame;
+        let f = &self.faces[i];
+        tracing::debug!(frame, id = f.id, from = ?f.found, to = ?d.rect, "face linked: moved fast");
+        let covers = super::motion::path_covers(
+            (&f.found, f.seen_at),
+            (&d.rect, searched_at),
+            self.config.detect_every as u64,
+            frame,
+            size,
+        );
+        let id = f.id;
+        self.paths
+            .extend(covers.into_iter().map(|(k, rect)| Sighting {
+                id,
+                rect,
+                frames_ago: frame - k,
+            }));
+        self.faces[i].velocity = v;
+        self.sight(i, d.rect, searched_at);
+        true
     }
 
     /// Drops faces that no search has found for long, unless their own landmarks are still
@@ -415,11 +529,12 @@ impl MultiTracker {
 
     /// Starts following the faces new in this frame, into `out`, larger first (after a cut they take
     /// the earlier ids); the first `new_with_landmarks` get a tracker and this frame's landmarks.
+    /// `searched_at`: the frame whose search found them.
     fn start_new(
         &mut self,
         img: &Yuv420,
         t: f64,
-        mut new_faces: Vec<FaceBox>,
+        (mut new_faces, searched_at): (Vec<FaceBox>, u64),
         new_with_landmarks: usize,
         out: &mut Vec<FaceLandmarks>,
     ) {
@@ -432,7 +547,13 @@ impl MultiTracker {
             self.stats.faces += 1;
             let wanted = with_landmarks > 0;
             with_landmarks = with_landmarks.saturating_sub(1);
-            let (f, landmarks) = self.start_one(img, t, id, &d.rect, wanted);
+            let (mut f, landmarks) = self.start_one(img, t, id, &d.rect, wanted);
+            f.seen_at = searched_at;
+            self.started.push(Sighting {
+                id,
+                rect: d.rect,
+                frames_ago: self.frame.saturating_sub(searched_at),
+            });
             out.push(FaceLandmarks {
                 id,
                 landmarks,
@@ -470,6 +591,8 @@ impl MultiTracker {
             id,
             found: *rect,
             found_at: self.frame,
+            seen_at: self.frame,
+            velocity: [0.0; 2],
             tracker: None,
             region: *rect,
             confident: false,

@@ -224,7 +224,9 @@ fn offline_background_search_keeps_step_whatever_its_speed() {
         let frames: Vec<Vec<(i64, bool)>> = (0..16)
             .map(|k| {
                 let f = mt.track(&img, k as f64 / 30.0, &none, 0);
-                f.iter().map(|f| (f.id, f.region.unwrap().x0 > 300.0)).collect()
+                f.iter()
+                    .map(|f| (f.id, f.region.unwrap().x0 > 300.0))
+                    .collect()
             })
             .collect();
         Some((frames, mt.stats().searches))

@@ -285,6 +285,30 @@ impl Clip {
             .collect();
         compose(dir, "small", &[src], &filter, 1280, 720, frames)
     }
+
+    /// A fast small face: `src` scaled by `s` (its whole frame, background and all) moving across a
+    /// black 1280x720 canvas at `v` px a frame (even), from x = 0 right for `n / 2` frames and back,
+    /// at height `y` (even).
+    pub fn moving(dir: &Path, src: &Source, n: usize, s: f64, v: usize, y: usize) -> Clip {
+        let (w, h) = (even(src.width as f64 * s), even(src.height as f64 * s));
+        let m = n - n % 2;
+        assert!(
+            v * m / 2 + w <= 1280 + w / 2,
+            "the face would leave the canvas"
+        );
+        let filter = format!(
+            "{},scale={w}:{h},pad=2560:720:1280:{y},crop=1280:720:'1280-{v}*min(n,{m}-n)':0",
+            src.trim(0, n)
+        );
+        let sc = scaling(src, w, h);
+        let frames = (0..n)
+            .map(|i| {
+                let x = (v * i.min(m.saturating_sub(i))) as f64;
+                vec![(0, map(&src.faces[i], |q| add(sc(q), x, y as f64)))]
+            })
+            .collect();
+        compose(dir, "moving", &[src], &filter, 1280, 720, frames)
+    }
 }
 
 fn even(v: f64) -> usize {

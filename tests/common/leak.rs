@@ -121,29 +121,7 @@ pub fn assert_no_face_left(test: &str, dir: &Path, clip: &Clip, output: &Path) -
     let n = clip.truth.frames.len();
     assert_eq!(input.frames.len(), n, "{test}: input frames");
     assert_eq!(out.frames.len(), n, "{test}: output frames");
-    let (w, h) = (clip.truth.width, clip.truth.height);
-    let mut judged = Vec::new();
-    let mut slivers = 0;
-    for (i, faces) in clip.truth.frames.iter().enumerate() {
-        let (a, b) = (&input.frames[i].1.y, &out.frames[i].1.y);
-        for (id, p) in faces {
-            let (px, total) = face_region(p, w, h);
-            if (px.len() as f64) < MIN_VISIBLE * total as f64 || px.is_empty() {
-                slivers += 1;
-                continue;
-            }
-            let same = px
-                .iter()
-                .filter(|&&k| (a[k] as i32 - b[k] as i32).abs() <= SAME_GREY)
-                .count();
-            judged.push(Judged {
-                frame: i,
-                face: *id,
-                fraction: same as f64 / px.len() as f64,
-                visible: px.len(),
-            });
-        }
-    }
+    let (mut judged, slivers) = judge(clip, &input, &out);
     let mut shown: Vec<usize> = vec![0, n / 2, n - 1];
     shown.dedup();
     sheet(&dir.join("truth.png"), clip, &input, None, &shown);
@@ -195,6 +173,35 @@ pub fn assert_no_face_left(test: &str, dir: &Path, clip: &Clip, output: &Path) -
         );
     }
     worst
+}
+
+/// Every true face of every frame of `clip`, judged against `out` (the input decoded as `input`);
+/// and the count of slivers at an edge, not judged.
+pub fn judge(clip: &Clip, input: &Decoded, out: &Decoded) -> (Vec<Judged>, usize) {
+    let (w, h) = (clip.truth.width, clip.truth.height);
+    let mut judged = Vec::new();
+    let mut slivers = 0;
+    for (i, faces) in clip.truth.frames.iter().enumerate() {
+        let (a, b) = (&input.frames[i].1.y, &out.frames[i].1.y);
+        for (id, p) in faces {
+            let (px, total) = face_region(p, w, h);
+            if (px.len() as f64) < MIN_VISIBLE * total as f64 || px.is_empty() {
+                slivers += 1;
+                continue;
+            }
+            let same = px
+                .iter()
+                .filter(|&&k| (a[k] as i32 - b[k] as i32).abs() <= SAME_GREY)
+                .count();
+            judged.push(Judged {
+                frame: i,
+                face: *id,
+                fraction: same as f64 / px.len() as f64,
+                visible: px.len(),
+            });
+        }
+    }
+    (judged, slivers)
 }
 
 /// A grey PNG: per frame a row of input (| output), true face regions outlined; halved when wide.
