@@ -246,3 +246,56 @@ fn offline_background_search_keeps_step_whatever_its_speed() {
     assert!(!fast[7].iter().any(|&(_, right)| right), "{fast:?}");
     assert!(fast[8].iter().any(|&(_, right)| right), "{fast:?}");
 }
+
+/// A face found a box width or more from where it was followed, at each search: linked (one id,
+/// `linked` counted), its path reported for the frames between, and, followed by its box, it sweeps
+/// ahead of its last sighting. A face too far to have moved there is a new face.
+#[test]
+fn a_fast_face_is_linked_and_its_path_reported() {
+    // 60-px face, 100 px on per search of every 3rd frame (33 px a frame); then a jump of 600.
+    let Some(mut mt) = tracker(
+        vec![
+            vec![b(100.0, 100.0, 60.0)],
+            vec![b(200.0, 100.0, 60.0)],
+            vec![b(300.0, 100.0, 60.0)],
+            vec![b(900.0, 100.0, 60.0)],
+        ],
+        3,
+    ) else {
+        return;
+    };
+    let img = Yuv420::new(1280, 360);
+    let none = |_: i64| false;
+    let mut paths = Vec::new();
+    let mut regions = Vec::new();
+    for k in 0..10 {
+        let f = mt.track(&img, k as f64 / 30.0, &none, 0);
+        paths.push(mt.paths().to_vec());
+        regions.push(
+            f.iter()
+                .map(|o| (o.id, o.region.unwrap()))
+                .collect::<Vec<_>>(),
+        );
+    }
+    assert_eq!(mt.stats().linked, 2, "{:?}", mt.stats());
+    assert_eq!(mt.stats().faces, 2, "the jump of 600 px is another face");
+    // The second search (frame 4, 1-based) linked face 0: its path covers frames 1..=4, each box
+    // holding the face where it was on the line between the sightings.
+    let p = &paths[3];
+    assert!(!p.is_empty() && p.iter().all(|s| s.id == 0));
+    for s in p {
+        let at = 3 - s.frames_ago as i64; // 0-based frame of the box
+        let x = 100.0 + 100.0 / 3.0 * at as f64;
+        assert!(
+            s.rect.x0 <= x && s.rect.x1 >= x + 60.0,
+            "frame {at}: {:?}",
+            s.rect
+        );
+    }
+    // Between searches, face 0 (moving) covers from its sighting to where it has moved since.
+    let r = regions[5].iter().find(|o| o.0 == 0).unwrap().1;
+    assert!(
+        r.x0 <= 200.0 && r.x1 >= 200.0 + 60.0 + 2.0 * 100.0 / 3.0,
+        "{r:?}"
+    );
+}
