@@ -112,7 +112,14 @@ pub fn lies_over(drawn: &BBox, detection: &BBox) -> bool {
 
 /// A face is held (drawn from its last good landmarks, at their place) only where the source places
 /// it within this fraction of its size of that place.
-pub(crate) const HOLD_NEAR: f64 = 0.25;
+const HOLD_NEAR: f64 = 0.25;
+
+/// Whether `here`'s centre is within [`HOLD_NEAR`] of `drawn`'s size of `drawn`'s centre: near
+/// enough for a face drawn at `drawn` to cover a face at `here`.
+pub(crate) fn near(drawn: &BBox, here: &BBox) -> bool {
+    let (a, b) = (drawn.center(), here.center());
+    (a[0] - b[0]).hypot(a[1] - b[1]) <= HOLD_NEAR * drawn.width().max(drawn.height())
+}
 
 /// Whether a face last drawn at `last` may be held where the source now places it, `here`: about
 /// the same size, and within [`HOLD_NEAR`] of its size. Held further away, the real face would show
@@ -120,9 +127,7 @@ pub(crate) const HOLD_NEAR: f64 = 0.25;
 /// its width) behind itself under the looser rule this replaced (centre within the last box grown
 /// 1.5 times).
 fn holds_at(last: &BBox, here: &BBox) -> bool {
-    let (a, b) = (last.center(), here.center());
-    let size = last.width().max(last.height());
-    (a[0] - b[0]).hypot(a[1] - b[1]) <= HOLD_NEAR * size && last.grown(1.5).same_place(here)
+    near(last, here) && last.grown(1.5).same_place(here)
 }
 
 /// What is obscured.

@@ -52,6 +52,12 @@ pub struct FaceSlot {
 }
 
 impl FaceSlot {
+    /// Its landmarks are not where the face is: not drawn, but obscured over `boxes`.
+    pub(crate) fn obscure_misplaced(&mut self, boxes: Vec<BBox>) {
+        self.decision = Decision::Obscure(Cover::Boxes(boxes), Rejection::Misplaced);
+        self.status = FaceStatus::Obscured;
+    }
+
     fn blank() -> FaceSlot {
         FaceSlot {
             id: 0,

@@ -370,12 +370,10 @@ impl LandmarkWork {
                     ?rect,
                     "landmarks not over the face found: obscured"
                 );
-                let cover = Cover::Boxes(vec![
+                slot.obscure_misplaced(vec![
                     super::composite::head(drawn),
                     super::composite::head(rect),
                 ]);
-                slot.decision = Decision::Obscure(cover, Rejection::Misplaced);
-                slot.status = super::FaceStatus::Obscured;
             }
         }
     }

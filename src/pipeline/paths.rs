@@ -2,13 +2,13 @@
 //! through, the box of its path is obscured, whatever was decided for the face there.
 
 use crate::geometry::BBox;
-use crate::privacy::{Cover, Decision, Rejection, HOLD_NEAR};
+use crate::privacy::{near, Cover, Decision, Rejection};
 
 use super::composite::head;
-use super::{FaceStatus, Frame};
+use super::Frame;
 
 /// Covers face `id` (its target `target`) at `rect` in `f`: a face drawn where `rect` is not (its
-/// landmarks' centre farther from the path box's than a hold may be, `HOLD_NEAR` of their size) is
+/// landmarks' centre farther from the path box's than a hold may be: `privacy::near`) is
 /// obscured there and at `rect`; a face
 /// obscured by boxes gets `rect` too; a face that `f` does not hold is obscured at `rect`.
 pub(crate) fn cover(f: &mut Frame, id: i64, target: Option<usize>, rect: BBox) {
@@ -28,8 +28,7 @@ pub(crate) fn cover(f: &mut Frame, id: i64, target: Option<usize>, rect: BBox) {
                 };
                 // The path's box is centred on where the face is taken to be: drawn there (as near
                 // as a hold must be to its face) or not drawn.
-                let ([x0, y0], [x1, y1]) = (drawn.center(), rect.center());
-                if (x1 - x0).hypot(y1 - y0) <= HOLD_NEAR * drawn.width().max(drawn.height()) {
+                if near(&drawn, &rect) {
                     continue;
                 }
                 tracing::debug!(
@@ -39,9 +38,7 @@ pub(crate) fn cover(f: &mut Frame, id: i64, target: Option<usize>, rect: BBox) {
                     ?rect,
                     "drawn off its path: obscured"
                 );
-                let cover = Cover::Boxes(vec![head(drawn), rect]);
-                slot.decision = Decision::Obscure(cover, Rejection::Misplaced);
-                slot.status = FaceStatus::Obscured;
+                slot.obscure_misplaced(vec![head(drawn), rect]);
             }
         }
     }
@@ -61,6 +58,7 @@ fn contains(a: &BBox, b: &BBox) -> bool {
 
 #[cfg(test)]
 mod tests {
+    use super::super::FaceStatus;
     use super::*;
 
     fn b(x: f64, y: f64, s: f64) -> BBox {

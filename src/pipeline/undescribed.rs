@@ -24,8 +24,10 @@ pub(crate) struct Undescribed {
     /// map of the frame before, kept for its allocation).
     last: BTreeMap<i64, BBox>,
     now: BTreeMap<i64, BBox>,
-    /// The file's faces (id, box) of the last frames (this frame's first), since the last cut.
+    /// The file's faces (id, box) of the last `depth` frames (this frame's first), since the last
+    /// cut: a search is judged in the frame it looked at, at most the tracker's lag back.
     history: VecDeque<Vec<(i64, BBox)>>,
+    depth: usize,
     /// The file's face that described each face the tracker follows where its last search found
     /// it, if one did.
     described: BTreeMap<i64, Option<i64>>,
@@ -33,15 +35,14 @@ pub(crate) struct Undescribed {
     pub(crate) dropped: u64,
 }
 
-/// Frames of the file's boxes kept: more than a search's lag (`--detect-every` up to its maximum,
-/// and the look-behind it is taken within).
-const HISTORY: usize = 64;
-
 impl Undescribed {
     /// `tracker` searches beside the landmark file `track` (its drops are warned about here, for
     /// the undescribed faces only: `warn_dropped` should be off).
     pub(crate) fn new(tracker: MultiTracker, track: &LandmarkTrack) -> Undescribed {
         let top = track.faces.iter().map(|f| f.id).max().unwrap_or(-1);
+        // The search is taken at most `max_lag` frames after the frame it looked at (offline, where
+        // this runs; without a bound, only the frame it is taken in can be judged).
+        let depth = tracker.max_lag().map_or(1, |lag| lag as usize + 1);
         Undescribed {
             tracker: Box::new(tracker),
             base: top.saturating_add(1),
@@ -49,7 +50,8 @@ impl Undescribed {
             next: top.saturating_add(1),
             last: BTreeMap::new(),
             now: BTreeMap::new(),
-            history: VecDeque::new(),
+            history: VecDeque::with_capacity(depth),
+            depth,
             described: BTreeMap::new(),
             dropped: 0,
         }
@@ -73,13 +75,14 @@ impl Undescribed {
         }
         // The file's faces are the first `n`.
         let n = faces.len();
-        self.history.push_front(
-            faces
-                .iter()
-                .filter_map(|d| Some((d.id, d.region?)))
-                .collect(),
-        );
-        self.history.truncate(HISTORY);
+        let mut boxes = if self.history.len() >= self.depth {
+            self.history.pop_back().unwrap_or_default()
+        } else {
+            Vec::new()
+        };
+        boxes.clear();
+        boxes.extend(faces.iter().filter_map(|d| Some((d.id, d.region?))));
+        self.history.push_front(boxes);
         let found = self.tracker.track(&f.image, f.time, &|_| false, 0);
         let followed = |id: &i64| found.iter().any(|o| o.id == *id);
         for s in self

@@ -34,33 +34,26 @@ pub(crate) type Velocity = [f64; 2];
 /// The velocity of a face seen at `from` in frame `f0` and at `to` in frame `f1`, when it can be
 /// the same face (near enough, about the same size); `f1 > f0`.
 pub(crate) fn link(from: &BBox, f0: u64, to: &BBox, f1: u64) -> Option<Velocity> {
-    if f1 <= f0 {
-        return None;
-    }
     let (a, b) = (from.width().max(1e-9), to.width().max(1e-9));
     if a.max(b) > LINK_SIZE * a.min(b) {
         return None;
     }
-    let dt = (f1 - f0) as f64;
+    velocity(from, f0, to, f1).filter(|v| v[0].hypot(v[1]) <= LINK_REACH * a)
+}
+
+/// The velocity of a box's centre from `from` in frame `f0` to `to` in frame `f1`; `f1 > f0`.
+fn velocity(from: &BBox, f0: u64, to: &BBox, f1: u64) -> Option<Velocity> {
+    let dt = f1.checked_sub(f0).filter(|&d| d > 0)? as f64;
     let ([x0, y0], [x1, y1]) = (from.center(), to.center());
-    let (dx, dy) = (x1 - x0, y1 - y0);
-    (dx.hypot(dy) <= LINK_REACH * a * dt).then_some([dx / dt, dy / dt])
+    Some([(x1 - x0) / dt, (y1 - y0) / dt])
 }
 
 /// The velocity to keep after a sighting that matched a followed face (the box moved from `from` in
 /// frame `f0` to `to` in `f1`): zero for a face that moves less than [`STILL`].
 pub(crate) fn updated(from: &BBox, f0: u64, to: &BBox, f1: u64) -> Velocity {
-    if f1 <= f0 {
-        return [0.0; 2];
-    }
-    let dt = (f1 - f0) as f64;
-    let ([x0, y0], [x1, y1]) = (from.center(), to.center());
-    let v = [(x1 - x0) / dt, (y1 - y0) / dt];
-    if v[0].hypot(v[1]) < STILL * from.width() {
-        [0.0; 2]
-    } else {
-        v
-    }
+    velocity(from, f0, to, f1)
+        .filter(|v| v[0].hypot(v[1]) >= STILL * from.width())
+        .unwrap_or([0.0; 2])
 }
 
 /// Everything a face seen at `found` and moving at `v` may cover `frames` frames later: the box

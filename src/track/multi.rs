@@ -198,6 +198,11 @@ impl MultiTracker {
         &self.paths
     }
 
+    /// How many frames late a search is taken, at most (offline, `max_lag`; live, unbounded).
+    pub fn max_lag(&self) -> Option<u32> {
+        self.config.max_lag
+    }
+
     /// The per-face trackers' counters, summed (trackers of faces dropped included).
     pub fn tracker_stats(&self) -> super::TrackStats {
         let mut s = self.per_face;

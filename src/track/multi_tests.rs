@@ -39,6 +39,11 @@ fn tracker(script: Vec<Vec<BBox>>, every: u32) -> Option<MultiTracker> {
         forget_after: 6,
         ..Default::default()
     };
+    tracker_with(config, Box::new(Scripted(script, 0)))
+}
+
+/// A tracker of `config` searching with `finder`; `None` (after saying so) without dlib's model.
+fn tracker_with(config: MultiTrackerConfig, finder: Box<dyn FaceFinder>) -> Option<MultiTracker> {
     if !config.tracker.model.exists() {
         crate::test_env::skip(&format!(
             "skipped: no dlib model at {}",
@@ -46,7 +51,7 @@ fn tracker(script: Vec<Vec<BBox>>, every: u32) -> Option<MultiTracker> {
         ));
         return None;
     }
-    Some(MultiTracker::new(config, Box::new(Scripted(script, 0))).unwrap())
+    Some(MultiTracker::new(config, finder).unwrap())
 }
 
 #[test]
@@ -210,15 +215,8 @@ fn offline_background_search_keeps_step_whatever_its_speed() {
             max_lag: Some(3),
             ..Default::default()
         };
-        if !config.tracker.model.exists() {
-            crate::test_env::skip(&format!(
-                "skipped: no dlib model at {}",
-                config.tracker.model.display()
-            ));
-            return None;
-        }
         let finder = Slow(script(), std::time::Duration::from_millis(delay_ms));
-        let mut mt = MultiTracker::new(config, Box::new(finder)).unwrap();
+        let mut mt = tracker_with(config, Box::new(finder))?;
         let img = Yuv420::new(640, 360);
         let none = |_: i64| false;
         let frames: Vec<Vec<(i64, bool)>> = (0..16)
